@@ -1,0 +1,108 @@
+"""Zernike modal basis on a sampled pupil (Noll ordering and normalisation).
+
+The modes come from HCIpy's ``make_zernike_basis`` evaluated at this
+package's pixel centres (:func:`pipeline.optics.pupil.pupil_coordinates`),
+so a coefficient of 1 is 1 rad rms over the continuous unit disk. Piston
+(Noll 1) is excluded by default.
+"""
+
+from __future__ import annotations
+
+import hcipy
+import numpy as np
+
+
+class ZernikeBasis:
+    """Zernike modes on an ``n_px``-across pupil.
+
+    Parameters
+    ----------
+    n_modes : int
+        Number of modes.
+    n_px : int
+        Pixels across the pupil diameter.
+    first_noll : int
+        Noll index of the first mode (2 excludes piston; SEAL: Noll 2-501).
+    pupil : ndarray, optional
+        ``(n_px, n_px)`` weights for projection; default the binary disk.
+    dtype : numpy dtype
+        Storage precision of the mode maps (float32 halves the memory of
+        large high-resolution bases).
+
+    Attributes
+    ----------
+    modes : ndarray, shape (n_modes, n_px, n_px)
+        Mode maps in radians per unit coefficient, zero outside the disk.
+    noll : ndarray of int
+        Noll index of each mode.
+    """
+
+    def __init__(self, n_modes: int, n_px: int, first_noll: int = 2, pupil: np.ndarray | None = None,
+                 dtype=np.float64):
+        if int(n_modes) != n_modes or n_modes < 1:
+            raise ValueError(f"n_modes: must be an integer >= 1, got {n_modes}")
+        if int(n_px) != n_px or n_px < 2:
+            raise ValueError(f"n_px: must be an integer >= 2, got {n_px}")
+        if int(first_noll) != first_noll or first_noll < 1:
+            raise ValueError(f"first_noll: must be an integer >= 1, got {first_noll}")
+        grid = hcipy.make_pupil_grid(int(n_px), 1.0)
+        basis = hcipy.make_zernike_basis(int(n_modes), 1.0, grid, starting_mode=int(first_noll))
+        m = np.asarray(basis.transformation_matrix, dtype=dtype).T.reshape(int(n_modes), int(n_px), int(n_px))
+        x = (np.arange(n_px) - (n_px - 1) / 2) / n_px
+        disk = (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
+        m *= disk
+        self.modes = m
+        self.noll = np.arange(first_noll, first_noll + n_modes)
+        self.n_px = int(n_px)
+        if pupil is None:
+            pupil = disk.astype(float)
+        pupil = np.asarray(pupil, dtype=float)
+        if pupil.shape != (n_px, n_px):
+            raise ValueError(f"pupil: shape {pupil.shape} does not match n_px = {n_px}")
+        self.weights = pupil
+        self._projector = None
+
+    def __len__(self) -> int:
+        return self.modes.shape[0]
+
+    def synthesize(self, coefficients: np.ndarray) -> np.ndarray:
+        """Phase maps from coefficients.
+
+        Parameters
+        ----------
+        coefficients : ndarray, shape (..., n_modes)
+            Rad rms per mode.
+
+        Returns
+        -------
+        ndarray, shape (..., n_px, n_px), radians.
+        """
+        c = np.asarray(coefficients)
+        if c.shape[-1] != len(self):
+            raise ValueError(f"coefficients: last axis must have {len(self)} entries, got {c.shape}")
+        flat = self.modes.reshape(len(self), -1)
+        return (c @ flat).reshape(c.shape[:-1] + (self.n_px, self.n_px))
+
+    def project(self, phase: np.ndarray) -> np.ndarray:
+        """Weighted least-squares coefficients of phase maps on the modes.
+
+        Parameters
+        ----------
+        phase : ndarray, shape (..., n_px, n_px)
+            Radians.
+
+        Returns
+        -------
+        ndarray, shape (..., n_modes), rad rms.
+        """
+        phase = np.asarray(phase)
+        if phase.shape[-2:] != (self.n_px, self.n_px):
+            raise ValueError(f"phase: expected shape (..., {self.n_px}, {self.n_px}), got {phase.shape}")
+        if self._projector is None:
+            w = self.weights.ravel()
+            a = self.modes.reshape(len(self), -1).astype(np.float64) * w
+            # (M W M^T)^-1 M W: the modes are only nearly orthogonal on pixels.
+            gram = a @ self.modes.reshape(len(self), -1).T.astype(np.float64)
+            self._projector = np.linalg.solve(gram, a)
+        flat = phase.reshape(phase.shape[:-2] + (-1,))
+        return flat @ self._projector.T

@@ -1,0 +1,40 @@
+"""Detector noise: photon (Poisson) noise and Gaussian read noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def photon_noise(image: np.ndarray, photons: float, rng: np.random.Generator,
+                 read_noise: float = 0.0) -> np.ndarray:
+    """Noisy detector frames for a given total photon count.
+
+    Parameters
+    ----------
+    image : ndarray, shape (..., H, W)
+        Noise-free intensity, any linear unit, >= 0.
+    photons : float
+        Total photons in each frame (the image is normalised to this sum).
+    rng : numpy.random.Generator
+        Source of randomness (pass one seeded per case for reproducibility).
+    read_noise : float
+        Gaussian read noise, electrons rms per pixel.
+
+    Returns
+    -------
+    ndarray, shape (..., H, W), float64, in photo-electrons.
+    """
+    image = np.asarray(image, dtype=float)
+    if not np.all(np.isfinite(image)) or image.min() < 0:
+        raise ValueError("image: must be finite and >= 0")
+    if not photons > 0:
+        raise ValueError(f"photons: must be > 0, got {photons}")
+    if read_noise < 0:
+        raise ValueError(f"read_noise: must be >= 0, got {read_noise}")
+    total = image.sum(axis=(-2, -1), keepdims=True)
+    if np.any(total <= 0):
+        raise ValueError("image: a frame is all zeros")
+    frames = rng.poisson(image * (photons / total)).astype(float)
+    if read_noise > 0:
+        frames += rng.normal(0.0, read_noise, size=frames.shape)
+    return frames

@@ -1,0 +1,264 @@
+"""Pyramid wavefront sensor models: the FFT nPWFS, its high-resolution binned
+simulation, and the modulated PWFS.
+
+The nPWFS propagates the pupil field ``Psi_p = A exp(+i phi)``, zero padded
+to ``n_fft = q * n_pupil``, to the detector::
+
+    Psi_d = IFFT(FFT(Psi_p) * m),        m = exp(i Delta)    (focal mask)
+
+and back with ``conj(m)``. The detector is the ``(n_fft, n_fft)`` grid, one
+pixel per pupil pixel, so the four pupil images have ``n_pupil`` pixels
+across. Every sensor here has ``image(phase) -> (..., n_det, n_det)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pipeline.fft import FFT2
+from pipeline.optics.mask import FocalMask, focal_coordinates
+from pipeline.optics.pupil import bin_image, circular_pupil, pad
+
+
+def _check_phase(phase: np.ndarray, n_pupil: int, name: str = "phase") -> np.ndarray:
+    phase = np.asarray(phase)
+    if phase.ndim < 2 or phase.shape[-2:] != (n_pupil, n_pupil):
+        raise ValueError(f"{name}: expected shape (..., {n_pupil}, {n_pupil}), got {phase.shape}")
+    if not np.all(np.isfinite(phase)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return phase
+
+
+class PyramidModel:
+    """Non-modulated pyramid WFS, propagated with FFTs.
+
+    Parameters
+    ----------
+    pupil : ndarray, shape (P, P)
+        Pupil amplitude (transmission), ``P`` pixels across.
+    mask : FocalMask
+        Focal-plane phase mask.
+    q : float
+        Focal sampling in pixels per lambda/D (q = 4 is Shannon 2); the FFT
+        size is ``n_fft = round(q * P)`` unless ``n_fft`` is given.
+    n_fft : int, optional
+        Explicit FFT size (e.g. a fast length >= q * P); the effective
+        sampling is then ``n_fft / P`` (see :attr:`q`).
+    dtype : {numpy.complex64, numpy.complex128}
+        Precision of fields.
+    fft_backend, threads
+        See :class:`pipeline.fft.FFT2`.
+    """
+
+    def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
+                 dtype=np.complex64, fft_backend: str = "auto", threads: int = 1):
+        pupil = np.asarray(pupil, dtype=float)
+        if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
+            raise ValueError(f"pupil: expected a square 2-D array, got shape {pupil.shape}")
+        if not np.all(np.isfinite(pupil)) or pupil.min() < 0 or pupil.max() <= 0:
+            raise ValueError("pupil: amplitudes must be finite, >= 0 and not all zero")
+        if not isinstance(mask, FocalMask):
+            raise ValueError(f"mask: expected a FocalMask, got {type(mask).__name__}")
+        if not q >= 2:
+            raise ValueError(f"q: focal sampling must be >= 2 pixels per lambda/D (Nyquist), got {q}")
+        if np.dtype(dtype) not in (np.complex64, np.complex128):
+            raise ValueError(f"dtype: must be complex64 or complex128, got {dtype}")
+        p = pupil.shape[0]
+        if n_fft is None:
+            n_fft = int(round(q * p))
+        if int(n_fft) != n_fft or n_fft < 2 * p:
+            raise ValueError(f"n_fft: must be an integer >= 2 * n_pupil = {2 * p}, got {n_fft}")
+        self.n_pupil = p
+        self.n_fft = int(n_fft)
+        self.q = self.n_fft / p
+        self.dtype = np.dtype(dtype)
+        self.real_dtype = np.float32 if self.dtype == np.complex64 else np.float64
+        self.pupil = pupil
+        self.mask = mask
+        self.offset = (self.n_fft - p) // 2
+        self.mask_field = mask.field(self.n_fft, self.q, dtype=self.dtype)
+        self.fft = FFT2(fft_backend, threads)
+
+    # -- planes ---------------------------------------------------------------
+    def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
+        """Padded pupil field ``A exp(i phase)``, shape (..., n_fft, n_fft)."""
+        phase = _check_phase(phase, self.n_pupil)
+        a = self.pupil if amplitude is None else amplitude
+        return pad((a * np.exp(1j * phase)).astype(self.dtype), self.n_fft)
+
+    def focal_field(self, phase: np.ndarray) -> np.ndarray:
+        """Field at the pyramid apex (FFT order, orthonormal), before the mask."""
+        return self.fft.forward(self.pupil_field(phase))
+
+    def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
+        """Detector field from a padded pupil field (pupil -> mask -> detector)."""
+        f = self.fft.forward(pupil_field)
+        f *= self.mask_field
+        return self.fft.inverse(f, out=f)
+
+    def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
+        """Padded pupil field from a detector field, through ``conj(m)``."""
+        f = self.fft.forward(detector_field)
+        f *= np.conj(self.mask_field)
+        return self.fft.inverse(f, out=f)
+
+    # -- measurements ---------------------------------------------------------
+    def detector_field(self, phase: np.ndarray) -> np.ndarray:
+        """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
+        return self.propagate(self.pupil_field(phase))
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""
+        e = self.detector_field(phase)
+        return (e.real**2 + e.imag**2).astype(self.real_dtype)
+
+    def psf(self, phase: np.ndarray) -> np.ndarray:
+        """PSF at the apex on the model's focal grid, centred (zero frequency at n_fft//2)."""
+        f = self.focal_field(phase)
+        return np.fft.fftshift((f.real**2 + f.imag**2).astype(self.real_dtype), axes=(-2, -1))
+
+    @property
+    def n_det(self) -> int:
+        """Detector pixels across."""
+        return self.n_fft
+
+    @property
+    def pupil_energy(self) -> float:
+        """``sum(pupil**2)``: what an orthonormal propagation keeps on the detector."""
+        return float(np.sum(self.pupil**2))
+
+
+class ModulatedPyramid:
+    """Pyramid WFS with circular modulation: an incoherent mean over PSF positions.
+
+    Moving the PSF by ``c`` on the pyramid is moving the apex by ``-c``, so each
+    modulation point costs one inverse FFT with a shifted mask (the pupil
+    field's forward FFT is shared).
+
+    Parameters
+    ----------
+    model : PyramidModel
+        The sensor (its pupil, mask, sampling and precision are used).
+    radius : float
+        Modulation radius in lambda/D (paper: 3).
+    n_points : int, optional
+        Points on the circle; default :func:`default_modulation_points`.
+    """
+
+    def __init__(self, model: PyramidModel, radius: float, n_points: int | None = None):
+        if not radius >= 0:
+            raise ValueError(f"radius: must be >= 0, got {radius}")
+        if n_points is None:
+            n_points = default_modulation_points(radius, model.q)
+        if int(n_points) != n_points or n_points < 1:
+            raise ValueError(f"n_points: must be an integer >= 1, got {n_points}")
+        self.model = model
+        self.radius = float(radius)
+        self.n_points = int(n_points)
+        self.angles = 2 * np.pi * np.arange(self.n_points) / self.n_points
+        self.n_pupil = model.n_pupil
+        self.pupil = model.pupil
+        fx, fy = focal_coordinates(model.n_fft, model.q)
+        self._fx, self._fy = fx, fy
+        # Cache the shifted masks only while small (a few hundred MB at most).
+        size = self.n_points * model.n_fft**2 * model.dtype.itemsize
+        self._masks = [self._mask(a) for a in self.angles] if size <= 4e8 else None
+
+    def _mask(self, angle: float) -> np.ndarray:
+        off = (-self.radius * math.cos(angle), -self.radius * math.sin(angle))
+        return np.exp(1j * self.model.mask.phase(self._fx, self._fy, off)).astype(self.model.dtype)
+
+    @property
+    def n_det(self) -> int:
+        return self.model.n_det
+
+    @property
+    def pupil_energy(self) -> float:
+        return self.model.pupil_energy
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Modulation-averaged detector intensity, shape (..., n_fft, n_fft)."""
+        m = self.model
+        focal = m.focal_field(phase)
+        out = np.zeros(focal.shape, dtype=m.real_dtype)
+        buf = np.empty_like(focal)
+        for k, a in enumerate(self.angles):
+            np.multiply(focal, self._masks[k] if self._masks is not None else self._mask(a), out=buf)
+            e = m.fft.inverse(buf, out=buf)
+            out += e.real**2 + e.imag**2
+        return out / self.n_points
+
+
+def default_modulation_points(radius: float, q: float) -> int:
+    """Modulation points: about one per focal pixel along the circle, a multiple of 4.
+
+    ``2 pi r q`` pixels lie on the circle; sampling it once per pixel keeps the
+    interaction matrix within 1% of a twice-denser sampling (tests check it).
+    """
+    if radius == 0:
+        return 1
+    return 4 * max(2, math.ceil(2 * math.pi * radius * q / 4))
+
+
+class BinnedSensor:
+    """A sensor simulated ``factor`` times finer and binned to detector pixels.
+
+    This is the paper's measurement simulator: a ``factor * P``-pixel pupil
+    propagated with the same mask and focal sampling (so ``factor`` times the
+    field of view), whose detector image is summed over ``factor x factor``
+    blocks onto the ``P``-pixel model's detector.
+
+    Parameters
+    ----------
+    sensor : PyramidModel or ModulatedPyramid
+        The high-resolution sensor, ``factor * P`` pupil pixels across.
+    factor : int
+        The oversampling factor (paper: 4).
+    """
+
+    def __init__(self, sensor, factor: int):
+        if int(factor) != factor or factor < 1:
+            raise ValueError(f"factor: must be an integer >= 1, got {factor}")
+        if sensor.n_det % factor or sensor.n_pupil % factor:
+            raise ValueError(f"factor: {factor} does not divide the sensor's pupil and detector sizes")
+        self.sensor = sensor
+        self.factor = int(factor)
+        self.n_pupil = sensor.n_pupil  # phases are given on the fine grid
+        self.pupil = sensor.pupil
+
+    @property
+    def n_det(self) -> int:
+        return self.sensor.n_det // self.factor
+
+    @property
+    def pupil_energy(self) -> float:
+        return self.sensor.pupil_energy
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Binned detector intensity, shape (..., n_det, n_det), from a fine-grid phase."""
+        return bin_image(self.sensor.image(phase), self.factor)
+
+
+def seal_like_models(n_pupil: int = 106, q: float = 4.0, oversample: int = 4, separation: float = 1.2,
+                     dtype=np.complex64, fft_backend: str = "auto", threads: int = 1):
+    """The reconstruction model and its high-resolution measurement simulator.
+
+    Returns
+    -------
+    model : PyramidModel
+        ``n_pupil`` pixels across, binary circular pupil.
+    simulator : BinnedSensor
+        The same sensor ``oversample`` times finer, binned to the model's detector;
+        it takes phases on the ``oversample * n_pupil`` grid.
+    """
+    mask = FocalMask.pyramid(separation)
+    model = PyramidModel(circular_pupil(n_pupil), mask, q, dtype=dtype, fft_backend=fft_backend, threads=threads)
+    fine = PyramidModel(circular_pupil(n_pupil * oversample), mask, q, dtype=dtype,
+                        fft_backend=fft_backend, threads=threads)
+    return model, BinnedSensor(fine, oversample)
+
+
+__all__ = ["PyramidModel", "ModulatedPyramid", "BinnedSensor", "default_modulation_points",
+           "seal_like_models"]

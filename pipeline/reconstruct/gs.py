@@ -1,0 +1,201 @@
+"""Gerchberg–Saxton reconstruction of nPWFS images, and its focal-plane-assisted variant.
+
+One iteration is the paper's four steps (four FFTs)::
+
+    1. detector field  Psi_d = A_d exp(i phi_d)           (phi_d of a flat
+                                                          wavefront at start)
+    2. back-propagate  Psi_p = IFFT(FFT(Psi_d) conj(m))   -> estimate phi_p
+    3. Psi_p = A_p exp(i phi_p), propagate Psi_d = IFFT(FFT(Psi_p) m)
+    4. keep phi_d, go to 1.
+
+The estimate of iteration ``k`` is the pupil phase of its step 2, so one
+iteration already gives a phase. f-GS replaces the focal amplitude at the
+apex by the square root of a measured PSF in steps 2 and 3.
+
+Amplitude projections are ``x * A / |x|`` (no ``angle``/``exp``), in place on
+preallocated buffers, batched over measurements.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.optics.pwfs import PyramidModel
+
+DEFAULT_RECORD_AT = (1, 25, 200, 2000)
+
+
+def _check_images(images, n: int, name: str) -> np.ndarray:
+    images = np.asarray(images)
+    if images.ndim < 2 or images.shape[-2:] != (n, n):
+        raise ValueError(f"{name}: expected shape (..., {n}, {n}), got {images.shape}")
+    if not np.all(np.isfinite(images)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return images
+
+
+def _amplitudes(images: np.ndarray, energy: float, dtype) -> np.ndarray:
+    """sqrt of frames clipped at 0 and scaled to ``energy`` (noise can make pixels < 0)."""
+    i = np.clip(images.astype(np.float64), 0, None)
+    total = i.sum(axis=(-2, -1), keepdims=True)
+    if np.any(total <= 0):
+        raise ValueError("images: a frame has no positive pixel")
+    return np.sqrt(i * (energy / total)).astype(dtype)
+
+
+def _project(x: np.ndarray, amplitude: np.ndarray, work: np.ndarray) -> None:
+    """In place: ``x <- amplitude * x / |x|`` (0 where ``|x| == 0``)."""
+    np.abs(x, out=work)
+    np.maximum(work, np.finfo(work.dtype).tiny, out=work)
+    np.divide(amplitude, work, out=work)
+    x *= work
+
+
+class GerchbergSaxton:
+    """GS (and f-GS) phase retrieval through a :class:`PyramidModel`.
+
+    Parameters
+    ----------
+    model : PyramidModel
+        The reconstruction model (its precision is the loop's precision).
+    pupil_amplitude : ndarray, shape (P, P), optional
+        Pupil amplitude imposed in step 3; default the model's pupil.
+    """
+
+    def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None):
+        if not isinstance(model, PyramidModel):
+            raise ValueError(f"model: expected a PyramidModel, got {type(model).__name__}")
+        self.model = model
+        a = model.pupil if pupil_amplitude is None else np.asarray(pupil_amplitude, dtype=float)
+        if a.shape != (model.n_pupil, model.n_pupil) or not np.all(np.isfinite(a)) or a.min() < 0:
+            raise ValueError(f"pupil_amplitude: expected finite values >= 0 of shape {(model.n_pupil,) * 2}")
+        rd = model.real_dtype
+        self.pupil_amplitude = a.astype(rd)
+        self.energy = float(np.sum(a.astype(np.float64) ** 2))
+        self.inside = a > 0
+        self._mask = model.mask_field
+        self._mask_conj = np.conj(model.mask_field)
+        # Step 1 of the first iteration: the phase of a flat wavefront on the detector.
+        flat = model.propagate(model.pupil_field(np.zeros((model.n_pupil,) * 2), amplitude=a))
+        self._flat_phasor = (flat / np.maximum(np.abs(flat), np.finfo(rd).tiny)).astype(model.dtype)
+
+    def reconstruct(self, images: np.ndarray, n_iter: int | None = None, record_at=None,
+                    focal_amplitude: np.ndarray | None = None,
+                    focal_support: np.ndarray | None = None) -> np.ndarray:
+        """Reconstruct wrapped pupil phases from detector images.
+
+        Parameters
+        ----------
+        images : ndarray, shape (..., N, N)
+            Detector intensities on the model's grid (any linear unit).
+        n_iter : int, optional
+            Iterations; the estimate after ``n_iter`` is returned. Give either
+            this or ``record_at``.
+        record_at : sequence of int, optional
+            Iterations at which to record the estimate, from one loop run to
+            ``max(record_at)`` (e.g. ``(1, 25, 200, 2000)``).
+        focal_amplitude : ndarray, shape (..., N, N), optional
+            f-GS: amplitude at the apex (sqrt of a PSF, centred, on the
+            model's focal grid: ``q`` pixels per lambda/D); any scale.
+        focal_support : ndarray of bool, shape (N, N) or (..., N, N), optional
+            Where ``focal_amplitude`` is measured (centred); elsewhere the
+            simulated amplitude is kept. Default: everywhere.
+
+        Returns
+        -------
+        ndarray
+            Shape ``(len(record_at),) + images.shape[:-2] + (P, P)`` with
+            ``record_at``, or ``images.shape[:-2] + (P, P)`` with ``n_iter``:
+            wrapped phases in (-pi, pi] radians, zero outside the pupil, with
+            the global phase set so the pupil field's mean phasor is real.
+        """
+        m = self.model
+        n, p = m.n_fft, m.n_pupil
+        if (n_iter is None) == (record_at is None):
+            raise ValueError("n_iter: give exactly one of n_iter or record_at")
+        if n_iter is not None:
+            if int(n_iter) != n_iter or n_iter < 1:
+                raise ValueError(f"n_iter: must be an integer >= 1, got {n_iter}")
+            record = [int(n_iter)]
+        else:
+            record = sorted({int(k) for k in record_at})
+            if not record or record[0] < 1:
+                raise ValueError(f"record_at: iterations must be integers >= 1, got {record_at}")
+        images = _check_images(images, n, "images")
+        lead = images.shape[:-2]
+        imgs = images.reshape((-1, n, n))
+        b = imgs.shape[0]
+        cd, rd = m.dtype, m.real_dtype
+        amp_d = _amplitudes(imgs, self.energy, rd)
+
+        focal = None
+        if focal_amplitude is not None:
+            fa = _check_images(focal_amplitude, n, "focal_amplitude").reshape((-1, n, n))
+            if fa.shape[0] not in (1, b):
+                raise ValueError(f"focal_amplitude: {fa.shape[0]} frames for {b} images")
+            if np.any(fa < 0):
+                raise ValueError("focal_amplitude: must be >= 0 (an amplitude, not an intensity)")
+            support = np.ones((n, n), bool) if focal_support is None else np.asarray(focal_support, bool)
+            if support.shape[-2:] != (n, n):
+                raise ValueError(f"focal_support: expected shape (..., {n}, {n}), got {support.shape}")
+            fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
+            s = np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)).astype(rd)
+            # Scale the measured amplitude so the focal plane holds the pupil's energy.
+            scale = np.sqrt(self.energy / np.maximum((fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True),
+                                                     np.finfo(float).tiny))
+            focal = ((fa * scale).astype(rd), s, 1 - s)
+
+        o = m.offset
+        box = (slice(None), slice(o, o + p), slice(o, o + p))
+        det = np.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
+        pup = np.zeros((b, n, n), cd)
+        work = np.empty((b, n, n), rd)
+        work_p = np.empty((b, p, p), rd)
+        out = np.empty((len(record), b, p, p), rd)
+        fft = m.fft
+        last = record[-1]
+        k_rec = 0
+        for it in range(1, last + 1):
+            x = fft.forward(det, out=det)                     # step 2: back-propagation
+            x *= self._mask_conj
+            if focal is not None:
+                self._replace_focal(x, focal, work)
+            y = fft.inverse(x, out=x)
+            if it == record[k_rec]:
+                out[k_rec] = self._phase(y[box])
+                k_rec += 1
+                if it == last:
+                    break
+            yb = y[box]                                        # step 3: pupil amplitude
+            _project(yb, self.pupil_amplitude, work_p)
+            pup[box] = yb
+            x = fft.forward(pup, out=det)                      # step 3: propagation
+            if focal is not None:
+                self._replace_focal(x, focal, work)
+            x *= self._mask
+            d = fft.inverse(x, out=x)                          # step 4: detector amplitude
+            _project(d, amp_d, work)
+            det = d
+        if n_iter is not None:
+            return out[0].reshape(lead + (p, p))
+        return out.reshape((len(record),) + lead + (p, p))
+
+    @staticmethod
+    def _replace_focal(x, focal, work):
+        amp, s, not_s = focal
+        np.abs(x, out=work)
+        np.maximum(work, np.finfo(work.dtype).tiny, out=work)
+        np.divide(amp, work, out=work)
+        work *= s
+        work += not_s
+        x *= work
+
+    def _phase(self, field_box: np.ndarray) -> np.ndarray:
+        """Wrapped phase with the global phase removed (mean phasor made real)."""
+        w = self.pupil_amplitude
+        mean = np.sum(field_box * w, axis=(-2, -1), keepdims=True)
+        rot = np.conj(mean) / np.maximum(np.abs(mean), np.finfo(w.dtype).tiny)
+        return np.angle(field_box * rot) * self.inside
+
+
+__all__ = ["GerchbergSaxton", "DEFAULT_RECORD_AT"]

@@ -1,0 +1,36 @@
+"""Reconstruction error metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.atmosphere import remove_piston
+
+
+def residual_rms(phase_rec: np.ndarray, phase_in: np.ndarray, pupil: np.ndarray) -> np.ndarray:
+    """``rms(phase_rec - phase_in)`` over the pupil, piston removed from both (radians)."""
+    w = np.asarray(pupil, dtype=float)
+    d = remove_piston(np.asarray(phase_rec) - np.asarray(phase_in), w)
+    return np.sqrt(np.sum(d**2 * w, axis=(-2, -1)) / w.sum())
+
+
+def relative_error(phase_rec: np.ndarray, phase_in: np.ndarray, pupil: np.ndarray) -> np.ndarray:
+    """The paper's error ``eps = rms(phase_rec - phase_in) / rms(phase_in)`` over the pupil.
+
+    Parameters
+    ----------
+    phase_rec, phase_in : ndarray, shape (..., P, P)
+        Reconstructed and true phases, radians; they broadcast.
+    pupil : ndarray, shape (P, P)
+        Weights (binary pupil, or an eroded one for the interior error).
+
+    Returns
+    -------
+    ndarray of shape (...): dimensionless; ``inf`` where the input is flat.
+    """
+    w = np.asarray(pupil, dtype=float)
+    num = residual_rms(phase_rec, phase_in, w)
+    p = remove_piston(np.asarray(phase_in), w)
+    den = np.sqrt(np.sum(p**2 * w, axis=(-2, -1)) / w.sum())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, num / np.where(den > 0, den, 1), np.inf)
