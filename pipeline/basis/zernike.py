@@ -60,7 +60,7 @@ class ZernikeBasis:
         if pupil.shape != (n_px, n_px):
             raise ValueError(f"pupil: shape {pupil.shape} does not match n_px = {n_px}")
         self.weights = pupil
-        self._projector = None
+        self._gram = None
 
     def __len__(self) -> int:
         return self.modes.shape[0]
@@ -98,11 +98,13 @@ class ZernikeBasis:
         phase = np.asarray(phase)
         if phase.shape[-2:] != (self.n_px, self.n_px):
             raise ValueError(f"phase: expected shape (..., {self.n_px}, {self.n_px}), got {phase.shape}")
-        if self._projector is None:
-            w = self.weights.ravel()
-            a = self.modes.reshape(len(self), -1).astype(np.float64) * w
-            # (M W M^T)^-1 M W: the modes are only nearly orthogonal on pixels.
-            gram = a @ self.modes.reshape(len(self), -1).T.astype(np.float64)
-            self._projector = np.linalg.solve(gram, a)
-        flat = phase.reshape(phase.shape[:-2] + (-1,))
-        return flat @ self._projector.T
+        if self._gram is None:
+            flat_modes = self.modes.reshape(len(self), -1)
+            # The modes are only nearly orthogonal on pixels: solve the normal equations.
+            self._gram = np.linalg.cholesky((flat_modes * self.weights.ravel()) @ flat_modes.T.astype(np.float64))
+        flat = (phase * self.weights).reshape(phase.shape[:-2] + (-1,))
+        rhs = flat @ self.modes.reshape(len(self), -1).T
+        from scipy.linalg import cho_solve
+
+        sol = cho_solve((self._gram, True), np.moveaxis(np.atleast_2d(rhs), -1, 0).reshape(len(self), -1))
+        return np.moveaxis(sol.reshape((len(self),) + rhs.shape[:-1]), 0, -1)

@@ -1,0 +1,5 @@
+# the paper's statistics (hours)
+defaults:
+  - scale_schema
+  - _self_
+name: paper

@@ -1,0 +1,11 @@
+# @package _global_
+system:
+  name: tiny
+  pupil_px: 24
+  oversample: 2
+  n_modes: 30
+study:
+  d_over_r0: [1.0, 8.0]
+  n_screens: 2
+  record_at: [1, 2, 5, 10, 20]
+  batch_size: 1

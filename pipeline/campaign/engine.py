@@ -1,0 +1,217 @@
+"""The campaign engine: one generic driver for every study.
+
+A run: resolve the study, validate the config, lay out (or reopen) the zarr
+store, cut the case grid into batches (hyper-rectangles, ``batch_size``
+cases along the study's batch dimension), submit the batches that are not
+``done`` as a dask graph, write each result into its region as it arrives,
+then write ``summary.json``, the figures and ``config.yaml`` from the stored
+data alone.
+
+Determinism: every case draws from ``SeedSequence([seed, study id, *case
+index])``, and batches do not depend on the number of workers, so a rerun,
+a resume or another cluster gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import shutil
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from pipeline.campaign import store
+from pipeline.campaign.cache import worker_context
+
+log = logging.getLogger(__name__)
+
+
+class CampaignError(RuntimeError):
+    """A run that cannot proceed (bad store, missing results); the message is one line."""
+
+
+def study_id(name: str) -> int:
+    """Stable integer id of a study name (its CRC-32)."""
+    return zlib.crc32(name.encode())
+
+
+def case_seeds(seed: int, name: str, region: dict, case_dims, coords) -> np.ndarray:
+    """``SeedSequence([seed, study id, *case index])`` for every case of a region."""
+    ranges = [range(*region[d].indices(len(coords[d]))) for d in case_dims]
+    shape = tuple(len(r) for r in ranges)
+    out = np.empty(shape, dtype=object)
+    for pos, idx in zip(np.ndindex(*shape), itertools.product(*ranges)):
+        out[pos] = np.random.SeedSequence([int(seed), study_id(name), *map(int, idx)])
+    return out
+
+
+def batches(coords: dict, case_dims, batch_dim: str, batch_size: int) -> list[dict]:
+    """Regions ``{dim: slice}``: one case along every case dim but ``batch_dim``."""
+    if batch_size < 1:
+        raise ValueError(f"study.batch_size: must be >= 1, got {batch_size}")
+    axes = []
+    for d in case_dims:
+        n = len(coords[d])
+        step = batch_size if d == batch_dim else 1
+        axes.append([slice(i, min(i + step, n)) for i in range(0, n, step)])
+    return [dict(zip(case_dims, combo)) for combo in itertools.product(*axes)]
+
+
+def _plain(cfg: DictConfig) -> dict:
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def computation_payload(cfg: DictConfig) -> dict:
+    """The part of the config that determines the numbers (not where or how they run)."""
+    c = _plain(cfg)
+    return {"study": c["study"], "system": c["system"], "seed": c["seed"]}
+
+
+def run_batch(name: str, cfg_dict: dict, region: dict) -> dict:
+    """Worker task: compute one batch (the study's context is cached per worker)."""
+    from studies import REGISTRY
+
+    study = REGISTRY[name]
+    cfg = OmegaConf.create(cfg_dict)
+    ctx = worker_context(study, cfg)
+    coords = study.coords(cfg)
+    seeds = case_seeds(cfg.seed, name, region, study.case_dims, coords)
+    return study.compute(ctx, cfg, region, seeds)
+
+
+class _Progress:
+    """A text progress bar over batches on a terminal, log lines elsewhere."""
+
+    def __init__(self, total: int, enabled: bool, label: str):
+        self.total, self.n, self.enabled, self.label = total, 0, enabled, label
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.perf_counter()
+
+    def step(self):
+        self.n += 1
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        if self.tty:
+            w = 30
+            fill = int(w * self.n / max(self.total, 1))
+            sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (w - fill)}] {self.n}/{self.total} batches {el:.0f}s")
+            if self.n == self.total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+        else:
+            log.info("%s: %d/%d batches (%.0f s)", self.label, self.n, self.total, el)
+
+
+def _client(cfg: DictConfig):
+    from dask.distributed import Client, LocalCluster
+
+    ex = cfg.executor
+    if ex.name == "distributed":
+        if not ex.address:
+            raise ValueError("executor.address: required with executor=distributed (tcp://HOST:PORT)")
+        return Client(ex.address), None
+    if ex.name != "local":
+        raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed)")
+    cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
+                           processes=True, memory_limit=ex.memory_limit, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def run(cfg: DictConfig) -> Path:
+    """Run (or resume) the campaign ``cfg`` describes; returns its results folder."""
+    from studies import REGISTRY
+
+    name = cfg.study.name
+    if name not in REGISTRY:
+        raise ValueError(f"study: unknown study {name!r}; choose from {sorted(REGISTRY)} or 'all'")
+    study = REGISTRY[name]
+    out = Path(cfg.results_dir)
+    path = out / "data.zarr"
+    if cfg.figures_only:
+        if not path.exists():
+            raise CampaignError(f"figures_only: no store at {path}")
+        finish(study, path, out, cfg, write_config=False)
+        return out
+
+    if study.validate is not None:
+        study.validate(cfg)
+    coords = study.coords(cfg)
+    variables = study.variables(cfg)
+    payload = computation_payload(cfg)
+    digest = store.config_hash(payload)
+    todo = batches(coords, study.case_dims, study.batch_dim, int(cfg.study.batch_size))
+
+    if path.exists():
+        try:
+            attrs = store.read_attrs(path)
+        except Exception as exc:  # an unreadable store is refused, not overwritten
+            raise CampaignError(f"results_dir: {path} is not a readable results store ({exc})") from exc
+        if attrs.get("config_hash") != digest:
+            raise CampaignError(f"results_dir: {path} holds a different configuration "
+                                f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
+        done = store.done_mask(path)
+        todo = [r for r in todo if not done[tuple(r[d] for d in study.case_dims)].all()]
+        log.info("resuming %s: %d batches left", path, len(todo))
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
+        attrs.update(study=name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
+        tmp = out / "data.zarr.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        store.create(tmp, coords, variables, study.case_dims, study.batch_dim, int(cfg.study.batch_size), attrs)
+        tmp.rename(path)
+
+    if todo:
+        _compute(study, cfg, path, todo, variables)
+    store.update_attrs(path, end_time=store.now())
+    finish(study, path, out, cfg)
+    return out
+
+
+def _compute(study, cfg, path, todo, variables):
+    from dask import delayed
+    from dask.distributed import as_completed
+
+    dims_of = {k: v.dims for k, v in variables.items()}
+    cfg_dict = _plain(cfg)
+    client, cluster = _client(cfg)
+    bar = _Progress(len(todo), bool(cfg.progress), study.name)
+    try:
+        tasks = [delayed(run_batch, pure=False)(study.name, cfg_dict, region,
+                                                dask_key_name=f"{study.name}-batch-{i}")
+                 for i, region in enumerate(todo)]
+        futures = client.compute(tasks)
+        region_of = {f.key: r for f, r in zip(futures, todo)}
+        for fut in as_completed(futures):
+            values = fut.result()
+            unknown = set(values) - set(dims_of)
+            if unknown:
+                raise CampaignError(f"study {study.name}: compute returned undeclared variables {sorted(unknown)}")
+            store.write_region(path, region_of[fut.key], values, dims_of, study.case_dims)
+            bar.step()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> None:
+    """Summary, figures and config.yaml from the stored data alone."""
+    ds = store.open_dataset(path).load()  # summaries and figures need it whole; it is small
+    done = ds[store.DONE].values
+    if not done.all():
+        log.warning("%s: %d of %d cases not computed yet", path, int((done == 0).sum()), done.size)
+    summary = study.summary(ds)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n")
+    figdir = out / "figures"
+    figdir.mkdir(exist_ok=True)
+    study.figures(ds, figdir)
+    if write_config:
+        (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))

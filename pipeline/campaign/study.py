@@ -1,0 +1,78 @@
+"""What a study declares to the campaign engine."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One stored variable.
+
+    Parameters
+    ----------
+    dims : tuple of str
+        Its dimensions: at least one case dimension (these locate a batch's
+        region), then any others, written whole.
+    dtype : numpy dtype
+    units, description : str
+        Stored in the variable's attrs.
+    """
+
+    dims: tuple
+    dtype: Any = np.float32
+    units: str = ""
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Study:
+    """A study: its cases, its per-batch computation, its dataset, summary and figures.
+
+    Attributes
+    ----------
+    name : str
+        ``study=<name>`` on the command line.
+    schema : type
+        Dataclass of its config group (registered in Hydra's ConfigStore).
+    coords : callable(cfg) -> dict
+        Every coordinate of the dataset, in dimension order; the case
+        dimensions come first, in :attr:`case_dims` order.
+    case_dims : tuple of str
+        The dimensions that enumerate cases.
+    batch_dim : str
+        The case dimension along which cases are grouped into one task
+        (``batch_size`` cases each), e.g. screens of one D/r0, so that the
+        core reconstructs them in one batched call.
+    variables : callable(cfg) -> dict[str, Variable]
+    setup : callable(cfg, cache) -> context
+        Heavy objects (models, bases, matrices), built once per worker.
+    compute : callable(ctx, cfg, region, seeds) -> dict[str, ndarray]
+        Values of every variable over the region ``{dim: slice}`` (each
+        variable's shape is its dims restricted to the region); a variable
+        may be left out of a batch (e.g. phase maps, kept for the first screen
+        only). ``seeds`` is an object array of ``SeedSequence``, one per case
+        of the region.
+    summary : callable(xarray.Dataset) -> dict
+        ``summary.json``, from the stored data alone.
+    figures : callable(xarray.Dataset, pathlib.Path) -> list of paths
+        Figures from the stored data alone.
+    validate : callable(cfg) -> None, optional
+        Raise ``ValueError`` naming the key on an impossible config, before work starts.
+    """
+
+    name: str
+    schema: type
+    coords: Callable
+    case_dims: tuple
+    batch_dim: str
+    variables: Callable
+    setup: Callable
+    compute: Callable
+    summary: Callable
+    figures: Callable
+    validate: Callable | None = None
+    attrs: Mapping = field(default_factory=dict)

@@ -1,0 +1,102 @@
+"""Typed configuration schemas, registered in Hydra's ConfigStore.
+
+Each YAML option in ``conf/`` extends one of these schemas through its
+defaults list, so a wrong type or an unknown key fails at composition,
+before any work starts. Study schemas live beside their studies
+(``studies/<name>.py``) and are registered through :func:`register`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class SystemConfig:
+    """The sensor and its simulation (SEAL by default).
+
+    Lengths are in pupil diameters, angles in lambda/D, phases in radians.
+    """
+
+    name: str = "seal"
+    pupil_px: int = 106            # pixels across the pupil on the detector
+    q: float = 4.0                 # focal sampling, pixels per lambda/D (Shannon 2)
+    oversample: int = 4            # measurement simulator: oversample x finer, binned
+    n_modes: int = 500             # Zernike modes (Noll 2 ...)
+    separation: float = 1.2        # pupil-image centre distance, pupil diameters
+    obstruction: float = 0.0       # central obstruction, fraction of the diameter
+    wavelength: float = 635e-9     # metres
+    l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
+    dtype: str = "complex64"       # complex64 | complex128
+    fft_backend: str = "auto"      # auto | scipy | ducc0
+    unwrap: str = "wls"            # wls | skimage | none
+    push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
+    linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model
+    error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this
+
+
+@dataclass
+class ExecutorConfig:
+    """Where the dask graph runs."""
+
+    name: str = "local"
+    address: Optional[str] = None   # tcp://HOST:PORT of an existing scheduler (distributed)
+    n_workers: int = 2              # local cluster: one single-threaded process per core
+    threads_per_worker: int = 1
+    memory_limit: str = "auto"
+
+
+@dataclass
+class ScaleConfig:
+    """Campaign size: smoke (CI, seconds), quick (minutes), paper (the paper's statistics)."""
+
+    name: str = MISSING
+
+
+@dataclass
+class StudyConfig:
+    """Fields every study has; studies extend it."""
+
+    name: str = MISSING
+    batch_size: int = 4             # cases per dask task
+
+
+@dataclass
+class Config:
+    """The whole run."""
+
+    study: Any = MISSING
+    system: SystemConfig = field(default_factory=SystemConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    scale: ScaleConfig = field(default_factory=ScaleConfig)
+    results_dir: str = "results/${study.name}/${scale.name}"
+    seed: int = 0
+    figures_only: bool = False
+    progress: bool = True
+    cache_dir: Optional[str] = None   # heavy objects (interaction matrices); default results_dir/../.cache
+
+
+_registered = False
+
+
+def register() -> None:
+    """Register every schema (idempotent)."""
+    global _registered
+    if _registered:
+        return
+    cs = ConfigStore.instance()
+    cs.store(name="base_config", node=Config)
+    cs.store(group="system", name="system_schema", node=SystemConfig)
+    cs.store(group="executor", name="executor_schema", node=ExecutorConfig)
+    cs.store(group="scale", name="scale_schema", node=ScaleConfig)
+    cs.store(group="study", name="study_schema", node=StudyConfig)
+    from studies import REGISTRY
+
+    for name, study in REGISTRY.items():
+        if study.schema is not None:
+            cs.store(group="study", name=f"{name}_schema", node=study.schema)
+    _registered = True

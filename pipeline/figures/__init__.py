@@ -1,0 +1,1 @@
+"""Figures, drawn from stored datasets alone (no core module is imported here)."""

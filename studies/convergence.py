@@ -1,0 +1,159 @@
+"""Convergence study (the paper's Figs. convergence, convergence_comparison, convergence_phases).
+
+von Kármán screens at several D/r0, projected on the modal basis (no
+aliasing), measured by the high-resolution binned simulator, reconstructed by
+the linear reconstructor and by GS, unwrapped, at log-spaced iterations of one
+GS run. Errors are the paper's eps on the full pupil and on the interior
+(pupil eroded by ``system.error_erosion_px``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from pipeline.atmosphere import pupil_rms
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import convergence as figures
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.unwrap import unwrap_phase
+from studies.common import build_system, pupil_axis, validate_system
+
+#: Plateau: the first recorded iteration whose median error is within this factor of the last one.
+PLATEAU_FACTOR = 1.1
+
+
+@dataclass
+class ConvergenceConfig(StudyConfig):
+    name: str = "convergence"
+    d_over_r0: List[float] = field(default_factory=lambda: [1.0, 4.0, 8.0, 32.0])
+    n_screens: int = 2
+    record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 50, 100, 200, 500, 1000])
+    project_screens: bool = True
+    batch_size: int = 2
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if not s.d_over_r0 or min(s.d_over_r0) <= 0:
+        raise ValueError("study.d_over_r0: needs at least one value, all > 0")
+    if len(set(s.d_over_r0)) != len(s.d_over_r0):
+        raise ValueError("study.d_over_r0: values must be distinct")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    if not s.record_at or min(s.record_at) < 1:
+        raise ValueError("study.record_at: needs iterations >= 1")
+
+
+def coords(cfg) -> dict:
+    p = int(cfg.system.pupil_px)
+    return {
+        "D_over_r0": np.asarray(cfg.study.d_over_r0, dtype=float),
+        "screen": np.arange(int(cfg.study.n_screens)),
+        "iteration": np.asarray(sorted(set(int(k) for k in cfg.study.record_at))),
+        "y": pupil_axis(p),
+        "x": pupil_axis(p),
+    }
+
+
+def variables(cfg) -> dict:
+    e = "D_over_r0", "screen", "iteration"
+    c = "D_over_r0", "screen"
+    m = "D_over_r0", "y", "x"
+    mi = "D_over_r0", "iteration", "y", "x"
+    return {
+        "error_gs": Variable(e, units="1", description="eps of GS + unwrapping, full pupil"),
+        "error_gs_wrapped": Variable(e, units="1", description="eps of GS without unwrapping, full pupil"),
+        "error_gs_interior": Variable(e, units="1", description="eps of GS + unwrapping, eroded pupil"),
+        "error_linear": Variable(c, units="1", description="eps of the linear reconstructor, full pupil"),
+        "error_linear_interior": Variable(c, units="1", description="eps of the linear reconstructor, eroded pupil"),
+        "input_rms": Variable(c, units="rad", description="rms of the input phase over the pupil"),
+        "phase_input": Variable(m, units="rad", description="input phase of screen 0"),
+        "phase_linear": Variable(m, units="rad", description="linear reconstruction of screen 0"),
+        "phase_gs": Variable(mi, units="rad", description="GS + unwrapping of screen 0"),
+        "phase_gs_wrapped": Variable(mi, units="rad", description="GS wrapped phase of screen 0"),
+    }
+
+
+def setup(cfg, cache):
+    return build_system(cfg.system, cache)
+
+
+def compute(sys, cfg, region, seeds) -> dict:
+    d_over_r0 = float(np.asarray(cfg.study.d_over_r0)[region["D_over_r0"]][0])
+    record = coords(cfg)["iteration"]
+    fine, truth = sys.screens(d_over_r0, seeds[0], bool(cfg.study.project_screens))
+    images = sys.simulator.image(fine)
+    del fine
+    phase_lin = sys.basis.synthesize(sys.linear.reconstruct(images))
+    wrapped = sys.gs.reconstruct(images, record_at=record)            # (iteration, screen, P, P)
+    unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
+    t = truth[None]
+    out = {
+        "error_gs": relative_error(unwrapped, t, sys.pupil).T[None],
+        "error_gs_wrapped": relative_error(wrapped, t, sys.pupil).T[None],
+        "error_gs_interior": relative_error(unwrapped, t, sys.interior).T[None],
+        "error_linear": relative_error(phase_lin, truth, sys.pupil)[None],
+        "error_linear_interior": relative_error(phase_lin, truth, sys.interior)[None],
+        "input_rms": pupil_rms(truth, sys.pupil)[None],
+    }
+    if region["screen"].start == 0:
+        out.update(phase_input=truth[:1], phase_linear=phase_lin[:1],
+                   phase_gs=unwrapped[:, 0][None], phase_gs_wrapped=wrapped[:, 0][None])
+    return out
+
+
+def summary(ds) -> dict:
+    med_gs = ds["error_gs"].median("screen")
+    med_lin = ds["error_linear"].median("screen")
+    its = [int(i) for i in ds["iteration"].values]
+    out = {"error_gs": {}, "error_gs_interior": {}, "error_gs_wrapped": {}, "error_linear": {},
+           "error_linear_interior": {}, "iterations_to_plateau": {}, "gs_below_linear_from_iteration": {}}
+    med_int = ds["error_gs_interior"].median("screen")
+    med_wr = ds["error_gs_wrapped"].median("screen")
+    med_lin_int = ds["error_linear_interior"].median("screen")
+    for d in ds["D_over_r0"].values:
+        key = f"{d:g}"
+        g = med_gs.sel(D_over_r0=d).values
+        out["error_gs"][key] = {str(k): _num(v) for k, v in zip(its, g)}
+        out["error_gs_interior"][key] = {str(k): _num(v) for k, v in zip(its, med_int.sel(D_over_r0=d).values)}
+        out["error_gs_wrapped"][key] = {str(k): _num(v) for k, v in zip(its, med_wr.sel(D_over_r0=d).values)}
+        lin = float(med_lin.sel(D_over_r0=d))
+        out["error_linear"][key] = _num(lin)
+        out["error_linear_interior"][key] = _num(float(med_lin_int.sel(D_over_r0=d)))
+        out["iterations_to_plateau"][key] = plateau(its, g)
+        below = [k for k, v in zip(its, g) if v < lin]
+        out["gs_below_linear_from_iteration"][key] = below[0] if below else None
+    out["definitions"] = {
+        "error": "median over screens of rms(phi_rec - phi_in)/rms(phi_in) over the pupil, piston removed",
+        "iterations_to_plateau": f"first recorded iteration whose median error <= {PLATEAU_FACTOR} x the last recorded one",
+        "interior": "pupil eroded by system.error_erosion_px pixels",
+    }
+    out["paper"] = {
+        "iterations_to_plateau": {"1": 10, "32": "> 1000"},
+        "gs_beats_linear_after_a_few_iterations": True,
+    }
+    return out
+
+
+def plateau(iterations, errors):
+    """First recorded iteration within :data:`PLATEAU_FACTOR` of the last error (None if NaN)."""
+    errors = np.asarray(errors, dtype=float)
+    if not np.all(np.isfinite(errors)):
+        return None
+    hit = np.nonzero(errors <= PLATEAU_FACTOR * errors[-1])[0]
+    return int(iterations[hit[0]])
+
+
+def _num(v):
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+STUDY = Study(name="convergence", schema=ConvergenceConfig, coords=coords, case_dims=("D_over_r0", "screen"),
+              batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate)
