@@ -17,10 +17,6 @@ hydra:
     dir: ${results_dir}/multirun
     subdir: ${hydra.job.override_dirname}
   output_subdir: .hydra
-  job_logging:
-    loggers:
-      distributed:
-        level: WARNING
   job:
     chdir: false
     config:

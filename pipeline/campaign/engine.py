@@ -112,6 +112,7 @@ class _Progress:
 def _client(cfg: DictConfig):
     from dask.distributed import Client, LocalCluster
 
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # keep the run's log about the run
     ex = cfg.executor
     if ex.name == "distributed":
         if not ex.address:
@@ -120,7 +121,7 @@ def _client(cfg: DictConfig):
     if ex.name != "local":
         raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed)")
     cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
-                           processes=True, memory_limit=ex.memory_limit, dashboard_address=None)
+                           processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
     return Client(cluster), cluster
 
 

@@ -1,0 +1,143 @@
+"""The campaign engine end to end on the smoke-scale convergence study (real LocalCluster, real zarr)."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+import zarr
+
+from pipeline.campaign import engine, store
+from tests.campaign.conftest import run_cli
+
+SMOKE = ("study=convergence", "scale=smoke", "progress=false")
+DATA_VARS = ("error_gs", "error_gs_wrapped", "error_gs_interior", "error_linear", "error_linear_interior",
+             "input_rms", "phase_input", "phase_linear", "phase_gs", "phase_gs_wrapped")
+
+
+def _arrays(path):
+    ds = xr.open_zarr(str(path / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    return {k: ds[k].values for k in DATA_VARS + ("done",)}
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    """One uninterrupted smoke run through the CLI, 2 workers."""
+    out = tmp_path_factory.mktemp("ref")
+    res = run_cli(*SMOKE, f"results_dir={out}", "executor.n_workers=2")
+    assert res.returncode == 0, res.stderr[-2000:]
+    return out
+
+
+def test_cli_end_to_end_store_contract(reference_run):
+    ds = xr.open_zarr(str(reference_run / "data.zarr"), consolidated=store.CONSOLIDATED)
+    assert set(ds.dims) == {"D_over_r0", "screen", "iteration", "y", "x"}
+    assert list(ds["D_over_r0"].values) == [1.0, 8.0]
+    assert list(ds["iteration"].values) == [1, 2, 5, 10, 20]
+    assert ds["error_gs"].dims == ("D_over_r0", "screen", "iteration")
+    assert ds["error_linear"].dims == ("D_over_r0", "screen")
+    assert ds["input_rms"].attrs["units"] == "rad"
+    for name in ("error_gs", "error_gs_wrapped", "error_linear"):
+        v = ds[name].values
+        assert np.all(np.isfinite(v)) and np.all((v >= 0) & (v <= 2)), name
+    assert np.all(ds["done"].values == 1)
+    attrs = ds.attrs
+    for key in ("config", "package_version", "git_describe", "versions", "start_time", "end_time", "config_hash"):
+        assert attrs.get(key), key
+    versions = json.loads(attrs["versions"])
+    assert {"numpy", "scipy", "hcipy", "dask", "xarray", "zarr"} <= set(versions)
+    assert "d_over_r0" in attrs["config"]
+    summary = json.loads((reference_run / "summary.json").read_text())
+    assert set(summary["error_gs"]) == {"1", "8"}
+    assert set(summary["error_gs"]["1"]) == {"1", "2", "5", "10", "20"}
+    assert set(summary["error_linear"]) == {"1", "8"} and set(summary["iterations_to_plateau"]) == {"1", "8"}
+    assert "paper" in summary
+    for stem in ("convergence", "convergence_comparison", "convergence_phases"):
+        for ext in ("png", "pdf"):
+            assert (reference_run / "figures" / f"{stem}.{ext}").stat().st_size > 1000
+    assert (reference_run / "config.yaml").exists()
+
+
+def test_physics_at_smoke_scale(reference_run):
+    """Even on the tiny system GS converges at D/r0 = 1 and beats the linear reconstructor."""
+    s = json.loads((reference_run / "summary.json").read_text())
+    assert s["error_gs"]["1"]["20"] < 0.1
+    assert s["error_gs"]["1"]["20"] < s["error_linear"]["1"]
+    assert s["error_gs"]["8"]["20"] < s["error_linear"]["8"]
+
+
+def test_resume_gives_identical_arrays(reference_run, tmp_path, make_cfg):
+    out = tmp_path / "resumed"
+    cfg = make_cfg(*SMOKE, f"results_dir={out}", f"cache_dir={tmp_path / 'cache'}", "executor.n_workers=1")
+    engine.run(cfg)
+    # Forget half of the cases, as an interrupted run would have left them.
+    group = zarr.open_group(str(out / "data.zarr"), mode="r+")
+    group["done"][1, :] = 0
+    group["error_gs"][1, :, :] = np.nan
+    group["error_linear"][1, :] = np.nan
+    group["phase_gs"][1] = np.nan
+    computed = []
+    original = store.write_region
+
+    def spy(path, region, *args, **kw):
+        computed.append(region)
+        return original(path, region, *args, **kw)
+
+    store.write_region = spy
+    try:
+        engine.run(cfg)
+    finally:
+        store.write_region = original
+    assert computed and all(r["D_over_r0"] == slice(1, 2) for r in computed), computed
+    a, b = _arrays(reference_run), _arrays(out)
+    for k in a:  # one worker (here) and two (reference): identical numbers
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_figures_only_recomputes_summary(reference_run, tmp_path):
+    before = (reference_run / "summary.json").read_text()
+    (reference_run / "summary.json").unlink()
+    res = run_cli(*SMOKE, f"results_dir={reference_run}", "figures_only=true")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (reference_run / "summary.json").read_text() == before
+
+
+def test_figures_only_without_store_fails_in_one_line(tmp_path):
+    res = run_cli(*SMOKE, f"results_dir={tmp_path / 'nothing'}", "figures_only=true")
+    assert res.returncode != 0
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "figures_only" in lines[0] and "data.zarr" in lines[0], res.stderr
+
+
+@pytest.mark.parametrize("override, needle", [("study=nonesuch", "nonesuch"), ("study.nonesuch=1", "nonesuch"),
+                                              ("study.n_screens=many", "n_screens"), ("system.dtype=float16", "dtype")])
+def test_bad_config_fails_before_work(tmp_path, override, needle):
+    out = tmp_path / "bad"
+    res = run_cli(*SMOKE, f"results_dir={out}", override)
+    assert res.returncode != 0
+    assert needle in res.stderr
+    assert not (out / "data.zarr").exists()
+
+
+def test_store_of_another_config_is_refused(reference_run, tmp_path, make_cfg):
+    cfg = make_cfg(*SMOKE, f"results_dir={reference_run}", "seed=12345")
+    with pytest.raises(engine.CampaignError, match="different configuration"):
+        engine.run(cfg)
+
+
+def test_case_seeds_do_not_depend_on_batching():
+    coords = {"a": np.arange(3), "b": np.arange(5)}
+    whole = engine.case_seeds(7, "convergence", {"a": slice(0, 3), "b": slice(0, 5)}, ("a", "b"), coords)
+    part = engine.case_seeds(7, "convergence", {"a": slice(2, 3), "b": slice(3, 5)}, ("a", "b"), coords)
+    draw = lambda s: np.random.default_rng(s).integers(1 << 30)  # noqa: E731
+    assert [draw(s) for s in part.ravel()] == [draw(s) for s in whole[2:3, 3:5].ravel()]
+    assert len({draw(s) for s in whole.ravel()}) == whole.size
+
+
+def test_batches_cover_cases_once():
+    coords = {"a": np.arange(2), "b": np.arange(5)}
+    regions = engine.batches(coords, ("a", "b"), "b", 2)
+    hit = np.zeros((2, 5), int)
+    for r in regions:
+        hit[r["a"], r["b"]] += 1
+    assert np.all(hit == 1) and len(regions) == 6
