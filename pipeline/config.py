@@ -32,7 +32,8 @@ class SystemConfig:
     wavelength: float = 635e-9     # metres
     l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
     dtype: str = "complex64"       # complex64 | complex128
-    fft_backend: str = "auto"      # auto | scipy | ducc0
+    fft_backend: str = "auto"      # auto | scipy | ducc0 | cupy (the GS loop on a GPU)
+    fft_size: str = "exact"        # exact: q * pupil_px; fast: next 2-3-5 length (reported q changes)
     unwrap: str = "wls"            # wls | skimage | none
     push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model

@@ -1,6 +1,7 @@
 """Study declarations over the numerical core, run by :mod:`pipeline.campaign.engine`."""
 
 from studies.convergence import STUDY as _convergence
+from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
-REGISTRY = {s.name: s for s in (_convergence,)}
+REGISTRY = {s.name: s for s in (_convergence, _timing)}

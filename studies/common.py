@@ -16,6 +16,7 @@ import numpy as np
 
 from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
+from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, PyramidModel
@@ -38,6 +39,8 @@ def validate_system(system) -> None:
         ("l0_over_d", system.l0_over_d > 0, "must be > 0"),
         ("push_pull", system.push_pull > 0, "must be > 0"),
         ("dtype", system.dtype in DTYPES, f"must be one of {sorted(DTYPES)}"),
+        ("fft_size", system.fft_size in FFT_SIZE_POLICIES, f"must be one of {FFT_SIZE_POLICIES}"),
+        ("fft_backend", system.fft_backend in BACKENDS, f"must be one of {BACKENDS}"),
         ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
         ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
         ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),
@@ -93,9 +96,12 @@ def build_system(system, cache, with_linear: bool = True) -> System:
     mask = FocalMask.pyramid(system.separation)
     p, o = int(system.pupil_px), int(system.oversample)
     pupil = circular_pupil(p, obstruction=system.obstruction)
-    model = PyramidModel(pupil, mask, system.q, dtype=dtype, fft_backend=system.fft_backend)
-    fine = PyramidModel(circular_pupil(p * o, obstruction=system.obstruction), mask, system.q, dtype=dtype,
-                        fft_backend=system.fft_backend)
+    n_fft = fft_length(p, system.q, system.fft_size)
+    # The forward models run on the CPU; a GPU backend serves the GS loop only.
+    cpu = "auto" if system.fft_backend == "cupy" else system.fft_backend
+    model = PyramidModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
+    fine = PyramidModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
+                        dtype=dtype, fft_backend=cpu)
     simulator = BinnedSensor(fine, o)
     basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
     basis_fine = ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32)
@@ -109,11 +115,12 @@ def build_system(system, cache, with_linear: bool = True) -> System:
             return {"reference": r.reference, "interaction_matrix": r.interaction_matrix.astype(np.float32)}
 
         payload = {k: system[k] for k in ("pupil_px", "q", "oversample", "n_modes", "separation",
-                                          "obstruction", "dtype", "push_pull", "linear_im_on")}
+                                          "obstruction", "dtype", "push_pull", "linear_im_on", "fft_size")}
         arrays = cache.get("interaction-matrix", {"kind": "npwfs-zernike", **payload}, build)
         linear = LinearReconstructor.from_matrices(arrays["reference"], arrays["interaction_matrix"])
     return System(model=model, simulator=simulator, basis=basis, basis_fine=basis_fine,
-                  gs=GerchbergSaxton(model), linear=linear, pupil=pupil,
+                  gs=GerchbergSaxton(model, backend=system.fft_backend if system.fft_backend == "cupy" else None),
+                  linear=linear, pupil=pupil,
                   interior=erode(pupil, int(system.error_erosion_px)).astype(float),
                   oversample=o, unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
 

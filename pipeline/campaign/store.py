@@ -56,7 +56,8 @@ def create(path: Path, coords: dict, variables: dict, case_dims, batch_dim: str,
         data_vars[name] = (dims, arr, vattrs)
     ds = xr.Dataset(data_vars, coords={k: np.asarray(v) for k, v in coords.items()}, attrs=attrs)
     encoding = {n: {"chunks": ds[n].data.chunksize} for n in data_vars}
-    ds.to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED, encoding=encoding)
+    # zarr format 2: its string dtypes (coordinate labels) are part of the stable spec.
+    ds.to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED, encoding=encoding, zarr_format=2)
 
 
 def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dims) -> None:

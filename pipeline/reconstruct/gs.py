@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.fft import FFT2
 from pipeline.optics.pwfs import PyramidModel
 
 DEFAULT_RECORD_AT = (1, 25, 200, 2000)
@@ -43,11 +44,11 @@ def _amplitudes(images: np.ndarray, energy: float, dtype) -> np.ndarray:
     return np.sqrt(i * (energy / total)).astype(dtype)
 
 
-def _project(x: np.ndarray, amplitude: np.ndarray, work: np.ndarray) -> None:
+def _project(xp, x, amplitude, work) -> None:
     """In place: ``x <- amplitude * x / |x|`` (0 where ``|x| == 0``)."""
-    np.abs(x, out=work)
-    np.maximum(work, np.finfo(work.dtype).tiny, out=work)
-    np.divide(amplitude, work, out=work)
+    xp.abs(x, out=work)
+    xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
+    xp.divide(amplitude, work, out=work)
     x *= work
 
 
@@ -60,9 +61,16 @@ class GerchbergSaxton:
         The reconstruction model (its precision is the loop's precision).
     pupil_amplitude : ndarray, shape (P, P), optional
         Pupil amplitude imposed in step 3; default the model's pupil.
+    backend : str, optional
+        FFT backend of the loop (see :class:`pipeline.fft.FFT2`); default the
+        model's. ``"cupy"`` runs the loop on the GPU (inputs and outputs stay
+        NumPy arrays).
+    threads : int, optional
+        Threads per FFT of the loop; default the model's.
     """
 
-    def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None):
+    def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None,
+                 backend: str | None = None, threads: int | None = None):
         if not isinstance(model, PyramidModel):
             raise ValueError(f"model: expected a PyramidModel, got {type(model).__name__}")
         self.model = model
@@ -70,14 +78,22 @@ class GerchbergSaxton:
         if a.shape != (model.n_pupil, model.n_pupil) or not np.all(np.isfinite(a)) or a.min() < 0:
             raise ValueError(f"pupil_amplitude: expected finite values >= 0 of shape {(model.n_pupil,) * 2}")
         rd = model.real_dtype
-        self.pupil_amplitude = a.astype(rd)
+        if backend is None and threads is None:
+            self.fft = model.fft
+        else:
+            self.fft = FFT2(model.fft.backend if backend is None else backend,
+                            model.fft.threads if threads is None else threads)
+        xp = self.xp = self.fft.xp
         self.energy = float(np.sum(a.astype(np.float64) ** 2))
         self.inside = a > 0
-        self._mask = model.mask_field
-        self._mask_conj = np.conj(model.mask_field)
         # Step 1 of the first iteration: the phase of a flat wavefront on the detector.
         flat = model.propagate(model.pupil_field(np.zeros((model.n_pupil,) * 2), amplitude=a))
-        self._flat_phasor = (flat / np.maximum(np.abs(flat), np.finfo(rd).tiny)).astype(model.dtype)
+        flat_phasor = (flat / np.maximum(np.abs(flat), np.finfo(rd).tiny)).astype(model.dtype)
+        self.pupil_amplitude = xp.asarray(a.astype(rd))
+        self._inside = xp.asarray(self.inside)
+        self._mask = xp.asarray(model.mask_field)
+        self._mask_conj = xp.asarray(np.conj(model.mask_field))
+        self._flat_phasor = xp.asarray(flat_phasor)
 
     def reconstruct(self, images: np.ndarray, n_iter: int | None = None, record_at=None,
                     focal_amplitude: np.ndarray | None = None,
@@ -143,59 +159,58 @@ class GerchbergSaxton:
             # Scale the measured amplitude so the focal plane holds the pupil's energy.
             scale = np.sqrt(self.energy / np.maximum((fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True),
                                                      np.finfo(float).tiny))
-            focal = ((fa * scale).astype(rd), s, 1 - s)
+            focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s, 1 - s))
 
-        o = m.offset
-        box = (slice(None), slice(o, o + p), slice(o, o + p))
-        det = np.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
-        pup = np.zeros((b, n, n), cd)
-        work = np.empty((b, n, n), rd)
-        work_p = np.empty((b, p, p), rd)
+        xp, fft = self.xp, self.fft
+        amp_d = xp.asarray(amp_d)
+        det = xp.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
+        rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers
+        work = xp.empty((b, n, n), rd)
+        work_p = xp.empty((b, p, p), rd)
         out = np.empty((len(record), b, p, p), rd)
-        fft = m.fft
         last = record[-1]
         k_rec = 0
         for it in range(1, last + 1):
             x = fft.forward(det, out=det)                     # step 2: back-propagation
             x *= self._mask_conj
             if focal is not None:
-                self._replace_focal(x, focal, work)
-            y = fft.inverse(x, out=x)
+                self._replace_focal(xp, x, focal, work)
+            # Only the pupil's box of the pupil plane is needed: a pruned inverse FFT.
+            yb = fft.inverse_cropped(x, p, out=rows)
             if it == record[k_rec]:
-                out[k_rec] = self._phase(y[box])
+                ph = self._phase(yb)
+                out[k_rec] = ph if xp is np else xp.asnumpy(ph)
                 k_rec += 1
                 if it == last:
                     break
-            yb = y[box]                                        # step 3: pupil amplitude
-            _project(yb, self.pupil_amplitude, work_p)
-            pup[box] = yb
-            x = fft.forward(pup, out=det)                      # step 3: propagation
+            _project(xp, yb, self.pupil_amplitude, work_p)        # step 3: pupil amplitude
+            x = fft.forward_padded(yb, n, out=det, rows=rows)  # step 3: propagation (pruned)
             if focal is not None:
-                self._replace_focal(x, focal, work)
+                self._replace_focal(xp, x, focal, work)
             x *= self._mask
             d = fft.inverse(x, out=x)                          # step 4: detector amplitude
-            _project(d, amp_d, work)
+            _project(xp, d, amp_d, work)
             det = d
         if n_iter is not None:
             return out[0].reshape(lead + (p, p))
         return out.reshape((len(record),) + lead + (p, p))
 
     @staticmethod
-    def _replace_focal(x, focal, work):
+    def _replace_focal(xp, x, focal, work):
         amp, s, not_s = focal
-        np.abs(x, out=work)
-        np.maximum(work, np.finfo(work.dtype).tiny, out=work)
-        np.divide(amp, work, out=work)
+        xp.abs(x, out=work)
+        xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
+        xp.divide(amp, work, out=work)
         work *= s
         work += not_s
         x *= work
 
     def _phase(self, field_box: np.ndarray) -> np.ndarray:
         """Wrapped phase with the global phase removed (mean phasor made real)."""
-        w = self.pupil_amplitude
-        mean = np.sum(field_box * w, axis=(-2, -1), keepdims=True)
-        rot = np.conj(mean) / np.maximum(np.abs(mean), np.finfo(w.dtype).tiny)
-        return np.angle(field_box * rot) * self.inside
+        xp, w = self.xp, self.pupil_amplitude
+        mean = xp.sum(field_box * w, axis=(-2, -1), keepdims=True)
+        rot = xp.conj(mean) / xp.maximum(xp.abs(mean), np.finfo(w.dtype).tiny)
+        return xp.angle(field_box * rot) * self._inside
 
 
 __all__ = ["GerchbergSaxton", "DEFAULT_RECORD_AT"]

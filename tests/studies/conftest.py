@@ -1,0 +1,1 @@
+from tests.campaign.conftest import make_cfg  # noqa: F401  (shared fixture)
