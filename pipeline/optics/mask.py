@@ -5,7 +5,10 @@ face, the four faces being the four quadrants of the focal plane. Face ``k``
 carries a tilt vector ``t_k`` (pupil diameters), the displacement its beam
 gives the pupil image on the detector::
 
-    Delta(f) = 2 pi t_k . f        for f in quadrant k,  f in lambda/D.
+    Delta(f) = -2 pi t_k . f       for f in quadrant k,  f in lambda/D
+
+(with ``Psi_d = IFFT(FFT(Psi_p) m)``, a focal ramp ``exp(-2i pi t.f)`` moves
+the pupil image by ``+t``; this is also the sign of HCIpy's glass pyramid).
 
 Eight numbers describe any four-faced mask: the symmetric pyramid, a double
 rooftop with different x and y separations, or tilts fitted on a bench. Since
@@ -92,7 +95,7 @@ class FocalMask:
         delta = np.zeros(np.broadcast(fx, fy).shape)
         for (tx, ty), (sx, sy) in zip(self.tilts, _QUADRANT_SIGNS):
             delta += _step(sx * fx) * _step(sy * fy) * (tx * fx + ty * fy)
-        return 2 * np.pi * delta
+        return -2 * np.pi * delta
 
     def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
               dtype=np.complex64) -> np.ndarray:

@@ -142,6 +142,7 @@ class GerchbergSaxton:
         imgs = images.reshape((-1, n, n))
         b = imgs.shape[0]
         cd, rd = m.dtype, m.real_dtype
+        xp, fft = self.xp, self.fft
         amp_d = _amplitudes(imgs, self.energy, rd)
 
         focal = None
@@ -161,7 +162,6 @@ class GerchbergSaxton:
                                                      np.finfo(float).tiny))
             focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s, 1 - s))
 
-        xp, fft = self.xp, self.fft
         amp_d = xp.asarray(amp_d)
         det = xp.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
         rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers

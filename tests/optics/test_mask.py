@@ -14,6 +14,11 @@ from pipeline.optics.pupil import circular_pupil, pad
 from pipeline.optics.pwfs import PyramidModel
 
 
+#: Overall sign of Delta = SIGN * 2 pi t_k . f (the tests hold for either convention;
+#: see test_uniform_tilt_moves_the_image_in_the_documented_direction for which one is right).
+SIGN = float(np.sign(FocalMask([(1.0, 1.0)] * 4).phase(np.array(1.0), np.array(1.0))))
+
+
 def _off_ridge_points(n=200, seed=0):
     f = np.random.default_rng(seed).uniform(-20, 20, size=(2, n))
     f[np.abs(f) < 1e-3] = 0.5
@@ -25,9 +30,7 @@ def test_pyramid_phase_is_the_analytic_pyramid():
     sep = 1.3
     fx, fy = _off_ridge_points()
     d = FocalMask.pyramid(sep).phase(fx, fy)
-    ref = 2 * np.pi * sep / 2 * (np.abs(fx) + np.abs(fy))
-    sign = np.sign(d[0] / ref[0])
-    np.testing.assert_allclose(d, sign * ref, rtol=1e-12)
+    np.testing.assert_allclose(d, SIGN * 2 * np.pi * sep / 2 * (np.abs(fx) + np.abs(fy)), rtol=1e-12)
 
 
 def test_face_tilts_follow_the_quadrant_signs():
@@ -41,7 +44,7 @@ def test_face_tilts_follow_the_quadrant_signs():
         sy = 1 if name[2] == "+" else -1
         sel = (np.sign(fx) == sx) & (np.sign(fy) == sy)
         assert sel.any()
-        np.testing.assert_allclose(d[sel], 2 * np.pi * (tilts[k, 0] * fx[sel] + tilts[k, 1] * fy[sel]))
+        np.testing.assert_allclose(d[sel], SIGN * 2 * np.pi * (tilts[k, 0] * fx[sel] + tilts[k, 1] * fy[sel]))
 
 
 def test_ridge_pixels_take_the_mean_of_their_faces():
@@ -49,7 +52,7 @@ def test_ridge_pixels_take_the_mean_of_their_faces():
     mask = FocalMask(tilts)
     t = np.linspace(0.5, 10, 7)
     z = np.zeros_like(t)
-    face = lambda k, fx, fy: 2 * np.pi * (tilts[k, 0] * fx + tilts[k, 1] * fy)
+    face = lambda k, fx, fy: SIGN * 2 * np.pi * (tilts[k, 0] * fx + tilts[k, 1] * fy)
     # +y ridge (fx = 0, fy > 0) lies between faces +x+y (0) and -x+y (1), etc.
     np.testing.assert_allclose(mask.phase(z, t), (face(0, z, t) + face(1, z, t)) / 2)
     np.testing.assert_allclose(mask.phase(-t, z), (face(1, -t, z) + face(2, -t, z)) / 2)
@@ -69,8 +72,7 @@ def test_double_rooftop_with_equal_separations_is_the_pyramid():
                                   FocalMask.pyramid(1.2).field(64, 4))
     # unequal separations: a|fx| + b|fy|
     d = FocalMask.double_rooftop(1.2, 1.6).phase(fx, fy)
-    sign = np.sign(FocalMask.pyramid(1.0).phase(np.array(1.0), np.array(1.0)))
-    np.testing.assert_allclose(d, sign * 2 * np.pi * (0.6 * np.abs(fx) + 0.8 * np.abs(fy)), atol=1e-12)
+    np.testing.assert_allclose(d, SIGN * 2 * np.pi * (0.6 * np.abs(fx) + 0.8 * np.abs(fy)), atol=1e-12)
 
 
 def test_field_is_in_fft_order_with_the_apex_on_pixel_zero():
@@ -112,10 +114,6 @@ def test_uniform_tilt_moves_the_image_by_t_p_pixels(t):
     assert max(err) > 0.5
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "CORE BUG (pipeline/optics/mask.py, FocalMask.phase / module docstring): a face tilt t moves its "
-    "pupil image by -t P pixels, not +t P as documented ('the displacement its beam gives the pupil "
-    "image'); light in the +x+y focal quadrant lands in the -x-y pupil image"))
 def test_uniform_tilt_moves_the_image_in_the_documented_direction():
     """The docstring: face k's tilt t_k (pupil diameters) is the displacement of
     its pupil image on the detector, x = columns, y = rows. A uniform +x tilt

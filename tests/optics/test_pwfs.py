@@ -163,11 +163,6 @@ def test_modulation_points_on_the_axes_symmetric_pyramid():
     np.testing.assert_allclose(ModulatedPyramid(m, 3.0, n_points=4).image(phase), ref, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "CORE BUG (pipeline/optics/pwfs.py, ModulatedPyramid._mask): offsets -r cos(a), -r sin(a) are "
-    "~1e-16 instead of 0 at a = pi/2, pi, 3pi/2, so FocalMask.phase's H(0) = 1/2 ridge rule is missed "
-    "and ridge pixels take one face's phase; harmless for the symmetric pyramid, O(1) for bench-fitted "
-    "tilts"))
 def test_modulation_points_on_the_axes_general_mask():
     """Same check with a four-faced mask whose faces differ (as fitted on a
     bench): the ridge pixels under the PSF must take the mean of their faces
@@ -188,10 +183,6 @@ def modulation_setup():
     return _model(p=16), ZernikeBasis(8, 16)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "CORE BUG (pipeline/optics/pwfs.py, default_modulation_points): one point per focal pixel "
-    "(76 at r = 3 lambda/D, q = 4) changes the interaction matrix by 1.4% when doubled, not < 1%; "
-    "two points per pixel (152) give 0.4%"))
 def test_default_modulation_points_are_converged(modulation_setup):
     """Doubling the default number of modulation points changes the interaction
     matrix by < 1% (relative Frobenius norm): radius 3 lambda/D, 16-px pupil, 8 modes."""
@@ -229,16 +220,17 @@ def test_binned_sensor_bins_the_fine_image():
 
 
 def test_seal_like_models_share_the_detector_grid():
-    """The simulator's binned detector is the model's: same size, and a flat
-    wavefront puts the same flux into each of the model's pupil-image quadrants."""
+    """The simulator's binned detector is the model's: same size, pupil images
+    registered to the pixel. Flat-wavefront images differ by the 16-px model's
+    discretisation (measured relative L2 0.18, correlation 0.977); a one-pixel
+    misregistration would give 0.44 / 0.72. Tolerances 0.3 and 0.95."""
     model, sim = seal_like_models(16, oversample=4, dtype=np.complex128)
     assert model.n_pupil == 16 and sim.n_pupil == 64 and sim.n_det == model.n_det == 64
     i_m = model.image(np.zeros((16, 16)))
     i_s = sim.image(np.zeros((64, 64)))
     c = model.n_det // 2
-    # both images are dominated by the four pupil images at the same places
-    assert _rel(i_s / i_s.sum(), i_m / i_m.sum()) < 0.5
-    assert np.corrcoef(i_s.ravel(), i_m.ravel())[0, 1] > 0.9
+    assert _rel(i_s / i_s.sum(), i_m / i_m.sum()) < 0.3
+    assert np.corrcoef(i_s.ravel(), i_m.ravel())[0, 1] > 0.95
     np.testing.assert_allclose(i_s[:c, :c].sum(), i_s[c:, c:].sum(), rtol=1e-9)
 
 

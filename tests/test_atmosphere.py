@@ -1,0 +1,107 @@
+"""Tests for pipeline.atmosphere: von Karman screens (HCIpy) and rms helpers.
+
+The statistical reference is the von Karman phase structure function
+D(r) = 2 int (1 - J0(2 pi k r)) Phi(k) 2 pi k dk with Phi(k) = 0.023 r0^(-5/3)
+(k^2 + L0^-2)^(-11/6), integrated over the band an FFT screen can hold:
+k from 1 / (oversampling D) (the screen's extent) to the pixel Nyquist
+frequency. (Kolmogorov's 6.88 (r/r0)^(5/3) is the L0 -> inf, full-band limit;
+the band limits alone put HCIpy's screens 20-40% below it at these scales.)
+"""
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.special import j0
+
+from pipeline.atmosphere import pupil_rms, remove_piston, scale_to_rms, von_karman_screen
+from pipeline.optics.pupil import circular_pupil
+
+
+def _structure_function(ph, inside, r):
+    """Mean of (phi(x + r) - phi(x))^2 over pixel pairs inside the pupil, along x and y."""
+    mx = inside[:, r:] & inside[:, :-r]
+    my = inside[r:, :] & inside[:-r, :]
+    return 0.5 * (((ph[:, r:] - ph[:, :-r]) ** 2)[mx].mean() + ((ph[r:, :] - ph[:-r, :]) ** 2)[my].mean())
+
+
+def _von_karman_d(r, r0, l0, k_min, k_max):
+    f = lambda k: 2 * (1 - j0(2 * np.pi * k * r)) * 0.023 * r0 ** (-5 / 3) * (k**2 + l0**-2) ** (-11 / 6) * 2 * np.pi * k
+    return quad(f, k_min, k_max, limit=400)[0]
+
+
+def test_seeded_and_deterministic():
+    a = von_karman_screen(32, 4, seed=7)
+    np.testing.assert_array_equal(a, von_karman_screen(32, 4, seed=7))
+    assert np.abs(a - von_karman_screen(32, 4, seed=8)).max() > 0.1
+    np.testing.assert_array_equal(von_karman_screen(32, 4, seed=np.random.SeedSequence(5)),
+                                  von_karman_screen(32, 4, seed=np.random.SeedSequence(5)))
+
+
+def test_zero_mean_and_zero_outside():
+    pupil = circular_pupil(32)
+    a = von_karman_screen(32, 8, seed=1)
+    assert a.shape == (32, 32)
+    assert np.all(a[pupil == 0] == 0)
+    assert abs(np.sum(a * pupil)) < 1e-9 * np.sum(np.abs(a))
+
+
+def test_amplitude_scales_as_d_over_r0_to_the_5_6():
+    """The same seed draws the same random field; the spectrum scales as
+    r0^(-5/3), so the phase scales exactly as (D/r0)^(5/6)."""
+    a = von_karman_screen(32, 1, seed=5)
+    b = von_karman_screen(32, 8, seed=5)
+    np.testing.assert_allclose(b, a * 8 ** (5 / 6), rtol=1e-10, atol=1e-12)
+
+
+def test_structure_function_matches_von_karman():
+    """Ten 64-px screens at D/r0 = 4 (default L0 = 25/8 D, oversampling 4):
+    the mean structure function at 2, 4 and 8 px is the band-limited von
+    Karman one within 25% (generous: ten screens, and the discrete band edges
+    are only approximated by the integral; measured ratios 0.96, 0.92, 0.86). A
+    wrong r0 scaling (e.g. (D/r0)^(5/3) in amplitude) would be off by 3x."""
+    p, dr0, ov = 64, 4.0, 4
+    inside = circular_pupil(p) > 0
+    screens = [von_karman_screen(p, dr0, seed=s) for s in range(10)]
+    for r in (2, 4, 8):
+        measured = np.mean([_structure_function(ph, inside, r) for ph in screens])
+        expected = _von_karman_d(r / p, 1 / dr0, 25 / 8, 1 / ov, p / 2)
+        assert measured == pytest.approx(expected, rel=0.25), r
+
+
+def test_structure_function_ratio_between_strengths():
+    """Independent seeds at D/r0 = 2 and 8: D(r) ratio (8/2)^(5/3) = 10.1
+    within 25% (statistical over eight screens each; measured ratio 1.10 x 10.1)."""
+    p = 64
+    inside = circular_pupil(p) > 0
+    d2 = np.mean([_structure_function(von_karman_screen(p, 2, seed=s), inside, 4) for s in range(8)])
+    d8 = np.mean([_structure_function(von_karman_screen(p, 8, seed=100 + s), inside, 4) for s in range(8)])
+    assert d8 / d2 == pytest.approx(4 ** (5 / 3), rel=0.25)
+
+
+def test_scale_to_rms_hits_the_target():
+    pupil = circular_pupil(32)
+    screens = np.stack([von_karman_screen(32, 4, seed=s) + 1.0 for s in range(3)])
+    out = scale_to_rms(screens, pupil, 0.25)
+    np.testing.assert_allclose(pupil_rms(out, pupil), 0.25, rtol=1e-12)
+    np.testing.assert_allclose(np.sum(out * pupil, axis=(-2, -1)), 0, atol=1e-10)
+    # a flat map stays flat (no division by zero)
+    assert np.all(scale_to_rms(np.zeros((32, 32)), pupil, 1.0) == 0)
+
+
+def test_remove_piston_and_rms():
+    pupil = circular_pupil(16)
+    x = np.arange(16)[None, :] * np.ones((16, 1))
+    p = remove_piston(x + 5, pupil)
+    assert abs(np.sum(p * pupil)) < 1e-10
+    ref = x[pupil > 0]
+    assert pupil_rms(x, pupil) == pytest.approx(ref.std(), rel=1e-12)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(n_px=32, d_over_r0=0), "d_over_r0"), (dict(n_px=32, d_over_r0=-1), "d_over_r0"),
+    (dict(n_px=32, d_over_r0=4, l0_over_d=0), "l0_over_d"), (dict(n_px=1, d_over_r0=4), "n_px"),
+    (dict(n_px=0, d_over_r0=4), "n_px"),
+])
+def test_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name}\b"):
+        von_karman_screen(**kwargs)
