@@ -38,6 +38,8 @@ class SystemConfig:
     push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model
     error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this
+    modulation_radius: float = 3.0  # modulated PWFS comparison point, lambda/D
+    modulated_oversample: int = 1  # the modulated PWFS is simulated this much finer than the model
 
 
 @dataclass

@@ -19,7 +19,7 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
-from pipeline.optics.pwfs import BinnedSensor, PyramidModel
+from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid, PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
 
@@ -44,6 +44,8 @@ def validate_system(system) -> None:
         ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
         ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
         ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),
+        ("modulation_radius", system.modulation_radius > 0, "must be > 0"),
+        ("modulated_oversample", system.modulated_oversample >= 1, "must be >= 1"),
     ]
     for key, ok, why in checks:
         if not ok:
@@ -65,6 +67,18 @@ class System:
     oversample: int
     unwrap: str
     l0_over_d: float
+    modulated: object = None                    # sensor with image(phase) on its own grid
+    modulated_basis: ZernikeBasis | None = None  # the modes on the modulated sensor's grid
+    modulated_linear: LinearReconstructor | None = None
+
+    def modulated_phase(self, phase_fine: np.ndarray) -> np.ndarray:
+        """A fine-grid phase on the modulated sensor's grid (same function, resampled by block mean)."""
+        f = self.simulator.n_pupil // self.modulated.n_pupil
+        if f == 1:
+            return phase_fine
+        w = self.simulator.pupil
+        num, den = bin_image(phase_fine * w, f), bin_image(w, f)
+        return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
 
     def fine_to_model(self, phase_fine: np.ndarray) -> np.ndarray:
         """Pupil-weighted block mean of fine-grid phases onto the model grid (radians)."""
@@ -89,8 +103,14 @@ class System:
         return fine, self.fine_to_model(fine)
 
 
-def build_system(system, cache, with_linear: bool = True) -> System:
-    """Build :class:`System` from a ``system`` config (interaction matrix through ``cache``)."""
+def build_system(system, cache, with_linear: bool = True, with_modulated: bool = False) -> System:
+    """Build :class:`System` from a ``system`` config (interaction matrices through ``cache``).
+
+    With ``with_modulated``, also the modulated PWFS (radius
+    ``system.modulation_radius``), simulated ``system.modulated_oversample``
+    times finer than the model and binned, with its own push-pull
+    interaction matrix built on that same sensor.
+    """
     validate_system(system)
     dtype = DTYPES[system.dtype]
     mask = FocalMask.pyramid(system.separation)
@@ -109,20 +129,40 @@ def build_system(system, cache, with_linear: bool = True) -> System:
     if with_linear:
         on_sim = system.linear_im_on == "simulator"
         sensor, modes = (simulator, basis_fine.modes) if on_sim else (model, basis.modes)
-
-        def build():
-            r = LinearReconstructor(sensor, modes, amplitude=system.push_pull)
-            return {"reference": r.reference, "interaction_matrix": r.interaction_matrix.astype(np.float32)}
-
-        payload = {k: system[k] for k in ("pupil_px", "q", "oversample", "n_modes", "separation",
-                                          "obstruction", "dtype", "push_pull", "linear_im_on", "fft_size")}
-        arrays = cache.get("interaction-matrix", {"kind": "npwfs-zernike", **payload}, build)
-        linear = LinearReconstructor.from_matrices(arrays["reference"], arrays["interaction_matrix"])
-    return System(model=model, simulator=simulator, basis=basis, basis_fine=basis_fine,
+        linear = _cached_reconstructor(cache, "npwfs-zernike", system, sensor, modes)
+    extra = {}
+    if with_modulated:
+        mo = int(system.modulated_oversample)
+        if o % mo:
+            raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
+        inner = model if mo == 1 else PyramidModel(circular_pupil(p * mo, obstruction=system.obstruction), mask,
+                                                   n_fft=n_fft * mo, dtype=dtype, fft_backend=cpu)
+        mod = BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo)
+        mod_basis = basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil,
+                                                        dtype=np.float32)
+        extra = dict(modulated=mod, modulated_basis=mod_basis,
+                     modulated_linear=_cached_reconstructor(cache, "modulated-zernike", system, mod, mod_basis.modes))
+    return System(model=model, simulator=simulator, basis=basis, basis_fine=basis_fine, **extra,
                   gs=GerchbergSaxton(model, backend=system.fft_backend if system.fft_backend == "cupy" else None),
                   linear=linear, pupil=pupil,
                   interior=erode(pupil, int(system.error_erosion_px)).astype(float),
                   oversample=o, unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
+
+
+def _cached_reconstructor(cache, kind, system, sensor, modes) -> LinearReconstructor:
+    """A push-pull reconstructor whose matrices come from ``cache`` when built before."""
+
+    def build():
+        r = LinearReconstructor(sensor, modes, amplitude=system.push_pull)
+        return {"reference": r.reference, "interaction_matrix": r.interaction_matrix.astype(np.float32)}
+
+    keys = ("pupil_px", "q", "oversample", "n_modes", "separation", "obstruction", "dtype", "push_pull",
+            "linear_im_on", "fft_size")
+    if kind.startswith("modulated"):
+        keys += ("modulation_radius", "modulated_oversample")
+    payload = {"kind": kind, **{k: system[k] for k in keys}}
+    arrays = cache.get("interaction-matrix", payload, build)
+    return LinearReconstructor.from_matrices(arrays["reference"], arrays["interaction_matrix"])
 
 
 def pupil_axis(n_px: int) -> np.ndarray:

@@ -1,0 +1,5 @@
+# @package _global_
+study:
+  amplitude_max: 3.0
+  n_amplitudes: 61
+  batch_size: 8

@@ -1,0 +1,133 @@
+"""Dynamic-range study (the paper's Fig. linearity_scatter).
+
+von Kármán screens scaled to input rms from 0 to 3 rad, measured by the
+high-resolution binned nPWFS simulator (and by the modulated PWFS for its own
+reconstructor), reconstructed by ``linear``, ``modulated``, and GS +
+unwrapping at 25 and 200 iterations (one GS run records both).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.atmosphere import pupil_rms
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import dynamic_range as figures
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.unwrap import unwrap_phase
+from studies.common import build_system, validate_system
+
+RECONSTRUCTORS = ("linear", "modulated", "gs_unwrap_25", "gs_unwrap_200")
+THRESHOLD = 0.10   # the paper's 'satisfying reconstruction' error
+MATCH_MARGIN = 0.02
+
+
+@dataclass
+class DynamicRangeConfig(StudyConfig):
+    name: str = "dynamic_range"
+    rms_max: float = 3.0            # rad rms
+    rms_step: float = 0.1
+    n_screens: int = 100            # per amplitude
+    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    project_screens: bool = True    # on the modal basis (the linear reconstructors' space)
+    batch_size: int = 4
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if s.rms_max <= 0 or s.rms_step <= 0:
+        raise ValueError("study.rms_step: rms_max and rms_step must be > 0")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+
+
+def levels(cfg) -> np.ndarray:
+    s = cfg.study
+    n = int(round(s.rms_max / s.rms_step))
+    return np.round(np.linspace(s.rms_step, n * s.rms_step, n), 6)
+
+
+def coords(cfg) -> dict:
+    return {"input_rms": levels(cfg), "screen": np.arange(int(cfg.study.n_screens)),
+            "reconstructor": np.asarray(RECONSTRUCTORS)}
+
+
+def variables(cfg) -> dict:
+    d = ("input_rms", "screen", "reconstructor")
+    return {"error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil"),
+            "error_interior": Variable(d, units="1", description="eps on the pupil eroded by error_erosion_px"),
+            "output_rms": Variable(d, units="rad", description="rms of the reconstructed phase")}
+
+
+def setup(cfg, cache):
+    return build_system(cfg.system, cache, with_modulated=True)
+
+
+def compute(sys, cfg, region, seeds) -> dict:
+    rms = float(levels(cfg)[region["input_rms"]][0])
+    fine, truth = sys.screens(float(cfg.study.d_over_r0), seeds[0], bool(cfg.study.project_screens))
+    scale = rms / pupil_rms(truth, sys.pupil)                  # the model-grid truth gets the rms
+    fine = fine * scale[:, None, None].astype(fine.dtype)
+    truth = truth * scale[:, None, None]
+    images = sys.simulator.image(fine)
+    if cfg.study.project_screens:
+        c = sys.basis.project(truth)
+        mod_phase = sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype))
+    else:
+        mod_phase = sys.modulated_phase(fine)
+    del fine
+    mod_images = sys.modulated.image(mod_phase)
+    wrapped = sys.gs.reconstruct(images, record_at=(25, 200))
+    unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
+    rec = np.stack([sys.basis.synthesize(sys.linear.reconstruct(images)),
+                    sys.basis.synthesize(sys.modulated_linear.reconstruct(mod_images)),
+                    unwrapped[0], unwrapped[1]], axis=1)           # (screen, reconstructor, P, P)
+    t = truth[:, None]
+    return {"error": relative_error(rec, t, sys.pupil)[None],
+            "error_interior": relative_error(rec, t, sys.interior)[None],
+            "output_rms": pupil_rms(rec, sys.pupil)[None]}
+
+
+def _range(x, mean_err) -> float:
+    """Largest input rms up to which the mean error stays <= THRESHOLD (0 if the first level fails)."""
+    bad = np.nonzero(~(np.asarray(mean_err) <= THRESHOLD))[0]
+    return float(x[-1]) if bad.size == 0 else (float(x[bad[0] - 1]) if bad[0] > 0 else 0.0)
+
+
+def _match(x, gs, mod) -> float:
+    bad = np.nonzero(~(np.asarray(gs) <= np.asarray(mod) + MATCH_MARGIN))[0]
+    return float(x[-1]) if bad.size == 0 else (float(x[bad[0] - 1]) if bad[0] > 0 else 0.0)
+
+
+def summary(ds) -> dict:
+    x = ds["input_rms"].values
+    mean = ds["error"].mean("screen")
+    rng = {str(r): _range(x, mean.sel(reconstructor=r).values) for r in ds["reconstructor"].values}
+    mean_int = ds["error_interior"].mean("screen")
+    rng_int = {str(r): _range(x, mean_int.sel(reconstructor=r).values) for r in ds["reconstructor"].values}
+    ratio = (lambda a, b: round(a / b, 3) if b > 0 else None)
+    mod = mean.sel(reconstructor="modulated").values
+    return {
+        "range": rng,
+        "range_interior": rng_int,
+        "range_ratio_gs25_vs_linear": ratio(rng["gs_unwrap_25"], rng["linear"]),
+        "range_ratio_gs200_vs_linear": ratio(rng["gs_unwrap_200"], rng["linear"]),
+        "gs_matches_modulated_up_to": {"25": _match(x, mean.sel(reconstructor="gs_unwrap_25").values, mod),
+                                       "200": _match(x, mean.sel(reconstructor="gs_unwrap_200").values, mod)},
+        "mean_error": {str(r): {f"{v:g}": round(float(e), 4) for v, e in zip(x, mean.sel(reconstructor=r).values)}
+                       for r in ds["reconstructor"].values},
+        "definitions": {
+            "range": f"largest input rms (rad) up to which the mean eps over screens stays <= {THRESHOLD}",
+            "gs_matches_modulated_up_to": f"largest input rms where GS's mean eps <= modulated's + {MATCH_MARGIN}",
+        },
+        "paper": {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}},
+    }
+
+
+STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),
+              batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate)

@@ -1,0 +1,163 @@
+"""Linearity study (the paper's Figs. linearityCurves and linearityCurves_iterations).
+
+Single Zernike modes at a range of amplitudes, measured by the high-resolution
+binned nPWFS simulator (and by the modulated PWFS for its own reconstructor),
+reconstructed four ways: ``linear`` (nPWFS push-pull matrix), ``modulated``
+(3 lambda/D, its own matrix), ``gs`` (wrapped GS phase projected on the
+modes) and ``gs_unwrap`` (unwrapped first). GS runs ``gs_iterations``; the
+mode of ``iteration_mode`` (Noll 19) is also recorded at 1, 25 and 200.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import linearity as figures
+from pipeline.reconstruct.unwrap import unwrap_phase
+from studies.common import build_system, validate_system
+
+RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
+#: The linear range: the largest A with |measured - a| <= TOLERANCE |a| for every tested |a| <= A ...
+TOLERANCE = 0.1
+#: ... amplitudes below this are exempt (their relative error is noise).
+EXEMPT = 0.02
+
+
+@dataclass
+class LinearityConfig(StudyConfig):
+    name: str = "linearity"
+    modes: List[int] = field(default_factory=lambda: [6, 19, 150, 490])   # Noll indices
+    amplitude_max: float = 3.0        # rad rms
+    n_amplitudes: int = 41            # from -max to +max
+    gs_iterations: int = 25
+    iteration_mode: int = 19          # recorded at every n_iter too
+    n_iter: List[int] = field(default_factory=lambda: [1, 25, 200])
+    batch_size: int = 6
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    n_modes = int(cfg.system.n_modes)
+    if not s.modes or min(s.modes) < 2 or max(s.modes) > n_modes + 1:
+        raise ValueError(f"study.modes: Noll indices must lie in [2, {n_modes + 1}] (system.n_modes = {n_modes})")
+    if s.iteration_mode not in s.modes:
+        raise ValueError(f"study.iteration_mode: {s.iteration_mode} is not in study.modes")
+    if s.amplitude_max <= 0 or s.n_amplitudes < 2:
+        raise ValueError("study.amplitude_max: must be > 0, with study.n_amplitudes >= 2")
+    if s.gs_iterations < 1 or not s.n_iter or min(s.n_iter) < 1:
+        raise ValueError("study.gs_iterations: GS iterations must be >= 1 (also study.n_iter)")
+
+
+def amplitudes(cfg) -> np.ndarray:
+    a = float(cfg.study.amplitude_max)
+    return np.linspace(-a, a, int(cfg.study.n_amplitudes))
+
+
+def coords(cfg) -> dict:
+    return {"mode": np.asarray(cfg.study.modes, dtype=int), "amplitude": amplitudes(cfg),
+            "reconstructor": np.asarray(RECONSTRUCTORS),
+            "n_iter": np.asarray(sorted(set(int(k) for k in cfg.study.n_iter)))}
+
+
+def variables(cfg) -> dict:
+    return {
+        "measured": Variable(("mode", "amplitude", "reconstructor"), units="rad",
+                             description="reconstructed coefficient of the injected mode (rad rms)"),
+        "crosstalk": Variable(("mode", "amplitude", "reconstructor"), units="rad",
+                              description="rms of all other reconstructed coefficients"),
+        "measured_iter": Variable(("amplitude", "n_iter"), units="rad",
+                                  description="GS + unwrapping coefficient of the iteration mode, per n_iter"),
+    }
+
+
+def setup(cfg, cache):
+    return build_system(cfg.system, cache, with_modulated=True)
+
+
+def _split(coeffs, k):
+    """(injected coefficient, rms of the others) of coefficient vectors (..., K)."""
+    others = np.delete(coeffs, k, axis=-1)
+    return coeffs[..., k], np.sqrt(np.mean(others**2, axis=-1))
+
+
+def compute(sys, cfg, region, seeds) -> dict:
+    noll = int(np.asarray(cfg.study.modes)[region["mode"]][0])
+    k = int(np.nonzero(sys.basis.noll == noll)[0][0])
+    amp = amplitudes(cfg)[region["amplitude"]]
+    fine = amp[:, None, None] * sys.basis_fine.modes[k][None]
+    images = sys.simulator.image(fine)
+    del fine
+    mod_images = sys.modulated.image(amp[:, None, None] * sys.modulated_basis.modes[k][None])
+    record = [int(cfg.study.gs_iterations)]
+    is_iter_mode = noll == int(cfg.study.iteration_mode)
+    if is_iter_mode:
+        record = sorted(set(record) | set(int(i) for i in cfg.study.n_iter))
+    wrapped = sys.gs.reconstruct(images, record_at=record)
+    unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
+    at = record.index(int(cfg.study.gs_iterations))
+    coeffs = np.stack([sys.linear.reconstruct(images), sys.modulated_linear.reconstruct(mod_images),
+                       sys.basis.project(wrapped[at]), sys.basis.project(unwrapped[at])], axis=1)
+    measured, crosstalk = _split(coeffs, k)
+    out = {"measured": measured[None], "crosstalk": crosstalk[None]}
+    if is_iter_mode:
+        want = coords(cfg)["n_iter"]
+        proj = sys.basis.project(unwrapped[[record.index(int(i)) for i in want]])[..., k]   # (n_iter, amplitude)
+        out["measured_iter"] = proj.T
+    return out
+
+
+def linear_range(a, measured) -> float:
+    """Largest A with ``|m - a| <= 0.1 |a|`` for every tested ``|a| <= A`` (``|a| < 0.02`` exempt)."""
+    a, measured = np.asarray(a, float), np.asarray(measured, float)
+    ok = (np.abs(measured - a) <= TOLERANCE * np.abs(a)) | (np.abs(a) < EXEMPT)
+    best = 0.0
+    for level in np.unique(np.abs(a)):
+        if np.all(ok[np.abs(a) <= level]):
+            best = float(level)
+        else:
+            break
+    return best
+
+
+def summary(ds) -> dict:
+    a = ds["amplitude"].values
+    out = {"linear_range": {}, "linear_range_iter": {}}
+    for m in ds["mode"].values:
+        out["linear_range"][str(int(m))] = {
+            str(r): linear_range(a, ds["measured"].sel(mode=m, reconstructor=r).values)
+            for r in ds["reconstructor"].values}
+    for n in ds["n_iter"].values:
+        out["linear_range_iter"][str(int(n))] = linear_range(a, ds["measured_iter"].sel(n_iter=n).values)
+    small = np.abs(a) <= 0.25
+    small &= np.abs(a) >= EXEMPT
+    out["small_phase_gain_iter"] = {
+        str(int(n)): _num(np.median(ds["measured_iter"].sel(n_iter=n).values[small] / a[small]))
+        for n in ds["n_iter"].values} if small.any() else {}
+    out["definitions"] = {
+        "linear_range": f"largest A (rad rms) with |measured - a| <= {TOLERANCE}|a| for every tested |a| <= A "
+                        f"(|a| < {EXEMPT} exempt)",
+        "small_phase_gain_iter": "median measured/a of GS + unwrap over 0.02 <= |a| <= 0.25 rad (1 = on y = x)",
+    }
+    out["paper"] = {
+        "gs_without_unwrapping_drops_after_rad_rms": 1.0,
+        "unwrapping_extends_the_range": True,
+        "one_iteration_misses_y_equals_x_near_zero": True,
+        "iterations_enough_at_small_phase": 2,
+    }
+    return out
+
+
+def _num(v):
+    v = float(v)
+    return round(v, 4) if np.isfinite(v) else None
+
+
+STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims=("mode", "amplitude"),
+              batch_dim="amplitude", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate)
