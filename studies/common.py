@@ -11,17 +11,21 @@ reconstruction model instead).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
+from omegaconf import DictConfig, OmegaConf
 
 from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
+from pipeline.campaign.cache import worker_cached
+from pipeline.campaign.study import SharedArrays
 from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid, PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.linear import LinearReconstructor
+from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
@@ -103,14 +107,36 @@ class System:
         return fine, self.fine_to_model(fine)
 
 
-def build_system(system, cache, with_linear: bool = True, with_modulated: bool = False) -> System:
-    """Build :class:`System` from a ``system`` config (interaction matrices through ``cache``).
+@dataclass
+class Sensors:
+    """The forward models of a ``system`` config, without matrices."""
+
+    model: PyramidModel
+    simulator: BinnedSensor
+    basis: ZernikeBasis
+    basis_fine: ZernikeBasis
+    modulated: object = None
+    modulated_basis: ZernikeBasis | None = None
+
+    def matrix_sensor(self, kind: str):
+        """(sensor, modes on its grid) on which interaction matrix ``kind`` is built."""
+        if kind == "modulated-zernike":
+            return self.modulated, self.modulated_basis.modes
+        return self.simulator, self.basis_fine.modes
+
+
+def build_sensors(system, with_modulated: bool = False) -> Sensors:
+    """The models of ``system``, kept per worker process (they are rebuilt only for a new config).
 
     With ``with_modulated``, also the modulated PWFS (radius
     ``system.modulation_radius``), simulated ``system.modulated_oversample``
-    times finer than the model and binned, with its own push-pull
-    interaction matrix built on that same sensor.
+    times finer than the model and binned.
     """
+    plain = OmegaConf.to_container(system, resolve=True) if isinstance(system, DictConfig) else dict(system)
+    return worker_cached(("sensors", plain, bool(with_modulated)), lambda: _build_sensors(system, with_modulated))
+
+
+def _build_sensors(system, with_modulated):
     validate_system(system)
     dtype = DTYPES[system.dtype]
     mask = FocalMask.pyramid(system.separation)
@@ -122,47 +148,100 @@ def build_system(system, cache, with_linear: bool = True, with_modulated: bool =
     model = PyramidModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
     fine = PyramidModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
                         dtype=dtype, fft_backend=cpu)
-    simulator = BinnedSensor(fine, o)
     basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
-    basis_fine = ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32)
-    linear = None
-    if with_linear:
-        on_sim = system.linear_im_on == "simulator"
-        sensor, modes = (simulator, basis_fine.modes) if on_sim else (model, basis.modes)
-        linear = _cached_reconstructor(cache, "npwfs-zernike", system, sensor, modes)
-    extra = {}
+    s = Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
+                basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
     if with_modulated:
         mo = int(system.modulated_oversample)
         if o % mo:
             raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
         inner = model if mo == 1 else PyramidModel(circular_pupil(p * mo, obstruction=system.obstruction), mask,
                                                    n_fft=n_fft * mo, dtype=dtype, fft_backend=cpu)
-        mod = BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo)
-        mod_basis = basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil,
-                                                        dtype=np.float32)
-        extra = dict(modulated=mod, modulated_basis=mod_basis,
-                     modulated_linear=_cached_reconstructor(cache, "modulated-zernike", system, mod, mod_basis.modes))
-    return System(model=model, simulator=simulator, basis=basis, basis_fine=basis_fine, **extra,
-                  gs=GerchbergSaxton(model, backend=system.fft_backend if system.fft_backend == "cupy" else None),
+        s.modulated = BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo)
+        s.modulated_basis = basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil,
+                                                                dtype=np.float32)
+    return s
+
+
+def build_system(system, cache, with_linear: bool = True, with_modulated: bool = False) -> System:
+    """Build :class:`System` from a ``system`` config (interaction matrices through ``cache``).
+
+    The modulated PWFS, if asked for, gets its own push-pull interaction
+    matrix, built on that same sensor.
+    """
+    s = build_sensors(system, with_modulated)
+    if with_linear and system.linear_im_on == "model":
+        linear = _reconstructor(cache, system, "npwfs-zernike-on-model",
+                                lambda: (s.model, s.basis.modes))
+    elif with_linear:
+        linear = _reconstructor(cache, system, "npwfs-zernike", lambda: s.matrix_sensor("npwfs-zernike"))
+    else:
+        linear = None
+    extra = {}
+    if with_modulated:
+        extra = dict(modulated=s.modulated, modulated_basis=s.modulated_basis,
+                     modulated_linear=_reconstructor(cache, system, "modulated-zernike",
+                                                     lambda: s.matrix_sensor("modulated-zernike")))
+    pupil = s.model.pupil
+    return System(model=s.model, simulator=s.simulator, basis=s.basis, basis_fine=s.basis_fine, **extra,
+                  gs=GerchbergSaxton(s.model, backend=system.fft_backend if system.fft_backend == "cupy" else None),
                   linear=linear, pupil=pupil,
                   interior=erode(pupil, int(system.error_erosion_px)).astype(float),
-                  oversample=o, unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
+                  oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
 
 
-def _cached_reconstructor(cache, kind, system, sensor, modes) -> LinearReconstructor:
+def matrix_payload(system, kind: str) -> dict:
+    """What determines interaction matrix ``kind`` (its disk-cache key)."""
+    keys = ("pupil_px", "q", "oversample", "n_modes", "separation", "obstruction", "dtype", "push_pull", "fft_size")
+    if kind.startswith("modulated"):
+        keys += ("modulation_radius", "modulated_oversample")
+    return {"kind": kind, **{k: system[k] for k in keys}}
+
+
+def _matrices(reference, columns) -> dict:
+    d = np.asarray(columns, dtype=np.float64)
+    return {"reference": np.asarray(reference), "interaction_matrix": d.astype(np.float32),
+            "command_matrix": np.linalg.pinv(d).astype(np.float32)}
+
+
+def _reconstructor(cache, system, kind, sensor_and_modes) -> LinearReconstructor:
     """A push-pull reconstructor whose matrices come from ``cache`` when built before."""
 
     def build():
-        r = LinearReconstructor(sensor, modes, amplitude=system.push_pull)
-        return {"reference": r.reference, "interaction_matrix": r.interaction_matrix.astype(np.float32)}
+        sensor, modes = sensor_and_modes()
+        ref = sensor.image(np.zeros(modes.shape[1:]))
+        return _matrices(ref, push_pull_columns(sensor, modes, system.push_pull))
 
-    keys = ("pupil_px", "q", "oversample", "n_modes", "separation", "obstruction", "dtype", "push_pull",
-            "linear_im_on", "fft_size")
-    if kind.startswith("modulated"):
-        keys += ("modulation_radius", "modulated_oversample")
-    payload = {"kind": kind, **{k: system[k] for k in keys}}
-    arrays = cache.get("interaction-matrix", payload, build)
-    return LinearReconstructor.from_matrices(arrays["reference"], arrays["interaction_matrix"])
+    a = cache.get("interaction-matrix", matrix_payload(system, kind), build)
+    return LinearReconstructor.from_matrices(a["reference"], a["interaction_matrix"], a.get("command_matrix"))
+
+
+#: Interaction matrices are built in this many parallel chunks of modes.
+MATRIX_CHUNKS = 8
+
+
+def interaction_matrices(cfg, modulated: bool = False) -> list[SharedArrays]:
+    """The interaction matrices a study needs, as chunked shared arrays for the engine."""
+    kinds = [] if cfg.system.linear_im_on == "model" else ["npwfs-zernike"]
+    if modulated:
+        kinds.append("modulated-zernike")
+    n = min(MATRIX_CHUNKS, int(cfg.system.n_modes))
+    return [SharedArrays(name="interaction-matrix", payload=matrix_payload(cfg.system, k), n_chunks=n,
+                         chunk=partial(_matrix_chunk, kind=k, n_chunks=n, modulated=modulated),
+                         combine=_combine_chunks) for k in kinds]
+
+
+def _matrix_chunk(cfg, i, kind, n_chunks, modulated):
+    sensor, modes = build_sensors(cfg.system, modulated).matrix_sensor(kind)
+    sel = np.array_split(np.arange(modes.shape[0]), n_chunks)[i]
+    out = {"columns": push_pull_columns(sensor, modes[sel], cfg.system.push_pull)}
+    if i == 0:
+        out["reference"] = sensor.image(np.zeros(modes.shape[1:]))
+    return out
+
+
+def _combine_chunks(parts) -> dict:
+    return _matrices(parts[0]["reference"], np.concatenate([p["columns"] for p in parts], axis=1))
 
 
 def pupil_axis(n_px: int) -> np.ndarray:

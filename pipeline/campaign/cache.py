@@ -26,11 +26,21 @@ _CONTEXTS: dict = {}
 def worker_context(study, cfg):
     """The study's context for ``cfg``, built on first use in this process."""
     plain = OmegaConf.to_container(cfg, resolve=True)
-    key = (study.name, config_hash({"study": plain["study"], "system": plain["system"]}))
-    if key not in _CONTEXTS:
-        _CONTEXTS.clear()  # one campaign at a time per worker: free the previous one's memory
-        _CONTEXTS[key] = study.setup(cfg, DiskCache(cfg.get("cache_dir")))
-    return _CONTEXTS[key]
+    return worker_cached(("context", study.name, {"study": plain["study"], "system": plain["system"]}),
+                         lambda: study.setup(cfg, DiskCache(cfg.get("cache_dir"))))
+
+
+def worker_cached(key, build):
+    """``build()``, kept in this process under ``key`` (JSON-able); other keys of the same kind are dropped.
+
+    One campaign at a time per worker: a new key of a kind frees the previous one's memory.
+    """
+    kind, digest = key[0], config_hash(key)
+    if (kind, digest) not in _CONTEXTS:
+        for k in [k for k in _CONTEXTS if k[0] == kind]:
+            del _CONTEXTS[k]
+        _CONTEXTS[(kind, digest)] = build()
+    return _CONTEXTS[(kind, digest)]
 
 
 class DiskCache:
@@ -39,20 +49,34 @@ class DiskCache:
     def __init__(self, folder: str | None):
         self.folder = Path(folder) if folder else None
 
-    def get(self, name: str, payload, build):
-        """Arrays ``build()`` returns (a dict), from disk when ``payload`` was built before."""
-        if self.folder is None:
-            return build()
-        path = self.folder / f"{name}-{config_hash(payload)}.npz"
-        if path.exists():
-            try:
-                with np.load(path) as f:
-                    return {k: f[k] for k in f.files}
-            except (OSError, ValueError) as exc:
-                log.warning("cache: ignoring unreadable %s (%s)", path, exc)
-        arrays = build()
+    def path(self, name: str, payload) -> Path | None:
+        return None if self.folder is None else self.folder / f"{name}-{config_hash(payload)}.npz"
+
+    def load(self, name: str, payload) -> dict | None:
+        """The stored arrays, or None when absent (or unreadable: then rebuilt)."""
+        path = self.path(name, payload)
+        if path is None or not path.exists():
+            return None
+        try:
+            with np.load(path) as f:
+                return {k: f[k] for k in f.files}
+        except (OSError, ValueError) as exc:
+            log.warning("cache: ignoring unreadable %s (%s)", path, exc)
+            return None
+
+    def put(self, name: str, payload, arrays: dict) -> None:
+        path = self.path(name, payload)
+        if path is None:
+            return
         self.folder.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
         np.savez(tmp, **arrays)
         os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+
+    def get(self, name: str, payload, build):
+        """Arrays ``build()`` returns (a dict), from disk when ``payload`` was built before."""
+        arrays = self.load(name, payload)
+        if arrays is None:
+            arrays = build()
+            self.put(name, payload, arrays)
         return arrays

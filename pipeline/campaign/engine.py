@@ -27,7 +27,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from pipeline.campaign import store
-from pipeline.campaign.cache import worker_context
+from pipeline.campaign.cache import DiskCache, worker_context
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +83,30 @@ def run_batch(name: str, cfg_dict: dict, region: dict) -> dict:
     coords = study.coords(cfg)
     seeds = case_seeds(cfg.seed, name, region, study.case_dims, coords)
     return study.compute(ctx, cfg, region, seeds)
+
+
+def run_chunk(name: str, cfg_dict: dict, spec: int, i: int) -> dict:
+    """Worker task: chunk ``i`` of the study's shared array set ``spec``."""
+    from studies import REGISTRY
+
+    cfg = OmegaConf.create(cfg_dict)
+    return REGISTRY[name].shared(cfg)[spec].chunk(cfg, i)
+
+
+def _prepare_shared(study, cfg, cfg_dict, client) -> None:
+    """Build the study's shared arrays missing from the disk cache, chunks in parallel."""
+    if study.shared is None or not cfg.get("cache_dir"):
+        return
+    cache = DiskCache(cfg.cache_dir)
+    for k, spec in enumerate(study.shared(cfg)):
+        if cache.load(spec.name, spec.payload) is not None:
+            continue
+        t0 = time.perf_counter()
+        futures = [client.submit(run_chunk, study.name, cfg_dict, k, i, pure=False,
+                                 key=f"{study.name}-{spec.name}-{k}-{i}") for i in range(spec.n_chunks)]
+        cache.put(spec.name, spec.payload, spec.combine(client.gather(futures)))
+        log.info("%s: built %s in %.0f s (%d parallel chunks)", study.name, spec.name,
+                 time.perf_counter() - t0, spec.n_chunks)
 
 
 class _Progress:
@@ -183,8 +207,9 @@ def _compute(study, cfg, path, todo, variables):
     dims_of = {k: v.dims for k, v in variables.items()}
     cfg_dict = _plain(cfg)
     client, cluster = _client(cfg)
-    bar = _Progress(len(todo), bool(cfg.progress), study.name)
     try:
+        _prepare_shared(study, cfg, cfg_dict, client)
+        bar = _Progress(len(todo), bool(cfg.progress), study.name)
         tasks = [delayed(run_batch, pure=False)(study.name, cfg_dict, region,
                                                 dask_key_name=f"{study.name}-batch-{i}")
                  for i, region in enumerate(todo)]

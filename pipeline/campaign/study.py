@@ -29,6 +29,23 @@ class Variable:
 
 
 @dataclass(frozen=True)
+class SharedArrays:
+    """Arrays every batch needs, worth building once, in parallel, before the batches.
+
+    The engine runs ``chunk(cfg, i)`` for ``i < n_chunks`` as dask tasks,
+    ``combine`` on the results (in chunk order) in the driver, and stores the
+    arrays in the disk cache under ``(name, payload)``, where the study's
+    ``setup`` then finds them. Interaction matrices are the case in point.
+    """
+
+    name: str
+    payload: Mapping
+    n_chunks: int
+    chunk: Callable
+    combine: Callable
+
+
+@dataclass(frozen=True)
 class Study:
     """A study: its cases, its per-batch computation, its dataset, summary and figures.
 
@@ -62,6 +79,8 @@ class Study:
         Figures from the stored data alone.
     validate : callable(cfg) -> None, optional
         Raise ``ValueError`` naming the key on an impossible config, before work starts.
+    shared : callable(cfg) -> list of SharedArrays, optional
+        Heavy arrays to build in parallel before the batches.
     """
 
     name: str
@@ -75,4 +94,5 @@ class Study:
     summary: Callable
     figures: Callable
     validate: Callable | None = None
+    shared: Callable | None = None
     attrs: Mapping = field(default_factory=dict)

@@ -24,6 +24,23 @@ def normalised_signal(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return images / total - ref / ref.sum()
 
 
+def push_pull_columns(sensor, modes: np.ndarray, amplitude: float, batch: int = 8) -> np.ndarray:
+    """Interaction-matrix columns ``(s(+a Z) - s(-a Z)) / (2 a)`` of modes (K, n, n) -> (H*W, K).
+
+    The reference cancels in the difference, so any subset of modes can be
+    computed apart (e.g. in parallel) and the columns concatenated.
+    """
+    modes = np.asarray(modes)
+    cols = []
+    for k in range(0, modes.shape[0], int(batch)):
+        z = modes[k:k + int(batch)]
+        push = sensor.image(amplitude * z).astype(np.float64)
+        pull = sensor.image(-amplitude * z).astype(np.float64)
+        d = push / push.sum(axis=(-2, -1), keepdims=True) - pull / pull.sum(axis=(-2, -1), keepdims=True)
+        cols.append((d / (2 * amplitude)).reshape(z.shape[0], -1))
+    return np.concatenate(cols).T
+
+
 class LinearReconstructor:
     """Push–pull interaction matrix and its pseudo-inverse.
 
@@ -60,18 +77,16 @@ class LinearReconstructor:
             raise ValueError(f"batch: must be an integer >= 1, got {batch}")
         self.reference = np.asarray(sensor.image(np.zeros(modes.shape[1:])), dtype=np.float64)
         self.shape = self.reference.shape
-        columns = []
-        for k in range(0, modes.shape[0], int(batch)):
-            z = modes[k:k + int(batch)]
-            push = normalised_signal(sensor.image(amplitude * z), self.reference)
-            pull = normalised_signal(sensor.image(-amplitude * z), self.reference)
-            columns.append(((push - pull) / (2 * amplitude)).reshape(z.shape[0], -1))
-        self.interaction_matrix = np.concatenate(columns).T
+        self.interaction_matrix = push_pull_columns(sensor, modes, amplitude, batch)
         self.command_matrix = np.linalg.pinv(self.interaction_matrix)
 
     @classmethod
-    def from_matrices(cls, reference: np.ndarray, interaction_matrix: np.ndarray) -> "LinearReconstructor":
-        """Rebuild from a stored (or bench-measured) reference and interaction matrix."""
+    def from_matrices(cls, reference: np.ndarray, interaction_matrix: np.ndarray,
+                      command_matrix: np.ndarray | None = None) -> "LinearReconstructor":
+        """Rebuild from a stored (or bench-measured) reference and interaction matrix.
+
+        ``command_matrix`` (its pseudo-inverse) is computed when not given.
+        """
         self = cls.__new__(cls)
         self.reference = np.asarray(reference, dtype=np.float64)
         self.shape = self.reference.shape
@@ -79,7 +94,11 @@ class LinearReconstructor:
         if d.shape[0] != self.reference.size:
             raise ValueError(f"interaction_matrix: {d.shape[0]} rows for a {self.shape} reference")
         self.interaction_matrix = d
-        self.command_matrix = np.linalg.pinv(d)
+        if command_matrix is None:
+            command_matrix = np.linalg.pinv(d)
+        elif np.shape(command_matrix) != d.shape[::-1]:
+            raise ValueError(f"command_matrix: shape {np.shape(command_matrix)} is not {d.shape[::-1]}")
+        self.command_matrix = np.asarray(command_matrix)
         return self
 
     def reconstruct(self, images: np.ndarray) -> np.ndarray:
