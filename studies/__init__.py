@@ -1,9 +1,12 @@
 """Study declarations over the numerical core, run by :mod:`pipeline.campaign.engine`."""
 
+from studies.broadband import STUDY as _broadband
 from studies.convergence import STUDY as _convergence
 from studies.dynamic_range import STUDY as _dynamic_range
+from studies.fgs import STUDY as _fgs
 from studies.linearity import STUDY as _linearity
+from studies.photon_noise import STUDY as _photon_noise
 from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
-REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _timing)}
+REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs, _timing)}

@@ -1,0 +1,131 @@
+"""Focal-plane-assisted GS study (the paper's Figs. GS_psf_convergence and GS_psf_phases).
+
+D/r0 = 32 (and 8) screens projected on the modal basis, measured by the
+high-resolution binned nPWFS simulator and by a PSF camera before the apex,
+simulated from the same fine pupil and sampled like SEAL's focal camera
+(``camera_sampling`` = 2.3 times Nyquist), then resampled onto the model's
+focal grid. GS and f-GS are recorded at log-spaced iterations of one run
+each, unwrapped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import fgs as figures
+from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.unwrap import unwrap_phase
+from studies.common import build_system, interaction_matrices, pupil_axis, validate_system
+
+METHODS = ("gs", "fgs")
+
+
+@dataclass
+class FgsConfig(StudyConfig):
+    name: str = "fgs"
+    d_over_r0: List[float] = field(default_factory=lambda: [32.0])
+    n_screens: int = 2
+    record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 100, 200, 1000])
+    camera_sampling: float = 2.3      # Shannon factor of the PSF camera (SEAL: 2.3)
+    project_screens: bool = True
+    batch_size: int = 1
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if not s.d_over_r0 or min(s.d_over_r0) <= 0:
+        raise ValueError("study.d_over_r0: needs values > 0")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    if not s.record_at or min(s.record_at) < 1:
+        raise ValueError("study.record_at: needs iterations >= 1")
+    if s.camera_sampling <= 0:
+        raise ValueError("study.camera_sampling: must be > 0")
+
+
+def coords(cfg) -> dict:
+    p = int(cfg.system.pupil_px)
+    return {"D_over_r0": np.asarray(cfg.study.d_over_r0, float), "screen": np.arange(int(cfg.study.n_screens)),
+            "method": np.asarray(METHODS), "iteration": np.asarray(sorted(set(int(k) for k in cfg.study.record_at))),
+            "y": pupil_axis(p), "x": pupil_axis(p)}
+
+
+def variables(cfg) -> dict:
+    return {
+        "error": Variable(("D_over_r0", "screen", "method", "iteration"), units="1",
+                          description="eps of GS / f-GS + unwrapping, full pupil"),
+        "error_interior": Variable(("D_over_r0", "screen", "method", "iteration"), units="1",
+                                   description="eps on the pupil eroded by error_erosion_px"),
+        "phase_input": Variable(("D_over_r0", "y", "x"), units="rad", description="input phase of screen 0"),
+        "phase": Variable(("D_over_r0", "method", "iteration", "y", "x"), units="rad",
+                          description="unwrapped reconstruction of screen 0"),
+    }
+
+
+def setup(cfg, cache):
+    return build_system(cfg.system, cache, with_linear=False)
+
+
+def camera_amplitude(sys, fine_phase, sampling):
+    """sqrt of the PSF camera image resampled onto the model's focal grid, and its support."""
+    m = sys.model
+    half_fov = m.n_fft / (2 * m.q)                              # lambda/D, the model's focal half-width
+    n_cam = int(2 * np.ceil(half_fov * 2 * sampling)) + 1
+    psf = psf_camera(sys.simulator.pupil, fine_phase, sampling, n_cam)
+    on_grid, support = psf_on_model_grid(psf, sampling, m.n_fft, m.q)
+    return np.sqrt(on_grid), support
+
+
+def compute(sys, cfg, region, seeds) -> dict:
+    d = float(np.asarray(cfg.study.d_over_r0)[region["D_over_r0"]][0])
+    record = coords(cfg)["iteration"]
+    fine, truth = sys.screens(d, seeds[0], bool(cfg.study.project_screens))
+    images = sys.simulator.image(fine)
+    amp, support = camera_amplitude(sys, fine, float(cfg.study.camera_sampling))
+    del fine
+    rec = np.stack([unwrap_phase(sys.gs.reconstruct(images, record_at=record), sys.pupil, sys.unwrap),
+                    unwrap_phase(sys.gs.reconstruct(images, record_at=record, focal_amplitude=amp,
+                                                    focal_support=support), sys.pupil, sys.unwrap)])
+    # rec: (method, iteration, screen, P, P) -> errors (screen, method, iteration)
+    t = truth[None, None]
+    out = {"error": np.moveaxis(relative_error(rec, t, sys.pupil), -1, 0)[None],
+           "error_interior": np.moveaxis(relative_error(rec, t, sys.interior), -1, 0)[None]}
+    if region["screen"].start == 0:
+        out["phase_input"] = truth[:1]
+        out["phase"] = rec[:, :, 0][None]
+    return out
+
+
+def summary(ds) -> dict:
+    its = ds["iteration"].values
+    first, last = int(its[0]), int(its[-1])
+    med = ds["error"].median("screen")
+    out = {"error": {}, "first_iteration_ratio": {}, "fgs_1_vs_gs_last": {}}
+    for d in ds["D_over_r0"].values:
+        key = f"{d:g}"
+        out["error"][key] = {str(m): {str(int(i)): round(float(med.sel({"D_over_r0": d, "method": m, "iteration": i})), 4)
+                                      for i in its} for m in ds["method"].values}
+        e = ds["error"].sel(D_over_r0=d)
+        out["first_iteration_ratio"][key] = round(float(
+            (e.sel({"method": "gs", "iteration": first}) / e.sel({"method": "fgs", "iteration": first})).median()), 3)
+        out["fgs_1_vs_gs_last"][key] = round(float(
+            (e.sel({"method": "fgs", "iteration": first}) - e.sel({"method": "gs", "iteration": last})).median()), 4)
+    out["last_iteration"] = last
+    out["definitions"] = {
+        "first_iteration_ratio": f"median over screens of eps_gs({first}) / eps_fgs({first})",
+        "fgs_1_vs_gs_last": f"median of eps_fgs({first}) - eps_gs({last}) (<= 0: f-GS at 1 iteration is as good)",
+    }
+    out["paper"] = {"first_iteration_ratio": 3.0, "fgs_1_vs_gs_4000": "<= 0", "D_over_r0": 32}
+    return out
+
+
+STUDY = Study(name="fgs", schema=FgsConfig, coords=coords, case_dims=("D_over_r0", "screen"), batch_dim="screen",
+              variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
+              validate=validate)

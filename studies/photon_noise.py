@@ -1,0 +1,140 @@
+"""Photon-noise study (the paper's Figs. noise_propag and noise_propag_modes).
+
+A flat wavefront and one 0.75 rad rms turbulent screen, measured noise-free
+by the high-resolution binned nPWFS simulator (and the modulated PWFS), then
+given Poisson noise for a total photon count ``photons`` (``n_realizations``
+draws each). Each reconstructor's modal coefficients vary over the draws:
+their variance per mode is the propagated noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+
+from pipeline.atmosphere import scale_to_rms
+from pipeline.campaign.engine import study_id
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import photon_noise as figures
+from pipeline.noise import photon_noise
+from pipeline.reconstruct.unwrap import unwrap_phase
+from studies.common import build_system, interaction_matrices, validate_system
+
+CASES = ("flat", "turbulent")
+RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
+#: The paper's orderings of noise_error, smallest first.
+PAPER_ORDER = {"flat": {"high_flux": ["linear", "modulated", "gs", "gs_unwrap"],
+                        "low_flux": ["linear", "gs", "modulated", "gs_unwrap"]},
+               "turbulent": {"note": "the same trend, with an offset for the linear nPWFS (non-linearity)"}}
+
+
+@dataclass
+class PhotonNoiseConfig(StudyConfig):
+    name: str = "photon_noise"
+    photons: List[float] = field(default_factory=lambda: [1e2, 1e3, 8e3, 1e5, 1e6, 1e7, 1e8, 1e9])
+    n_realizations: int = 200
+    turbulent_rms: float = 0.75       # rad rms
+    d_over_r0: float = 8.0            # shape of the turbulent screen (it is rescaled)
+    gs_iterations: int = 25
+    batch_size: int = 1
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if not s.photons or min(s.photons) <= 0:
+        raise ValueError("study.photons: needs photon counts > 0")
+    if s.n_realizations < 2:
+        raise ValueError(f"study.n_realizations: needs >= 2 draws for a variance, got {s.n_realizations}")
+    if s.turbulent_rms <= 0 or s.gs_iterations < 1:
+        raise ValueError("study.turbulent_rms: must be > 0 (and study.gs_iterations >= 1)")
+
+
+def coords(cfg) -> dict:
+    return {"case": np.asarray(CASES), "photons": np.asarray(cfg.study.photons, dtype=float),
+            "reconstructor": np.asarray(RECONSTRUCTORS),
+            "mode": np.arange(2, 2 + int(cfg.system.n_modes))}
+
+
+def variables(cfg) -> dict:
+    return {
+        "noise_variance": Variable(("case", "photons", "reconstructor", "mode"), units="rad2",
+                                   description="variance of each modal coefficient over noise draws"),
+        "noise_error": Variable(("case", "photons", "reconstructor"), units="rad",
+                                description="sqrt of the summed modal noise variances (rad rms over the modes)"),
+        "bias_error": Variable(("case", "reconstructor"), units="rad",
+                               description="noise-free modal error rms (the linear nPWFS's non-linearity offset)"),
+    }
+
+
+def setup(cfg, cache):
+    return build_system(cfg.system, cache, with_modulated=True)
+
+
+def _input(sys, cfg, case: str):
+    """(fine phase, modal coefficients) of a case; the screen depends on the seed only, not on the flux."""
+    if case == "flat":
+        c = np.zeros(len(sys.basis))
+    else:
+        ss = np.random.SeedSequence([int(cfg.seed), study_id("photon_noise"), 1])
+        _, truth = sys.screens(float(cfg.study.d_over_r0), [ss], True)
+        c = sys.basis.project(scale_to_rms(truth, sys.pupil, float(cfg.study.turbulent_rms)))[0]
+    return c
+
+
+def _coefficients(sys, cfg, images, mod_images):
+    wrapped = sys.gs.reconstruct(images, n_iter=int(cfg.study.gs_iterations))
+    return np.stack([sys.linear.reconstruct(images), sys.modulated_linear.reconstruct(mod_images),
+                     sys.basis.project(wrapped), sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap))],
+                    axis=-2)                                       # (..., reconstructor, mode)
+
+
+def compute(sys, cfg, region, seeds) -> dict:
+    case = CASES[region["case"].start]
+    photons = np.asarray(cfg.study.photons, dtype=float)[region["photons"]][0]
+    c = _input(sys, cfg, case)
+    fine = sys.basis_fine.synthesize(c.astype(np.float32))
+    clean = sys.simulator.image(fine)
+    clean_mod = sys.modulated.image(sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype)))
+    rng = np.random.default_rng(seeds[0, 0])
+    n = int(cfg.study.n_realizations)
+    noisy = photon_noise(np.broadcast_to(clean, (n,) + clean.shape), photons, rng)
+    noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng)
+    coeffs = _coefficients(sys, cfg, noisy, noisy_mod)             # (draw, reconstructor, mode)
+    var = coeffs.var(axis=0, ddof=1)
+    bias = _coefficients(sys, cfg, clean[None], clean_mod[None])[0] - c
+    return {"noise_variance": var[None, None], "noise_error": np.sqrt(var.sum(-1))[None, None],
+            "bias_error": np.sqrt((bias**2).sum(-1))[None]}
+
+
+def _order(values: dict) -> list:
+    return [k for k, _ in sorted(values.items(), key=lambda kv: kv[1])]
+
+
+def summary(ds) -> dict:
+    ph = ds["photons"].values
+    hi, lo = ph.max(), ph.min()
+    out = {"noise_error": {}, "ordering": {}, "bias_error": {}}
+    for case in ds["case"].values:
+        ne = ds["noise_error"].sel(case=case)
+        out["noise_error"][str(case)] = {str(r): {f"{p:g}": round(float(ne.sel(reconstructor=r, photons=p)), 5)
+                                                  for p in ph} for r in ds["reconstructor"].values}
+        at = {f: {str(r): float(ne.sel(reconstructor=r, photons=p)) for r in ds["reconstructor"].values}
+              for f, p in (("high_flux", hi), ("low_flux", lo))}
+        out["ordering"][str(case)] = {f: _order(v) for f, v in at.items()}
+        out["bias_error"][str(case)] = {str(r): round(float(ds["bias_error"].sel(case=case, reconstructor=r)), 5)
+                                        for r in ds["reconstructor"].values}
+    out["flux"] = {"high_flux": float(hi), "low_flux": float(lo)}
+    out["definitions"] = {"ordering": "reconstructors by noise_error, smallest first",
+                          "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad"}
+    out["paper"] = {"ordering": PAPER_ORDER,
+                    "unwrapping_moves_noise_to_low_orders": True}
+    return out
+
+
+STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
+              batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True))
