@@ -8,7 +8,7 @@ import numpy as np
 
 from pipeline.figures.common import masked, plt, save
 
-LABELS = {"gs": "GS", "fgs": "focal-plane-assisted GS"}
+LABELS = {"gs": "GS", "fgs": "f-GS"}
 
 
 def make(ds, folder: Path) -> list[Path]:
