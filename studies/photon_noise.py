@@ -45,8 +45,8 @@ class PhotonNoiseConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    if not s.photons or min(s.photons) <= 0:
-        raise ValueError("study.photons: needs photon counts > 0")
+    if not s.photons or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
+        raise ValueError("study.photons: needs distinct increasing photon counts > 0")
     if s.n_realizations < 2:
         raise ValueError(f"study.n_realizations: needs >= 2 draws for a variance, got {s.n_realizations}")
     if s.turbulent_rms <= 0 or s.gs_iterations < 1:
