@@ -122,7 +122,7 @@ def linear_range(a, measured) -> float:
             best = float(level)
         else:
             break
-    return best
+    return round(best, 6)
 
 
 def summary(ds) -> dict:
