@@ -99,6 +99,13 @@ def _range(x, mean_err) -> float:
 
 
 def _match(x, gs, mod) -> float:
+    """Largest input rms at which GS's mean error is within MATCH_MARGIN of the modulated PWFS's (0 if none)."""
+    ok = np.nonzero(np.asarray(gs) <= np.asarray(mod) + MATCH_MARGIN)[0]
+    return float(x[ok[-1]]) if ok.size else 0.0
+
+
+def _match_from_zero(x, gs, mod) -> float:
+    """The same, but holding at every tested level from the smallest up."""
     bad = np.nonzero(~(np.asarray(gs) <= np.asarray(mod) + MATCH_MARGIN))[0]
     return float(x[-1]) if bad.size == 0 else (float(x[bad[0] - 1]) if bad[0] > 0 else 0.0)
 
@@ -118,11 +125,14 @@ def summary(ds) -> dict:
         "range_ratio_gs200_vs_linear": ratio(rng["gs_unwrap_200"], rng["linear"]),
         "gs_matches_modulated_up_to": {"25": _match(x, mean.sel(reconstructor="gs_unwrap_25").values, mod),
                                        "200": _match(x, mean.sel(reconstructor="gs_unwrap_200").values, mod)},
+        "gs_matches_modulated_from_zero_up_to": {
+            n: _match_from_zero(x, mean.sel(reconstructor=f"gs_unwrap_{n}").values, mod) for n in ("25", "200")},
         "mean_error": {str(r): {f"{v:g}": round(float(e), 4) for v, e in zip(x, mean.sel(reconstructor=r).values)}
                        for r in ds["reconstructor"].values},
         "definitions": {
             "range": f"largest input rms (rad) up to which the mean eps over screens stays <= {THRESHOLD}",
             "gs_matches_modulated_up_to": f"largest input rms where GS's mean eps <= modulated's + {MATCH_MARGIN}",
+            "gs_matches_modulated_from_zero_up_to": "the same, holding at every smaller tested rms too",
         },
         "paper": {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}},
     }

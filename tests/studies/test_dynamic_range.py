@@ -29,3 +29,14 @@ def test_dynamic_range_smoke(tmp_path, make_cfg):
     before = (tmp_path / "summary.json").read_text()
     engine.run(make_cfg("study=dynamic_range", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
     assert (tmp_path / "summary.json").read_text() == before
+
+
+def test_range_and_match_definitions():
+    from studies.dynamic_range import _match, _match_from_zero, _range
+
+    x = np.array([0.5, 1.0, 1.5, 2.0])
+    assert _range(x, [0.05, 0.09, 0.2, 0.05]) == 1.0          # stays <= 10% up to 1.0
+    assert _range(x, [0.2, 0.05, 0.05, 0.05]) == 0.0
+    gs, mod = np.array([0.05, 0.01, 0.03, 0.5]), np.array([0.0, 0.01, 0.02, 0.1])
+    assert _match(x, gs, mod) == 1.5                           # largest rms within 0.02 of modulated
+    assert _match_from_zero(x, gs, mod) == 0.0                 # fails at the first level already
