@@ -56,6 +56,16 @@ def validate_system(system) -> None:
             raise ValueError(f"system.{key}: {why}, got {system[key]!r}")
 
 
+def validate_screen_study(s) -> None:
+    """Refuse impossible ``d_over_r0`` / ``n_screens`` / ``record_at`` of a screen study's config."""
+    if not s.d_over_r0 or min(s.d_over_r0) <= 0 or len(set(s.d_over_r0)) != len(s.d_over_r0):
+        raise ValueError("study.d_over_r0: needs distinct values > 0")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    if not s.record_at or min(s.record_at) < 1:
+        raise ValueError("study.record_at: needs iterations >= 1")
+
+
 @dataclass
 class System:
     """The built system: models, bases, reconstructors, pupils."""

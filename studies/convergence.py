@@ -20,7 +20,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import convergence as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, pupil_axis, validate_system
+from studies.common import build_system, interaction_matrices, pupil_axis, validate_screen_study, validate_system
 
 #: Plateau: the first recorded iteration whose median error is within this factor of the last one.
 PLATEAU_FACTOR = 1.1
@@ -38,15 +38,7 @@ class ConvergenceConfig(StudyConfig):
 
 def validate(cfg) -> None:
     validate_system(cfg.system)
-    s = cfg.study
-    if not s.d_over_r0 or min(s.d_over_r0) <= 0:
-        raise ValueError("study.d_over_r0: needs at least one value, all > 0")
-    if len(set(s.d_over_r0)) != len(s.d_over_r0):
-        raise ValueError("study.d_over_r0: values must be distinct")
-    if s.n_screens < 1:
-        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
-    if not s.record_at or min(s.record_at) < 1:
-        raise ValueError("study.record_at: needs iterations >= 1")
+    validate_screen_study(cfg.study)
 
 
 def coords(cfg) -> dict:

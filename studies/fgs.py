@@ -21,7 +21,7 @@ from pipeline.figures import fgs as figures
 from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, pupil_axis, validate_system
+from studies.common import build_system, interaction_matrices, pupil_axis, validate_screen_study, validate_system
 
 METHODS = ("gs", "fgs")
 
@@ -39,14 +39,8 @@ class FgsConfig(StudyConfig):
 
 def validate(cfg) -> None:
     validate_system(cfg.system)
-    s = cfg.study
-    if not s.d_over_r0 or min(s.d_over_r0) <= 0:
-        raise ValueError("study.d_over_r0: needs values > 0")
-    if s.n_screens < 1:
-        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
-    if not s.record_at or min(s.record_at) < 1:
-        raise ValueError("study.record_at: needs iterations >= 1")
-    if s.camera_sampling <= 0:
+    validate_screen_study(cfg.study)
+    if cfg.study.camera_sampling <= 0:
         raise ValueError("study.camera_sampling: must be > 0")
 
 
