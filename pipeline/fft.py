@@ -10,7 +10,6 @@ GPU: arrays then live on the device; CuPy is imported only when asked for).
 from __future__ import annotations
 
 import importlib
-import math
 
 import numpy as np
 import scipy.fft
@@ -145,7 +144,3 @@ class FFT2:
             return out
         return res
 
-
-def flops_per_fft(n: int) -> float:
-    """Nominal ``5 N^2 log2(N^2)`` flops of one complex n x n FFT (the FFTW convention)."""
-    return 5.0 * n * n * math.log2(n * n)

@@ -85,21 +85,21 @@ class System:
     modulated_basis: ZernikeBasis | None = None  # the modes on the modulated sensor's grid
     modulated_linear: LinearReconstructor | None = None
 
-    def modulated_phase(self, phase_fine: np.ndarray) -> np.ndarray:
-        """A fine-grid phase on the modulated sensor's grid (same function, resampled by block mean)."""
-        f = self.simulator.n_pupil // self.modulated.n_pupil
-        if f == 1:
+    def _block_mean(self, phase_fine: np.ndarray, factor: int) -> np.ndarray:
+        """Pupil-weighted mean of fine-grid phases over ``factor x factor`` blocks (radians)."""
+        if factor == 1:
             return phase_fine
         w = self.simulator.pupil
-        num, den = bin_image(phase_fine * w, f), bin_image(w, f)
+        num, den = bin_image(phase_fine * w, factor), bin_image(w, factor)
         return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+
+    def modulated_phase(self, phase_fine: np.ndarray) -> np.ndarray:
+        """A fine-grid phase on the modulated sensor's grid (same function, resampled by block mean)."""
+        return self._block_mean(phase_fine, self.simulator.n_pupil // self.modulated.n_pupil)
 
     def fine_to_model(self, phase_fine: np.ndarray) -> np.ndarray:
         """Pupil-weighted block mean of fine-grid phases onto the model grid (radians)."""
-        w = self.simulator.pupil
-        num = bin_image(phase_fine * w, self.oversample)
-        den = bin_image(w, self.oversample)
-        return np.divide(num, den, out=np.zeros_like(num), where=den > 0) * (self.pupil > 0)
+        return self._block_mean(phase_fine, self.oversample) * (self.pupil > 0)
 
     def screens(self, d_over_r0: float, seeds, project: bool) -> tuple[np.ndarray, np.ndarray]:
         """von Kármán screens on the fine grid and their model-grid truth.

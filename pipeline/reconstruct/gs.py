@@ -23,9 +23,6 @@ import numpy as np
 from pipeline.fft import FFT2
 from pipeline.optics.pwfs import PyramidModel
 
-DEFAULT_RECORD_AT = (1, 25, 200, 2000)
-
-
 def _check_images(images, n: int, name: str) -> np.ndarray:
     images = np.asarray(images)
     if images.ndim < 2 or images.shape[-2:] != (n, n):
@@ -213,4 +210,4 @@ class GerchbergSaxton:
         return xp.angle(field_box * rot) * self._inside
 
 
-__all__ = ["GerchbergSaxton", "DEFAULT_RECORD_AT"]
+__all__ = ["GerchbergSaxton"]
