@@ -28,6 +28,12 @@ class ZernikeBasis:
     dtype : numpy dtype
         Storage precision of the mode maps (float32 halves the memory of
         large high-resolution bases).
+    diameter_px : float, optional
+        Diameter of the disk the modes are defined on, in pixels (need not be
+        an integer, e.g. a pupil diameter calibrated on a bench); default
+        ``n_px``, the disk inscribed in the array.
+    center_px : (float, float), optional
+        Disk centre (x, y) in pixels from the array centre ``(n_px - 1) / 2``.
 
     Attributes
     ----------
@@ -38,18 +44,26 @@ class ZernikeBasis:
     """
 
     def __init__(self, n_modes: int, n_px: int, first_noll: int = 2, pupil: np.ndarray | None = None,
-                 dtype=np.float64):
+                 dtype=np.float64, diameter_px: float | None = None, center_px: tuple[float, float] = (0.0, 0.0)):
         if int(n_modes) != n_modes or n_modes < 1:
             raise ValueError(f"n_modes: must be an integer >= 1, got {n_modes}")
         if int(n_px) != n_px or n_px < 2:
             raise ValueError(f"n_px: must be an integer >= 2, got {n_px}")
         if int(first_noll) != first_noll or first_noll < 1:
             raise ValueError(f"first_noll: must be an integer >= 1, got {first_noll}")
-        grid = hcipy.make_pupil_grid(int(n_px), 1.0)
+        d = float(n_px if diameter_px is None else diameter_px)
+        if not d > 0:
+            raise ValueError(f"diameter_px: must be > 0, got {diameter_px}")
+        # Pixel centres in disk diameters: HCIpy's pupil grid when the disk fills the array.
+        cx, cy = (float(c) for c in center_px)
+        xs = (np.arange(n_px) - (n_px - 1) / 2 - cx) / d
+        ys = (np.arange(n_px) - (n_px - 1) / 2 - cy) / d
+        gx, gy = np.meshgrid(xs, ys)
+        gx[(gx == 0) & (gy == 0)] = 1e-12   # HCIpy's radial recurrence divides by r^2 at the centre
+        grid = hcipy.CartesianGrid(hcipy.UnstructuredCoords((gx.ravel(), gy.ravel())))
         basis = hcipy.make_zernike_basis(int(n_modes), 1.0, grid, starting_mode=int(first_noll))
         m = np.asarray(basis.transformation_matrix, dtype=dtype).T.reshape(int(n_modes), int(n_px), int(n_px))
-        x = (np.arange(n_px) - (n_px - 1) / 2) / n_px
-        disk = (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
+        disk = (gx**2 + gy**2) <= 0.25
         m *= disk
         self.modes = m
         self.noll = np.arange(first_noll, first_noll + n_modes)

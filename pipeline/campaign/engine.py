@@ -28,6 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from pipeline.campaign import store
 from pipeline.campaign.cache import DiskCache, worker_context
+from pipeline.campaign.study import GROUP
 
 log = logging.getLogger(__name__)
 
@@ -67,10 +68,26 @@ def _plain(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def computation_payload(cfg: DictConfig) -> dict:
-    """The part of the config that determines the numbers (not where or how they run)."""
+def computation_payload(cfg: DictConfig, study=None) -> dict:
+    """The part of the config that determines the numbers (not where or how they run).
+
+    Study keys that name input files are replaced by the study's fingerprint of
+    their content, so a store follows its data, not the data's path.
+    """
     c = _plain(cfg)
-    return {"study": c["study"], "system": c["system"], "seed": c["seed"]}
+    payload = {"study": c["study"], "system": c["system"], "seed": c["seed"]}
+    if study is not None and study.fingerprint is not None:
+        payload["study"].update(study.fingerprint(cfg))
+    return payload
+
+
+def _todo(layout: dict, batch_size: int) -> list[dict]:
+    """Every batch's region; those of a tree's groups name their group under ``GROUP``."""
+    out = []
+    for gname, g in layout.items():
+        for r in batches(g.coords, g.case_dims, g.batch_dim, batch_size):
+            out.append({**r, GROUP: gname} if gname else r)
+    return out
 
 
 def run_batch(name: str, cfg_dict: dict, region: dict) -> dict:
@@ -80,8 +97,9 @@ def run_batch(name: str, cfg_dict: dict, region: dict) -> dict:
     study = REGISTRY[name]
     cfg = OmegaConf.create(cfg_dict)
     ctx = worker_context(study, cfg)
-    coords = study.coords(cfg)
-    seeds = case_seeds(cfg.seed, name, region, study.case_dims, coords)
+    gname = region.get(GROUP, "")
+    g = study.layout(cfg)[gname]
+    seeds = case_seeds(cfg.seed, f"{name}/{gname}" if gname else name, region, g.case_dims, g.coords)
     return study.compute(ctx, cfg, region, seeds)
 
 
@@ -165,13 +183,16 @@ def run(cfg: DictConfig) -> Path:
         finish(study, path, out, cfg, write_config=False)
         return out
 
+    if study.prepare is not None:
+        cfg = study.prepare(cfg)
     if study.validate is not None:
         study.validate(cfg)
-    coords = study.coords(cfg)
-    variables = study.variables(cfg)
-    payload = computation_payload(cfg)
+    if int(cfg.study.batch_size) < 1:
+        raise ValueError(f"study.batch_size: must be >= 1, got {cfg.study.batch_size}")
+    layout = study.layout(cfg)
+    payload = computation_payload(cfg, study)
     digest = store.config_hash(payload)
-    todo = batches(coords, study.case_dims, study.batch_dim, int(cfg.study.batch_size))
+    todo = _todo(layout, int(cfg.study.batch_size))
 
     if path.exists():
         try:
@@ -181,8 +202,9 @@ def run(cfg: DictConfig) -> Path:
         if attrs.get("config_hash") != digest:
             raise CampaignError(f"results_dir: {path} holds a different configuration "
                                 f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
-        done = store.done_mask(path)
-        todo = [r for r in todo if not done[tuple(r[d] for d in study.case_dims)].all()]
+        done = {g: store.done_mask(path, g) for g in layout}
+        todo = [r for r in todo
+                if not done[r.get(GROUP, "")][tuple(r[d] for d in layout[r.get(GROUP, "")].case_dims)].all()]
         log.info("resuming %s: %d batches left", path, len(todo))
     else:
         out.mkdir(parents=True, exist_ok=True)
@@ -190,21 +212,25 @@ def run(cfg: DictConfig) -> Path:
         attrs.update(study=name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
         tmp = out / "data.zarr.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
-        store.create(tmp, coords, variables, study.case_dims, study.batch_dim, int(cfg.study.batch_size), attrs)
+        if study.groups is None:
+            g = layout[""]
+            store.create(tmp, g.coords, g.variables, g.case_dims, g.batch_dim, int(cfg.study.batch_size), attrs)
+        else:
+            store.create_tree(tmp, layout, int(cfg.study.batch_size), attrs)
         tmp.rename(path)
 
     if todo:
-        _compute(study, cfg, path, todo, variables)
+        _compute(study, cfg, path, todo, layout)
     store.update_attrs(path, end_time=store.now())
     finish(study, path, out, cfg)
     return out
 
 
-def _compute(study, cfg, path, todo, variables):
+def _compute(study, cfg, path, todo, layout):
     from dask import delayed
     from dask.distributed import as_completed
 
-    dims_of = {k: v.dims for k, v in variables.items()}
+    dims_of = {g: {k: v.dims for k, v in grp.variables.items()} for g, grp in layout.items()}
     cfg_dict = _plain(cfg)
     client, cluster = _client(cfg)
     try:
@@ -217,10 +243,12 @@ def _compute(study, cfg, path, todo, variables):
         region_of = {f.key: r for f, r in zip(futures, todo)}
         for fut in as_completed(futures):
             values = fut.result()
-            unknown = set(values) - set(dims_of)
+            region = region_of[fut.key]
+            gname = region.get(GROUP, "")
+            unknown = set(values) - set(dims_of[gname])
             if unknown:
                 raise CampaignError(f"study {study.name}: compute returned undeclared variables {sorted(unknown)}")
-            store.write_region(path, region_of[fut.key], values, dims_of, study.case_dims)
+            store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname)
             bar.step()
     finally:
         client.close()
@@ -230,8 +258,10 @@ def _compute(study, cfg, path, todo, variables):
 
 def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> None:
     """Summary, figures and config.yaml from the stored data alone."""
-    ds = store.open_dataset(path).load()  # summaries and figures need it whole; it is small
-    done = ds[store.DONE].values
+    # Summaries and figures need the data whole; it is small.
+    ds = (store.open_dataset(path) if study.groups is None else store.open_tree(path)).load()
+    nodes = [ds] if study.groups is None else [n.dataset for n in ds.subtree if store.DONE in n.dataset]
+    done = np.concatenate([np.ravel(n[store.DONE].values) for n in nodes])
     if not done.all():
         log.warning("%s: %d of %d cases not computed yet", path, int((done == 0).sum()), done.size)
     summary = study.summary(ds)

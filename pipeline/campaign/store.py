@@ -43,6 +43,25 @@ def _chunks(dims, shape, case_dims, batch_dim, batch_size):
 def create(path: Path, coords: dict, variables: dict, case_dims, batch_dim: str, batch_size: int,
            attrs: dict) -> None:
     """Write an empty store: coordinates, every variable (unwritten), ``done`` = 0."""
+    ds, encoding = _template(coords, variables, case_dims, batch_dim, batch_size, attrs)
+    # zarr format 2: its string dtypes (coordinate labels) are part of the stable spec.
+    ds.to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED, encoding=encoding, zarr_format=2)
+
+
+def create_tree(path: Path, groups: dict, batch_size: int, attrs: dict) -> None:
+    """Write an empty DataTree store: ``attrs`` on the root, one child per ``groups`` entry.
+
+    ``groups`` maps a child's name to a :class:`~pipeline.campaign.study.Group`.
+    """
+    nodes, encoding = {"/": xr.Dataset(attrs=attrs)}, {}
+    for name, g in groups.items():
+        ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, {})
+        nodes[name], encoding[f"/{name}"] = ds, enc
+    xr.DataTree.from_dict(nodes).to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED,
+                                         encoding=encoding, zarr_format=2)
+
+
+def _template(coords, variables, case_dims, batch_dim, batch_size, attrs):
     data_vars = {}
     for name, var in list(variables.items()) + [(DONE, None)]:
         dims = tuple(case_dims) if var is None else tuple(var.dims)
@@ -55,14 +74,17 @@ def create(path: Path, coords: dict, variables: dict, case_dims, batch_dim: str,
             vattrs = {"description": "1 where the case has been computed and written"}
         data_vars[name] = (dims, arr, vattrs)
     ds = xr.Dataset(data_vars, coords={k: np.asarray(v) for k, v in coords.items()}, attrs=attrs)
-    encoding = {n: {"chunks": ds[n].data.chunksize} for n in data_vars}
-    # zarr format 2: its string dtypes (coordinate labels) are part of the stable spec.
-    ds.to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED, encoding=encoding, zarr_format=2)
+    return ds, {n: {"chunks": ds[n].data.chunksize} for n in data_vars}
 
 
-def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dims) -> None:
-    """Write a batch's arrays into their region, then mark its cases done."""
-    group = zarr.open_group(str(path), mode="r+")
+def _group(path: Path, name: str, mode: str):
+    root = zarr.open_group(str(path), mode=mode)
+    return root[name] if name else root
+
+
+def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dims, group: str = "") -> None:
+    """Write a batch's arrays into their region (of child ``group``), then mark its cases done."""
+    group = _group(path, group, "r+")
     for name, value in values.items():
         dims = dims_of[name]
         key = tuple(region.get(d, slice(None)) for d in dims)
@@ -70,14 +92,19 @@ def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dim
     group[DONE][tuple(region[d] for d in case_dims)] = 1
 
 
-def done_mask(path: Path) -> np.ndarray:
-    """The ``done`` array, as booleans."""
-    return np.asarray(zarr.open_group(str(path), mode="r")[DONE][...]) > 0
+def done_mask(path: Path, group: str = "") -> np.ndarray:
+    """The ``done`` array (of child ``group``), as booleans."""
+    return np.asarray(_group(path, group, "r")[DONE][...]) > 0
 
 
 def open_dataset(path: Path) -> xr.Dataset:
     """Open a store for reading (lazy)."""
     return xr.open_zarr(str(path), consolidated=CONSOLIDATED)
+
+
+def open_tree(path: Path) -> xr.DataTree:
+    """Open a DataTree store for reading (lazy)."""
+    return xr.open_datatree(str(path), engine="zarr", consolidated=CONSOLIDATED)
 
 
 def update_attrs(path: Path, **attrs) -> None:

@@ -29,6 +29,32 @@ class Variable:
 
 
 @dataclass(frozen=True)
+class Group:
+    """One group of a study whose store is a tree (:attr:`Study.groups`).
+
+    Attributes
+    ----------
+    coords : dict
+        Every coordinate of the group, case dimensions first.
+    case_dims : tuple of str
+        The dimensions that enumerate its cases; none for a group computed
+        once (one batch, whose ``done`` mark is a scalar).
+    batch_dim : str or None
+        The case dimension batches are cut along.
+    variables : dict[str, Variable]
+    """
+
+    coords: dict
+    case_dims: tuple
+    batch_dim: str | None
+    variables: dict
+
+
+#: Key of a batch's region naming its group, for studies with :attr:`Study.groups`.
+GROUP = "group"
+
+
+@dataclass(frozen=True)
 class SharedArrays:
     """Arrays every batch needs, worth building once, in parallel, before the batches.
 
@@ -81,6 +107,20 @@ class Study:
         Raise ``ValueError`` naming the key on an impossible config, before work starts.
     shared : callable(cfg) -> list of SharedArrays, optional
         Heavy arrays to build in parallel before the batches.
+    groups : callable(cfg) -> dict[str, Group], optional
+        A store that is an xarray DataTree: one :class:`Group` per child
+        group (by name), each batched on its own, with its own ``done``.
+        Then ``coords``, ``case_dims``, ``batch_dim`` and ``variables`` are
+        unused, every region passed to ``compute`` names its group under
+        :data:`GROUP`, and ``summary`` and ``figures`` receive the tree.
+    prepare : callable(cfg) -> cfg, optional
+        Run in the driver before anything else (not with ``figures_only``):
+        resolve the study's inputs (e.g. an input file, or one made for the run).
+    fingerprint : callable(cfg) -> dict, optional
+        ``{study key: digest}`` for the keys that name input files (e.g. a
+        recording): the store's config hash takes the digest of their
+        content in place of their path, so a store is never resumed on other
+        data and still is when the same data moves.
     """
 
     name: str
@@ -95,4 +135,14 @@ class Study:
     figures: Callable
     validate: Callable | None = None
     shared: Callable | None = None
+    groups: Callable | None = None
+    prepare: Callable | None = None
+    fingerprint: Callable | None = None
     attrs: Mapping = field(default_factory=dict)
+
+    def layout(self, cfg) -> dict:
+        """``{group name: Group}``; the root group ``""`` alone for a plain Dataset store."""
+        if self.groups is not None:
+            return dict(self.groups(cfg))
+        return {"": Group(coords=self.coords(cfg), case_dims=tuple(self.case_dims), batch_dim=self.batch_dim,
+                          variables=self.variables(cfg))}

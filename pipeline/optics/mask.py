@@ -102,10 +102,24 @@ class FocalMask:
         """``exp(i Delta)`` on an ``(n, n)`` FFT grid of ``q`` pixels per lambda/D.
 
         The array is in FFT order (zero frequency at index 0), so the apex lies
-        on the pixel where the PSF of a centred pupil peaks.
+        on the pixel where the PSF of a centred pupil peaks. A pixel that a
+        ridge crosses takes the mean of its faces' phases weighted by the
+        fraction of the pixel each covers (a ridge through its centre: the
+        plain mean, as :meth:`phase` gives there), so the field stays of unit
+        modulus (energy is conserved, ``conj(m)`` inverts it) and varies
+        continuously with the apex ``offset`` and the tilts, as a
+        least-squares fit of them needs.
         """
         fx, fy = focal_coordinates(n, q)
-        return np.exp(1j * self.phase(fx, fy, offset)).astype(dtype)
+        x, y = fx - offset[0], fy - offset[1]
+        half = 0.5 / q                                   # half a pixel, lambda/D
+        wx = np.clip((x + half) / (2 * half), 0, 1)      # fraction of the pixel at x > 0
+        wy = np.clip((y + half) / (2 * half), 0, 1)
+        delta = np.zeros(x.shape)
+        for (tx, ty), (sx, sy) in zip(self.tilts, _QUADRANT_SIGNS):
+            w = (wx if sx > 0 else 1 - wx) * (wy if sy > 0 else 1 - wy)
+            delta += w * (tx * x + ty * y)
+        return np.exp(-2j * np.pi * delta).astype(dtype)
 
 
 def focal_coordinates(n: int, q: float) -> tuple[np.ndarray, np.ndarray]:

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from pipeline.fft import FFT2
-from pipeline.optics.mask import FocalMask, focal_coordinates
+from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, pad
 
 
@@ -50,10 +50,15 @@ class PyramidModel:
         Precision of fields.
     fft_backend, threads
         See :class:`pipeline.fft.FFT2`.
+    apex_offset : (float, float)
+        Position (x, y) of the mask's apex relative to the optical axis, in
+        lambda/D of this model's grid (``q`` pixels per lambda/D): a PSF that
+        lands ``c`` off the apex is an apex at ``-c``. Bench calibration fits it.
     """
 
     def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
-                 dtype=np.complex64, fft_backend: str = "auto", threads: int = 1):
+                 dtype=np.complex64, fft_backend: str = "auto", threads: int = 1,
+                 apex_offset: tuple[float, float] = (0.0, 0.0)):
         pupil = np.asarray(pupil, dtype=float)
         if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
             raise ValueError(f"pupil: expected a square 2-D array, got shape {pupil.shape}")
@@ -65,6 +70,9 @@ class PyramidModel:
             raise ValueError(f"q: focal sampling must be >= 2 pixels per lambda/D (Nyquist), got {q}")
         if np.dtype(dtype) not in (np.complex64, np.complex128):
             raise ValueError(f"dtype: must be complex64 or complex128, got {dtype}")
+        apex_offset = tuple(float(v) for v in apex_offset)
+        if len(apex_offset) != 2 or not np.all(np.isfinite(apex_offset)):
+            raise ValueError(f"apex_offset: expected a finite (x, y) pair, got {apex_offset}")
         p = pupil.shape[0]
         if n_fft is None:
             n_fft = int(round(q * p))
@@ -78,7 +86,8 @@ class PyramidModel:
         self.pupil = pupil
         self.mask = mask
         self.offset = (self.n_fft - p) // 2
-        self.mask_field = mask.field(self.n_fft, self.q, dtype=self.dtype)
+        self.apex_offset = apex_offset
+        self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
         self.fft = FFT2(fft_backend, threads)
 
     # -- planes ---------------------------------------------------------------
@@ -160,16 +169,16 @@ class ModulatedPyramid:
         self.angles = 2 * np.pi * np.arange(self.n_points) / self.n_points
         self.n_pupil = model.n_pupil
         self.pupil = model.pupil
-        fx, fy = focal_coordinates(model.n_fft, model.q)
-        self._fx, self._fy = fx, fy
         # Cache the shifted masks only while small (a few hundred MB at most).
         size = self.n_points * model.n_fft**2 * model.dtype.itemsize
         self._masks = [self._mask(a) for a in self.angles] if size <= 4e8 else None
 
     def _mask(self, angle: float) -> np.ndarray:
-        # Rounded so that quarter turns give exact zeros (ridge pixels then take the mean of faces).
+        # Rounded so that quarter turns give exact zeros (a ridge then runs through pixel centres).
         off = (round(-self.radius * math.cos(angle), 12), round(-self.radius * math.sin(angle), 12))
-        return np.exp(1j * self.model.mask.phase(self._fx, self._fy, off)).astype(self.model.dtype)
+        m = self.model
+        return m.mask.field(m.n_fft, m.q, offset=(off[0] + m.apex_offset[0], off[1] + m.apex_offset[1]),
+                            dtype=m.dtype)
 
     @property
     def n_det(self) -> int:

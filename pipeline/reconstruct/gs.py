@@ -49,6 +49,17 @@ def _project(xp, x, amplitude, work) -> None:
     x *= work
 
 
+def _project_on_support(xp, x, amp_support, work) -> None:
+    """In place: ``x <- amplitude * x / |x|`` where ``support``, ``x`` unchanged elsewhere."""
+    amp, s, not_s = amp_support
+    xp.abs(x, out=work)
+    xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
+    xp.divide(amp, work, out=work)
+    work *= s
+    work += not_s
+    x *= work
+
+
 class GerchbergSaxton:
     """GS (and f-GS) phase retrieval through a :class:`PyramidModel`.
 
@@ -91,10 +102,12 @@ class GerchbergSaxton:
         self._mask = xp.asarray(model.mask_field)
         self._mask_conj = xp.asarray(np.conj(model.mask_field))
         self._flat_phasor = xp.asarray(flat_phasor)
+        self._flat_field = xp.asarray(flat.astype(model.dtype))
 
     def reconstruct(self, images: np.ndarray, n_iter: int | None = None, record_at=None,
                     focal_amplitude: np.ndarray | None = None,
-                    focal_support: np.ndarray | None = None) -> np.ndarray:
+                    focal_support: np.ndarray | None = None,
+                    detector_support: np.ndarray | None = None) -> np.ndarray:
         """Reconstruct wrapped pupil phases from detector images.
 
         Parameters
@@ -113,6 +126,13 @@ class GerchbergSaxton:
         focal_support : ndarray of bool, shape (N, N) or (..., N, N), optional
             Where ``focal_amplitude`` is measured (centred); elsewhere the
             simulated amplitude is kept. Default: everywhere.
+        detector_support : ndarray of bool, shape (N, N), optional
+            Where the detector measures (a camera smaller than the model's
+            grid); elsewhere step 4 keeps the model's own amplitude instead of
+            forcing zero. With a support, ``images`` must already be on the
+            model's intensity scale (a flat wavefront gives ``model.image(0)``
+            there), since the unmeasured part is the model's: no per-frame
+            renormalisation is done.
 
         Returns
         -------
@@ -140,7 +160,17 @@ class GerchbergSaxton:
         b = imgs.shape[0]
         cd, rd = m.dtype, m.real_dtype
         xp, fft = self.xp, self.fft
-        amp_d = _amplitudes(imgs, self.energy, rd)
+        if detector_support is None:
+            amp_d = _amplitudes(imgs, self.energy, rd)
+            detector = None
+        else:
+            ds = np.asarray(detector_support, bool)
+            if ds.shape != (n, n):
+                raise ValueError(f"detector_support: expected shape ({n}, {n}), got {ds.shape}")
+            amp_d = np.sqrt(np.clip(imgs, 0, None) * ds).astype(rd)
+            if np.any((amp_d**2).sum(axis=(-2, -1)) <= 0):
+                raise ValueError("images: a frame has no positive pixel on detector_support")
+            detector = (xp.asarray(ds.astype(rd)), xp.asarray((~ds).astype(rd)))
 
         focal = None
         if focal_amplitude is not None:
@@ -160,9 +190,13 @@ class GerchbergSaxton:
             focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s, 1 - s))
 
         amp_d = xp.asarray(amp_d)
-        det = xp.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
         rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers
         work = xp.empty((b, n, n), rd)
+        if detector is None:
+            det = xp.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
+        else:  # measured amplitude on the support, the flat model field elsewhere
+            det = xp.multiply(xp.ones_like(amp_d), self._flat_field, dtype=cd)
+            _project_on_support(xp, det, (amp_d,) + detector, work)
         work_p = xp.empty((b, p, p), rd)
         out = np.empty((len(record), b, p, p), rd)
         last = record[-1]
@@ -171,7 +205,7 @@ class GerchbergSaxton:
             x = fft.forward(det, out=det)                     # step 2: back-propagation
             x *= self._mask_conj
             if focal is not None:
-                self._replace_focal(xp, x, focal, work)
+                _project_on_support(xp, x, focal, work)
             # Only the pupil's box of the pupil plane is needed: a pruned inverse FFT.
             yb = fft.inverse_cropped(x, p, out=rows)
             if it == record[k_rec]:
@@ -183,24 +217,17 @@ class GerchbergSaxton:
             _project(xp, yb, self.pupil_amplitude, work_p)        # step 3: pupil amplitude
             x = fft.forward_padded(yb, n, out=det, rows=rows)  # step 3: propagation (pruned)
             if focal is not None:
-                self._replace_focal(xp, x, focal, work)
+                _project_on_support(xp, x, focal, work)
             x *= self._mask
             d = fft.inverse(x, out=x)                          # step 4: detector amplitude
-            _project(xp, d, amp_d, work)
+            if detector is None:
+                _project(xp, d, amp_d, work)
+            else:
+                _project_on_support(xp, d, (amp_d,) + detector, work)
             det = d
         if n_iter is not None:
             return out[0].reshape(lead + (p, p))
         return out.reshape((len(record),) + lead + (p, p))
-
-    @staticmethod
-    def _replace_focal(xp, x, focal, work):
-        amp, s, not_s = focal
-        xp.abs(x, out=work)
-        xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
-        xp.divide(amp, work, out=work)
-        work *= s
-        work += not_s
-        x *= work
 
     def _phase(self, field_box: np.ndarray) -> np.ndarray:
         """Wrapped phase with the global phase removed (mean phasor made real)."""

@@ -1,0 +1,133 @@
+"""Least-squares refinement of a calibrated bench model against the recording.
+
+The calibrated model (:func:`pipeline.bench.calibration.calibrate`) takes its
+geometry from where the pupil images sit, which leaves what only the images'
+details show: how the PSF sits on the apex (the reference image of an nPWFS
+changes by tens of per cent for a tenth of lambda/D), the face tilts as the
+model's diffraction sees them, and the pupil scale (the edge of a pupil image
+seen through one face is darkened by the light the other faces take, so its
+50 % contour is slightly inside the true edge). The fit minimises
+
+    sum over the reference and the four pupil frames of  w_k || I_model / sum I_model - I / sum I ||^2 / || I / sum I ||^2
+
+over 8 face tilts, the apex offset (2) and the pupil scale (1), with
+``scipy.optimize.least_squares`` after a coarse search of the apex offset;
+then the depth of the measured gaps (see :class:`BenchGeometry`) on the
+reference alone: the pupil frames show the gaps blurred by each face's light
+loss, so they cannot say how deep the model's should be, while the flat
+wavefront's image, the operating point of every reconstruction, can.
+The common displacement of the four faces is a pupil shift (see
+:mod:`pipeline.bench.calibration`), so "pupil position" is fitted through it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from pipeline.bench.calibration import BenchGeometry, Calibration, relative_residual
+
+#: Parameter scales of the normalised fit vector: 8 tilts (px), apex offset (lambda/D), log scale.
+SCALES = np.array([0.05] * 8 + [0.005, 0.005, 0.001])
+#: Gap depths tried on the reference after the least squares.
+GAP_DEPTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+@dataclass
+class FitResult:
+    """The fitted calibration and its figures of merit.
+
+    Attributes
+    ----------
+    calibration : Calibration
+        With the fitted geometry.
+    reference_before, reference_after : float
+        Relative L2 of the model's flat image against the reference, before and after.
+    pupil_before, pupil_after : ndarray, shape (4,)
+        The same for the four pupil frames (recording order).
+    n_evaluations : int
+    """
+
+    calibration: Calibration
+    reference_before: float
+    reference_after: float
+    pupil_before: np.ndarray
+    pupil_after: np.ndarray
+    n_evaluations: int
+
+
+def _frames(cal: Calibration, recording) -> np.ndarray:
+    """Reference then the four pupil frames, dark-subtracted: the fit's data (5, rows, cols)."""
+    return np.concatenate([cal.reference[None], cal.subtract_dark(recording.pupil_frames)])
+
+
+def model_frames(cal: Calibration, recording, geometry: BenchGeometry | None = None) -> np.ndarray:
+    """The model's reference and pupil frames over the detector, (5, rows, cols)."""
+    g = cal.geometry if geometry is None else geometry
+    phases = np.concatenate([np.zeros((1, cal.n_pupil, cal.n_pupil)),
+                             cal.push_phases(recording.offset_lambda_over_d, recording.pupil_quadrants, g)])
+    return cal.to_detector(cal.model(g).image(phases))
+
+
+def residuals(cal: Calibration, recording, geometry: BenchGeometry | None = None) -> np.ndarray:
+    """Relative L2 residuals (5,) of the reference and the pupil frames."""
+    return relative_residual(model_frames(cal, recording, geometry), _frames(cal, recording))
+
+
+def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 150,
+        apex_search: float = 0.3, apex_steps: int = 7) -> FitResult:
+    """Refine ``cal``'s geometry by least squares against the reference and the pupil frames.
+
+    Parameters
+    ----------
+    cal : Calibration
+    recording : Recording
+    pupil_weight : float
+        Weight of each pupil frame relative to the reference.
+    max_nfev : int
+        Most residual evaluations (each is five model images).
+    apex_search, apex_steps : float, int
+        The coarse search of the apex offset: a grid of ``apex_steps``^2
+        points over +-``apex_search`` lambda/D, on the reference alone.
+    """
+    work = replace(cal, dtype=np.complex128)   # finite differences need more than complex64's 7 digits
+    data = _frames(cal, recording)
+    norm = data / data.sum(axis=(-2, -1), keepdims=True)
+    scale = np.sqrt((norm**2).sum(axis=(-2, -1)))
+    weights = np.array([1.0] + [pupil_weight] * 4)
+    before = residuals(cal, recording)
+    v0 = cal.geometry.vector()
+    gap = cal.geometry.gap_depth
+
+    # Coarse search of the apex offset on the reference alone (the residual has local minima in it).
+    best, best_r = v0.copy(), before[0]
+    for ax in np.linspace(-apex_search, apex_search, apex_steps):
+        for ay in np.linspace(-apex_search, apex_search, apex_steps):
+            v = v0.copy()
+            v[8:10] = ax, ay
+            g = BenchGeometry.from_vector(v, gap)
+            m = work.model(g)
+            r = relative_residual(work.to_detector(m.image(np.zeros((cal.n_pupil,) * 2))), data[0])
+            if r < best_r:
+                best, best_r = v, r
+    start = best
+
+    def fun(x):
+        g = BenchGeometry.from_vector(start + x * SCALES, gap)
+        m = model_frames(work, recording, g)
+        m = m / m.sum(axis=(-2, -1), keepdims=True)
+        return (np.sqrt(weights)[:, None, None] * (m - norm) / scale[:, None, None]).ravel()
+
+    sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev)
+    geometry = BenchGeometry.from_vector(start + sol.x * SCALES, gap)
+    flat = np.zeros((cal.n_pupil,) * 2)
+    scan = [(relative_residual(work.to_detector(work.model(replace(geometry, gap_depth=d)).image(flat)), data[0]), d)
+            for d in GAP_DEPTHS]
+    fitted = replace(cal, geometry=replace(geometry, gap_depth=float(min(scan)[1])))
+    after = residuals(fitted, recording)
+    if after[0] > before[0]:   # never hand back a model worse on the reference than the calibrated one
+        fitted, after = cal, before
+    return FitResult(calibration=fitted, reference_before=float(before[0]), reference_after=float(after[0]),
+                     pupil_before=before[1:], pupil_after=after[1:], n_evaluations=int(sol.nfev))

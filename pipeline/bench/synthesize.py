@@ -1,0 +1,342 @@
+"""Synthetic bench recordings: a simulated nPWFS testbed with deliberate bench errors.
+
+``python -m pipeline.bench.synthesize OUT [--seed N] [--orientation normal|mirrored]
+[--simulator ours|hcipy] ...`` writes a valid ``bench-recording/1`` directory.
+
+The bench is simulated either with this package's high-resolution model (the
+pupil ``oversample`` times finer than the detector, propagated by FFT and
+binned) or with HCIpy's own pyramid optics (matrix Fourier transforms, apex
+between focal pixels, its own field stop and a detector that sees the pupil
+rotated by 180 degrees), never with the reconstruction model. The errors a
+replay must calibrate or fit away:
+
+* a segmented pupil (hexagonal segments with gaps, like SEAL's IrisAO),
+  grey-edged, with a diameter on the detector that differs from the nominal
+  one and a centre off the pixel grid;
+* face slopes off by up to ``face_error`` (1.5 %) each, in either pyramid
+  orientation (``mirrored``: the face a PSF pushed to ``+x+y`` hits images
+  the pupil at ``-x-y``);
+* the PSF ``psf_offset`` (~0.1 lambda/D) off the apex (a tip/tilt seen by the
+  pyramid path only);
+* a detector window smaller than the FFT grid, not centred on the optical axis;
+* photon noise, Gaussian read noise and a dark (bias plus fixed pattern),
+  recorded in ``dark.fits``.
+
+Every ``phase`` set carries its truth, and the strongest one a PSF-camera
+cube for f-GS. The ground truth of the geometry is returned and written to
+``synthesis.yaml`` beside the manifest (not part of the format).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from pipeline.atmosphere import von_karman_screen
+from pipeline.basis.zernike import ZernikeBasis
+from pipeline.bench.recording import FORMAT, QUADRANT_LABELS, write_recording
+from pipeline.noise import photon_noise
+from pipeline.optics.focal_camera import psf_camera
+from pipeline.optics.mask import FocalMask
+from pipeline.optics.pupil import bin_image
+from pipeline.optics.pwfs import PyramidModel
+
+SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)   # QUADRANT_LABELS as (x, y) signs
+
+
+@dataclass
+class BenchSpec:
+    """What the synthetic bench is (lengths in detector pixels unless said)."""
+
+    pupil_px: int = 106                  # nominal pupil diameter, the manifest's diameter_px
+    detector_px: int = 240               # square detector window
+    q: float = 4.0                       # the simulator's focal sampling (FFT grid q * pupil_px)
+    oversample: int = 4                  # simulator pixels per detector pixel (per axis)
+    separation: float = 1.2              # pupil-image centre distance, pupil diameters
+    orientation: str = "normal"          # normal | mirrored
+    simulator: str = "ours"              # ours | hcipy
+    diameter_error: float = -0.004       # true diameter = pupil_px * (1 + diameter_error)
+    face_error: float = 0.015            # face slopes off by up to this fraction, each component
+    psf_offset: float = 0.1              # lambda/D, PSF off the apex
+    segments_across: int = 6             # hexagonal segments across the pupil (0: no gaps)
+    gap_px: float = 0.5                  # segment gap width
+    photons: float = 1e9                 # photo-electrons per frame
+    read_noise: float = 2.0              # electrons rms
+    bias: float = 100.0                  # dark level, ADU (1 ADU per electron)
+    n_modes: int = 500                   # screens are projected on Noll 2 .. n_modes + 1
+    z_noll: int = 19
+    z_amplitudes: list = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
+    d_over_r0: list = field(default_factory=lambda: [4.0, 8.0, 32.0])
+    n_screens: int = 4
+    focal_camera_set: float = 32.0       # D/r0 of the set that also has PSF-camera frames (0: none)
+    focal_sampling: float = 2.3
+    focal_screens: int = 2
+    offset_lambda_over_d: float = 0.0    # calibration push, lambda/D (0: min(20, pupil_px / 5))
+    wavelength: float = 635e-9
+
+    def check(self):
+        if self.orientation not in ("normal", "mirrored"):
+            raise ValueError(f"orientation: must be 'normal' or 'mirrored', got {self.orientation!r}")
+        if self.simulator not in ("ours", "hcipy"):
+            raise ValueError(f"simulator: must be 'ours' or 'hcipy', got {self.simulator!r}")
+        span = self.pupil_px * (self.separation * (1 + self.face_error) + 1) + 4
+        if self.detector_px < span:
+            raise ValueError(f"detector_px: {self.detector_px} cannot hold the four pupils ({span:.0f} px)")
+        if self.detector_px > self.q * self.pupil_px:
+            raise ValueError("detector_px: the detector must be smaller than the FFT grid q * pupil_px")
+
+
+def _hex_gaps(x, y, pitch, gap):
+    """True on the gaps between hexagonal segments of flat-to-flat ``pitch`` (a hexagonal lattice)."""
+    # Lattice a1 = (pitch, 0), a2 = (pitch / 2, pitch sqrt3 / 2): the cells are hexagons whose flat
+    # sides face the six neighbours, i.e. have normals at 0, 60 and 120 degrees.
+    b = 2 * y / (np.sqrt(3) * pitch)
+    a = x / pitch - b / 2
+    normals = np.deg2rad([0, 60, 120])
+    best = np.full(np.shape(x), np.inf)
+    for da in (-1, 0, 1, 2):
+        for db in (-1, 0, 1, 2):
+            i, j = np.floor(a) + da, np.floor(b) + db
+            dx, dy = x - (i + j / 2) * pitch, y - j * np.sqrt(3) / 2 * pitch
+            d = np.max([np.abs(dx * np.cos(t) + dy * np.sin(t)) for t in normals], axis=0)
+            best = np.minimum(best, d)
+    return best > pitch / 2 - gap / 2
+
+
+def segmented_pupil(n_px, diameter_px, center_px, segments_across, gap_px) -> np.ndarray:
+    """Binary disk of ``diameter_px`` centred ``center_px`` (x, y) off the array centre, minus hex gaps."""
+    c = np.arange(n_px) - (n_px - 1) / 2
+    x, y = np.meshgrid(c - center_px[0], c - center_px[1])
+    t = np.hypot(x, y) <= diameter_px / 2
+    if segments_across > 0:
+        t &= ~_hex_gaps(x, y, diameter_px / segments_across, gap_px)
+    return t.astype(float)
+
+
+class _OurBench:
+    """This package's FFT pyramid, ``o`` times finer than the detector, binned."""
+
+    def __init__(self, spec, diameter, delta, tilts_px):
+        o, p = spec.oversample, spec.pupil_px
+        self.o = o
+        self.n = int(round(spec.q * p))
+        self.p_win = p + 6
+        pf, nf = o * self.p_win, o * self.n
+        self.pupil = segmented_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.segments_across,
+                                     o * spec.gap_px)
+        mask = FocalMask(np.asarray(tilts_px) * o / pf)
+        self.model = PyramidModel(self.pupil, mask, n_fft=nf)
+        # The undeviated pupil centre on the binned plane, in detector pixels.
+        fine_centre = (nf - pf) // 2 + (pf - 1) / 2 + o * np.asarray(delta)
+        self.axis = (fine_centre + 0.5) / o - 0.5
+
+    def images(self, phase_fine):
+        return bin_image(self.model.image(phase_fine.astype(np.float32)), self.o).astype(np.float64)
+
+
+class _HcipyBench:
+    """HCIpy's PyramidWavefrontSensorOptics (MFT, its own focal grid and field stop) with our
+    face tilts as its pyramid surface, imaged on the detector window ``oversample`` times finer."""
+
+    def __init__(self, spec, diameter, delta, tilts_px, window_axis, shape):
+        import hcipy
+
+        o, p = spec.oversample, spec.pupil_px
+        self.o = o
+        self.p_win = p + 6
+        pf = o * self.p_win
+        d = diameter
+        self.pupil = segmented_pupil(pf, o * d, (o * delta[0], o * delta[1]), spec.segments_across, o * spec.gap_px)
+        self.in_grid = hcipy.make_pupil_grid(pf, pf / (o * d))
+        ax, ay = window_axis
+        rows, cols = shape
+        step = 1 / (o * d)
+        xs = (np.arange(cols * o) + 0.5) / o - 0.5 - ax     # detector-oriented sub-pixel centres
+        ys = (np.arange(rows * o) + 0.5) / o - 0.5 - ay
+        # HCIpy coordinates u = -x: increasing u is decreasing detector x (flipped back in images()).
+        zero = np.array([-xs[-1] / d, -ys[-1] / d])
+        out_grid = hcipy.CartesianGrid(hcipy.RegularCoords([step, step], [cols * o, rows * o], zero))
+        self.optics = hcipy.PyramidWavefrontSensorOptics(self.in_grid, out_grid, separation=spec.separation,
+                                                         pupil_diameter=1.0, wavelength_0=1.0, q=spec.q)
+        # HCIpy's second Fourier transform is a forward one: its output plane shows the pupil
+        # at minus the input coordinates. Reading that plane at u = -x gives the pupil upright,
+        # and then HCIpy's face q moves the image by our tilt of face q (checked by locating
+        # the four pushed pupil images and a notch cut on one side of the pupil).
+        t_h = np.asarray(tilts_px) / d
+        fg = self.optics.focal_grid
+        delta_phase = FocalMask(t_h).phase(np.asarray(fg.x), np.asarray(fg.y))
+        # SurfaceApodizer phase = 2 pi (n - 1) surface / lambda, n = 1.5, lambda = 1.
+        surface = hcipy.Field(delta_phase / (2 * np.pi * 0.5), fg)
+        self.optics.pyramid = hcipy.SurfaceApodizer(surface, lambda wl: 1.5)
+        self.shape = (rows * o, cols * o)
+        self.hcipy = hcipy
+
+    def images(self, phase_fine):
+        h = self.hcipy
+        out = []
+        for ph in np.atleast_3d(phase_fine).reshape((-1,) + phase_fine.shape[-2:]):
+            field_in = (self.pupil * np.exp(1j * ph)).ravel()
+            wf = h.Wavefront(h.Field(field_in, self.in_grid), 1.0)
+            im = np.asarray(self.optics.forward(wf).power).reshape(self.shape)[::-1, ::-1]
+            out.append(bin_image(im, self.o))
+        return np.array(out).reshape(phase_fine.shape[:-2] + out[0].shape)
+
+
+def _phases_fine(coeffs, spec, diameter, delta, p_win):
+    """Zernike coefficient vectors synthesised on the simulator's fine pupil grid (chunks of modes)."""
+    o = spec.oversample
+    coeffs = np.atleast_2d(coeffs)
+    out = np.zeros((coeffs.shape[0], o * p_win, o * p_win))
+    chunk = 50
+    for k in range(0, coeffs.shape[1], chunk):
+        n = min(chunk, coeffs.shape[1] - k)
+        b = ZernikeBasis(n, o * p_win, first_noll=2 + k, diameter_px=o * diameter,
+                         center_px=(o * delta[0], o * delta[1]), dtype=np.float32)
+        out += b.synthesize(coeffs[:, k:k + n].astype(np.float32))
+    return out
+
+
+def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
+    """Write a synthetic recording to the directory ``out``; returns the bench's ground truth.
+
+    Returns
+    -------
+    dict
+        ``diameter_px`` (true, detector px), ``pupil_centres`` (per face in
+        :data:`QUADRANT_LABELS` order, the pupil image centre (x, y) on the
+        detector), ``tilts_px`` (per face, the image displacement from the
+        undeviated pupil), ``axis`` (the undeviated pupil centre on the
+        detector), ``psf_offset`` (lambda/D), and the spec.
+    """
+    spec = spec or BenchSpec()
+    spec.check()
+    ss = np.random.SeedSequence([int(seed), 0xBE4C])
+    r_geom, r_screen, r_noise = (np.random.default_rng(s) for s in ss.spawn(3))
+    p, o, det = spec.pupil_px, spec.oversample, spec.detector_px
+    diameter = p * (1 + spec.diameter_error)
+    delta = r_geom.uniform(-0.4, 0.4, 2)                              # pupil centre off the pixel grid
+    tilts = SIGNS * spec.separation * diameter / 2 * (1 + r_geom.uniform(-1, 1, (4, 2)) * spec.face_error)
+    if spec.orientation == "mirrored":
+        tilts = -tilts
+    angle = r_geom.uniform(0, 2 * np.pi)
+    psf_off = spec.psf_offset * np.array([np.cos(angle), np.sin(angle)])
+    n_grid = int(round(spec.q * p))
+    shift = r_geom.integers(-2, 3, 2)                                 # window off the optical axis
+
+    if spec.simulator == "ours":
+        bench = _OurBench(spec, diameter, delta, tilts)
+        origin = np.round(bench.axis - (det - 1) / 2).astype(int) + shift
+        axis = bench.axis - origin
+    else:
+        optical_axis = (det - 1) / 2 - shift
+        bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det))
+        origin = None
+        axis = optical_axis + delta
+    p_win = bench.p_win
+    centre = (p_win * o - 1) / 2
+    c = np.arange(p_win * o) - centre
+    fx, fy = np.meshgrid(c - o * delta[0], c - o * delta[1])        # fine px from the pupil centre
+    tip_tilt = 2 * np.pi * (psf_off[0] * fx + psf_off[1] * fy) / (o * diameter)
+
+    def detect(phase_fine):
+        im = bench.images(phase_fine + tip_tilt)
+        if origin is not None:
+            im = im[..., origin[1]:origin[1] + det, origin[0]:origin[0] + det]
+        return im
+
+    dark = spec.bias + r_noise.normal(0, 3.0, (det, det))
+
+    def record(images):
+        images = np.atleast_3d(images).reshape((-1, det, det))
+        frames = photon_noise(np.clip(images, 0, None), spec.photons, r_noise, spec.read_noise)
+        return frames + dark
+
+    arrays, sets = {}, []
+    # Calibration: the PSF pushed offset lambda/D off the tip, in each quadrant's direction.
+    offset = spec.offset_lambda_over_d or min(20.0, p / 5)
+    push = offset / np.sqrt(2)
+    pupil_frames = np.stack([detect(2 * np.pi * push * (sx * fx + sy * fy) / (o * diameter))
+                             for sx, sy in SIGNS])
+    arrays["pupil_calibration.fits"] = record(pupil_frames)
+    arrays["reference.fits"] = record(detect(np.zeros_like(fx)))[0]
+    arrays["dark.fits"] = dark
+
+    basis = ZernikeBasis(spec.n_modes, p)
+    amps = np.asarray(spec.z_amplitudes, float)
+    zc = np.zeros((len(amps), spec.n_modes))
+    zc[:, spec.z_noll - 2] = amps
+    arrays["z19.fits"] = record(detect(_phases_fine(zc, spec, diameter, delta, p_win)))
+    sets.append({"name": f"z{spec.z_noll}", "kind": "zernike", "frames": "z19.fits", "noll": spec.z_noll,
+                 "amplitudes": amps.tolist()})
+    focal = {}
+    for d_r0 in spec.d_over_r0:
+        n = spec.focal_screens if d_r0 == spec.focal_camera_set else spec.n_screens
+        coeffs = basis.project(np.stack([von_karman_screen(p, d_r0, seed=int(r_screen.integers(1 << 31)))
+                                         for _ in range(n)]))
+        fine = _phases_fine(coeffs, spec, diameter, delta, p_win)
+        name = f"turbulence_dr0_{d_r0:g}".replace(".", "p")
+        arrays[f"{name}.fits"] = record(detect(fine))
+        arrays[f"{name}_truth.fits"] = basis.synthesize(coeffs)
+        sets.append({"name": name, "kind": "phase", "frames": f"{name}.fits", "truth": f"{name}_truth.fits"})
+        if d_r0 == spec.focal_camera_set:
+            # The PSF camera sees the beam on the optical axis (the pyramid path alone is tilted).
+            half_fov = n_grid / (2 * spec.q)
+            n_cam = int(2 * np.ceil(half_fov * 2 * spec.focal_sampling)) + 1
+            # psf_camera's lambda/D is that of the whole array: rescale to the pupil's.
+            psf = psf_camera(bench.pupil, fine, spec.focal_sampling * o * diameter / (o * p_win), n_cam)
+            arrays[f"{name}_psf.fits"] = photon_noise(psf, spec.photons, r_noise, 1.0) + 10.0
+            focal[name] = f"{name}_psf.fits"
+    manifest = {
+        "format": FORMAT,
+        "name": f"synthetic-{spec.simulator}-{spec.orientation}-seed{seed}",
+        "wavelength": spec.wavelength,
+        "detector": {"shape": [det, det], "dark": "dark.fits"},
+        "pupil": {"diameter_px": p},
+        "calibration": {"pupil_frames": "pupil_calibration.fits", "pupil_quadrants": list(QUADRANT_LABELS),
+                        "offset_lambda_over_d": float(offset), "reference": "reference.fits"},
+        "sets": sets,
+    }
+    if focal:
+        manifest["focal_camera"] = {"sampling": spec.focal_sampling, "frames": focal}
+    truth = {"diameter_px": float(diameter), "axis": [float(v) for v in axis],
+             "tilts_px": tilts.tolist(), "pupil_centres": (axis + tilts).tolist(),
+             "psf_offset": psf_off.tolist(), "spec": asdict(spec), "seed": int(seed)}
+    folder = write_recording(out, manifest, arrays)
+    (folder / "synthesis.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
+    return truth
+
+
+def main(argv=None) -> int:
+    """Command line: ``python -m pipeline.bench.synthesize OUT [options]``."""
+    ap = argparse.ArgumentParser(prog="python -m pipeline.bench.synthesize", description=__doc__.splitlines()[0])
+    ap.add_argument("out", help="recording directory to create (must not exist)")
+    ap.add_argument("--seed", type=int, default=0)
+    defaults = BenchSpec()
+    for name, value in asdict(defaults).items():
+        flag = "--" + name.replace("_", "-")
+        if name in ("orientation", "simulator"):
+            choices = ("normal", "mirrored") if name == "orientation" else ("ours", "hcipy")
+            ap.add_argument(flag, choices=choices, default=value)
+        elif isinstance(value, list):
+            ap.add_argument(flag, type=float, nargs="+", default=value)
+        else:
+            ap.add_argument(flag, type=type(value), default=value)
+    args = vars(ap.parse_args(argv))
+    out, seed = args.pop("out"), args.pop("seed")
+    try:
+        truth = synthesize(out, BenchSpec(**args), seed)
+    except (ValueError, FileExistsError) as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 2
+    print(f"wrote {out} (true diameter {truth['diameter_px']:.2f} px, PSF offset "
+          f"{np.hypot(*truth['psf_offset']):.3f} lambda/D, {args['orientation']}, simulator {args['simulator']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,464 @@
+"""Bench replay (the paper's section 4: Figs. SEAL_img0, SEAL_linearity, SEAL_turbu, SEAL_iteration,
+SEAL_linearVSgs): a recording's model calibrated and fitted from the recording alone, every frame
+reconstructed by GS + unwrapping (f-GS where PSF-camera frames exist) and by the linear reconstructor
+of a push-pull interaction matrix of the fitted model.
+
+``python -m pipeline study=bench_replay study.recording=PATH``. Without ``study.recording`` a
+recording is synthesised into ``results_dir/recording`` (:mod:`pipeline.bench.synthesize`, sized
+by ``system`` and ``study.synthetic``) and replayed.
+
+The store is a DataTree: ``calibration`` plus one group per set (frames are the cases, batched).
+Calibration and fit run once, before the batches, as the engine's shared arrays (then cached);
+so does the interaction matrix, in parallel chunks of modes.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from types import SimpleNamespace
+from typing import List, Optional
+
+import numpy as np
+import yaml
+from omegaconf import open_dict
+
+from pipeline.bench.calibration import BenchGeometry, Calibration, calibrate, nominal, pupil_grid_size, relative_residual
+from pipeline.bench.fit import fit, model_frames
+from pipeline.bench.recording import QUADRANT_LABELS, RecordingError, read_recording
+from pipeline.bench.replay import BenchReplay
+from pipeline.bench.synthesize import BenchSpec, synthesize
+from pipeline.campaign.cache import worker_cached
+from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.fft import fft_length
+from pipeline.figures import bench_replay as figures
+from pipeline.optics.pupil import erode
+from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
+from pipeline.reconstruct.metrics import relative_error
+from studies.common import DTYPES, MATRIX_CHUNKS, _combine_chunks, pupil_axis, validate_system
+from studies.linearity import linear_range
+
+CALIBRATION = "calibration"
+
+
+@dataclass
+class SyntheticConfig:
+    """The recording synthesised when ``study.recording`` is not given (sizes from ``system``)."""
+
+    simulator: str = "ours"            # ours | hcipy
+    orientation: str = "normal"        # normal | mirrored
+    detector_px: int = 240
+    n_screens: int = 3
+    focal_screens: int = 2
+    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])
+    focal_camera_set: float = 32.0
+    z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
+    segments_across: int = 6
+    photons: float = 1e9
+
+
+@dataclass
+class BenchReplayConfig(StudyConfig):
+    name: str = "bench_replay"
+    recording: Optional[str] = None   # a bench-recording/1 directory; none: synthesise one
+    n_iter: int = 200                 # GS iterations of the stored reconstructions
+    record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
+    fit: bool = True                  # refine the calibrated model by least squares
+    fit_max_nfev: int = 150
+    batch_size: int = 2
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+
+# -- inputs ----------------------------------------------------------------------------------
+
+def _spec(cfg) -> BenchSpec:
+    s, sy = cfg.system, cfg.study.synthetic
+    return BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
+                     wavelength=float(s.wavelength), separation=float(s.separation), simulator=sy.simulator,
+                     orientation=sy.orientation, detector_px=int(sy.detector_px), n_screens=int(sy.n_screens),
+                     focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
+                     focal_camera_set=float(sy.focal_camera_set), segments_across=int(sy.segments_across),
+                     photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
+
+
+def prepare(cfg):
+    """Resolve ``study.recording`` to an absolute path, synthesising the default recording if none."""
+    rec = cfg.study.recording
+    if rec is None:
+        path = Path(cfg.results_dir).resolve() / "recording"
+        spec = _spec(cfg)
+        want = {"spec": yaml.safe_load(yaml.safe_dump(spec.__dict__)), "seed": int(cfg.seed)}
+        if path.exists():
+            try:
+                made = yaml.safe_load((path / "synthesis.yaml").read_text())
+            except (OSError, yaml.YAMLError):
+                made = None
+            if not made or made.get("spec") != want["spec"] or made.get("seed") != want["seed"]:
+                raise ValueError(f"study.recording: {path} was synthesised with other settings; "
+                                 "delete it or use another results_dir")
+        else:
+            spec.check()
+            path.parent.mkdir(parents=True, exist_ok=True)
+            synthesize(path, spec, int(cfg.seed))
+        rec = path
+    with open_dict(cfg):
+        cfg.study.recording = str(Path(rec).expanduser().resolve())
+    return cfg
+
+
+def load(cfg):
+    """The recording of ``cfg``, read once per process (re-read when any of its files changes)."""
+    path = Path(cfg.study.recording)
+    try:
+        stamp = sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in os.scandir(path))
+    except OSError:
+        stamp = None
+    return worker_cached(("recording", str(path), stamp), lambda: read_recording(path))
+
+
+def fingerprint(cfg) -> dict:
+    return {"recording": load(cfg).digest}
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if s.n_iter < 1:
+        raise ValueError(f"study.n_iter: must be >= 1, got {s.n_iter}")
+    if not s.record_at or min(s.record_at) < 1:
+        raise ValueError("study.record_at: needs iterations >= 1")
+    if s.fit_max_nfev < 1:
+        raise ValueError(f"study.fit_max_nfev: must be >= 1, got {s.fit_max_nfev}")
+    rec = load(cfg)
+    for ms in rec.sets:
+        if ms.name == CALIBRATION:
+            raise ValueError(f"study.recording: set name {CALIBRATION!r} is taken by the store's calibration group")
+        if ms.kind == "zernike" and not 2 <= ms.noll <= int(cfg.system.n_modes) + 1:
+            raise ValueError(f"study.recording: set {ms.name!r} has noll {ms.noll}, outside the reconstructor's "
+                             f"Noll 2..{int(cfg.system.n_modes) + 1} (system.n_modes)")
+    n = _n_fft(cfg, rec)
+    if n < 2 * pupil_grid_size(rec):
+        raise ValueError(f"system.q: an FFT grid of {n} px cannot hold the {rec.diameter_px:g}-px pupil twice over")
+
+
+def _n_fft(cfg, rec) -> int:
+    return fft_length(rec.pupil_px, cfg.system.q, cfg.system.fft_size)
+
+
+def _iterations(cfg) -> list:
+    return sorted(set(int(k) for k in cfg.study.record_at) | {int(cfg.study.n_iter)})
+
+
+# -- layout ----------------------------------------------------------------------------------
+
+def groups(cfg) -> dict:
+    rec = load(cfg)
+    p = rec.pupil_px
+    rows, cols = rec.detector_shape
+    n_cal = pupil_grid_size(rec)
+    cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
+    scalar = lambda desc, units="1": Variable((), units=units, description=desc)  # noqa: E731
+    out = {CALIBRATION: Group(
+        coords={"face": np.asarray(QUADRANT_LABELS), "axis": np.asarray(["x", "y"]), "y": cal_axis, "x": cal_axis,
+                "row": np.arange(rows), "col": np.arange(cols)},
+        case_dims=(), batch_dim=None,
+        variables={
+            "pupil": Variable(("y", "x"), units="1", description="fitted model's pupil amplitude on its grid "
+                                                                 "(detector pixels from its centre)"),
+            "gap_depth": scalar("fitted depth of the measured gaps (1: as measured, 0: none)"),
+            "face_tilts": Variable(("face", "axis"), units="px", description="fitted image displacement per face"),
+            "face_tilts_calibrated": Variable(("face", "axis"), units="px", description="from the pupil positions"),
+            "pupil_centres": Variable(("face", "axis"), units="px", description="measured pupil-image centres"),
+            "face_levels": Variable(("face",), description="pupil-frame interior level per face / their mean"),
+            "apex_offset": Variable(("axis",), units="lambda/D", description="fitted PSF position on the apex"),
+            "pupil_diameter": scalar("fitted pupil diameter", "px"),
+            "pupil_diameter_calibrated": scalar("pupil diameter from the pupil frames", "px"),
+            "pupil_scale": scalar("fitted magnification of the calibrated pupil"),
+            "reference_residual_nominal": scalar("relative L2 of a nominal model's flat image vs reference"),
+            "reference_residual_before": scalar("relative L2 of the calibrated model's flat image vs reference"),
+            "reference_residual_after": scalar("relative L2 of the fitted model's flat image vs reference"),
+            "pupil_residual_before": Variable(("face",), description="relative L2 of the model's pupil frames"),
+            "pupil_residual_after": Variable(("face",), description="the same after the fit"),
+            "fit_evaluations": Variable((), dtype=np.int32, description="residual evaluations of the fit"),
+            "reference": Variable(("row", "col"), units="count", description="measured reference, dark subtracted"),
+            "reference_model_before": Variable(("row", "col"), units="count", description="calibrated model, flat"),
+            "reference_model_after": Variable(("row", "col"), units="count", description="fitted model, flat"),
+        })}
+    its = np.asarray(_iterations(cfg))
+    yx = {"y": pupil_axis(p), "x": pupil_axis(p)}
+    for ms in rec.sets:
+        if ms.kind == "zernike":
+            out[ms.name] = Group(
+                coords={"amplitude": ms.amplitudes}, case_dims=("amplitude",), batch_dim="amplitude",
+                variables={
+                    "measured_gs": Variable(("amplitude",), units="rad", description="GS + unwrap, injected mode"),
+                    "measured_gs_wrapped": Variable(("amplitude",), units="rad", description="GS without unwrapping"),
+                    "measured_linear": Variable(("amplitude",), units="rad", description="linear reconstructor"),
+                    "image_residual": Variable(("amplitude",), description="fitted model's image of GS vs frame"),
+                })
+            continue
+        v = {
+            "phase_gs": Variable(("frame", "y", "x"), units="rad", description=f"GS + unwrap, {cfg.study.n_iter} it."),
+            "phase_linear": Variable(("frame", "y", "x"), units="rad", description="linear reconstructor"),
+            "image_residual": Variable(("frame",), description="fitted model's image of phase_gs vs frame"),
+            "phase_gs_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS + unwrap"),
+            "phase_gs_wrapped_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS"),
+            "phase_gs_projected": Variable(("frame", "y", "x"), units="rad",
+                                           description=f"GS at {its[-1]} it. projected on the modes"),
+            "frame_measured": Variable(("frame", "row", "col"), units="count", description="dark subtracted"),
+            "frame_model": Variable(("frame", "row", "col"), units="count",
+                                    description="fitted model's image of phase_gs"),
+        }
+        if ms.truth is not None:
+            v.update({
+                "truth": Variable(("frame", "y", "x"), units="rad", description="injected phase"),
+                "truth_projected": Variable(("frame", "y", "x"), units="rad", description="truth on the modes"),
+                "error_gs": Variable(("frame",), description="eps of phase_gs, full pupil"),
+                "error_linear": Variable(("frame",), description="eps of phase_linear, full pupil"),
+                "error_gs_interior": Variable(("frame",), description="eps on the pupil eroded by error_erosion_px"),
+                "error_linear_interior": Variable(("frame",), description="eps on the eroded pupil"),
+                "error_gs_iter": Variable(("frame", "iteration"), description="eps of GS + unwrap, full pupil"),
+            })
+        if ms.focal_frames is not None:
+            v.update({
+                "phase_fgs": Variable(("frame", "y", "x"), units="rad", description="f-GS + unwrap"),
+                "image_residual_fgs": Variable(("frame",), description="fitted model's image of phase_fgs"),
+            })
+            if ms.truth is not None:
+                v.update({
+                    "error_fgs": Variable(("frame",), description="eps of phase_fgs, full pupil"),
+                    "error_fgs_interior": Variable(("frame",), description="eps on the eroded pupil"),
+                    "error_fgs_iter": Variable(("frame", "iteration"), description="eps of f-GS + unwrap"),
+                })
+        out[ms.name] = Group(coords={"frame": np.arange(ms.frames.shape[0]), "iteration": its, **yx,
+                                     "row": np.arange(rows), "col": np.arange(cols)},
+                             case_dims=("frame",), batch_dim="frame", variables=v)
+    return out
+
+
+# -- calibration and matrices (built once, before the batches) -------------------------------
+
+def _cal_payload(cfg) -> dict:
+    s = cfg.system
+    return {"kind": "bench-calibration", "recording": load(cfg).digest, "q": s.q, "fft_size": s.fft_size,
+            "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev)}
+
+
+def _calibration_chunk(cfg, i):
+    rec = load(cfg)
+    cal = calibrate(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype])
+    res = fit(cal, rec, max_nfev=int(cfg.study.fit_max_nfev)) if cfg.study.fit else None
+    fitted = res.calibration if res else cal
+    before = model_frames(cal, rec)
+    after = model_frames(fitted, rec) if res else before
+    nom = nominal(cal, rec.diameter_px)
+    g = fitted.geometry
+    return {
+        "structure": cal.structure, "pupil": fitted.pupil, "diameter": np.float64(cal.diameter),
+        "centres": cal.centres, "levels": cal.levels, "origin": np.asarray(cal.origin),
+        "tilts_calibrated": cal.geometry.tilts_px, "tilts": g.tilts_px, "apex_offset": np.asarray(g.apex_offset),
+        "scale": np.float64(g.scale), "gap_depth": np.float64(g.gap_depth),
+        "residual_nominal": relative_residual(model_frames(nom, rec)[0], cal.reference),
+        "pupil_before": relative_residual(before[1:], cal.subtract_dark(rec.pupil_frames)),
+        "pupil_after": relative_residual(after[1:], cal.subtract_dark(rec.pupil_frames)),
+        "reference_before": before[0] / cal.gain(), "reference_after": after[0] / fitted.gain(),
+        "residual_before": relative_residual(before[0], cal.reference),
+        "residual_after": relative_residual(after[0], cal.reference),
+        "nfev": np.int64(res.n_evaluations if res else 0),
+    }
+
+
+def calibration(cfg, cache) -> tuple:
+    """(calibrated, fitted) :class:`Calibration` of the recording, and the stored arrays."""
+    from pipeline.campaign.cache import DiskCache
+
+    cache = cache if cache is not None else DiskCache(cfg.get("cache_dir"))
+    a = cache.get("bench-calibration", _cal_payload(cfg), lambda: _calibration_chunk(cfg, 0))
+    rec = load(cfg)
+    ref = rec.reference - (0 if rec.dark is None else rec.dark)
+    cal = Calibration(n_fft=_n_fft(cfg, rec), structure=a["structure"], diameter=float(a["diameter"]),
+                      centres=a["centres"],
+                      levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
+                      detector_shape=tuple(rec.detector_shape), geometry=BenchGeometry(tilts_px=a["tilts_calibrated"]),
+                      reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype])
+    fitted = Calibration(**{**cal.__dict__, "geometry": BenchGeometry(
+        tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]), scale=float(a["scale"]),
+        gap_depth=float(a["gap_depth"]))})
+    return cal, fitted, a
+
+
+def _im_payload(cfg) -> dict:
+    return {**_cal_payload(cfg), "kind": "bench-interaction-matrix", "n_modes": int(cfg.system.n_modes),
+            "push_pull": cfg.system.push_pull}
+
+
+def _replay(cfg, cache=None) -> BenchReplay:
+    _, fitted, _ = calibration(cfg, cache)
+    rec = load(cfg)
+    return worker_cached(("bench-replay", _im_payload(cfg), cfg.system.unwrap),
+                         lambda: BenchReplay(fitted, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
+
+
+def _matrix_chunk(cfg, i, n_chunks):
+    rp = _replay(cfg)
+    sel = np.array_split(np.arange(len(rp.basis)), n_chunks)[i]
+    out = {"columns": push_pull_columns(rp.sensor(), rp.basis.modes[sel], cfg.system.push_pull)}
+    if i == 0:
+        out["reference"] = rp.cal.reference   # a bench's linear reconstructor uses its measured reference
+    return out
+
+
+def shared(cfg) -> list:
+    n = min(MATRIX_CHUNKS, int(cfg.system.n_modes))
+    return [SharedArrays(name="bench-calibration", payload=_cal_payload(cfg), n_chunks=1,
+                         chunk=_calibration_chunk, combine=lambda parts: parts[0]),
+            SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=n,
+                         chunk=partial(_matrix_chunk, n_chunks=n), combine=_combine_chunks)]
+
+
+def setup(cfg, cache):
+    from studies.common import _matrices
+
+    _, _, arrays = calibration(cfg, cache)
+    rp = _replay(cfg, cache)
+
+    def build():
+        parts = [_matrix_chunk(cfg, i, 1)]
+        return _matrices(parts[0]["reference"], parts[0]["columns"])
+
+    m = cache.get("interaction-matrix", _im_payload(cfg), build)
+    linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
+    return SimpleNamespace(recording=load(cfg), replay=rp, linear=linear, calibration=arrays,
+                           interior=erode(rp.truth_disk, int(cfg.system.error_erosion_px)).astype(float))
+
+
+# -- the cases -------------------------------------------------------------------------------
+
+def compute(ctx, cfg, region, seeds) -> dict:
+    name = region[GROUP]
+    if name == CALIBRATION:
+        a = ctx.calibration
+        return {"pupil": a["pupil"], "face_tilts": a["tilts"], "face_tilts_calibrated": a["tilts_calibrated"],
+                "pupil_centres": a["centres"], "face_levels": a["levels"], "apex_offset": a["apex_offset"],
+                "pupil_diameter": a["diameter"] * a["scale"], "pupil_diameter_calibrated": a["diameter"],
+                "pupil_scale": a["scale"], "gap_depth": a["gap_depth"], "reference_residual_nominal": a["residual_nominal"],
+                "reference_residual_before": a["residual_before"], "reference_residual_after": a["residual_after"],
+                "pupil_residual_before": a["pupil_before"][_face_order(ctx)],
+                "pupil_residual_after": a["pupil_after"][_face_order(ctx)], "fit_evaluations": a["nfev"],
+                "reference": ctx.replay.cal.reference, "reference_model_before": a["reference_before"],
+                "reference_model_after": a["reference_after"]}
+    ms = ctx.recording.set(name)
+    rp, lin = ctx.replay, ctx.linear
+    if ms.kind == "zernike":
+        sel = region["amplitude"]
+        frames = ms.frames[sel]
+        k = ms.noll - 2
+        wrapped, unwrapped = rp.reconstruct(frames, record_at=[int(cfg.study.n_iter)])
+        return {"measured_gs": rp.project(unwrapped[0])[:, k], "measured_gs_wrapped": rp.project(wrapped[0])[:, k],
+                "measured_linear": lin.reconstruct(rp.cal.subtract_dark(frames))[:, k],
+                "image_residual": rp.image_residual(unwrapped[0], frames)}
+    frames = ms.frames[region["frame"]]
+    its = _iterations(cfg)
+    at = its.index(int(cfg.study.n_iter))
+    wrapped, unwrapped = rp.reconstruct(frames, record_at=its)
+    phase_it = np.moveaxis(rp.to_truth_grid(unwrapped), 0, 1)            # (frame, iteration, P, P)
+    phase = phase_it[:, at]
+    coeffs = lin.reconstruct(rp.cal.subtract_dark(frames))
+    linear = rp.basis_out.synthesize(coeffs)
+    out = {"phase_gs": phase, "phase_linear": linear, "image_residual": rp.image_residual(unwrapped[at], frames),
+           "phase_gs_iter": phase_it, "phase_gs_wrapped_iter": np.moveaxis(rp.to_truth_grid(wrapped), 0, 1),
+           "phase_gs_projected": rp.basis_out.synthesize(rp.project(unwrapped[-1])),
+           "frame_measured": rp.cal.subtract_dark(frames), "frame_model": rp.model_frames(unwrapped[at])}
+    disk = rp.truth_disk
+    if ms.truth is not None:
+        truth = ms.truth[region["frame"]]
+        out.update(truth=truth, truth_projected=rp.basis_out.synthesize(rp.basis_out.project(truth)),
+                   error_gs=relative_error(phase, truth, disk), error_linear=relative_error(linear, truth, disk),
+                   error_gs_interior=relative_error(phase, truth, ctx.interior),
+                   error_linear_interior=relative_error(linear, truth, ctx.interior),
+                   error_gs_iter=relative_error(phase_it, truth[:, None], disk))
+    if ms.focal_frames is not None:
+        fw, fu = rp.reconstruct(frames, record_at=its, focal_frames=ms.focal_frames[region["frame"]],
+                                focal_sampling=ctx.recording.focal_sampling)
+        f_it = np.moveaxis(rp.to_truth_grid(fu), 0, 1)
+        out.update(phase_fgs=f_it[:, at], image_residual_fgs=rp.image_residual(fu[at], frames))
+        if ms.truth is not None:
+            out.update(error_fgs=relative_error(f_it[:, at], truth, disk),
+                       error_fgs_interior=relative_error(f_it[:, at], truth, ctx.interior),
+                       error_fgs_iter=relative_error(f_it, truth[:, None], disk))
+    return out
+
+
+def _face_order(ctx):
+    """Recording order of the pupil frames -> face order (QUADRANT_LABELS)."""
+    return [list(ctx.recording.pupil_quadrants).index(q) for q in QUADRANT_LABELS]
+
+
+# -- summary ---------------------------------------------------------------------------------
+
+def _r(v, nd=4):
+    v = float(v)
+    return round(v, nd) if np.isfinite(v) else None
+
+
+def summary(tree) -> dict:
+    c = tree[CALIBRATION].dataset
+    faces = [str(f) for f in c["face"].values]
+    out = {"calibration": {
+        "reference_residual_nominal": _r(c["reference_residual_nominal"]),
+        "reference_residual_before": _r(c["reference_residual_before"]),
+        "reference_residual_after": _r(c["reference_residual_after"]),
+        "pupil_diameter": _r(c["pupil_diameter"], 3), "pupil_diameter_calibrated": _r(c["pupil_diameter_calibrated"], 3),
+        "pupil_scale": _r(c["pupil_scale"], 5), "gap_depth": _r(c["gap_depth"], 3),
+        "face_tilts": {f: [_r(v, 3) for v in c["face_tilts"].values[i]] for i, f in enumerate(faces)},
+        "pupil_centres": {f: [_r(v, 3) for v in c["pupil_centres"].values[i]] for i, f in enumerate(faces)},
+        "apex_offset": [_r(v, 4) for v in c["apex_offset"].values],
+        "face_levels": {f: _r(c["face_levels"].values[i]) for i, f in enumerate(faces)},
+        "pupil_residual_before": _r(np.mean(c["pupil_residual_before"].values)),
+        "pupil_residual_after": _r(np.mean(c["pupil_residual_after"].values)),
+        "fit_evaluations": int(c["fit_evaluations"]),
+    }, "sets": {}}
+    for name in sorted(tree.children):           # a zarr group lists its children in no fixed order
+        if name == CALIBRATION:
+            continue
+        node = tree[name]
+        ds = node.dataset
+        if "measured_gs" in ds:
+            a = ds["amplitude"].values
+            out["sets"][node.name] = {"kind": "zernike", "linear_range": {
+                "gs": linear_range(a, ds["measured_gs"].values),
+                "gs_wrapped": linear_range(a, ds["measured_gs_wrapped"].values),
+                "linear": linear_range(a, ds["measured_linear"].values)},
+                "image_residual": _r(np.median(ds["image_residual"].values))}
+            continue
+        s = {"kind": "phase", "n_frames": int(ds.sizes["frame"])}
+        for v in ("error_gs", "error_linear", "error_gs_interior", "error_linear_interior", "image_residual",
+                  "error_fgs", "error_fgs_interior", "image_residual_fgs"):
+            if v in ds:
+                s[v] = _r(np.median(ds[v].values))
+        for v in ("error_gs_iter", "error_fgs_iter"):
+            if v in ds:
+                s[v] = {str(int(i)): _r(np.median(ds[v].sel(iteration=i).values)) for i in ds["iteration"].values}
+        out["sets"][node.name] = s
+    out["definitions"] = {
+        "reference_residual_*": "relative L2 over the detector of the model's flat image against the reference "
+                                "(both normalised to unit sum): nominal (clear disk, perfect pyramid), before "
+                                "(calibrated from the pupil frames), after (least-squares fit)",
+        "linear_range": "the linearity study's: largest A with |measured - a| <= 0.1|a| for every |a| <= A",
+        "error_*": "median over frames of eps = rms(rec - truth) / rms(truth), piston removed, on the P x P disk "
+                   "(interior: eroded by system.error_erosion_px)",
+        "image_residual": "median relative L2 of the fitted model's image of the reconstruction against the frame",
+    }
+    out["paper"] = {"model_from": "4 pupil frames (tip/tilt)",
+                    "simulated_image_of_the_reconstruction_matches_the_measured_one": True,
+                    "gs_dynamic_range_larger_than_linear_on_the_bench": True,
+                    "gs_200_and_2000_iterations_highly_similar_on_the_bench": True}
+    return out
+
+
+STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
+              variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
+              validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint)

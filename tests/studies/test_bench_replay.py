@@ -1,0 +1,121 @@
+"""Bench replay through the campaign engine at smoke scale: the DataTree contract, summary, figures, resume."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+import zarr
+
+from pipeline.campaign import engine, store
+from tests.bench.conftest import tiny_recording  # noqa: F401  (shared fixture)
+from tests.campaign.conftest import run_cli
+
+SMOKE = ("study=bench_replay", "scale=smoke", "progress=false")
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    """No study.recording: a recording is synthesised into the results folder and replayed."""
+    out = tmp_path_factory.mktemp("bench_replay")
+    res = run_cli(*SMOKE, f"results_dir={out}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    return out
+
+
+def test_store_is_a_datatree_with_the_contract(default_run):
+    tree = xr.open_datatree(str(default_run / "data.zarr"), engine="zarr", consolidated=store.CONSOLIDATED)
+    assert set(tree.children) == {"calibration", "z19", "turbulence_dr0_4", "turbulence_dr0_16"}
+    c = tree["calibration"].dataset
+    assert c["pupil"].dims == ("y", "x") and c["face_tilts"].dims == ("face", "axis")
+    assert list(c["face"].values) == ["+x+y", "-x+y", "-x-y", "+x-y"] and c["face_tilts"].attrs["units"] == "px"
+    for v in ("pupil_diameter", "reference_residual_before", "reference_residual_after"):
+        assert c[v].dims == () and np.isfinite(float(c[v])), v
+    assert 0 < float(c["reference_residual_after"]) <= float(c["reference_residual_before"])
+    z = tree["z19"].dataset
+    assert z["measured_gs"].dims == ("amplitude",) and z["measured_linear"].dims == ("amplitude",)
+    assert z["measured_gs"].attrs["units"] == "rad"
+    p = tree["turbulence_dr0_4"].dataset
+    assert p["phase_gs"].dims == ("frame", "y", "x") and p["phase_linear"].dims == ("frame", "y", "x")
+    assert p.sizes["y"] == p.sizes["x"] == 24                      # P = the manifest's diameter_px
+    for v in ("error_gs", "error_linear", "error_gs_interior", "image_residual"):
+        assert p[v].dims == ("frame",) and np.all(np.isfinite(p[v].values)), v
+    assert np.all(tree["turbulence_dr0_16"].dataset["error_fgs"].values > 0)      # the focal-camera set
+    for node in tree.children.values():
+        assert np.all(node.dataset["done"].values == 1)
+    assert tree.attrs["study"] == "bench_replay" and tree.attrs["config_hash"]
+
+
+def test_physics_at_smoke_scale(default_run):
+    s = json.loads((default_run / "summary.json").read_text())
+    t4 = s["sets"]["turbulence_dr0_4"]
+    assert t4["error_gs"] < t4["error_linear"]
+    z = xr.open_zarr(str(default_run / "data.zarr"), group="z19", consolidated=store.CONSOLIDATED).load()
+    a, gs, lin = z["amplitude"].values, z["measured_gs"].values, z["measured_linear"].values
+    assert np.all(np.sign(gs[a != 0]) == np.sign(a[a != 0]))       # Z19 comes back with its sign
+    assert np.all(np.abs(gs - a)[np.abs(a) >= 1] < np.abs(lin - a)[np.abs(a) >= 1])   # and GS saturates later
+    assert s["calibration"]["reference_residual_after"] <= s["calibration"]["reference_residual_before"]
+    assert set(s["calibration"]["face_tilts"]) == {"+x+y", "-x+y", "-x-y", "+x-y"}
+
+
+def test_figures_and_summary_from_the_store(default_run):
+    for stem in ("bench_reference", "bench_pupil", "bench_linearity", "bench_turbulence_dr0_4",
+                 "bench_turbulence_dr0_4_iterations", "bench_turbulence_dr0_4_linear_vs_gs"):
+        for ext in ("png", "pdf"):
+            assert (default_run / "figures" / f"{stem}.{ext}").stat().st_size > 1000, stem
+    before = (default_run / "summary.json").read_text()
+    (default_run / "summary.json").unlink()
+    res = run_cli(*SMOKE, f"results_dir={default_run}", "figures_only=true")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert (default_run / "summary.json").read_text() == before
+
+
+def test_resume_recomputes_only_what_is_missing(default_run, tmp_path, make_cfg):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(default_run, out)
+    cfg = make_cfg(*SMOKE, f"results_dir={out}", f"cache_dir={tmp_path / 'cache'}", "executor.n_workers=1")
+    group = zarr.open_group(str(out / "data.zarr"), mode="r+")
+    before = group["turbulence_dr0_4"]["phase_gs"][...]
+    group["turbulence_dr0_4"]["done"][1] = 0
+    group["turbulence_dr0_4"]["phase_gs"][1] = np.nan
+    written = []
+    original = store.write_region
+
+    def spy(path, region, *args, **kw):
+        written.append(dict(region))
+        return original(path, region, *args, **kw)
+
+    store.write_region = spy
+    try:
+        engine.run(cfg)
+    finally:
+        store.write_region = original
+    # The calibration and fit come back from the cache; only the missing frame's batch is recomputed.
+    assert [r["group"] for r in written] == ["turbulence_dr0_4"] and written[0]["frame"] == slice(0, 2)
+    np.testing.assert_array_equal(group["turbulence_dr0_4"]["phase_gs"][...], before)
+
+
+def test_a_given_recording_is_replayed(tiny_recording, tmp_path):   # noqa: F811
+    res = run_cli(*SMOKE, f"study.recording={tiny_recording}", f"results_dir={tmp_path}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert not (tmp_path / "recording").exists()
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert set(s["sets"]) == {"z19", "turbulence_dr0_4", "turbulence_dr0_16"}
+
+
+def test_another_recording_is_refused_on_an_existing_store(default_run, tiny_recording, tmp_path):  # noqa: F811
+    """The store is tied to the recording's content, not only to the config."""
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(default_run, out)
+    rec = out / "recording"
+    data = (rec / "reference.fits").read_bytes()
+    shutil.rmtree(rec)
+    shutil.copytree(tiny_recording, rec)
+    (rec / "synthesis.yaml").write_text((default_run / "recording" / "synthesis.yaml").read_text())
+    res = run_cli(*SMOKE, f"results_dir={out}")
+    assert res.returncode != 0 and "different configuration" in res.stderr, res.stderr[-2000:]
+    assert data
