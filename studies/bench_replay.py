@@ -15,7 +15,7 @@ so does the interaction matrix, in parallel chunks of modes.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
@@ -27,7 +27,7 @@ from omegaconf import open_dict
 
 from pipeline.bench.calibration import BenchGeometry, Calibration, calibrate, nominal, pupil_grid_size, relative_residual
 from pipeline.bench.fit import fit, model_frames
-from pipeline.bench.recording import QUADRANT_LABELS, RecordingError, read_recording
+from pipeline.bench.recording import QUADRANT_LABELS, read_recording
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, synthesize
 from pipeline.campaign.cache import worker_cached
@@ -38,7 +38,7 @@ from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.metrics import relative_error
-from studies.common import DTYPES, MATRIX_CHUNKS, _combine_chunks, pupil_axis, validate_system
+from studies.common import DTYPES, MATRIX_CHUNKS, _combine_chunks, _matrices, pupil_axis, validate_system
 from studies.linearity import linear_range
 
 CALIBRATION = "calibration"
@@ -100,7 +100,10 @@ def prepare(cfg):
                 raise ValueError(f"study.recording: {path} was synthesised with other settings; "
                                  "delete it or use another results_dir")
         else:
-            spec.check()
+            try:
+                spec.check()
+            except ValueError as exc:   # its keys are study.synthetic's (or system's: pupil_px, n_modes)
+                raise ValueError(f"study.synthetic: {exc}") from None
             path.parent.mkdir(parents=True, exist_ok=True)
             synthesize(path, spec, int(cfg.seed))
         rec = path
@@ -284,9 +287,8 @@ def calibration(cfg, cache) -> tuple:
                       levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
                       detector_shape=tuple(rec.detector_shape), geometry=BenchGeometry(tilts_px=a["tilts_calibrated"]),
                       reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype])
-    fitted = Calibration(**{**cal.__dict__, "geometry": BenchGeometry(
-        tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]), scale=float(a["scale"]),
-        gap_depth=float(a["gap_depth"]))})
+    fitted = replace(cal, geometry=BenchGeometry(tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]),
+                                                 scale=float(a["scale"]), gap_depth=float(a["gap_depth"])))
     return cal, fitted, a
 
 
@@ -320,14 +322,12 @@ def shared(cfg) -> list:
 
 
 def setup(cfg, cache):
-    from studies.common import _matrices
-
     _, _, arrays = calibration(cfg, cache)
     rp = _replay(cfg, cache)
 
-    def build():
-        parts = [_matrix_chunk(cfg, i, 1)]
-        return _matrices(parts[0]["reference"], parts[0]["columns"])
+    def build():   # without a disk cache (the engine builds it in parallel chunks when there is one)
+        whole = _matrix_chunk(cfg, 0, 1)
+        return _matrices(whole["reference"], whole["columns"])
 
     m = cache.get("interaction-matrix", _im_payload(cfg), build)
     linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))

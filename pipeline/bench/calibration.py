@@ -2,14 +2,18 @@
 
 From the four tip/tilt pupil frames: each pupil image is located to sub-pixel
 precision (a circle fitted to the 50 % crossings of its edge along 360 rays,
-gaps rejected as outliers), recentred by spline interpolation and averaged
-into the pupil amplitude ``sqrt(I / level)`` (gaps, spiders and grey edges
-kept); the pupil diameter is the fitted circle's (not an integer in
-general); the face tilts are the image positions, each assigned to the face
-the recording's ``pupil_quadrants`` names (so either pyramid orientation
-gives the right sign). The detector frame is placed on the model's FFT grid
-where those positions say it sits, and counts are turned into the model's
-intensity units with one gain taken from the ``reference`` frame.
+gaps rejected as outliers); the diameter is that circle's, corrected for the
+inward shift of a pupil image's edge seen through a single face (measured on
+the same propagation, see :func:`edge_bias`), so it is not an integer in
+general; the images are recentred by spline interpolation and averaged into
+the pupil's measured structure (segment gaps, spiders, illumination), which
+the model pupil keeps inside a disk of the calibrated diameter with a grey,
+area-sampled edge (near the edge each face's light loss blurs the images, so
+the circle stands in for them there). The face tilts are the image positions,
+each assigned to the face the recording's ``pupil_quadrants`` names (so either
+pyramid orientation gives the right sign). The detector frame is placed on the
+model's FFT grid where those positions say it sits, and counts are turned
+into the model's intensity units with one gain taken from the ``reference``.
 
 Coordinates: x = columns, y = rows, in detector pixels; the model grid has
 one pixel per detector pixel. The common displacement of the four images is
@@ -24,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import ndimage
 
-from pipeline.optics.mask import QUADRANTS, FocalMask
+from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FocalMask
 from pipeline.optics.pwfs import PyramidModel
 
 #: Rays along which the pupil edge is located.
@@ -418,7 +422,7 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
 def nominal(cal: Calibration, diameter_px: float) -> Calibration:
     """What one would model without calibration: a clear disk of the nominal diameter and a
     perfect pyramid of the measured mean separation on the measured centre, apex on axis."""
-    signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
+    signs = QUADRANT_SIGNS
     t = cal.geometry.tilts_px
     mean = t.mean(axis=0)
     orient = 1.0 if np.sum((t - mean) * signs) >= 0 else -1.0

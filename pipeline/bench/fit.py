@@ -4,15 +4,14 @@ The calibrated model (:func:`pipeline.bench.calibration.calibrate`) takes its
 geometry from where the pupil images sit, which leaves what only the images'
 details show: how the PSF sits on the apex (the reference image of an nPWFS
 changes by tens of per cent for a tenth of lambda/D), the face tilts as the
-model's diffraction sees them, and the pupil scale (the edge of a pupil image
-seen through one face is darkened by the light the other faces take, so its
-50 % contour is slightly inside the true edge). The fit minimises
+model's diffraction sees them, and the pupil scale (what remains of the edge
+bias that calibration corrects). The fit minimises
 
     sum over the reference and the four pupil frames of  w_k || I_model / sum I_model - I / sum I ||^2 / || I / sum I ||^2
 
 over 8 face tilts, the apex offset (2) and the pupil scale (1), with
 ``scipy.optimize.least_squares`` after a coarse search of the apex offset;
-then the depth of the measured gaps (see :class:`BenchGeometry`) on the
+then the depth of the measured gaps (``BenchGeometry.gap_depth``) on the
 reference alone: the pupil frames show the gaps blurred by each face's light
 loss, so they cannot say how deep the model's should be, while the flat
 wavefront's image, the operating point of every reconstruction, can.
@@ -100,6 +99,10 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
     before = residuals(cal, recording)
     v0 = cal.geometry.vector()
     gap = cal.geometry.gap_depth
+    flat = np.zeros((cal.n_pupil,) * 2)
+
+    def reference_residual(g):
+        return float(relative_residual(work.to_detector(work.model(g).image(flat)), data[0]))
 
     # Coarse search of the apex offset on the reference alone (the residual has local minima in it).
     best, best_r = v0.copy(), before[0]
@@ -107,9 +110,7 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
         for ay in np.linspace(-apex_search, apex_search, apex_steps):
             v = v0.copy()
             v[8:10] = ax, ay
-            g = BenchGeometry.from_vector(v, gap)
-            m = work.model(g)
-            r = relative_residual(work.to_detector(m.image(np.zeros((cal.n_pupil,) * 2))), data[0])
+            r = reference_residual(BenchGeometry.from_vector(v, gap))
             if r < best_r:
                 best, best_r = v, r
     start = best
@@ -122,10 +123,8 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
 
     sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev)
     geometry = BenchGeometry.from_vector(start + sol.x * SCALES, gap)
-    flat = np.zeros((cal.n_pupil,) * 2)
-    scan = [(relative_residual(work.to_detector(work.model(replace(geometry, gap_depth=d)).image(flat)), data[0]), d)
-            for d in GAP_DEPTHS]
-    fitted = replace(cal, geometry=replace(geometry, gap_depth=float(min(scan)[1])))
+    depth = min(GAP_DEPTHS, key=lambda d: reference_residual(replace(geometry, gap_depth=d)))
+    fitted = replace(cal, geometry=replace(geometry, gap_depth=float(depth)))
     after = residuals(fitted, recording)
     if after[0] > before[0]:   # never hand back a model worse on the reference than the calibrated one
         fitted, after = cal, before

@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pipeline.optics.mask import QUADRANTS
+
 FORMAT = "bench-recording/1"
 MANIFEST = "recording.yaml"
-#: The quadrant labels of ``calibration.pupil_quadrants`` (x = columns, y = rows).
-QUADRANT_LABELS = ("+x+y", "-x+y", "-x-y", "+x-y")
+#: The quadrant labels of ``calibration.pupil_quadrants`` (x = columns, y = rows): the mask's face order.
+QUADRANT_LABELS = QUADRANTS
 KINDS = ("zernike", "phase")
 _NAME = re.compile(r"^[a-z0-9_]+$")
 

@@ -117,15 +117,13 @@ class BenchReplay:
         """Zernike coefficients (rad rms) of model-grid phases, weighted by the pupil (gaps excluded)."""
         return self.basis.project(phase_model_grid)
 
+    def model_frames(self, phase_model_grid: np.ndarray) -> np.ndarray:
+        """The fitted model's detector image of model-grid phases, in counts (dark not added)."""
+        return self.cal.to_detector(self.model.image(np.asarray(phase_model_grid, np.float32))) / self.gain
+
     def image_residual(self, phase_model_grid: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Relative L2 over the detector of the model's image of ``phase`` against the measured frames."""
-        model = self.cal.to_detector(self.model.image(np.asarray(phase_model_grid, np.float32)))
-        return relative_residual(model, self.cal.subtract_dark(frames))
-
-    def model_frames(self, phase_model_grid: np.ndarray) -> np.ndarray:
-        """The fitted model's detector image of phases, in counts (dark not added)."""
-        model = self.cal.to_detector(self.model.image(np.asarray(phase_model_grid, np.float32)))
-        return model / self.gain
+        return relative_residual(self.model_frames(phase_model_grid), self.cal.subtract_dark(frames))
 
     def sensor(self) -> DetectorSensor:
         return DetectorSensor(self.cal, self.model)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import asdict, dataclass, field
+
 from pathlib import Path
 
 import numpy as np
@@ -42,11 +43,10 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.bench.recording import FORMAT, QUADRANT_LABELS, write_recording
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
+from pipeline.optics.mask import QUADRANT_SIGNS as SIGNS
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image
 from pipeline.optics.pwfs import PyramidModel
-
-SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)   # QUADRANT_LABELS as (x, y) signs
 
 
 @dataclass
@@ -89,6 +89,9 @@ class BenchSpec:
             raise ValueError(f"detector_px: {self.detector_px} cannot hold the four pupils ({span:.0f} px)")
         if self.detector_px > self.q * self.pupil_px:
             raise ValueError("detector_px: the detector must be smaller than the FFT grid q * pupil_px")
+        if self.n_modes > np.pi * self.pupil_px**2 / 8:
+            raise ValueError(f"n_modes: {self.n_modes} modes are not sampled by a {self.pupil_px}-px pupil "
+                             f"(at most {int(np.pi * self.pupil_px**2 / 8)})")
 
 
 def _hex_gaps(x, y, pitch, gap):
@@ -215,6 +218,8 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     """
     spec = spec or BenchSpec()
     spec.check()
+    if Path(out).exists():
+        raise FileExistsError(f"{out}: already exists")
     ss = np.random.SeedSequence([int(seed), 0xBE4C])
     r_geom, r_screen, r_noise = (np.random.default_rng(s) for s in ss.spawn(3))
     p, o, det = spec.pupil_px, spec.oversample, spec.detector_px

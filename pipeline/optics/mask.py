@@ -25,7 +25,8 @@ import numpy as np
 
 #: Face order, as in the bench recording format: the quadrant's sign of (x, y).
 QUADRANTS = ("+x+y", "-x+y", "-x-y", "+x-y")
-_QUADRANT_SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
+#: :data:`QUADRANTS` as (x, y) signs.
+QUADRANT_SIGNS = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
 
 
 def _step(z: np.ndarray) -> np.ndarray:
@@ -64,7 +65,7 @@ class FocalMask:
         """
         if not separation > 0:
             raise ValueError(f"separation: must be > 0, got {separation}")
-        return cls(_QUADRANT_SIGNS * separation / 2)
+        return cls(QUADRANT_SIGNS * separation / 2)
 
     @classmethod
     def double_rooftop(cls, separation_x: float, separation_y: float | None = None) -> "FocalMask":
@@ -77,7 +78,7 @@ class FocalMask:
         separation_y = separation_x if separation_y is None else separation_y
         if not (separation_x > 0 and separation_y > 0):
             raise ValueError("separation_x: separations must be > 0")
-        return cls(_QUADRANT_SIGNS * np.array([separation_x, separation_y]) / 2)
+        return cls(QUADRANT_SIGNS * np.array([separation_x, separation_y]) / 2)
 
     def phase(self, fx: np.ndarray, fy: np.ndarray, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """Mask phase ``Delta`` (radians) at focal coordinates (lambda/D).
@@ -93,7 +94,7 @@ class FocalMask:
         fx = np.asarray(fx, dtype=float) - offset[0]
         fy = np.asarray(fy, dtype=float) - offset[1]
         delta = np.zeros(np.broadcast(fx, fy).shape)
-        for (tx, ty), (sx, sy) in zip(self.tilts, _QUADRANT_SIGNS):
+        for (tx, ty), (sx, sy) in zip(self.tilts, QUADRANT_SIGNS):
             delta += _step(sx * fx) * _step(sy * fy) * (tx * fx + ty * fy)
         return -2 * np.pi * delta
 
@@ -116,7 +117,7 @@ class FocalMask:
         wx = np.clip((x + half) / (2 * half), 0, 1)      # fraction of the pixel at x > 0
         wy = np.clip((y + half) / (2 * half), 0, 1)
         delta = np.zeros(x.shape)
-        for (tx, ty), (sx, sy) in zip(self.tilts, _QUADRANT_SIGNS):
+        for (tx, ty), (sx, sy) in zip(self.tilts, QUADRANT_SIGNS):
             w = (wx if sx > 0 else 1 - wx) * (wy if sy > 0 else 1 - wy)
             delta += w * (tx * x + ty * y)
         return np.exp(-2j * np.pi * delta).astype(dtype)

@@ -1,0 +1,48 @@
+"""The synthesiser's command line writes a valid recording with the bench errors it promises."""
+
+import subprocess
+import sys
+
+import numpy as np
+import yaml
+
+from pipeline.bench.recording import read_recording
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "pipeline.bench.synthesize", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_cli_writes_a_valid_recording(tmp_path):
+    out = tmp_path / "rec"
+    res = _cli(str(out), "--seed", "4", "--orientation", "mirrored", "--pupil-px", "20", "--detector-px", "50",
+               "--oversample", "2", "--n-modes", "20", "--n-screens", "2", "--d-over-r0", "4", "16",
+               "--focal-camera-set", "16", "--z-amplitudes", "-0.5", "0.5")
+    assert res.returncode == 0, res.stderr
+    rec = read_recording(out)
+    truth = yaml.safe_load((out / "synthesis.yaml").read_text())
+    assert rec.detector_shape == (50, 50) and 50 < 4 * rec.pupil_px      # smaller than the FFT grid
+    assert all(s.truth is not None for s in rec.sets if s.kind == "phase")
+    assert rec.set("turbulence_dr0_16").focal_frames is not None
+    assert rec.dark is not None and rec.dark.mean() > 50
+    assert truth["spec"]["orientation"] == "mirrored"
+    t = np.asarray(truth["tilts_px"])
+    assert t[0, 0] < 0 and t[0, 1] < 0           # mirrored: the face pushed to +x+y images at -x-y
+    assert 0.05 < np.hypot(*truth["psf_offset"]) < 0.15 and truth["diameter_px"] != 20
+    seps = np.abs(t / (1.2 * truth["diameter_px"] / 2))
+    assert np.all(np.abs(seps - 1) <= 0.015 + 1e-9) and np.any(np.abs(seps - 1) > 0.001)   # face errors
+
+
+def test_cli_refuses_an_existing_directory(tmp_path):
+    out = tmp_path / "rec"
+    out.mkdir()
+    res = _cli(str(out), "--pupil-px", "20", "--detector-px", "50", "--n-modes", "20")
+    assert res.returncode == 2 and "already exists" in res.stderr and res.stderr.count("\n") == 1
+    assert not any(out.iterdir())
+
+
+def test_cli_refuses_a_detector_too_small(tmp_path):
+    res = _cli(str(tmp_path / "rec"), "--pupil-px", "20", "--detector-px", "30", "--n-modes", "20")
+    assert res.returncode == 2 and "detector_px" in res.stderr
+    assert not (tmp_path / "rec").exists()
