@@ -41,9 +41,9 @@ def calibration(c, folder: Path) -> list[Path]:
         axes[r, 0].set_title("measured reference")
         axes[r, 1].imshow(norm(model), origin="lower", vmin=0, vmax=vmax)
         axes[r, 1].set_title(f"{label} model")
-        d = norm(model) - norm(ref)
-        im = axes[r, 2].imshow(d, origin="lower", cmap="RdBu_r", vmin=-vmax / 2, vmax=vmax / 2)
-        axes[r, 2].set_title(f"difference (relative L2 {res:.3f})")
+        d = (norm(model) - norm(ref)) / vmax
+        im = axes[r, 2].imshow(d, origin="lower", cmap="RdBu_r", vmin=-0.5, vmax=0.5)
+        axes[r, 2].set_title(f"difference / peak (relative L2 {res:.3f})", fontsize=10)
         fig.colorbar(im, ax=axes[r, 2], shrink=0.8)
     for ax in axes.ravel():
         ax.axis("off")
