@@ -161,7 +161,7 @@ def groups(cfg) -> dict:
     rec = load(cfg)
     p = rec.pupil_px
     rows, cols = rec.detector_shape
-    n_cal = pupil_grid_size(rec)
+    n_cal = worker_cached(("bench-grid", rec.digest), lambda: pupil_grid_size(rec))   # every batch asks
     cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
     scalar = lambda desc, units="1": Variable((), units=units, description=desc)  # noqa: E731
     out = {CALIBRATION: Group(

@@ -60,8 +60,8 @@ def psf_on_model_grid(psf: np.ndarray, sampling: float, n_fft: int, q: float) ->
 
     Parameters
     ----------
-    psf : ndarray, shape (..., n, n)
-        Camera images, optical axis on pixel ``n // 2``.
+    psf : ndarray, shape (..., h, w)
+        Camera images, optical axis on pixel ``(h // 2, w // 2)``.
     sampling : float
         The camera's Shannon factor (``2 * sampling`` pixels per lambda/D).
     n_fft, q : int, float
@@ -75,11 +75,10 @@ def psf_on_model_grid(psf: np.ndarray, sampling: float, n_fft: int, q: float) ->
         Model pixels the camera covers.
     """
     psf = np.asarray(psf, dtype=float)
-    n = psf.shape[-1]
-    f = (np.arange(n_fft) - n_fft // 2) / q
-    j = f * 2 * sampling + n // 2
-    jy, jx = np.meshgrid(j, j, indexing="ij")
-    support = (jy >= 0) & (jy <= n - 1) & (jx >= 0) & (jx <= n - 1)
-    flat = psf.reshape((-1, n, n))
+    h, w = psf.shape[-2:]
+    f = (np.arange(n_fft) - n_fft // 2) / q * 2 * sampling
+    jy, jx = np.meshgrid(f + h // 2, f + w // 2, indexing="ij")
+    support = (jy >= 0) & (jy <= h - 1) & (jx >= 0) & (jx <= w - 1)
+    flat = psf.reshape((-1, h, w))
     out = np.stack([map_coordinates(im, [jy, jx], order=1, mode="constant", cval=0.0) for im in flat])
     return np.clip(out, 0, None).reshape(psf.shape[:-2] + (n_fft, n_fft)), support

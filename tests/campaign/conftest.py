@@ -23,6 +23,24 @@ def make_cfg():
     GlobalHydra.instance().clear()
 
 
+def run_counting_writes(cfg) -> list:
+    """``engine.run(cfg)`` in this process; returns the regions it wrote (batches recomputed)."""
+    from pipeline.campaign import engine, store
+
+    written, original = [], store.write_region
+
+    def spy(path, region, *args, **kw):
+        written.append(dict(region))
+        return original(path, region, *args, **kw)
+
+    store.write_region = spy
+    try:
+        engine.run(cfg)
+    finally:
+        store.write_region = original
+    return written
+
+
 def run_cli(*args, cwd=None, timeout=300):
     """Run ``python -m pipeline`` in a subprocess; returns the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True,

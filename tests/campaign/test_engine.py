@@ -8,7 +8,7 @@ import xarray as xr
 import zarr
 
 from pipeline.campaign import engine, store
-from tests.campaign.conftest import run_cli
+from tests.campaign.conftest import run_cli, run_counting_writes
 
 SMOKE = ("study=convergence", "scale=smoke", "progress=false")
 DATA_VARS = ("error_gs", "error_gs_wrapped", "error_gs_interior", "error_linear", "error_linear_interior",
@@ -76,18 +76,7 @@ def test_resume_gives_identical_arrays(reference_run, tmp_path, make_cfg):
     group["error_gs"][1, :, :] = np.nan
     group["error_linear"][1, :] = np.nan
     group["phase_gs"][1] = np.nan
-    computed = []
-    original = store.write_region
-
-    def spy(path, region, *args, **kw):
-        computed.append(region)
-        return original(path, region, *args, **kw)
-
-    store.write_region = spy
-    try:
-        engine.run(cfg)
-    finally:
-        store.write_region = original
+    computed = run_counting_writes(cfg)
     assert computed and all(r["D_over_r0"] == slice(1, 2) for r in computed), computed
     a, b = _arrays(reference_run), _arrays(out)
     for k in a:  # one worker (here) and two (reference): identical numbers

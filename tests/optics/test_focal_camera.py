@@ -90,3 +90,12 @@ def test_bad_arguments():
         psf_camera(pupil, np.zeros((8, 8)), sampling=0)
     with pytest.raises(ValueError, match=r"^n_px\b"):
         psf_camera(pupil, np.zeros((8, 8)), n_px=0)
+
+
+def test_rectangular_camera_frames_resample_like_square_ones():
+    """A camera cropped to fewer rows (axis kept on pixel (h // 2, w // 2)) gives the same values where it sees."""
+    a = np.random.default_rng(0).random((2, 41, 41))
+    square, s_square = psf_on_model_grid(a, 2.3, 64, 4.0)
+    rect, s_rect = psf_on_model_grid(a[:, 5:36, :], 2.3, 64, 4.0)
+    assert s_rect.sum() < s_square.sum() and np.all(s_square[s_rect])
+    np.testing.assert_allclose(rect[:, s_rect], square[:, s_rect])

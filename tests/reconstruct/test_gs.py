@@ -222,3 +222,29 @@ def test_bad_arguments(crime):
         gs.reconstruct(np.stack([img] * 2), n_iter=1, focal_amplitude=np.ones((3, n, n)))
     with pytest.raises(ValueError, match=r"^focal_support\b"):
         gs.reconstruct(img, n_iter=1, focal_amplitude=np.ones((n, n)), focal_support=np.ones((4, 4), bool))
+
+
+def test_detector_support_everywhere_is_the_plain_loop(crime):
+    model, gs, phase = crime
+    img = model.image(phase)
+    n = model.n_fft
+    np.testing.assert_allclose(gs.reconstruct(img, n_iter=20, detector_support=np.ones((n, n), bool)),
+                               gs.reconstruct(img, n_iter=20), atol=1e-5)
+
+
+def test_detector_support_keeps_the_model_off_a_small_detector(crime):
+    """A detector that sees only a window around the four pupils (SEAL: 240 of 424 px): with the
+    window as support GS keeps the model's own field outside and converges; the same window with
+    zeros outside, as if the detector saw darkness there, does not."""
+    model, gs, phase = crime
+    n, p = model.n_fft, model.n_pupil
+    img = model.image(phase)
+    half = int(1.2 * p / 2 + p / 2) + 3              # the four pupils and a margin, from the grid centre
+    window = np.zeros((n, n), bool)
+    window[n // 2 - half:n // 2 + half, n // 2 - half:n // 2 + half] = True
+    assert window.mean() < 0.4
+    with_support = gs.reconstruct(img * window, n_iter=200, detector_support=window)
+    zero_outside = gs.reconstruct(img * window, n_iter=200)
+    e_support = relative_error(with_support, phase, model.pupil)
+    e_zero = relative_error(zero_outside, phase, model.pupil)
+    assert e_support < 0.02 and e_zero > 3 * e_support, (e_support, e_zero)

@@ -7,9 +7,9 @@ import pytest
 import xarray as xr
 import zarr
 
-from pipeline.campaign import engine, store
+from pipeline.campaign import store
 from tests.bench.conftest import tiny_recording  # noqa: F401  (shared fixture)
-from tests.campaign.conftest import run_cli
+from tests.campaign.conftest import run_cli, run_counting_writes
 
 SMOKE = ("study=bench_replay", "scale=smoke", "progress=false")
 
@@ -80,18 +80,7 @@ def test_resume_recomputes_only_what_is_missing(default_run, tmp_path, make_cfg)
     before = group["turbulence_dr0_4"]["phase_gs"][...]
     group["turbulence_dr0_4"]["done"][1] = 0
     group["turbulence_dr0_4"]["phase_gs"][1] = np.nan
-    written = []
-    original = store.write_region
-
-    def spy(path, region, *args, **kw):
-        written.append(dict(region))
-        return original(path, region, *args, **kw)
-
-    store.write_region = spy
-    try:
-        engine.run(cfg)
-    finally:
-        store.write_region = original
+    written = run_counting_writes(cfg)
     # The calibration and fit come back from the cache; only the missing frame's batch is recomputed.
     assert [r["group"] for r in written] == ["turbulence_dr0_4"] and written[0]["frame"] == slice(0, 2)
     np.testing.assert_array_equal(group["turbulence_dr0_4"]["phase_gs"][...], before)
