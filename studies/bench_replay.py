@@ -30,7 +30,7 @@ from pipeline.bench.fit import fit, model_frames
 from pipeline.bench.recording import QUADRANT_LABELS, read_recording
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, synthesize
-from pipeline.campaign.cache import worker_cached
+from pipeline.campaign.cache import DiskCache, worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.fft import fft_length
@@ -88,6 +88,7 @@ def prepare(cfg):
     """Resolve ``study.recording`` to an absolute path, synthesising the default recording if none."""
     rec = cfg.study.recording
     if rec is None:
+        validate_system(cfg.system)           # the synthesiser takes its sizes from it
         path = Path(cfg.results_dir).resolve() / "recording"
         spec = _spec(cfg)
         want = {"spec": yaml.safe_load(yaml.safe_dump(spec.__dict__)), "seed": int(cfg.seed)}
@@ -276,15 +277,12 @@ def _calibration_chunk(cfg, i):
 
 def calibration(cfg, cache) -> tuple:
     """(calibrated, fitted) :class:`Calibration` of the recording, and the stored arrays."""
-    from pipeline.campaign.cache import DiskCache
-
     cache = cache if cache is not None else DiskCache(cfg.get("cache_dir"))
     a = cache.get("bench-calibration", _cal_payload(cfg), lambda: _calibration_chunk(cfg, 0))
     rec = load(cfg)
     ref = rec.reference - (0 if rec.dark is None else rec.dark)
     cal = Calibration(n_fft=_n_fft(cfg, rec), structure=a["structure"], diameter=float(a["diameter"]),
-                      centres=a["centres"],
-                      levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
+                      centres=a["centres"], levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
                       detector_shape=tuple(rec.detector_shape), geometry=BenchGeometry(tilts_px=a["tilts_calibrated"]),
                       reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype])
     fitted = replace(cal, geometry=BenchGeometry(tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]),
