@@ -23,7 +23,7 @@ so it is absorbed in the tilts, and the model pupil sits at the grid centre.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -188,6 +188,8 @@ class Calibration:
     reference : ndarray
         The dark-subtracted reference frame.
     dark : ndarray or None
+    dtype, fft_backend
+        Precision and FFT library of the models it builds.
     """
 
     n_fft: int
@@ -202,7 +204,6 @@ class Calibration:
     dark: np.ndarray | None = None
     dtype: object = np.complex64
     fft_backend: str = "auto"
-    extras: dict = field(default_factory=dict)
 
     @property
     def n_pupil(self) -> int:
@@ -212,11 +213,6 @@ class Calibration:
     def pupil(self) -> np.ndarray:
         """The model's pupil amplitude for the current geometry."""
         return self.pupil_amplitude()
-
-    @property
-    def grid_centre(self) -> float:
-        """The model pupil's centre on the grid (both axes), pixels."""
-        return (self.n_fft - self.n_pupil) // 2 + (self.n_pupil - 1) / 2
 
     @property
     def fitted_diameter(self) -> float:
@@ -415,7 +411,6 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     c = np.arange(n_pupil) - (n_pupil - 1) / 2
     xx, yy = np.meshgrid(c, c)
     cal.structure = np.where(np.hypot(xx, yy) < cal.diameter / 2 - blur, np.minimum(np.sqrt(intensity), 1.0), 1.0)
-    cal.extras.update(located_diameter=located, edge_blur=blur)
     return cal
 
 
