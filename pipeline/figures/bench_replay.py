@@ -92,7 +92,7 @@ def phase_set(name: str, ds, folder: Path) -> list[Path]:
         vmax = np.abs(truth[d]).max()
     else:
         vmax = np.abs(rec[d]).max()
-    panels.append((f"GS + unwrap, {ds['phase_gs'].attrs.get('description', '')}", rec, "phase"))
+    panels.append((f"reconstruction: {ds['phase_gs'].attrs.get('description', 'GS + unwrap')}", rec, "phase"))
     fig, axes = plt.subplots(2, 2, figsize=(9, 9))
     ivmax = np.percentile(f0["frame_measured"].values, 99.9)
     for ax, (title, img, kind) in zip(axes.ravel(), panels):
