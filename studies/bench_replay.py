@@ -268,7 +268,9 @@ def _calibration_chunk(cfg, i):
         "residual_nominal": relative_residual(model_frames(nom, rec)[0], cal.reference),
         "pupil_before": relative_residual(before[1:], cal.subtract_dark(rec.pupil_frames)),
         "pupil_after": relative_residual(after[1:], cal.subtract_dark(rec.pupil_frames)),
-        "reference_before": before[0] / cal.gain(), "reference_after": after[0] / fitted.gain(),
+        # Model flat images in counts: the gain is the model's flux over the detector / the reference's.
+        "reference_before": before[0] * cal.reference.sum() / before[0].sum(),
+        "reference_after": after[0] * cal.reference.sum() / after[0].sum(),
         "residual_before": relative_residual(before[0], cal.reference),
         "residual_after": relative_residual(after[0], cal.reference),
         "nfev": np.int64(res.n_evaluations if res else 0),

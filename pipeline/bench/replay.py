@@ -73,6 +73,9 @@ class BenchReplay:
         t = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px * self.diameter + (n - 1) / 2
         self._ty, self._tx = np.meshgrid(t, t, indexing="ij")
         _, self._nearest = ndimage.distance_transform_edt(~self.inside, return_indices=True)
+        x = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px
+        #: The P x P disk of the truth grid: the 'full pupil' of the errors.
+        self.truth_disk = (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
 
     @property
     def n_fft(self) -> int:
@@ -107,11 +110,6 @@ class BenchReplay:
         filled = flat[:, self._nearest[0], self._nearest[1]]
         out = np.stack([ndimage.map_coordinates(f, [self._ty, self._tx], order=1, mode="nearest") for f in filled])
         return (out * self.truth_disk).reshape(lead + out.shape[-2:])
-
-    @property
-    def truth_disk(self) -> np.ndarray:
-        x = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px
-        return (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
 
     def project(self, phase_model_grid: np.ndarray) -> np.ndarray:
         """Zernike coefficients (rad rms) of model-grid phases, weighted by the pupil (gaps excluded)."""
