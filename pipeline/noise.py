@@ -38,3 +38,28 @@ def photon_noise(image: np.ndarray, photons: float, rng: np.random.Generator,
     if read_noise > 0:
         frames += rng.normal(0.0, read_noise, size=frames.shape)
     return frames
+
+
+class NoisySensor:
+    """A sensor whose frames carry photon (and read) noise: ``photons`` per frame.
+
+    Parameters
+    ----------
+    sensor
+        Anything with ``image(phase)``.
+    photons : float
+        Total photons in each frame.
+    rng : numpy.random.Generator
+        Seeded per case: the draws follow the frames' order.
+    read_noise : float
+        Electrons rms per pixel.
+    """
+
+    def __init__(self, sensor, photons: float, rng: np.random.Generator, read_noise: float = 0.0):
+        if not photons > 0:
+            raise ValueError(f"photons: must be > 0, got {photons}")
+        self.sensor, self.photons, self.rng, self.read_noise = sensor, float(photons), rng, float(read_noise)
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Noisy frames (photo-electrons) of ``sensor.image(phase)``."""
+        return photon_noise(self.sensor.image(phase), self.photons, self.rng, self.read_noise)

@@ -2,6 +2,7 @@
 
 from studies.bench_replay import STUDY as _bench_replay
 from studies.broadband import STUDY as _broadband
+from studies.closed_loop import STUDY as _closed_loop
 from studies.convergence import STUDY as _convergence
 from studies.dynamic_range import STUDY as _dynamic_range
 from studies.fgs import STUDY as _fgs
@@ -10,5 +11,5 @@ from studies.photon_noise import STUDY as _photon_noise
 from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
-REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs, _timing,
-                                    _bench_replay)}
+REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs,
+                                _closed_loop, _timing, _bench_replay)}

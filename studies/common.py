@@ -21,6 +21,7 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import SharedArrays
 from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
+from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid, PyramidModel
@@ -257,3 +258,17 @@ def _combine_chunks(parts) -> dict:
 def pupil_axis(n_px: int) -> np.ndarray:
     """Pixel-centre coordinates across the pupil, in pupil diameters."""
     return (np.arange(n_px) - (n_px - 1) / 2) / n_px
+
+
+def camera_amplitude(sys: System, fine_phase: np.ndarray, sampling: float) -> tuple[np.ndarray, np.ndarray]:
+    """f-GS input: sqrt of the PSF camera's image of fine-grid phases on the model's focal grid, and its support.
+
+    The camera (``sampling`` times Nyquist) sees the fine pupil and covers the
+    model's whole focal field.
+    """
+    m = sys.model
+    half_fov = m.n_fft / (2 * m.q)                              # lambda/D, the model's focal half-width
+    n_cam = int(2 * np.ceil(half_fov * 2 * sampling)) + 1
+    psf = psf_camera(sys.simulator.pupil, fine_phase, sampling, n_cam)
+    on_grid, support = psf_on_model_grid(psf, sampling, m.n_fft, m.q)
+    return np.sqrt(on_grid), support

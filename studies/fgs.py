@@ -18,10 +18,9 @@ import numpy as np
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import fgs as figures
-from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, pupil_axis, validate_screen_study, validate_system
+from studies.common import build_system, camera_amplitude, pupil_axis, validate_screen_study, validate_system
 
 METHODS = ("gs", "fgs")
 
@@ -65,16 +64,6 @@ def variables(cfg) -> dict:
 
 def setup(cfg, cache):
     return build_system(cfg.system, cache, with_linear=False)
-
-
-def camera_amplitude(sys, fine_phase, sampling):
-    """sqrt of the PSF camera image resampled onto the model's focal grid, and its support."""
-    m = sys.model
-    half_fov = m.n_fft / (2 * m.q)                              # lambda/D, the model's focal half-width
-    n_cam = int(2 * np.ceil(half_fov * 2 * sampling)) + 1
-    psf = psf_camera(sys.simulator.pupil, fine_phase, sampling, n_cam)
-    on_grid, support = psf_on_model_grid(psf, sampling, m.n_fft, m.q)
-    return np.sqrt(on_grid), support
 
 
 def compute(sys, cfg, region, seeds) -> dict:

@@ -71,3 +71,20 @@ def test_bad_arguments(args, name):
         photon_noise(*args, np.random.default_rng(0))
     with pytest.raises(ValueError, match=r"^read_noise\b"):
         photon_noise(np.ones((4, 4)), 10.0, np.random.default_rng(0), read_noise=-1.0)
+
+
+def test_noisy_sensor_frames_are_poisson_at_the_photon_count():
+    from pipeline.noise import NoisySensor
+
+    class Flat:
+        def image(self, phase):
+            return np.full((64, 64), 2.0)
+
+    s = NoisySensor(Flat(), 4096 * 50.0, np.random.default_rng(0))
+    frames = np.stack([s.image(None) for _ in range(20)])
+    n = 4096 * 50
+    assert abs(frames.sum(axis=(-2, -1)).mean() - n) < 4 * np.sqrt(n / 20)   # 4 sigma of a 20-frame mean
+    assert abs(frames.var() / frames.mean() - 1) < 0.05          # Poisson: variance = mean
+    assert not np.array_equal(frames[0], frames[1])              # fresh draws frame after frame
+    with pytest.raises(ValueError, match="photons"):
+        NoisySensor(Flat(), 0, np.random.default_rng(0))

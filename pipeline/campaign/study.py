@@ -15,8 +15,10 @@ class Variable:
     Parameters
     ----------
     dims : tuple of str
-        Its dimensions: at least one case dimension (these locate a batch's
-        region), then any others, written whole.
+        Its dimensions: case dimensions (these locate a batch's region), then
+        any others, written whole. A variable with no case dimension (e.g. a
+        calibration computed once) is written whole by whichever batch
+        returns it; return it from one batch only.
     dtype : numpy dtype
     units, description : str
         Stored in the variable's attrs.

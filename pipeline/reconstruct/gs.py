@@ -107,7 +107,8 @@ class GerchbergSaxton:
     def reconstruct(self, images: np.ndarray, n_iter: int | None = None, record_at=None,
                     focal_amplitude: np.ndarray | None = None,
                     focal_support: np.ndarray | None = None,
-                    detector_support: np.ndarray | None = None) -> np.ndarray:
+                    detector_support: np.ndarray | None = None,
+                    start: np.ndarray | None = None, return_start: bool = False):
         """Reconstruct wrapped pupil phases from detector images.
 
         Parameters
@@ -133,6 +134,13 @@ class GerchbergSaxton:
             model's intensity scale (a flat wavefront gives ``model.image(0)``
             there), since the unmeasured part is the model's: no per-frame
             renormalisation is done.
+        start : ndarray, shape (..., N, N) or (N, N), optional
+            Detector phase (radians) of step 1 of the first iteration, e.g. the
+            one a previous reconstruction of a similar frame ended with (a warm
+            start); default that of a flat wavefront through the model.
+        return_start : bool
+            Also return the detector phase the last iteration started from,
+            to warm-start the next reconstruction with.
 
         Returns
         -------
@@ -141,6 +149,8 @@ class GerchbergSaxton:
             ``record_at``, or ``images.shape[:-2] + (P, P)`` with ``n_iter``:
             wrapped phases in (-pi, pi] radians, zero outside the pupil, with
             the global phase set so the pupil field's mean phasor is real.
+            With ``return_start``, a pair of that and the detector phases,
+            shape ``images.shape``.
         """
         m = self.model
         n, p = m.n_fft, m.n_pupil
@@ -192,16 +202,27 @@ class GerchbergSaxton:
         amp_d = xp.asarray(amp_d)
         rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers
         work = xp.empty((b, n, n), rd)
+        phasor, field = self._flat_phasor, self._flat_field
+        if start is not None:
+            st = _check_images(start, n, "start")
+            if st.shape != images.shape and st.shape != (n, n):
+                raise ValueError(f"start: expected shape {images.shape} or ({n}, {n}), got {st.shape}")
+            st = np.broadcast_to(st, images.shape).reshape((-1, n, n))
+            phasor = xp.asarray(np.exp(1j * st).astype(cd))
+            field = xp.abs(self._flat_field) * phasor
         if detector is None:
-            det = xp.multiply(amp_d, self._flat_phasor, dtype=cd)   # step 1, first iteration
-        else:  # measured amplitude on the support, the flat model field elsewhere
-            det = xp.multiply(xp.ones_like(amp_d), self._flat_field, dtype=cd)
+            det = xp.multiply(amp_d, phasor, dtype=cd)   # step 1, first iteration
+        else:  # measured amplitude on the support, the model's field elsewhere
+            det = xp.multiply(xp.ones_like(amp_d), field, dtype=cd)
             _project_on_support(xp, det, (amp_d,) + detector, work)
         work_p = xp.empty((b, p, p), rd)
         out = np.empty((len(record), b, p, p), rd)
         last = record[-1]
         k_rec = 0
+        det_start = None
         for it in range(1, last + 1):
+            if return_start and it == last:
+                det_start = xp.angle(det)
             x = fft.forward(det, out=det)                     # step 2: back-propagation
             x *= self._mask_conj
             if focal is not None:
@@ -225,9 +246,11 @@ class GerchbergSaxton:
             else:
                 _project_on_support(xp, d, (amp_d,) + detector, work)
             det = d
-        if n_iter is not None:
-            return out[0].reshape(lead + (p, p))
-        return out.reshape((len(record),) + lead + (p, p))
+        out = out[0].reshape(lead + (p, p)) if n_iter is not None else out.reshape((len(record),) + lead + (p, p))
+        if not return_start:
+            return out
+        det_start = det_start if xp is np else xp.asnumpy(det_start)
+        return out, det_start.astype(rd).reshape(lead + (n, n))
 
     def _phase(self, field_box: np.ndarray) -> np.ndarray:
         """Wrapped phase with the global phase removed (mean phasor made real)."""

@@ -1,0 +1,1 @@
+"""Closed-loop AO: DM registration, controllers, the integrator loop (pure numerics)."""

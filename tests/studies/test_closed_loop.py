@@ -1,0 +1,76 @@
+"""Closed-loop study at smoke scale: the contract, the loop's physics, registration errors, bad input."""
+
+import json
+
+import numpy as np
+import xarray as xr
+
+from pipeline.campaign import engine, store
+from tests.campaign.conftest import run_cli
+
+
+def _run(out, *overrides):
+    res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={out}", "progress=false", *overrides)
+    assert res.returncode == 0, res.stderr[-2000:]
+    ds = xr.open_zarr(str(out / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    return ds, json.loads((out / "summary.json").read_text())
+
+
+def test_closed_loop_contract_and_physics(tmp_path, make_cfg):
+    ds, s = _run(tmp_path)
+    assert list(ds["controller"].values) == ["linear", "gs", "gs_warm"]
+    assert ds["residual_rms"].dims == ("screen", "controller", "step")
+    assert ds["strehl"].dims == ("screen", "controller", "step")
+    assert ds["gs_iterations"].dims == ("controller", "step")
+    assert ds["psf"].dims == ("controller", "step", "fy", "fx")
+    assert ds["psf_best_flat"].dims == ("fy", "fx")
+    assert ds.sizes["screen"] == 2 and ds.sizes["step"] == 7
+    assert np.all(ds["done"].values == 1)
+    r = ds["residual_rms"]
+    assert np.all(np.isfinite(r.values)) and np.all(np.isfinite(ds["strehl"].values))
+    # every controller starts from the same uncorrected screen
+    assert np.ptp(r.sel(step=0).values, axis=1).max() < 1e-6
+    # on a strong screen the GS loop's residual falls over the first steps, and its Strehl rises
+    g = r.sel(controller="gs")
+    assert np.all(g.sel(step=0).values > 2.0)
+    assert np.all(np.diff(g.isel(step=slice(0, 4)).values, axis=-1) < 0)
+    assert np.all(ds["strehl"].sel(controller="gs", step=3).values > 3 * ds["strehl"].sel(controller="gs", step=0).values)
+    # the best flat is diffraction limited: Strehl 1 at its centre
+    assert float(ds["psf_best_flat"].max()) == 1.0
+    assert list(ds["gs_iterations"].sel(controller="gs").values) == [0] + [25] * 6
+    assert list(ds["gs_iterations"].sel(controller="gs_warm").values) == [0, 25] + [10] * 5
+    assert np.all(ds["gs_iterations"].sel(controller="linear").values == 0)
+    # registration: stored, and within the issue's bar
+    reg = s["registration"]
+    assert abs(reg["pitch_error"]) < 0.02 and reg["offset_error_pitch"] < 0.2
+    c = s["controllers"]
+    assert set(c) == {"linear", "gs", "gs_warm"}
+    for v in c.values():
+        assert {"residual_rms_3", "strehl_3", "residual_rms_last", "strehl_last", "gs_iterations_to_target",
+                "seconds_per_step"} <= set(v)
+    assert isinstance(s["linear_diverges"], bool)
+    assert c["gs"]["residual_rms_3"] < c["gs"]["residual_rms_0"] / 2
+    before = (tmp_path / "summary.json").read_text()
+    engine.run(make_cfg("study=closed_loop", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
+    assert (tmp_path / "summary.json").read_text() == before
+    assert (tmp_path / "figures" / "closed_loop_psfs.png").exists()
+
+
+def test_injected_registration_error_is_stored_and_the_loop_runs(tmp_path):
+    ds, s = _run(tmp_path, "study.controllers=[gs]", "study.registration.error_shift=[0.4,0.0]",
+                 "study.registration.error_rotation=1.0")
+    assert 0.3 < s["registration"]["offset_error_pitch"] < 0.5
+    assert s["registration"]["max_position_error_pitch"] > 0.4
+    d = ds["dm_registered"] - ds["dm_true"]
+    assert abs(float(d.sel(dm_param="rotation")) - 1.0) < 0.1
+    r = ds["residual_rms"].sel(controller="gs")
+    assert np.all(np.isfinite(r.values)) and np.all(r.isel(step=-1).values < r.sel(step=0).values)
+
+
+def test_bad_closed_loop_config_is_one_line_naming_the_key(tmp_path):
+    res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'x'}", "study.controllers=[gs,foo]")
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines()[-1].startswith("error: study.controllers:")
+    assert not (tmp_path / "x" / "data.zarr").exists()
+    res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'y'}", "study.report_step=99")
+    assert res.returncode == 2 and "study.report_step" in res.stderr
