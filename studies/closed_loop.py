@@ -219,8 +219,8 @@ def controlled(cfg, registered: DMGeometry) -> np.ndarray:
 
 def _im_payload(cfg) -> dict:
     s = cfg.study
-    return {**_registration_payload(cfg), "kind": "zonal-interaction-matrix", "registration": OmegaConf.to_container(s.registration),
-            "push_pull": s.push_pull, "on": s.linear_im_on}
+    return {**_registration_payload(cfg), "kind": "zonal-interaction-matrix",
+            "registration": OmegaConf.to_container(s.registration), "push_pull": s.push_pull, "on": s.linear_im_on}
 
 
 def _im_sensor(cfg, sys, registered, act):
@@ -281,7 +281,8 @@ def variables(cfg) -> dict:
         "gs_iterations": V(("controller", "step"), dtype=np.int32, units="1",
                            description="GS iterations spent on each step's reconstruction"),
         "step_seconds": V(("screen", "controller"), units="s",
-                          description="mean wall time of a step: measure, reconstruct, project, update"),
+                          description="mean wall time of a step: measure, reconstruct, project, update "
+                                      "(a timing: the one variable a rerun does not reproduce)"),
         "fitting_rms": V(("screen",), units="rad",
                          description="residual of the true DM's least-squares fit of the screen (fitting limit)"),
         "psf": V(("controller", "step", "fy", "fx"), units="1",
@@ -454,7 +455,8 @@ def summary(ds) -> dict:
     out["registration"] = {
         "true": {str(p): _r(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_true"].values)},
         "registered": {str(p): _r(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_registered"].values)},
-        "pitch_error": _r(float(ds["dm_registered"].sel(dm_param="pitch") / ds["dm_true"].sel(dm_param="pitch")) - 1, 5),
+        "pitch_error": _r(float(ds["dm_registered"].sel(dm_param="pitch") / ds["dm_true"].sel(dm_param="pitch")) - 1,
+                          5),
         "offset_error_pitch": _r(ds["registration_offset_error"], 4),
         "max_position_error_pitch": _r(ds["registration_max_position_error"], 4),
         "fit_residual": _r(ds["registration_residual"], 4),

@@ -80,8 +80,8 @@ class GSController:
         Unwrapping method (:func:`pipeline.reconstruct.unwrap.unwrap_phase`).
     schedule : sequence of int
         GS iterations at the k-th measurement since :meth:`reset` (the last
-        entry repeats): ``(25,)`` is the paper's loop, ``(25, 5)`` spends 25 on
-        the bootstrap step and 5 after.
+        entry repeats): ``(25,)`` is the paper's loop, ``(25, 10)`` spends 25 on
+        the bootstrap step and 10 after.
     warm : {False, "detector", "predicted"}
         Warm start of each reconstruction after the first: ``"detector"``
         starts from the detector phase the previous one ended with;

@@ -172,4 +172,5 @@ def register(influence: np.ndarray, waffle_map: np.ndarray, weights: np.ndarray,
     return Registration(geometry=_geometry(sol.x, nominal), residual=float(np.linalg.norm(sol.fun) / norm))
 
 
-__all__ = ["PARAMETERS", "Registration", "register", "calibration_commands", "push_pull_phase", "geometry_vector", "position_errors"]
+__all__ = ["PARAMETERS", "Registration", "register", "calibration_commands", "push_pull_phase", "geometry_vector",
+           "position_errors"]

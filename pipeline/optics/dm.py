@@ -131,7 +131,8 @@ class DeformableMirror:
         s2 = 2 * geometry.sigma**2
         g = math.sqrt(abs(geometry.gain))
         # gain split over the two factors (its sign on x): gain * gx * gy
-        self._gx = (math.copysign(g, geometry.gain) * np.exp(-(x[None] - self.positions[:, :1]) ** 2 / s2)).astype(dtype)
+        gx = np.exp(-(x[None] - self.positions[:, :1]) ** 2 / s2)
+        self._gx = (math.copysign(g, geometry.gain) * gx).astype(dtype)
         self._gy = (g * np.exp(-(x[None] - self.positions[:, 1:]) ** 2 / s2)).astype(dtype)
 
     @property

@@ -34,7 +34,8 @@ def test_closed_loop_contract_and_physics(tmp_path, make_cfg):
     g = r.sel(controller="gs")
     assert np.all(g.sel(step=0).values > 2.0)
     assert np.all(np.diff(g.isel(step=slice(0, 4)).values, axis=-1) < 0)
-    assert np.all(ds["strehl"].sel(controller="gs", step=3).values > 3 * ds["strehl"].sel(controller="gs", step=0).values)
+    sr = ds["strehl"].sel(controller="gs")
+    assert np.all(sr.sel(step=3).values > 3 * sr.sel(step=0).values)
     # the best flat is diffraction limited: Strehl 1 at its centre
     assert float(ds["psf_best_flat"].max()) == 1.0
     assert list(ds["gs_iterations"].sel(controller="gs").values) == [0] + [25] * 6
