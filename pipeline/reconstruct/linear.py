@@ -109,4 +109,7 @@ class LinearReconstructor:
         if not np.all(np.isfinite(images)):
             raise ValueError("images: contains NaN or infinite values")
         s = normalised_signal(images, self.reference)
-        return s.reshape(s.shape[:-2] + (-1,)) @ self.command_matrix.T
+        # In the command matrix's precision: a float64 signal would make NumPy cast the
+        # whole (K, H*W) matrix to float64 on every call (28x slower at SEAL scale).
+        s = s.reshape(s.shape[:-2] + (-1,)).astype(self.command_matrix.dtype, copy=False)
+        return s @ self.command_matrix.T
