@@ -411,7 +411,6 @@ def _r(v, nd=4):
     return None if not math.isfinite(v) else round(v, nd)
 
 
-
 #: "At the fitting limit": a residual within 10 % of the true DM's best fit of the screen.
 FITTING_MARGIN = 1.1
 
