@@ -151,7 +151,8 @@ def run_loop(disturbance: np.ndarray, dm: DeformableMirror, sensor, controller, 
     sensor
         ``image(phase)`` of the residual, the frames the controller sees.
     controller
-        ``reset()`` and ``measure(image[, focal_amplitude]) -> (commands, iterations)``.
+        ``reset()`` and ``measure(image[, focal_amplitude]) -> (commands, iterations)``; if it has
+        ``applied(delta_commands)``, it is told each command change (a warm start's prediction).
     n_steps : int
         Corrections applied; the residual is observed before the first and after each.
     gain : float
