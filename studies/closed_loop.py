@@ -314,7 +314,7 @@ def setup(cfg, cache):
     dm_reg = DeformableMirror(registered, sys.model.n_pupil, act)
     ctx = SimpleNamespace(sys=sys, registered=registered, arrays=arrays, act=act, dm_reg=dm_reg,
                           dm_true=DeformableMirror(true_geometry(cfg), sys.simulator.n_pupil, act, dtype=np.float32),
-                          projector=CommandProjector(dm_reg, sys.pupil), linear=None)
+                          projector=CommandProjector(dm_reg, sys.pupil), linear=None, true_projector=None)
     if _uses_linear(cfg):
         def build():   # without a disk cache (the engine builds it in parallel chunks when there is one)
             whole = _im_chunk(cfg, 0, 1)
@@ -353,8 +353,10 @@ def screen(cfg, sys, j: int) -> np.ndarray:
 def _fitting_rms(ctx, fine: np.ndarray) -> float:
     """Residual of the true DM's best fit of a screen (fit on the model grid, residual on the fine one)."""
     sys = ctx.sys
-    dm_model = DeformableMirror(ctx.dm_true.geometry, sys.model.n_pupil, ctx.act)
-    c = CommandProjector(dm_model, sys.pupil)(sys.fine_to_model(fine))
+    if ctx.true_projector is None:   # one pseudo-inverse per worker, not per screen
+        ctx.true_projector = CommandProjector(DeformableMirror(ctx.dm_true.geometry, sys.model.n_pupil, ctx.act),
+                                              sys.pupil)
+    c = ctx.true_projector(sys.fine_to_model(fine))
     return _rms(fine - ctx.dm_true.phase(c), sys.simulator.pupil)
 
 
