@@ -1,5 +1,5 @@
 # python -m pipeline study=<name> scale=<smoke|quick|paper> system=<seal|...>
-#   executor=<local|distributed> results_dir=PATH seed=N figures_only=<bool> [key=value ...]
+#   executor=<local|distributed> results_dir=PATH seed=N figures_only=<bool> repair=<bool> [key=value ...]
 defaults:
   - base_config
   - system: seal
@@ -8,17 +8,21 @@ defaults:
   - scale: quick
   # per-study sizes of a scale: conf/study_scale/<study>_<scale>.yaml
   - optional study_scale: ${study}_${scale}
+  - override hydra/job_logging: pipeline
   - _self_
 
 hydra:
+  # Hydra writes nothing into results_dir (no .hydra/, no log file): a refused run leaves no files.
+  # The engine writes config.yaml and run.log there once the run is checked and holds the lock.
   run:
-    dir: ${results_dir}
+    dir: .
   sweep:
     dir: ${results_dir}/multirun
     subdir: ${hydra.job.override_dirname}
-  output_subdir: .hydra
+  output_subdir: null
   job:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [results_dir, executor, executor.n_workers, executor.address, progress, figures_only, cache_dir]
+        exclude_keys: [results_dir, executor, executor.n_workers, executor.address, executor.connect_timeout,
+                       progress, figures_only, repair, cache_dir]

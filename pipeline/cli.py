@@ -1,18 +1,24 @@
 """Command line: ``python -m pipeline study=<name> scale=<smoke|quick|paper> ...`` (Hydra).
 
 Bad input ends the run with one line on stderr naming the key or file and
-exit status 2; Hydra itself refuses unknown keys and wrong types (exit 1)
-before any work starts.
+exit status 2 (the full traceback with ``HYDRA_FULL_ERROR=1``): unknown
+keys, options and wrong types at composition, before any work starts, then
+impossible values, executors and stores before anything is written. Ctrl-C
+(SIGINT) or SIGTERM stops a run within seconds with exit status 130 and a
+resumable store: rerun the same command to continue it.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import signal
 import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
 from pipeline.config import register
@@ -21,9 +27,10 @@ log = logging.getLogger("pipeline")
 register()
 
 
-def _fail(message: str) -> None:
+def _fail(message: str, status: int = 2) -> None:
     sys.stderr.write(f"error: {message}\n")
-    sys.exit(2)
+    sys.stderr.flush()
+    sys.exit(status)
 
 
 def _run_all(cfg: DictConfig, root: Path) -> None:
@@ -43,26 +50,92 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
         run(sub)
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt
+
+
 @hydra.main(config_path="pkg://conf", config_name="config", version_base="1.3")
 def _main(cfg: DictConfig) -> None:
     from pipeline.campaign.engine import CampaignError, run
+    from pipeline.campaign.executor import ExecutorError
+    from pipeline.campaign.lock import LockedError
 
-    # In a multirun each job writes under its own sweep folder.
-    root = Path(HydraConfig.get().runtime.output_dir)
+    # A multirun job writes under its own sweep folder; a single run where results_dir says.
+    hc = HydraConfig.get()
+    root = Path(hc.runtime.output_dir) if hc.mode == RunMode.MULTIRUN else Path(cfg.results_dir)
     with open_dict(cfg):
         cfg.results_dir = str(root)
         if cfg.cache_dir is None:
             cfg.cache_dir = str(root / ".cache")
+    signal.signal(signal.SIGTERM, _terminate)   # a batch system's stop is a Ctrl-C
     try:
         if cfg.study.name == "all":
             _run_all(cfg, root)
         else:
             out = run(cfg)
             log.info("results in %s", out)
-    except (ValueError, CampaignError, FileNotFoundError) as exc:
+    except KeyboardInterrupt:
+        _fail(f"interrupted; what was computed is stored in {root}: rerun the same command to resume", 130)
+    except (ValueError, CampaignError, ExecutorError, LockedError, OSError) as exc:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
         _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+
+def _one_line(exc: BaseException, overrides: list[str]) -> str:
+    """Hydra's composition error as one line naming the key (or the group, or the override)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import MissingConfigException, OverrideParseException
+    from omegaconf.errors import OmegaConfBaseException
+
+    chain, e = [], exc
+    while e is not None and len(chain) < 10:
+        chain.append(e)
+        e = e.__cause__ or e.__context__
+    for e in chain:
+        if isinstance(e, MissingConfigException) and "/" in str(e.missing_cfg_file or ""):
+            group, name = e.missing_cfg_file.rsplit("/", 1)
+            options = [o for o in (e.options or []) if not o.endswith("_schema")]
+            return f"{group}: unknown option {name!r}" + (f"; choose from {', '.join(options)}" if options else "")
+    for e in chain:
+        if isinstance(e, OmegaConfBaseException) and getattr(e, "full_key", None):
+            return f"{e.full_key}: {str(getattr(e, 'msg', None) or e).splitlines()[0]}"
+    if any(isinstance(e, OverrideParseException) for e in chain):
+        for o in overrides:
+            try:
+                OverridesParser.create().parse_overrides([o])
+            except OverrideParseException as bad:
+                return f"{o.split('=', 1)[0]}: cannot parse the override {o!r} ({str(bad).splitlines()[0]})"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def _precheck(argv: list[str]) -> str | None:
+    """Compose the config as Hydra will; the one-line reason it cannot be, or None.
+
+    Hydra's own report of a composition error spans several lines; this one
+    names the key. Hydra's flags (``-m``, ``--cfg``, ...) and ``hydra.*``
+    overrides are left to Hydra.
+    """
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    if any(a.startswith("-") for a in argv) or os.environ.get("HYDRA_FULL_ERROR") == "1":
+        return None
+    overrides = [a for a in argv if not a.split("=", 1)[0].lstrip("+~").startswith("hydra.")]
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_module(config_module="conf", version_base="1.3"):
+            compose(config_name="config", overrides=overrides)
+    except Exception as exc:   # noqa: BLE001 -- whatever Hydra or OmegaConf raise is the user's input
+        return _one_line(exc, overrides)
+    finally:
+        GlobalHydra.instance().clear()
+    return None
 
 
 def main() -> None:
     """Console-script entry point (``gs-npwfs``)."""
+    problem = _precheck(sys.argv[1:])
+    if problem:
+        _fail(problem)
     _main()

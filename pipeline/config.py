@@ -50,7 +50,8 @@ class ExecutorConfig:
     address: Optional[str] = None   # tcp://HOST:PORT of an existing scheduler (distributed)
     n_workers: int = 2              # local cluster: one single-threaded process per core
     threads_per_worker: int = 1
-    memory_limit: str = "auto"
+    memory_limit: str = "auto"      # per local worker: auto (RAM / n_workers) or a size, e.g. 4GiB
+    connect_timeout: float = 10.0   # seconds to reach a scheduler and find a worker before giving up
 
 
 @dataclass
@@ -80,6 +81,7 @@ class Config:
     seed: int = 0
     figures_only: bool = False
     progress: bool = True
+    repair: bool = False              # recompute the cases a damaged store lost, instead of refusing it
     cache_dir: Optional[str] = None   # heavy objects (interaction matrices); default results_dir/../.cache
 
 

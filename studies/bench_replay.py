@@ -87,8 +87,8 @@ def _spec(cfg) -> BenchSpec:
 def prepare(cfg):
     """Resolve ``study.recording`` to an absolute path, synthesising the default recording if none."""
     rec = cfg.study.recording
+    _validate_keys(cfg)                       # a bad key is refused before a recording is synthesised
     if rec is None:
-        validate_system(cfg.system)           # the synthesiser takes its sizes from it
         path = Path(cfg.results_dir).resolve() / "recording"
         spec = _spec(cfg)
         want = {"spec": yaml.safe_load(yaml.safe_dump(spec.__dict__)), "seed": int(cfg.seed)}
@@ -127,7 +127,8 @@ def fingerprint(cfg) -> dict:
     return {"recording": load(cfg).digest}
 
 
-def validate(cfg) -> None:
+def _validate_keys(cfg) -> None:
+    """The checks that need no recording (run before one is synthesised)."""
     validate_system(cfg.system)
     s = cfg.study
     if s.n_iter < 1:
@@ -136,6 +137,10 @@ def validate(cfg) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
     if s.fit_max_nfev < 1:
         raise ValueError(f"study.fit_max_nfev: must be >= 1, got {s.fit_max_nfev}")
+
+
+def validate(cfg) -> None:
+    _validate_keys(cfg)
     rec = load(cfg)
     for ms in rec.sets:
         if ms.name == CALIBRATION:

@@ -282,7 +282,8 @@ def variables(cfg) -> dict:
                            description="GS iterations spent on each step's reconstruction"),
         "step_seconds": V(("screen", "controller"), units="s",
                           description="mean wall time of a step: measure, reconstruct, project, update "
-                                      "(a timing: the one variable a rerun does not reproduce)"),
+                                      "(a timing: the one variable a rerun does not reproduce)",
+                          reproducible=False),
         "fitting_rms": V(("screen",), units="rad",
                          description="residual of the true DM's least-squares fit of the screen (fitting limit)"),
         "psf": V(("controller", "step", "fy", "fx"), units="1",

@@ -74,11 +74,14 @@ def coords(cfg) -> dict:
 def variables(cfg) -> dict:
     return {
         "fft_ms": Variable(("size", "backend", "dtype", "workers"), np.float64, "ms",
-                           "median time of one 2-D complex FFT (NaN: backend absent or no threads option)"),
+                           "median time of one 2-D complex FFT (NaN: backend absent or no threads option)",
+                           reproducible=False),
         "gs_iteration_ms": Variable(("impl", "batch", "threads"), np.float64, "ms",
-                                    "median time of one GS iteration per batch call (all measurements)"),
+                                    "median time of one GS iteration per batch call (all measurements)",
+                                    reproducible=False),
         "throughput": Variable(("mode",), np.float64, "1/s",
-                               "measurement-iterations per second of the pipeline GS, both cores busy or one"),
+                               "measurement-iterations per second of the pipeline GS, both cores busy or one",
+                               reproducible=False),
         "gs_fft_size": Variable(("impl",), np.int64, "px", "FFT size of each implementation's GS loop"),
     }
 

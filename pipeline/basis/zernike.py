@@ -8,7 +8,6 @@ so a coefficient of 1 is 1 rad rms over the continuous unit disk. Piston
 
 from __future__ import annotations
 
-import hcipy
 import numpy as np
 
 
@@ -60,6 +59,8 @@ class ZernikeBasis:
         ys = (np.arange(n_px) - (n_px - 1) / 2 - cy) / d
         gx, gy = np.meshgrid(xs, ys)
         gx[(gx == 0) & (gy == 0)] = 1e-12   # HCIpy's radial recurrence divides by r^2 at the centre
+        import hcipy   # here, not at module level: it takes ~2 s, and the CLI refuses bad input without it
+
         grid = hcipy.CartesianGrid(hcipy.UnstructuredCoords((gx.ravel(), gy.ravel())))
         basis = hcipy.make_zernike_basis(int(n_modes), 1.0, grid, starting_mode=int(first_noll))
         m = np.asarray(basis.transformation_matrix, dtype=dtype).T.reshape(int(n_modes), int(n_px), int(n_px))

@@ -89,6 +89,15 @@ class BenchSpec:
             raise ValueError(f"detector_px: {self.detector_px} cannot hold the four pupils ({span:.0f} px)")
         if self.detector_px > self.q * self.pupil_px:
             raise ValueError("detector_px: the detector must be smaller than the FFT grid q * pupil_px")
+        if not self.z_amplitudes or not np.all(np.isfinite(self.z_amplitudes)):
+            raise ValueError(f"z_amplitudes: needs at least one finite amplitude, got {list(self.z_amplitudes)}")
+        if not self.d_over_r0 or min(self.d_over_r0) <= 0:
+            raise ValueError(f"d_over_r0: needs values > 0, got {list(self.d_over_r0)}")
+        for key in ("n_screens", "pupil_px", "oversample"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"{key}: must be >= 1, got {getattr(self, key)}")
+        if not self.photons > 0:
+            raise ValueError(f"photons: must be > 0, got {self.photons}")
         if self.n_modes > np.pi * self.pupil_px**2 / 8:
             raise ValueError(f"n_modes: {self.n_modes} modes are not sampled by a {self.pupil_px}-px pupil "
                              f"(at most {int(np.pi * self.pupil_px**2 / 8)})")

@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from pipeline.campaign import store
+from pipeline.campaign import executor, store
 from pipeline.campaign.cache import DiskCache, worker_context
+from pipeline.campaign.lock import ResultsLock
 from pipeline.campaign.study import GROUP
 
 log = logging.getLogger(__name__)
@@ -151,24 +152,74 @@ class _Progress:
             log.info("%s: %d/%d batches (%.0f s)", self.label, self.n, self.total, el)
 
 
-def _client(cfg: DictConfig):
-    from dask.distributed import Client, LocalCluster
+def _fresh_dirs(out: Path) -> list[Path]:
+    """The folders ``out.mkdir(parents=True)`` would create, deepest first."""
+    made, p = [], out.resolve()
+    while not p.exists():
+        made.append(p)
+        p = p.parent
+    return made
 
-    logging.getLogger("distributed").setLevel(logging.WARNING)  # keep the run's log about the run
-    ex = cfg.executor
-    if ex.name == "distributed":
-        if not ex.address:
-            raise ValueError("executor.address: required with executor=distributed (tcp://HOST:PORT)")
-        return Client(ex.address), None
-    if ex.name != "local":
-        raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed)")
-    cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
-                           processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
-    return Client(cluster), cluster
+
+def _remove_if_empty(dirs: list[Path]) -> None:
+    for d in dirs:
+        try:
+            d.rmdir()
+        except OSError:
+            return
+
+
+def _expected(layout: dict) -> dict:
+    return {g: list(grp.variables) + [store.DONE] for g, grp in layout.items()}
+
+
+def _checked_store(path: Path, layout: dict | None, batch_size: int, repair: bool) -> None:
+    """Refuse a damaged store in one line (or, with ``repair``, reset the cases it lost)."""
+    try:
+        damage = store.inspect(path, None if layout is None else _expected(layout))
+    except Exception as exc:   # noqa: BLE001 -- unreadable root metadata: nothing to repair from
+        raise CampaignError(f"results_dir: {path} is not a readable results store ({store.why(exc)}); "
+                            "delete it and rerun") from None
+    if not damage:
+        return
+    more = f" (and {len(damage) - 1} more)" if len(damage) > 1 else ""
+    if not repair or layout is None:
+        how = ("rerun the campaign (without figures_only) with repair=true to recompute what it lost"
+               if layout is None else "rerun with repair=true to recompute what it lost")
+        raise CampaignError(f"results_dir: {path} is damaged: {damage[0]}{more}; {how}, or delete it")
+    n = store.repair(path, damage, layout, batch_size)
+    left = store.inspect(path, _expected(layout))
+    if left:
+        raise CampaignError(f"results_dir: {path} could not be repaired: {left[0]}; delete it and rerun")
+    log.warning("repair: %s: %d damaged piece(s) (%s%s); %d computed case(s) will be recomputed",
+                path, len(damage), damage[0], more, n)
+
+
+class _RunLog:
+    """``results_dir/run.log``: the run's log records, appended (a resumed run continues it)."""
+
+    def __init__(self, out: Path):
+        self.handler = logging.FileHandler(out / "run.log")
+        self.handler.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+
+    def __enter__(self):
+        logging.getLogger().addHandler(self.handler)
+        return self
+
+    def __exit__(self, *exc):
+        logging.getLogger().removeHandler(self.handler)
+        self.handler.close()
+        return False
 
 
 def run(cfg: DictConfig) -> Path:
-    """Run (or resume) the campaign ``cfg`` describes; returns its results folder."""
+    """Run (or resume) the campaign ``cfg`` describes; returns its results folder.
+
+    Everything that can be checked from the config, the executor and an
+    existing store is checked before anything is written, so a run that fails
+    that early leaves ``results_dir`` as it found it. Once the store exists, a
+    failure or an interrupt leaves it resumable: rerun the same command.
+    """
     from studies import REGISTRY
 
     name = cfg.study.name
@@ -180,60 +231,92 @@ def run(cfg: DictConfig) -> Path:
     if cfg.figures_only:
         if not path.exists():
             raise CampaignError(f"figures_only: no store at {path}")
-        finish(study, path, out, cfg, write_config=False)
+        with ResultsLock(out):
+            _checked_store(path, None, 1, repair=False)
+            finish(study, path, out, cfg, write_config=False)
         return out
 
     if study.prepare is not None:
         cfg = study.prepare(cfg)
     if study.validate is not None:
         study.validate(cfg)
-    if int(cfg.study.batch_size) < 1:
+    batch_size = int(cfg.study.batch_size)
+    if batch_size < 1:
         raise ValueError(f"study.batch_size: must be >= 1, got {cfg.study.batch_size}")
+    executor.check(cfg.executor)
     layout = study.layout(cfg)
-    payload = computation_payload(cfg, study)
-    digest = store.config_hash(payload)
-    todo = _todo(layout, int(cfg.study.batch_size))
+    digest = store.config_hash(computation_payload(cfg, study))
+    todo = _todo(layout, batch_size)
 
-    if path.exists():
-        try:
-            attrs = store.read_attrs(path)
-        except Exception as exc:  # an unreadable store is refused, not overwritten
-            raise CampaignError(f"results_dir: {path} is not a readable results store ({exc})") from exc
-        if attrs.get("config_hash") != digest:
-            raise CampaignError(f"results_dir: {path} holds a different configuration "
-                                f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
-        done = {g: store.done_mask(path, g) for g in layout}
-        todo = [r for r in todo
-                if not done[r.get(GROUP, "")][tuple(r[d] for d in layout[r.get(GROUP, "")].case_dims)].all()]
-        log.info("resuming %s: %d batches left", path, len(todo))
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
-        attrs.update(study=name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
-        tmp = out / "data.zarr.tmp"
-        shutil.rmtree(tmp, ignore_errors=True)
-        if study.groups is None:
-            g = layout[""]
-            store.create(tmp, g.coords, g.variables, g.case_dims, g.batch_dim, int(cfg.study.batch_size), attrs)
-        else:
-            store.create_tree(tmp, layout, int(cfg.study.batch_size), attrs)
-        tmp.rename(path)
-
-    if todo:
-        _compute(study, cfg, path, todo, layout)
-    store.update_attrs(path, end_time=store.now())
-    finish(study, path, out, cfg)
+    fresh = _fresh_dirs(out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with ResultsLock(out):
+            if path.exists():
+                todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
+            client = cluster = None
+            if todo:
+                client, cluster = executor.connect(cfg.executor)   # before the store: a bad executor makes none
+            try:
+                if not path.exists():
+                    _create(study, cfg, out, path, layout, digest, batch_size)
+                fresh = []                                          # from here on the folder is the store's
+                with _RunLog(out):
+                    if todo:
+                        _compute(study, cfg, path, todo, layout, client)
+                        store.update_attrs(path, peak_rss_mib=json.dumps(executor.peak_rss(client)))
+                    store.update_attrs(path, end_time=store.now())
+                    finish(study, path, out, cfg)
+            finally:
+                if client is not None:
+                    executor.close(client, cluster)
+    finally:
+        _remove_if_empty(fresh)
     return out
 
 
-def _compute(study, cfg, path, todo, layout):
+def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool) -> list:
+    """The batches of ``todo`` an existing store still lacks, once it is known to be this run's and sound."""
+    try:
+        attrs = store.read_attrs(path)
+    except Exception as exc:  # noqa: BLE001 -- an unreadable store is refused, not overwritten
+        raise CampaignError(f"results_dir: {path} is not a readable results store ({store.why(exc)}); "
+                            "delete it and rerun") from None
+    if attrs.get("config_hash") != digest:
+        raise CampaignError(f"results_dir: {path} holds a different configuration "
+                            f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
+    _checked_store(path, layout, batch_size, repair)
+    n = store.remove_partial_writes(path)
+    if n:
+        log.info("%s: removed %d partial chunk write(s) of an interrupted run", path, n)
+    done = {g: store.done_mask(path, g) for g in layout}
+    todo = [r for r in todo
+            if not done[r.get(GROUP, "")][tuple(r[d] for d in layout[r.get(GROUP, "")].case_dims)].all()]
+    log.info("resuming %s: %d batches left", path, len(todo))
+    return todo
+
+
+def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int) -> None:
+    """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
+    attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
+    attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
+    tmp = out / "data.zarr.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    if study.groups is None:
+        g = layout[""]
+        store.create(tmp, g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, attrs)
+    else:
+        store.create_tree(tmp, layout, batch_size, attrs)
+    tmp.rename(path)
+
+
+def _compute(study, cfg, path, todo, layout, client):
     from dask import delayed
     from dask.distributed import as_completed
 
     dims_of = {g: {k: v.dims for k, v in grp.variables.items()} for g, grp in layout.items()}
     cfg_dict = _plain(cfg)
-    client, cluster = _client(cfg)
-    try:
+    with executor.one_line_failures(cfg.executor, path):
         _prepare_shared(study, cfg, cfg_dict, client)
         bar = _Progress(len(todo), bool(cfg.progress), study.name)
         tasks = [delayed(run_batch, pure=False)(study.name, cfg_dict, region,
@@ -249,11 +332,8 @@ def _compute(study, cfg, path, todo, layout):
             if unknown:
                 raise CampaignError(f"study {study.name}: compute returned undeclared variables {sorted(unknown)}")
             store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname)
+            fut.release()   # stored: the worker may drop the batch's result
             bar.step()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> None:

@@ -13,8 +13,11 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import os
 import platform
 import subprocess
+import warnings
+from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
@@ -90,6 +93,157 @@ def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dim
         key = tuple(region.get(d, slice(None)) for d in dims)
         group[name][key] = np.asarray(value)
     group[DONE][tuple(region[d] for d in case_dims)] = 1
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One damaged piece of a store.
+
+    Attributes
+    ----------
+    group : str
+        Child group ("" for the root).
+    variable : str
+    chunk : tuple of int or None
+        The chunk's index; None when the variable's metadata is missing or unreadable.
+    why : str
+    """
+
+    group: str
+    variable: str
+    chunk: tuple | None
+    why: str
+
+    def __str__(self) -> str:
+        where = "/".join(p for p in (self.group, self.variable) if p)
+        if self.chunk is None:
+            return f"{where}: {self.why}"
+        return f"{where} chunk {'.'.join(map(str, self.chunk))}: {self.why}"
+
+
+def why(exc: BaseException) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}"[:160]
+
+
+def inspect(path: Path, expected: dict | None = None) -> list[Damage]:
+    """Every damaged piece of the store at ``path``: undecodable chunks, missing or unreadable metadata.
+
+    ``expected`` maps a child group's name to the names of the arrays it must
+    hold (a run's layout); without it only what the store itself lists is
+    checked, plus any folder that has chunks but no metadata. Each array is
+    decoded whole, and chunk by chunk only when that fails, so a sound store
+    costs one read.
+    """
+    with warnings.catch_warnings():   # zarr warns of a folder without metadata: reported below instead
+        warnings.simplefilter("ignore")
+        return _inspect(Path(path), expected)
+
+
+def _inspect(path: Path, expected: dict | None) -> list[Damage]:
+    root = zarr.open_group(str(path), mode="r")
+    damage: list[Damage] = []
+    groups = dict(expected) if expected is not None else {"": None}
+    if expected is None:
+        groups.update({name: None for name, _ in root.groups()})
+    for gname, names in groups.items():
+        folder = path / gname if gname else path
+        try:
+            grp = root[gname] if gname else root
+        except (KeyError, ValueError, OSError) as exc:
+            damage.append(Damage(gname, "", None, f"group unreadable ({why(exc)})"))
+            continue
+        listed = set(grp.array_keys())
+        orphans = {e.name for e in os.scandir(folder) if e.is_dir() and not (Path(e.path) / ".zgroup").exists()
+                   and not (Path(e.path) / ".zarray").exists()} if folder.is_dir() else set()
+        for name in sorted((set(names or ()) | orphans) - listed):
+            damage.append(Damage(gname, name, None, "array metadata (.zarray) missing or unreadable"))
+        for name in sorted(listed):
+            arr = grp[name]
+            try:
+                arr[...]
+                continue
+            except Exception:    # noqa: BLE001 -- whatever the codec raises, the chunk is damaged
+                pass
+            for idx in np.ndindex(*arr.cdata_shape):
+                try:
+                    arr.blocks[idx]
+                except Exception as exc:   # noqa: BLE001
+                    damage.append(Damage(gname, name, idx, f"cannot be decoded ({why(exc)})"))
+    return damage
+
+
+def remove_partial_writes(path: Path) -> int:
+    """Delete the temporary files of chunk writes a killed run left (zarr writes ``*.partial``, then renames)."""
+    n = 0
+    for f in Path(path).rglob("*.partial"):
+        f.unlink(missing_ok=True)
+        n += 1
+    return n
+
+
+def repair(path: Path, damage: list[Damage], layout: dict, batch_size: int) -> int:
+    """Make a damaged store resumable: the cases its damage touches become not done; returns how many.
+
+    An undecodable chunk is deleted. Missing metadata is rewritten from the
+    layout; the chunks still on disk become readable again (and are checked
+    on the next inspection), and every chunk missing from disk is treated as
+    lost (a chunk equal to its fill value is never written, so this may
+    recompute a few cases that were fine). ``layout`` maps a group's name to
+    its :class:`~pipeline.campaign.study.Group`.
+    """
+    with warnings.catch_warnings():   # zarr warns of the folder whose metadata is being rewritten
+        warnings.simplefilter("ignore")
+        return _repair(Path(path), damage, layout, batch_size)
+
+
+def _repair(path: Path, damage: list[Damage], layout: dict, batch_size: int) -> int:
+    reset = 0
+    for d in sorted(damage, key=lambda d: d.variable != DONE):   # done first: resets below read it
+        g = layout.get(d.group)
+        if g is None or (d.variable not in g.variables and d.variable != DONE):
+            continue   # a folder this run does not know: left alone
+        folder = path / d.group / d.variable
+        if d.chunk is None:
+            kept = dict(_group(path, d.group, "r").attrs)   # xarray's append rewrites the group's attrs
+            ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, kept)
+            ds[[d.variable]].to_zarr(str(path), group=d.group or None, mode="a", compute=False,
+                                     consolidated=CONSOLIDATED, encoding={d.variable: enc[d.variable]},
+                                     zarr_format=2)
+            _group(path, d.group, "r+").attrs.update(kept)
+            arr = _group(path, d.group, "r")[d.variable]
+            lost = [idx for idx in np.ndindex(*arr.cdata_shape) if not (folder / _key(idx)).exists()]
+        else:
+            (folder / _key(d.chunk)).unlink(missing_ok=True)
+            lost = [d.chunk]
+        for idx in lost:
+            reset += _reset_cases(path, d.group, g, d.variable, idx)
+    return reset
+
+
+def _key(idx) -> str:
+    return ".".join(map(str, idx))
+
+
+def _reset_cases(path: Path, group: str, g, variable: str, idx) -> int:
+    """Mark not done every case whose values lie in chunk ``idx`` of ``variable``; returns how many were done."""
+    grp = _group(path, group, "r+")
+    arr = grp[variable]
+    dims = list(arr.attrs["_ARRAY_DIMENSIONS"])
+    sel = []
+    for dim in g.case_dims:
+        if dim in dims:
+            i, c = idx[dims.index(dim)], arr.chunks[dims.index(dim)]
+            sel.append(slice(i * c, (i + 1) * c))
+        else:
+            sel.append(slice(None))   # the variable has no such dim: every case along it wrote it
+    sel = tuple(sel)
+    try:
+        was = int((np.asarray(grp[DONE][sel]) > 0).sum())
+    except Exception:   # noqa: BLE001 -- the done chunk itself is the damaged one
+        was = int(np.prod([len(range(*s.indices(len(g.coords[k])))) for s, k in zip(sel, g.case_dims)]))
+    grp[DONE][sel] = 0
+    return was
 
 
 def done_mask(path: Path, group: str = "") -> np.ndarray:

@@ -22,12 +22,17 @@ class Variable:
     dtype : numpy dtype
     units, description : str
         Stored in the variable's attrs.
+    reproducible : bool
+        False for a wall-clock measurement (a timing): the one kind of value
+        a rerun, a resume or another cluster does not give bit for bit.
+        Everything else is a function of the config alone.
     """
 
     dims: tuple
     dtype: Any = np.float32
     units: str = ""
     description: str = ""
+    reproducible: bool = True
 
 
 @dataclass(frozen=True)

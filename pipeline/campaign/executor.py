@@ -1,0 +1,172 @@
+"""Where the dask graph runs: a LocalCluster, or an existing scheduler.
+
+:func:`check` refuses an impossible executor from the config alone, and
+:func:`connect` reaches the executor (with a timeout, and at least one
+worker) before the engine creates anything on disk, so a bad executor leaves
+no store behind. :func:`close` shuts it down without the tracebacks
+``distributed`` logs while its connections close.
+"""
+
+from __future__ import annotations
+
+import logging
+import resource
+import signal
+import sys
+import threading
+from contextlib import contextmanager
+
+from distributed import WorkerPlugin
+
+log = logging.getLogger(__name__)
+
+_QUIET = ("distributed", "tornado", "asyncio")
+
+
+class ExecutorError(RuntimeError):
+    """The executor cannot be used or was lost; the message is one line naming the key."""
+
+
+def check(ex) -> None:
+    """Raise ``ValueError`` naming the ``executor.*`` key of an impossible executor config."""
+    from dask.utils import parse_bytes
+
+    if ex.name == "distributed":
+        if not ex.address:
+            raise ValueError("executor.address: required with executor=distributed (tcp://HOST:PORT)")
+        if "://" not in str(ex.address) or not str(ex.address).rsplit(":", 1)[-1].isdigit():
+            raise ValueError(f"executor.address: {ex.address!r} is not a scheduler address (tcp://HOST:PORT)")
+    elif ex.name == "local":
+        for key in ("n_workers", "threads_per_worker"):
+            if int(ex[key]) < 1:
+                raise ValueError(f"executor.{key}: must be >= 1, got {ex[key]}")
+        limit = ex.memory_limit
+        if limit is not None and str(limit) != "auto":
+            try:
+                parse_bytes(str(limit))
+            except ValueError:
+                raise ValueError(f"executor.memory_limit: {limit!r} is not 'auto' or a size like '4GiB'") from None
+    else:
+        raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed)")
+    if float(ex.connect_timeout) <= 0:
+        raise ValueError(f"executor.connect_timeout: must be > 0 s, got {ex.connect_timeout}")
+
+
+@contextmanager
+def _quiet(level=logging.CRITICAL):
+    """Silence distributed's own loggers (connection chatter is not the run's business)."""
+    loggers = [logging.getLogger(n) for n in _QUIET]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(level)
+    try:
+        yield
+    finally:
+        for lg, lv in zip(loggers, levels):
+            lg.setLevel(lv)
+
+
+def connect(ex):
+    """``(client, cluster)`` for the executor config ``ex``; ``cluster`` is None for an existing scheduler.
+
+    Raises :class:`ExecutorError` when the scheduler cannot be reached within
+    ``executor.connect_timeout`` seconds or has no worker by then.
+    """
+    from dask.distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    timeout = float(ex.connect_timeout)
+    if ex.name == "distributed":
+        with _quiet():
+            try:
+                client = Client(ex.address, timeout=f"{timeout}s")
+            except (OSError, TimeoutError) as exc:
+                raise ExecutorError(f"executor.address: no dask scheduler answers at {ex.address} "
+                                    f"within {timeout:g} s ({type(exc).__name__})") from None
+            try:
+                client.wait_for_workers(1, timeout=timeout)
+            except (OSError, TimeoutError):
+                client.close()
+                raise ExecutorError(f"executor.address: the scheduler at {ex.address} has no worker "
+                                    f"(waited {timeout:g} s)") from None
+        return client, None
+    # Ctrl-C reaches the terminal's whole process group: the driver stops the cluster, so its
+    # workers ignore SIGINT (inherited at their start; the plugin covers workers restarted later).
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
+                               processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    client = Client(cluster)
+    client.register_plugin(IgnoreInterrupts(), name="ignore-interrupts")
+    return client, cluster
+
+
+class IgnoreInterrupts(WorkerPlugin):
+    """A local worker ignores SIGINT: the driver, which gets it too, shuts the cluster down.
+
+    It also keeps quiet about the tasks that shutdown cancels (a warning per
+    running task, which is how every interrupted run ends).
+    """
+
+    def setup(self, worker):
+        logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def one_line_failures(ex, store_path):
+    """Turn the executor's own failures inside the block into :class:`ExecutorError` (one line).
+
+    A lost scheduler cancels every future; a batch that killed its workers
+    too often (out of memory, a crash in compiled code) raises ``KilledWorker``.
+    Either way the batches stored so far stay, and a rerun resumes.
+    """
+    from concurrent.futures import CancelledError
+
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
+
+    where = ex.address if ex.name == "distributed" else "the local cluster"
+    try:
+        yield
+    except KilledWorker as exc:
+        raise ExecutorError(f"executor: a batch killed its workers repeatedly ({str(exc).splitlines()[0][:120]}); "
+                            f"the finished batches are in {store_path}: rerun to resume") from None
+    except (CancelledError, CommClosedError) as exc:
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)   # its reconnect tracebacks: not ours
+        raise ExecutorError(f"executor: lost the dask scheduler ({where}; {type(exc).__name__}); "
+                            f"the finished batches are in {store_path}: rerun to resume") from None
+
+
+def close(client, cluster) -> None:
+    """Close the client, then the local cluster, quietly and with bounded waits."""
+    with _quiet():
+        try:
+            client.close(timeout=10)
+        except Exception:   # noqa: BLE001 -- a lost scheduler cannot be closed cleanly; nothing to keep
+            pass
+        if cluster is not None:
+            try:
+                cluster.close(timeout=20)
+            except Exception:   # noqa: BLE001
+                pass
+
+
+def _own_peak_rss_mib() -> float:
+    """This process's peak resident set size, MiB (Linux reports KiB, macOS bytes)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (2**20 if sys.platform == "darwin" else 2**10)
+
+
+def peak_rss(client) -> dict:
+    """Peak RSS in MiB: ``{"driver": ..., "workers": {address: ...}}`` (workers that answer)."""
+    try:
+        workers = client.run(_own_peak_rss_mib)
+    except Exception:   # noqa: BLE001 -- a measurement, never a reason to fail a finished run
+        workers = {}
+    return {"driver": round(_own_peak_rss_mib(), 1), "workers": {k: round(v, 1) for k, v in sorted(workers.items())}}
