@@ -45,3 +45,107 @@ def run_cli(*args, cwd=None, timeout=300):
     """Run ``python -m pipeline`` in a subprocess; returns the CompletedProcess."""
     return subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True,
                           cwd=cwd or Path.cwd(), timeout=timeout)
+
+
+# A smoke campaign long enough to interrupt (96 one-case batches, ~10 s of compute on 2 cores).
+LONG = ("study=convergence", "scale=smoke", "study.n_screens=48", "study.record_at=[1,2,5,10,20,50,100]")
+
+
+def start_cli(*args, **popen):
+    """``python -m pipeline`` in the background, in its own session (so a signal reaches it alone)."""
+    return subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, **popen)
+
+
+def reproducible_arrays(path) -> dict:
+    """Every data variable of a store that a rerun must reproduce bit for bit (all but timings), and ``done``."""
+    import xarray as xr
+
+    from pipeline.campaign import store
+    from studies import REGISTRY
+
+    ds = xr.open_zarr(str(path / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    study = REGISTRY[ds.attrs["study"]]
+    timings = {k for k, v in study.layout(_stored_config(ds)).get("", None).variables.items()
+               if not v.reproducible} if study.groups is None else set()
+    return {k: ds[k].values for k in ds.data_vars if k not in timings}
+
+
+def _stored_config(ds):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.create(ds.attrs["config"])
+
+
+def chunk_files(path) -> dict:
+    """``{chunk file: (inode, mtime_ns)}`` of every array in a store; zarr replaces a chunk it rewrites."""
+    out = {}
+    for f in Path(path).rglob("*"):
+        if f.is_file() and not f.name.startswith("."):
+            st = f.stat()
+            out[f] = (st.st_ino, st.st_mtime_ns)
+    return out
+
+
+def rewritten_done_chunks(path, before: dict, done_before) -> tuple[int, int]:
+    """``(chunks of done cases rewritten, chunks of done cases checked)`` since the snapshot ``before``.
+
+    A chunk belongs to done cases when every case its region covers was done
+    at the snapshot (case dims a variable lacks cover all their cases).
+    """
+    import zarr
+
+    root = zarr.open_group(str(path), mode="r")
+    case_dims = list(root["done"].attrs["_ARRAY_DIMENSIONS"])
+    checked = rewritten = 0
+    for name, arr in root.arrays():
+        dims = list(arr.attrs["_ARRAY_DIMENSIONS"])
+        if not set(dims) & set(case_dims):
+            continue
+        for f, stat in before.items():
+            if f.parent.name != name or f.parent.parent != Path(path):
+                continue
+            idx = [int(i) for i in f.name.split(".")]
+            sel = tuple(slice(idx[dims.index(d)] * arr.chunks[dims.index(d)],
+                              (idx[dims.index(d)] + 1) * arr.chunks[dims.index(d)]) if d in dims else slice(None)
+                        for d in case_dims)
+            if not done_before[sel].all():
+                continue
+            checked += 1
+            st = f.stat() if f.exists() else None
+            rewritten += st is None or (st.st_ino, st.st_mtime_ns) != stat
+    return rewritten, checked
+
+
+def children(pid: int) -> list[int]:
+    """The live child processes of ``pid`` (Linux /proc)."""
+    out = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            out += [int(c) for c in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.fixture(scope="session")
+def long_reference(tmp_path_factory):
+    """One uninterrupted run of :data:`LONG` through the CLI, 2 local workers: data and wall time."""
+    import time
+    from types import SimpleNamespace
+
+    out = tmp_path_factory.mktemp("long-ref")
+    t0 = time.monotonic()
+    res = run_cli(*LONG, f"results_dir={out}", "progress=false", "executor.n_workers=2")
+    wall = time.monotonic() - t0
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "Traceback" not in res.stdout + res.stderr and not res.stderr.strip(), res.stderr[-2000:]
+    return SimpleNamespace(path=out, arrays=reproducible_arrays(out), wall=wall)

@@ -26,6 +26,7 @@ def reference_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("ref")
     res = run_cli(*SMOKE, f"results_dir={out}", "executor.n_workers=2")
     assert res.returncode == 0, res.stderr[-2000:]
+    assert not res.stderr.strip() and "Traceback" not in res.stdout, res.stderr[-2000:]   # a clean shutdown
     return out
 
 

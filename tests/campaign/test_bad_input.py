@@ -1,0 +1,216 @@
+"""Bad input through the CLI, as a new user types it: one line naming the key or file, exit 2, no files left.
+
+The config cases run concurrently in one fixture (each is a separate
+``python -m pipeline``); each is then its own test. Store and lock cases
+damage a copy of one real smoke store. Recording defects are tested at
+the reader in ``tests/bench/test_recording.py`` (plus one through the CLI).
+"""
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.campaign import store
+from tests.campaign.conftest import reproducible_arrays, run_cli
+
+SMOKE = ("scale=smoke", "progress=false")
+
+#: (id, overrides, what the one line must name); study=convergence unless a case names a study.
+CONFIG_CASES = [
+    ("unknown-study", ["study=nonesuch"], "study: unknown option 'nonesuch'"),
+    ("unknown-scale", ["scale=huge"], "scale: unknown option 'huge'"),
+    ("unknown-system", ["system=nonesuch"], "system: unknown option"),
+    ("unknown-study-key", ["study.nonesuch=1"], "study.nonesuch"),
+    ("unknown-top-level-key", ["nonesuch=1"], "nonesuch"),
+    ("wrong-type-int", ["study.n_screens=many"], "study.n_screens"),
+    ("wrong-type-float-for-int", ["system.pupil_px=1.5"], "system.pupil_px"),
+    ("unparsable-override", ["study.d_over_r0=[1,"], "study.d_over_r0"),
+    ("unknown-dtype", ["system.dtype=float16"], "system.dtype"),
+    ("unknown-unwrap", ["system.unwrap=magic"], "system.unwrap"),
+    ("q-below-nyquist", ["system.q=1.5"], "system.q"),
+    ("zero-photons", ["study=photon_noise", "study.photons=[0,100]"], "study.photons"),
+    ("negative-photons", ["study=photon_noise", "study.photons=[-5,100]"], "study.photons"),
+    ("closed-loop-zero-photons", ["study=closed_loop", "study.photons=0"], "study.photons"),
+    ("n-iter-below-1", ["study=broadband", "study.n_iter=[0,25]"], "study.n_iter"),
+    ("gs-iterations-below-1", ["study=linearity", "study.gs_iterations=0"], "study.gs_iterations"),
+    ("empty-amplitude-list", ["study=bench_replay", "study.synthetic.z_amplitudes=[]"], "z_amplitudes"),
+    ("lambda-min-above-max", ["study=broadband", "study.wavelength_min=9e-7"], "study.wavelength"),
+    ("d-over-r0-zero", ["study.d_over_r0=[0,8]"], "study.d_over_r0"),
+    ("d-over-r0-negative", ["study=closed_loop", "study.d_over_r0=-4"], "study.d_over_r0"),
+    ("batch-size-zero", ["study.batch_size=0"], "study.batch_size"),
+    ("n-screens-zero", ["study.n_screens=0"], "study.n_screens"),
+    ("n-screens-zero-dynamic-range", ["study=dynamic_range", "study.n_screens=0"], "study.n_screens"),
+    ("n-workers-zero", ["executor.n_workers=0"], "executor.n_workers"),
+    ("threads-zero", ["executor.threads_per_worker=0"], "executor.threads_per_worker"),
+    ("memory-limit-garbled", ["executor.memory_limit=lots"], "executor.memory_limit"),
+    ("unknown-executor", ["executor.name=slurm"], "executor.name"),
+    ("distributed-without-address", ["executor=distributed"], "executor.address"),
+    ("distributed-address-not-an-address", ["executor=distributed", "executor.address=localhost"],
+     "executor.address"),
+    ("distributed-unreachable", ["executor=distributed", "executor.address=tcp://127.0.0.1:1",
+                                 "executor.connect_timeout=3"], "executor.address: no dask scheduler"),
+    ("figures-only-without-store", ["figures_only=true"], "figures_only"),
+    ("recording-that-does-not-exist", ["study=bench_replay", "study.recording=/nonexistent/rec"],
+     "/nonexistent/rec"),
+]
+
+
+def _args(case, out):
+    study = [] if any(o.startswith("study=") for o in case) else ["study=convergence"]
+    return [*study, *SMOKE, *case, f"results_dir={out}"]
+
+
+@pytest.fixture(scope="module")
+def config_outcomes(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bad")
+
+    def one(item):
+        name, case, _ = item
+        out = root / name / "results"
+        t0 = time.monotonic()
+        res = run_cli(*_args(case, out))
+        return name, (res, out, time.monotonic() - t0)
+
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        return dict(pool.map(one, CONFIG_CASES))
+
+
+def _one_line(res, needle):
+    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr[-3000:]
+    assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
+    assert "Traceback" not in res.stdout
+
+
+@pytest.mark.parametrize("name, case, needle", CONFIG_CASES, ids=[c[0] for c in CONFIG_CASES])
+def test_bad_config_is_refused_in_one_line_leaving_nothing(config_outcomes, name, case, needle):
+    res, out, seconds = config_outcomes[name]
+    _one_line(res, needle)
+    assert not out.exists() and not out.parent.exists() or not any(out.parent.iterdir()), \
+        f"left {sorted(p.name for p in out.parent.rglob('*'))}"
+    assert seconds < 30, f"{seconds:.0f} s to refuse"
+
+
+# -- stores ------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def sound_store(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sound") / "results"
+    res = run_cli("study=convergence", *SMOKE, f"results_dir={out}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    return out
+
+
+@pytest.fixture
+def store_copy(sound_store, tmp_path):
+    out = tmp_path / "results"
+    shutil.copytree(sound_store, out)
+    return out
+
+
+def _listing(folder: Path) -> dict:
+    return {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
+def _refused_untouched(out, needle, *extra):
+    before = _listing(out)
+    res = run_cli("study=convergence", *SMOKE, f"results_dir={out}", *extra)
+    _one_line(res, needle)
+    assert _listing(out) == before, "a refused run changed results_dir"
+    return res
+
+
+def _garble(path: Path) -> None:
+    path.write_bytes(b"\x00garbage" * 7)
+
+
+@pytest.mark.parametrize("figures_only", [False, True], ids=["rerun", "figures-only"])
+def test_garbled_chunk_is_refused_naming_it(store_copy, figures_only):
+    _garble(store_copy / "data.zarr" / "error_gs" / "1.0.0")
+    extra = ["figures_only=true"] if figures_only else []
+    res = _refused_untouched(store_copy, "error_gs chunk 1.0.0", *extra)
+    assert "repair=true" in res.stderr
+
+
+@pytest.mark.parametrize("figures_only", [False, True], ids=["rerun", "figures-only"])
+def test_missing_array_metadata_is_refused_naming_it(store_copy, figures_only):
+    (store_copy / "data.zarr" / "error_linear" / ".zarray").unlink()
+    extra = ["figures_only=true"] if figures_only else []
+    res = _refused_untouched(store_copy, "error_linear", *extra)
+    assert ".zarray" in res.stderr and "repair=true" in res.stderr
+
+
+def test_truncated_store_without_root_metadata_is_refused(store_copy):
+    (store_copy / "data.zarr" / ".zattrs").write_text('{"config": "trunc')
+    res = _refused_untouched(store_copy, "not a readable results store")
+    assert "delete it" in res.stderr
+
+
+@pytest.mark.parametrize("damage", ["chunk", "metadata", "done"])
+def test_repair_recomputes_exactly_what_was_lost(sound_store, store_copy, damage):
+    z = store_copy / "data.zarr"
+    if damage == "chunk":
+        _garble(z / "error_gs" / "1.0.0")
+    elif damage == "metadata":
+        shutil.rmtree(z / "phase_gs")          # the whole variable: metadata and chunks
+    else:
+        _garble(z / "done" / "0.1")
+    res = run_cli("study=convergence", *SMOKE, f"results_dir={store_copy}", "repair=true")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "repair:" in res.stdout and "will be recomputed" in res.stdout
+    # 4 one-case batches. A chunk of error_gs or done holds one case; phase_gs has no screen dim (the
+    # batch of screen 0 writes it), so losing it recomputes every screen of both levels.
+    again = {"chunk": 1, "metadata": 4, "done": 1}[damage]
+    assert f"resuming {z}: {again} batches left" in res.stdout
+    ref, got = reproducible_arrays(sound_store), reproducible_arrays(store_copy)
+    for k in ref:
+        np.testing.assert_array_equal(got[k], ref[k], err_msg=k)
+    kept = store.read_attrs(z)
+    for key, value in store.read_attrs(sound_store / "data.zarr").items():
+        if key not in ("end_time", "peak_rss_mib"):
+            assert kept.get(key) == value, f"repair lost the store's attribute {key}"
+
+
+def test_store_of_another_configuration_is_refused(store_copy):
+    _refused_untouched(store_copy, "holds a different configuration", "seed=7")
+
+
+# -- the lock ----------------------------------------------------------------------------------
+
+def test_results_dir_held_by_a_live_run_is_refused_naming_it(store_copy):
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (store_copy / "run.lock").write_text(f'{{"pid": {holder.pid}, "host": "{socket.gethostname()}", '
+                                             f'"started": "2026-01-01T00:00:00+00:00"}}\n')
+        res = _refused_untouched(store_copy, f"in use by pid {holder.pid} on host {socket.gethostname()}")
+        assert "run.lock" in res.stderr
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_stale_lock_of_a_dead_run_is_taken_over_with_a_warning(store_copy):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (store_copy / "run.lock").write_text(f'{{"pid": {dead.pid}, "host": "{socket.gethostname()}", '
+                                         '"started": "2026-01-01T00:00:00+00:00"}\n')
+    res = run_cli("study=convergence", *SMOKE, f"results_dir={store_copy}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert f"taking over the stale lock of pid {dead.pid}" in res.stdout
+    assert not (store_copy / "run.lock").exists()
+
+
+def test_hydra_full_error_shows_the_traceback(tmp_path):
+    env = {**os.environ, "HYDRA_FULL_ERROR": "1"}
+    res = subprocess.run([sys.executable, "-m", "pipeline", "study=convergence", *SMOKE, "executor.n_workers=0",
+                          f"results_dir={tmp_path / 'r'}"], capture_output=True, text=True, env=env, timeout=120)
+    assert res.returncode != 0 and "Traceback" in res.stderr and "executor.n_workers" in res.stderr

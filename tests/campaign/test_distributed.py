@@ -1,0 +1,140 @@
+"""``executor=distributed`` against a real ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1.
+
+A worker killed mid-run costs nothing but time: the scheduler reruns its
+batches elsewhere and the data equal a local run's bit for bit. Losing the
+scheduler ends the run with one line; rerunning against a new scheduler
+resumes from the store.
+"""
+
+import json
+import queue
+import re
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from pipeline.campaign import store
+from tests.campaign.conftest import LONG, reproducible_arrays, run_cli, start_cli
+
+pytestmark = pytest.mark.slow
+
+PROGRESS = re.compile(r"(\d+)/(\d+) batches")
+
+
+class DaskCluster:
+    """A scheduler and ``n`` single-threaded workers (no nanny: killing one loses it), as subprocesses."""
+
+    def __init__(self, folder, n_workers: int):
+        folder.mkdir(parents=True, exist_ok=True)
+        sfile = folder / "scheduler.json"
+        quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                                           "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
+                                           str(sfile)], **quiet)
+        deadline = time.monotonic() + 60
+        while not sfile.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)
+        self.address = json.loads(sfile.read_text())["address"]
+        self.workers = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", self.address,
+                                          "--nthreads", "1", "--no-nanny", "--no-dashboard", "--death-timeout", "30"],
+                                         **quiet) for _ in range(n_workers)]
+        from dask.distributed import Client
+
+        with Client(self.address, timeout="30s") as client:
+            client.wait_for_workers(n_workers, timeout=60)
+
+    def stop(self):
+        for p in [*self.workers, self.scheduler]:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    made = []
+
+    def start(n_workers=2, name="dask"):
+        made.append(DaskCluster(tmp_path / name, n_workers))
+        return made[-1]
+
+    yield start
+    for c in made:
+        c.stop()
+
+
+def _run_until(args, when_done, action):
+    """Run the CLI, call ``action()`` once ``when_done`` batches are stored; returns (rc, stdout, stderr, at)."""
+    proc = start_cli(*args)
+    lines, err = queue.Queue(), []
+    threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
+    threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
+    out, at = [], None
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        out.append(line)
+        m = PROGRESS.search(line)
+        if at is None and m and int(m.group(1)) >= when_done:
+            at = (int(m.group(1)), int(m.group(2)))
+            action()
+    proc.wait(timeout=120)
+    time.sleep(0.3)
+    while not lines.empty():
+        out.append(lines.get())
+    return proc.returncode, "".join(out), "".join(err), at
+
+
+def _same(ref, path, what):
+    got = reproducible_arrays(path)
+    for k in ref:
+        np.testing.assert_array_equal(got[k], ref[k], err_msg=f"{what}: {k}")
+    assert np.all(got["done"] == 1)
+
+
+def test_a_worker_killed_mid_run_changes_nothing(long_reference, dask_cluster, tmp_path):
+    dask = dask_cluster(2)
+    victim = dask.workers[0]
+    args = (*LONG, f"results_dir={tmp_path / 'run'}", "executor=distributed", f"executor.address={dask.address}")
+    rc, out, err, at = _run_until(args, 8, victim.kill)
+    assert rc == 0, err[-3000:]
+    assert at is not None and at[0] < at[1], f"the worker was not killed mid-run ({at})"
+    assert victim.wait(timeout=10) is not None
+    assert "Traceback" not in out + err, err[-3000:]
+    _same(long_reference.arrays, tmp_path / "run", "distributed with a killed worker vs local")
+    print(f"worker killed after {at[0]} of {at[1]} batches; the run completed on the other")
+
+
+def test_losing_the_scheduler_ends_in_one_line_and_the_rerun_resumes(long_reference, dask_cluster, tmp_path):
+    first = dask_cluster(2, "first")
+    out_dir = tmp_path / "run"
+    base = (*LONG, f"results_dir={out_dir}", "executor=distributed")
+    t0 = []
+    rc, out, err, at = _run_until((*base, f"executor.address={first.address}"), 8,
+                                  lambda: (first.scheduler.kill(), t0.append(time.monotonic())))
+    ended = time.monotonic() - t0[0]
+    assert rc == 2, (rc, err[-3000:])
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "lost the dask scheduler" in lines[0] and "rerun" in lines[0], err[-3000:]
+    assert "Traceback" not in out
+    assert ended < 30, f"{ended:.1f} s to notice the scheduler was gone"
+    done = store.done_mask(out_dir / "data.zarr")
+    assert 0 < done.sum() < done.size
+    assert not (out_dir / "run.lock").exists()
+    first.stop()
+
+    second = dask_cluster(2, "second")
+    res = run_cli(*base, f"executor.address={second.address}", "progress=false")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f"{int((~done).sum())} batches left" in res.stdout
+    _same(long_reference.arrays, out_dir, "scheduler lost, resumed on another")
+    print(f"scheduler killed after {at[0]} of {at[1]} batches; run ended {ended:.1f} s later; "
+          f"the rerun computed {int((~done).sum())}")
