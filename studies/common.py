@@ -26,7 +26,7 @@ from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid, PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
+from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns, tall_pinv
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
@@ -212,7 +212,7 @@ def matrix_payload(system, kind: str) -> dict:
 def _matrices(reference, columns) -> dict:
     d = np.asarray(columns, dtype=np.float64)
     return {"reference": np.asarray(reference), "interaction_matrix": d.astype(np.float32),
-            "command_matrix": np.linalg.pinv(d).astype(np.float32)}
+            "command_matrix": tall_pinv(d, dtype=np.float32)}
 
 
 def _reconstructor(cache, system, kind, sensor_and_modes) -> LinearReconstructor:
@@ -251,8 +251,16 @@ def _matrix_chunk(cfg, i, kind, n_chunks, modulated):
     return out
 
 
-def _combine_chunks(parts) -> dict:
-    return _matrices(parts[0]["reference"], np.concatenate([p["columns"] for p in parts], axis=1))
+def _combine_chunks(parts: list) -> dict:
+    """The chunks' columns side by side; each chunk is dropped from ``parts`` once copied (driver memory)."""
+    reference = parts[0]["reference"]
+    widths = [p["columns"].shape[1] for p in parts]
+    columns = np.empty((parts[0]["columns"].shape[0], sum(widths)))
+    start = 0
+    for w in widths:
+        columns[:, start:start + w] = parts.pop(0)["columns"]
+        start += w
+    return _matrices(reference, columns)
 
 
 def pupil_axis(n_px: int) -> np.ndarray:

@@ -62,10 +62,15 @@ class ZernikeBasis:
         import hcipy   # here, not at module level: it takes ~2 s, and the CLI refuses bad input without it
 
         grid = hcipy.CartesianGrid(hcipy.UnstructuredCoords((gx.ravel(), gy.ravel())))
-        basis = hcipy.make_zernike_basis(int(n_modes), 1.0, grid, starting_mode=int(first_noll))
-        m = np.asarray(basis.transformation_matrix, dtype=dtype).T.reshape(int(n_modes), int(n_px), int(n_px))
         disk = (gx**2 + gy**2) <= 0.25
-        m *= disk
+        m = np.empty((int(n_modes), int(n_px), int(n_px)), dtype=dtype)
+        # A few modes at a time: HCIpy holds each mode twice in float64 while it builds a basis
+        # (2 GB of peak memory for 500 modes on SEAL's 424-px simulator pupil, for a 343 MB result).
+        step = max(1, int(2**22 // (n_px * n_px)))
+        for k in range(0, int(n_modes), step):
+            n = min(step, int(n_modes) - k)
+            part = hcipy.make_zernike_basis(n, 1.0, grid, starting_mode=int(first_noll) + k).transformation_matrix
+            m[k:k + n] = np.asarray(part).T.reshape(n, int(n_px), int(n_px)) * disk
         self.modes = m
         self.noll = np.arange(first_noll, first_noll + n_modes)
         self.n_px = int(n_px)
@@ -79,6 +84,12 @@ class ZernikeBasis:
 
     def __len__(self) -> int:
         return self.modes.shape[0]
+
+    def _pixel_blocks(self, size: int = 16384):
+        """Slices of pixels: products with float32 modes run in float64 a block at a time, never
+        with a float64 copy of the whole basis (719 MB for 500 modes on a 424-px pupil)."""
+        n = self.n_px * self.n_px
+        return [slice(i, min(i + size, n)) for i in range(0, n, size)]
 
     def synthesize(self, coefficients: np.ndarray) -> np.ndarray:
         """Phase maps from coefficients.
@@ -113,12 +124,19 @@ class ZernikeBasis:
         phase = np.asarray(phase)
         if phase.shape[-2:] != (self.n_px, self.n_px):
             raise ValueError(f"phase: expected shape (..., {self.n_px}, {self.n_px}), got {phase.shape}")
+        modes = self.modes.reshape(len(self), -1)
         if self._gram is None:
-            flat_modes = self.modes.reshape(len(self), -1)
             # The modes are only nearly orthogonal on pixels: solve the normal equations.
-            self._gram = np.linalg.cholesky((flat_modes * self.weights.ravel()) @ flat_modes.T.astype(np.float64))
+            w = self.weights.ravel()
+            g = np.zeros((len(self), len(self)))
+            for cols in self._pixel_blocks():
+                b = modes[:, cols].astype(np.float64)
+                g += (b * w[cols]) @ b.T
+            self._gram = np.linalg.cholesky(g)
         flat = (phase * self.weights).reshape(phase.shape[:-2] + (-1,))
-        rhs = flat @ self.modes.reshape(len(self), -1).T
+        rhs = np.zeros(flat.shape[:-1] + (len(self),), dtype=np.result_type(flat.dtype, np.float64))
+        for cols in self._pixel_blocks():
+            rhs += flat[..., cols] @ modes[:, cols].T.astype(np.float64)
         from scipy.linalg import cho_solve
 
         sol = cho_solve((self._gram, True), np.moveaxis(np.atleast_2d(rhs), -1, 0).reshape(len(self), -1))

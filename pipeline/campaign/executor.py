@@ -75,6 +75,9 @@ def connect(ex):
     from dask.distributed import Client, LocalCluster
 
     logging.getLogger("distributed").setLevel(logging.WARNING)
+    # The client logs its lost connections as tracebacks from its own background tasks; the
+    # engine meets the same failure as an exception and reports it in one line.
+    logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
     timeout = float(ex.connect_timeout)
     if ex.name == "distributed":
         with _quiet():

@@ -99,3 +99,18 @@ def test_bad_arguments(small):
         lin.reconstruct(bad)
     with pytest.raises(ValueError, match=r"^images\b"):
         lin.reconstruct(np.zeros_like(lin.reference))
+
+
+def test_tall_pinv_matches_numpy_and_falls_back_when_ill_conditioned():
+    from pipeline.reconstruct.linear import tall_pinv
+
+    rng = np.random.default_rng(3)
+    d = rng.standard_normal((5000, 40)) * np.linspace(1, 20, 40)          # cond ~ 20, as our matrices
+    ref = np.linalg.pinv(d)
+    np.testing.assert_allclose(tall_pinv(d, block=700), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    c32 = tall_pinv(d.astype(np.float32), dtype=np.float32)
+    assert c32.dtype == np.float32
+    np.testing.assert_allclose(c32, ref, rtol=0, atol=1e-6 * np.abs(ref).max())
+    # cond 1e6: the Gram matrix would lose ~12 digits, so the SVD is used (and agrees with numpy's).
+    bad = d * np.logspace(0, -6, 40)
+    np.testing.assert_allclose(tall_pinv(bad), np.linalg.pinv(bad), rtol=1e-10, atol=0)
