@@ -1,5 +1,9 @@
+import queue
+import re
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -149,3 +153,35 @@ def long_reference(tmp_path_factory):
     assert res.returncode == 0, res.stderr[-2000:]
     assert "Traceback" not in res.stdout + res.stderr and not res.stderr.strip(), res.stderr[-2000:]
     return SimpleNamespace(path=out, arrays=reproducible_arrays(out), wall=wall)
+
+
+PROGRESS = re.compile(r"(\d+)/(\d+) batches")
+
+
+def run_until(args, when_done: int, action):
+    """Run the CLI, call ``action(proc)`` once ``when_done`` batches are stored; returns ``(rc, stdout, stderr, at)``.
+
+    ``at`` is ``(batches stored, batches in all)`` when the action ran (None if never). Progress is
+    read from the log lines a run prints when not on a terminal.
+    """
+    proc = start_cli(*args)
+    lines, err = queue.Queue(), []
+    threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
+    threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
+    out, at = [], None
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            line = lines.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        out.append(line)
+        m = PROGRESS.search(line)
+        if at is None and m and int(m.group(1)) >= when_done:
+            at = (int(m.group(1)), int(m.group(2)))
+            action(proc)
+    proc.wait(timeout=120)
+    time.sleep(0.3)
+    while not lines.empty():
+        out.append(lines.get())
+    return proc.returncode, "".join(out), "".join(err), at

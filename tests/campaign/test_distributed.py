@@ -7,23 +7,17 @@ resumes from the store.
 """
 
 import json
-import queue
-import re
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
 
 from pipeline.campaign import store
-from tests.campaign.conftest import LONG, reproducible_arrays, run_cli, start_cli
+from tests.campaign.conftest import LONG, reproducible_arrays, run_cli, run_until
 
 pytestmark = pytest.mark.slow
-
-PROGRESS = re.compile(r"(\d+)/(\d+) batches")
-
 
 class DaskCluster:
     """A scheduler and ``n`` single-threaded workers (no nanny: killing one loses it), as subprocesses."""
@@ -68,31 +62,6 @@ def dask_cluster(tmp_path):
         c.stop()
 
 
-def _run_until(args, when_done, action):
-    """Run the CLI, call ``action()`` once ``when_done`` batches are stored; returns (rc, stdout, stderr, at)."""
-    proc = start_cli(*args)
-    lines, err = queue.Queue(), []
-    threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
-    threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
-    out, at = [], None
-    deadline = time.monotonic() + 300
-    while proc.poll() is None and time.monotonic() < deadline:
-        try:
-            line = lines.get(timeout=0.1)
-        except queue.Empty:
-            continue
-        out.append(line)
-        m = PROGRESS.search(line)
-        if at is None and m and int(m.group(1)) >= when_done:
-            at = (int(m.group(1)), int(m.group(2)))
-            action()
-    proc.wait(timeout=120)
-    time.sleep(0.3)
-    while not lines.empty():
-        out.append(lines.get())
-    return proc.returncode, "".join(out), "".join(err), at
-
-
 def _same(ref, path, what):
     got = reproducible_arrays(path)
     for k in ref:
@@ -104,7 +73,7 @@ def test_a_worker_killed_mid_run_changes_nothing(long_reference, dask_cluster, t
     dask = dask_cluster(2)
     victim = dask.workers[0]
     args = (*LONG, f"results_dir={tmp_path / 'run'}", "executor=distributed", f"executor.address={dask.address}")
-    rc, out, err, at = _run_until(args, 8, victim.kill)
+    rc, out, err, at = run_until(args, 8, lambda proc: victim.kill())
     assert rc == 0, err[-3000:]
     assert at is not None and at[0] < at[1], f"the worker was not killed mid-run ({at})"
     assert victim.wait(timeout=10) is not None
@@ -118,8 +87,8 @@ def test_losing_the_scheduler_ends_in_one_line_and_the_rerun_resumes(long_refere
     out_dir = tmp_path / "run"
     base = (*LONG, f"results_dir={out_dir}", "executor=distributed")
     t0 = []
-    rc, out, err, at = _run_until((*base, f"executor.address={first.address}"), 8,
-                                  lambda: (first.scheduler.kill(), t0.append(time.monotonic())))
+    rc, out, err, at = run_until((*base, f"executor.address={first.address}"), 8,
+                                 lambda proc: (first.scheduler.kill(), t0.append(time.monotonic())))
     ended = time.monotonic() - t0[0]
     assert rc == 2, (rc, err[-3000:])
     lines = [ln for ln in err.splitlines() if ln.strip()]

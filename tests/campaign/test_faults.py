@@ -4,7 +4,9 @@ Every outcome is compared with one uninterrupted run of the same campaign:
 the data must be identical bit for bit, every case done, and no chunk of a
 case that was already done when the run died may be written again.
 Set ``FAULT_SEED`` to replay the kill moments of a failed run (the seed is
-printed, and pytest shows it with the failure).
+printed, and pytest shows it with the failure). One worker against two is
+``test_engine.py::test_resume_gives_identical_arrays``; a distributed run,
+``test_distributed.py``.
 """
 
 import os
@@ -17,7 +19,7 @@ import zarr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import (LONG, alive, children, chunk_files, reproducible_arrays, rewritten_done_chunks,
-                                     run_cli, start_cli)
+                                     run_cli, run_until, start_cli)
 
 pytestmark = pytest.mark.slow
 
@@ -30,25 +32,41 @@ def _same(ref: dict, path, what: str) -> None:
     assert np.all(got["done"] == 1), what
 
 
-def test_one_local_worker_gives_the_same_data(long_reference, tmp_path):
-    res = run_cli(*LONG, f"results_dir={tmp_path}", "progress=false", "executor.n_workers=1")
-    assert res.returncode == 0, res.stderr[-2000:]
-    _same(long_reference.arrays, tmp_path, "1 worker vs 2")
+def _sigkill(args, moment=None, after_batches=None):
+    """Run the CLI and SIGKILL its driver at ``moment`` s, or once ``after_batches`` are stored.
+
+    Returns the killed driver's worker pids and what was stored when it died.
+    """
+    kids = []
+
+    def kill(proc):
+        kids.extend(children(proc.pid))
+        proc.kill()
+
+    if after_batches is None:
+        proc = start_cli(*args)
+        time.sleep(moment)
+        kill(proc)
+        proc.communicate()
+    else:
+        run_until(args, after_batches, kill)
+    return kids
 
 
 def test_sigkill_at_random_moments_then_rerun(long_reference, tmp_path):
+    """Three kills: one at a random time of the run (start-up, matrices, batches or the figures), two
+    after a random number of stored batches; each rerun must finish the same campaign."""
     seed = int(os.environ.get("FAULT_SEED", time.time_ns() % 2**31))
-    moments = np.sort(np.random.default_rng(seed).uniform(1.0, 0.9 * long_reference.wall, size=3))
-    print(f"FAULT_SEED={seed}: SIGKILL after {np.round(moments, 2).tolist()} s of a {long_reference.wall:.1f} s run")
+    rng = np.random.default_rng(seed)
+    n = len(long_reference.arrays["done"].ravel())
+    plan = [dict(moment=float(rng.uniform(1.0, 0.9 * long_reference.wall)))]
+    plan += [dict(after_batches=int(k)) for k in np.sort(rng.integers(1, n, size=2))]
+    print(f"FAULT_SEED={seed}: SIGKILL {plan} ({long_reference.wall:.1f} s run, {n} batches)")
     outcomes = []
-    for k, moment in enumerate(moments):
+    for k, when in enumerate(plan):
         out = tmp_path / f"kill{k}"
-        args = (*LONG, f"results_dir={out}", "progress=false")
-        proc = start_cli(*args)
-        time.sleep(moment)
-        workers = children(proc.pid)
-        proc.kill()
-        proc.communicate()
+        args = (*LONG, f"results_dir={out}", "progress=true")
+        workers = _sigkill(args, **when)
         deadline = time.monotonic() + 30
         while any(alive(w) for w in workers) and time.monotonic() < deadline:
             time.sleep(0.2)
@@ -60,20 +78,21 @@ def test_sigkill_at_random_moments_then_rerun(long_reference, tmp_path):
         else:
             before, done_before = {}, None
         res = run_cli(*args)
-        assert res.returncode == 0, f"kill {k} at {moment:.2f} s, seed {seed}: {res.stderr[-2000:]}"
+        assert res.returncode == 0, f"kill {k} {when}, seed {seed}: {res.stderr[-2000:]}"
         if (out / "run.lock").exists() or "stale lock" in res.stdout:
             assert "stale lock" in res.stdout
         assert not (out / "run.lock").exists()
         if done_before is not None:
             left = int((~done_before).sum())
-            assert f"{left} batches left" in res.stdout, (k, moment, seed)
+            assert f"{left} batches left" in res.stdout, (k, when, seed)
             rewritten, checked = rewritten_done_chunks(path, before, done_before)
             assert rewritten == 0, f"kill {k}: {rewritten} of {checked} chunks of done cases rewritten (seed {seed})"
-            outcomes.append((round(float(moment), 2), int(done_before.sum()), left, checked, rewritten))
+            outcomes.append((when, int(done_before.sum()), left, checked, rewritten))
         else:
-            outcomes.append((round(float(moment), 2), "no store yet"))
-        _same(long_reference.arrays, out, f"kill {k} at {moment:.2f} s (seed {seed})")
-    print("moment s, cases done at the kill, batches the rerun computed, done chunks checked, rewritten:", outcomes)
+            outcomes.append((when, "no store yet"))
+        _same(long_reference.arrays, out, f"kill {k} {when} (seed {seed})")
+    print("kill, cases done at the kill, batches the rerun computed, chunks of done cases checked, rewritten:",
+          outcomes)
 
 
 def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monkeypatch):
