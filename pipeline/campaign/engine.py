@@ -236,6 +236,7 @@ def run(cfg: DictConfig) -> Path:
             finish(study, path, out, cfg, write_config=False)
         return out
 
+    executor.reset_own_peak_rss()   # the store records this run's peak, not that of earlier studies in this process
     if study.prepare is not None:
         cfg = study.prepare(cfg)
     if study.validate is not None:

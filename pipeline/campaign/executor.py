@@ -92,6 +92,10 @@ def connect(ex):
                 client.close()
                 raise ExecutorError(f"executor.address: the scheduler at {ex.address} has no worker "
                                     f"(waited {timeout:g} s)") from None
+        try:
+            client.run(reset_own_peak_rss)   # long-lived workers: count this run's peak
+        except Exception:   # noqa: BLE001 -- a measurement only
+            pass
         return client, None
     # Ctrl-C reaches the terminal's whole process group: the driver stops the cluster, so its
     # workers ignore SIGINT (inherited at their start; the plugin covers workers restarted later).
@@ -161,9 +165,30 @@ def close(client, cluster) -> None:
 
 
 def _own_peak_rss_mib() -> float:
-    """This process's peak resident set size, MiB (Linux reports KiB, macOS bytes)."""
+    """This process's peak resident set size since it started (or since :func:`reset_own_peak_rss`), MiB.
+
+    Linux: ``VmHWM``, the peak of this process image alone (``ru_maxrss`` would
+    also count the RSS of the parent a worker was forked from before its exec).
+    Elsewhere ``ru_maxrss`` (KiB on Linux, bytes on macOS).
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / (2**20 if sys.platform == "darwin" else 2**10)
+
+
+def reset_own_peak_rss() -> None:
+    """Restart this process's peak-RSS count (Linux; elsewhere the count stays the process's lifetime peak)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
 
 
 def peak_rss(client) -> dict:
