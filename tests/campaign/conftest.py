@@ -143,7 +143,6 @@ def alive(pid: int) -> bool:
 @pytest.fixture(scope="session")
 def long_reference(tmp_path_factory):
     """One uninterrupted run of :data:`LONG` through the CLI, 2 local workers: data and wall time."""
-    import time
     from types import SimpleNamespace
 
     out = tmp_path_factory.mktemp("long-ref")

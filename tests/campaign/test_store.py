@@ -61,4 +61,3 @@ def test_partial_writes_of_a_killed_run_are_removed(tmp_path):
     (path / "err" / "0.a1b2.partial").write_bytes(b"half")
     assert store.remove_partial_writes(path) == 1
     assert not list(path.rglob("*.partial")) and store.inspect(path) == []
-
