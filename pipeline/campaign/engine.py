@@ -173,13 +173,18 @@ def _expected(layout: dict) -> dict:
     return {g: list(grp.variables) + [store.DONE] for g, grp in layout.items()}
 
 
+def _unreadable(path: Path, exc: BaseException) -> CampaignError:
+    return CampaignError(f"results_dir: {path} is not a readable results store ({store.why(exc)}); "
+                         "delete it and rerun")
+
+
 def _checked_store(path: Path, layout: dict | None, batch_size: int, repair: bool) -> None:
     """Refuse a damaged store in one line (or, with ``repair``, reset the cases it lost)."""
+    expected = None if layout is None else _expected(layout)
     try:
-        damage = store.inspect(path, None if layout is None else _expected(layout))
+        damage = store.inspect(path, expected)
     except Exception as exc:   # noqa: BLE001 -- unreadable root metadata: nothing to repair from
-        raise CampaignError(f"results_dir: {path} is not a readable results store ({store.why(exc)}); "
-                            "delete it and rerun") from None
+        raise _unreadable(path, exc) from None
     if not damage:
         return
     more = f" (and {len(damage) - 1} more)" if len(damage) > 1 else ""
@@ -188,7 +193,7 @@ def _checked_store(path: Path, layout: dict | None, batch_size: int, repair: boo
                if layout is None else "rerun with repair=true to recompute what it lost")
         raise CampaignError(f"results_dir: {path} is damaged: {damage[0]}{more}; {how}, or delete it")
     n = store.repair(path, damage, layout, batch_size)
-    left = store.inspect(path, _expected(layout))
+    left = store.inspect(path, expected)
     if left:
         raise CampaignError(f"results_dir: {path} could not be repaired: {left[0]}; delete it and rerun")
     log.warning("repair: %s: %d damaged piece(s) (%s%s); %d computed case(s) will be recomputed",
@@ -281,8 +286,7 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
     try:
         attrs = store.read_attrs(path)
     except Exception as exc:  # noqa: BLE001 -- an unreadable store is refused, not overwritten
-        raise CampaignError(f"results_dir: {path} is not a readable results store ({store.why(exc)}); "
-                            "delete it and rerun") from None
+        raise _unreadable(path, exc) from None
     if attrs.get("config_hash") != digest:
         raise CampaignError(f"results_dir: {path} holds a different configuration "
                             f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")

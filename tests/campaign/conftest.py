@@ -75,6 +75,17 @@ def reproducible_arrays(path) -> dict:
     return {k: ds[k].values for k in ds.data_vars if k not in timings}
 
 
+def assert_same_data(ref: dict, path, what: str) -> None:
+    """The store at ``path`` holds ``ref``'s reproducible arrays bit for bit, every case done."""
+    import numpy as np
+
+    got = reproducible_arrays(path)
+    assert set(got) == set(ref), what
+    for k in ref:
+        np.testing.assert_array_equal(got[k], ref[k], err_msg=f"{what}: {k}")
+    assert np.all(got["done"] == 1), what
+
+
 def _stored_config(ds):
     from omegaconf import OmegaConf
 

@@ -11,11 +11,10 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from pipeline.campaign import store
-from tests.campaign.conftest import LONG, reproducible_arrays, run_cli, run_until
+from tests.campaign.conftest import LONG, assert_same_data, run_cli, run_until
 
 pytestmark = pytest.mark.slow
 
@@ -62,13 +61,6 @@ def dask_cluster(tmp_path):
         c.stop()
 
 
-def _same(ref, path, what):
-    got = reproducible_arrays(path)
-    for k in ref:
-        np.testing.assert_array_equal(got[k], ref[k], err_msg=f"{what}: {k}")
-    assert np.all(got["done"] == 1)
-
-
 def test_a_worker_killed_mid_run_changes_nothing(long_reference, dask_cluster, tmp_path):
     dask = dask_cluster(2)
     victim = dask.workers[0]
@@ -78,7 +70,7 @@ def test_a_worker_killed_mid_run_changes_nothing(long_reference, dask_cluster, t
     assert at is not None and at[0] < at[1], f"the worker was not killed mid-run ({at})"
     assert victim.wait(timeout=10) is not None
     assert "Traceback" not in out + err, err[-3000:]
-    _same(long_reference.arrays, tmp_path / "run", "distributed with a killed worker vs local")
+    assert_same_data(long_reference.arrays, tmp_path / "run", "distributed with a killed worker vs local")
     print(f"worker killed after {at[0]} of {at[1]} batches; the run completed on the other")
 
 
@@ -104,6 +96,6 @@ def test_losing_the_scheduler_ends_in_one_line_and_the_rerun_resumes(long_refere
     res = run_cli(*base, f"executor.address={second.address}", "progress=false")
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"{int((~done).sum())} batches left" in res.stdout
-    _same(long_reference.arrays, out_dir, "scheduler lost, resumed on another")
+    assert_same_data(long_reference.arrays, out_dir, "scheduler lost, resumed on another")
     print(f"scheduler killed after {at[0]} of {at[1]} batches; run ended {ended:.1f} s later; "
           f"the rerun computed {int((~done).sum())}")

@@ -18,18 +18,10 @@ import pytest
 import zarr
 
 from pipeline.campaign import engine, store
-from tests.campaign.conftest import (LONG, alive, children, chunk_files, reproducible_arrays, rewritten_done_chunks,
-                                     run_cli, run_until, start_cli)
+from tests.campaign.conftest import (LONG, alive, assert_same_data, children, chunk_files, reproducible_arrays,
+                                     rewritten_done_chunks, run_cli, run_until, start_cli)
 
 pytestmark = pytest.mark.slow
-
-
-def _same(ref: dict, path, what: str) -> None:
-    got = reproducible_arrays(path)
-    assert set(got) == set(ref), what
-    for k in ref:
-        np.testing.assert_array_equal(got[k], ref[k], err_msg=f"{what}: {k}")
-    assert np.all(got["done"] == 1), what
 
 
 def _sigkill(args, moment=None, after_batches=None):
@@ -90,7 +82,7 @@ def test_sigkill_at_random_moments_then_rerun(long_reference, tmp_path):
             outcomes.append((when, int(done_before.sum()), left, checked, rewritten))
         else:
             outcomes.append((when, "no store yet"))
-        _same(long_reference.arrays, out, f"kill {k} {when} (seed {seed})")
+        assert_same_data(long_reference.arrays, out, f"kill {k} {when} (seed {seed})")
     print("kill, cases done at the kill, batches the rerun computed, chunks of done cases checked, rewritten:",
           outcomes)
 
@@ -132,7 +124,7 @@ def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monke
     assert np.all(np.isfinite(errors[done])), "a case marked done holds unwritten values"
     assert not (crashed / "run.lock").exists()
     engine.run(cfg)
-    _same(reproducible_arrays(ref), crashed, "rerun after the crash")
+    assert_same_data(reproducible_arrays(ref), crashed, "rerun after the crash")
 
 
 def test_ctrl_c_stops_within_seconds_and_resumes(long_reference, tmp_path):
@@ -159,5 +151,5 @@ def test_ctrl_c_stops_within_seconds_and_resumes(long_reference, tmp_path):
     res = run_cli(*args)
     assert res.returncode == 0, res.stderr[-2000:]
     assert f"{int((~done).sum())} batches left" in res.stdout
-    _same(long_reference.arrays, tmp_path, "Ctrl-C and rerun")
+    assert_same_data(long_reference.arrays, tmp_path, "Ctrl-C and rerun")
     print(f"Ctrl-C: stopped in {stopped:.1f} s with {int(done.sum())} of {done.size} cases stored")
