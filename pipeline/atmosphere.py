@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.hcipy_import import hcipy as import_hcipy
+
 #: Wavelength at which r0 is given and the phase returned (any value: only the ratio matters).
 _WAVELENGTH = 500e-9
 
@@ -43,7 +45,7 @@ def von_karman_screen(n_px: int, d_over_r0: float, l0_over_d: float = 25 / 8, se
         raise ValueError(f"l0_over_d: must be > 0, got {l0_over_d}")
     if int(n_px) != n_px or n_px < 2:
         raise ValueError(f"n_px: must be an integer >= 2, got {n_px}")
-    import hcipy   # here, not at module level: it takes ~2 s to import
+    hcipy = import_hcipy()
 
     grid = hcipy.make_pupil_grid(int(n_px), 1.0)
     cn2 = hcipy.Cn_squared_from_fried_parameter(1.0 / d_over_r0, _WAVELENGTH)

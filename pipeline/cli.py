@@ -37,17 +37,28 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
     """``study=all``: compose and run every study with the same overrides, one folder each."""
     from hydra import compose
 
+    from pipeline.campaign import executor
     from pipeline.campaign.engine import run
     from studies import REGISTRY
 
     overrides = [o for o in HydraConfig.get().overrides.task
                  if not o.split("=", 1)[0].lstrip("+~") in ("study", "results_dir", "cache_dir")]
     cache = cfg.cache_dir or str(root / ".cache")
-    for name in REGISTRY:
-        sub = compose(config_name="config", overrides=overrides + [f"study={name}", f"results_dir={root / name}",
-                                                                   f"cache_dir={cache}"])
-        log.info("study %s -> %s", name, root / name)
-        run(sub)
+    subs = [compose(config_name="config", overrides=overrides + [f"study={name}", f"results_dir={root / name}",
+                                                                 f"cache_dir={cache}"]) for name in REGISTRY]
+    client = cluster = None
+    if not cfg.figures_only:
+        # One cluster for every study: its workers keep the models, bases and matrices they built
+        # (per-process caches keyed by config), and nine cluster start-ups become one.
+        executor.check(cfg.executor)
+        client, cluster = executor.connect(cfg.executor)
+    try:
+        for name, sub in zip(REGISTRY, subs):
+            log.info("study %s -> %s", name, root / name)
+            run(sub, client=client)
+    finally:
+        if client is not None:
+            executor.close(client, cluster)
 
 
 def _terminate(signum, frame):

@@ -9,7 +9,7 @@ before any work starts. Study schemas live beside their studies
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Dict, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -32,8 +32,11 @@ class SystemConfig:
     wavelength: float = 635e-9     # metres
     l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
     dtype: str = "complex64"       # complex64 | complex128
-    fft_backend: str = "auto"      # auto | scipy | ducc0 | cupy (the GS loop on a GPU)
-    fft_size: str = "exact"        # exact: q * pupil_px; fast: next 2-3-5 length (reported q changes)
+    fft_backend: str = "auto"      # auto (fastest measured per length) | scipy | ducc0 | mkl_fft | cupy (GS on a GPU)
+    # auto's choice per FFT length ({432: ducc0, ...}): filled by the run from timings on this machine
+    # (cached in cache_dir); an entry given here is kept. It changes no number beyond rounding and is not hashed.
+    fft_plan: Dict[int, str] = field(default_factory=dict)
+    fft_size: str = "fast"         # fast: next 2-3-5 length >= q * pupil_px (432 for SEAL, q = 4.075); exact: q * pupil_px
     unwrap: str = "wls"            # wls | skimage | none
     push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model

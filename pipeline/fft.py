@@ -2,30 +2,117 @@
 
 All transforms are orthonormal (``norm="ortho"``), so a field's energy is the
 same in the pupil, focal and detector planes. The backend is chosen once per
-model: ``"scipy"`` (pocketfft, always available), ``"ducc0"`` (faster where
-installed; ``"auto"`` takes it when it imports) or ``"cupy"`` (cuFFT on a
-GPU: arrays then live on the device; CuPy is imported only when asked for).
+model: ``"scipy"`` (pocketfft, always available), ``"ducc0"`` and
+``"mkl_fft"`` (optional; which is faster depends on the length and the CPU),
+or ``"cupy"`` (cuFFT on a GPU: arrays then live on the device; CuPy is
+imported only when asked for). ``"auto"`` takes, per FFT length, the entry of
+a plan measured on this machine (:func:`time_backends`, :func:`fastest`),
+else the first installed of ducc0, scipy.
 """
 
 from __future__ import annotations
 
 import importlib
+import time
+from collections.abc import Mapping
 
 import numpy as np
 import scipy.fft
 
-try:  # optional accelerator
+try:  # optional accelerators
     import ducc0.fft as _ducc_fft
 except ImportError:  # pragma: no cover - depends on the environment
     _ducc_fft = None
+try:
+    from mkl_fft.interfaces import scipy_fft as _mkl_fft   # its `workers` sets MKL's threads per call
+except ImportError:  # pragma: no cover - depends on the environment
+    _mkl_fft = None
 
-BACKENDS = ("auto", "scipy", "ducc0", "cupy")
+BACKENDS = ("auto", "scipy", "ducc0", "mkl_fft", "cupy")
 FFT_SIZE_POLICIES = ("exact", "fast")
 
 
 def available_backends() -> tuple[str, ...]:
     """Names of the CPU FFT backends that work in this environment."""
-    return ("scipy", "ducc0") if _ducc_fft is not None else ("scipy",)
+    return tuple(name for name, mod in (("scipy", scipy.fft), ("ducc0", _ducc_fft), ("mkl_fft", _mkl_fft))
+                 if mod is not None)
+
+
+def resolve_backend(backend, n: int) -> str:
+    """The backend name for transforms of length ``n``.
+
+    ``backend`` is a name of :data:`BACKENDS`, or a plan: a mapping from FFT
+    length (int or str) to backend name, as :func:`fastest` returns. A length
+    the plan does not hold gets ``"auto"``'s default.
+    """
+    if isinstance(backend, Mapping):
+        return str(backend.get(str(int(n)), backend.get(int(n), "auto")))
+    return backend
+
+
+def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, repeats: int = 5,
+                  min_seconds: float = 0.05) -> dict:
+    """Median wall time of one forward + inverse transform pair, per length and backend.
+
+    Parameters
+    ----------
+    lengths : iterable of int
+        Square transform sizes ``n`` (arrays ``(batch, n, n)``).
+    backends : sequence of str, optional
+        CPU backends to time; default every installed one.
+    dtype : numpy complex dtype
+    batch : int
+        Frames per call (the stacked case is what the models run).
+    repeats : int
+        Timed calls per length and backend; each call loops for at least
+        ``min_seconds`` (s) so that small lengths are timed above the clock's noise.
+
+    Returns
+    -------
+    dict: ``{n: {backend: milliseconds per pair}}``.
+    """
+    backends = available_backends() if backends is None else tuple(backends)
+    rng = np.random.default_rng(0)
+    out = {}
+    for n in sorted({int(v) for v in lengths}):
+        x = (rng.normal(size=(batch, n, n)) + 1j * rng.normal(size=(batch, n, n))).astype(dtype)
+        out[n] = {}
+        for name in backends:
+            fft, work = FFT2(name), x.copy()
+            fft.inverse(fft.forward(work, out=work), out=work)      # warm-up: plans, twiddles, pages
+            times = []
+            for _ in range(int(repeats)):
+                k, t0 = 0, time.perf_counter()
+                while True:
+                    fft.inverse(fft.forward(work, out=work), out=work)
+                    k += 1
+                    el = time.perf_counter() - t0
+                    if el >= min_seconds:
+                        break
+                times.append(el / k)
+            out[n][name] = 1e3 * float(np.median(times))
+    return out
+
+
+def fastest(timings: Mapping, prefer: str | None = None, margin: float = 0.1) -> dict:
+    """The plan ``{str(n): backend}`` of the fastest backend per length.
+
+    ``prefer`` (default: ``"auto"``'s default) keeps a length unless another
+    backend is faster by more than ``margin`` (a fraction): timings within
+    the machine's noise then give the same plan run after run.
+    """
+    plan = {}
+    for n, per in timings.items():
+        best = min(per, key=per.get)
+        default = prefer if prefer is not None else _default_backend()
+        if default in per and per[best] >= (1 - margin) * per[default]:
+            best = default
+        plan[str(int(n))] = best
+    return plan
+
+
+def _default_backend() -> str:
+    return "ducc0" if _ducc_fft is not None else "scipy"
 
 
 def fft_length(n_pupil: int, q: float, policy: str = "exact") -> int:
@@ -60,8 +147,9 @@ class FFT2:
 
     Parameters
     ----------
-    backend : {"auto", "scipy", "ducc0", "cupy"}
-        Library that does the transforms.
+    backend : {"auto", "scipy", "ducc0", "mkl_fft", "cupy"}
+        Library that does the transforms (resolve a plan first with
+        :func:`resolve_backend`); ``"auto"`` is ducc0 where installed, else scipy.
     threads : int
         Threads per transform on the CPU (1 is best when one process runs per core).
 
@@ -76,10 +164,12 @@ class FFT2:
             raise ValueError(f"backend: unknown FFT backend {backend!r}; choose from {BACKENDS}")
         if backend == "ducc0" and _ducc_fft is None:
             raise ValueError("backend: 'ducc0' is not installed (pip install ducc0)")
+        if backend == "mkl_fft" and _mkl_fft is None:
+            raise ValueError("backend: 'mkl_fft' is not installed (pip install mkl_fft mkl-service)")
         if int(threads) != threads or threads < 1:
             raise ValueError(f"threads: must be an integer >= 1, got {threads}")
         if backend == "auto":
-            backend = "ducc0" if _ducc_fft is not None else "scipy"
+            backend = _default_backend()
         self.xp = np
         if backend == "cupy":
             try:
@@ -133,6 +223,8 @@ class FFT2:
         if self.backend == "ducc0":
             # inorm=1 divides by sqrt(n) of each transformed axis: orthonormal.
             return _ducc_fft.c2c(x, axes=axes, forward=forward, inorm=1, out=out, nthreads=self.threads)
+        if self.backend == "mkl_fft":
+            return self._mkl(x, out, axes, forward)
         if self.backend == "cupy":
             f = self.xp.fft.fftn if forward else self.xp.fft.ifftn
             res = f(x, axes=axes, norm="ortho")
@@ -144,3 +236,22 @@ class FFT2:
             return out
         return res
 
+
+    def _mkl(self, x, out, axes, forward):
+        # mkl_fft's norm="ortho" on a stacked (B, ...) input has divided by sqrt(B N^2), not
+        # sqrt(N^2) (mkl_fft 2.x): take its unnormalised transforms and scale here.
+        n = 1
+        for a in axes:
+            n *= x.shape[a]
+        if forward:
+            res = _mkl_fft.fftn(x, axes=axes, workers=self.threads)
+            scale = 1 / np.sqrt(n)
+        else:
+            res = _mkl_fft.ifftn(x, axes=axes, workers=self.threads)   # divides by n
+            scale = np.sqrt(n)
+        if out is None:
+            out = res
+        elif res is not out:
+            out[...] = res
+        out *= out.real.dtype.type(scale)
+        return out

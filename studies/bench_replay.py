@@ -38,7 +38,7 @@ from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.metrics import relative_error
-from studies.common import DTYPES, MATRIX_CHUNKS, _combine_chunks, _matrices, pupil_axis, validate_system
+from studies.common import DTYPES, MATRIX_CHUNKS, cpu_backend, _combine_chunks, _matrices, pupil_axis, validate_system
 from studies.linearity import linear_range
 
 CALIBRATION = "calibration"
@@ -157,6 +157,11 @@ def _n_fft(cfg, rec) -> int:
     return fft_length(rec.pupil_px, cfg.system.q, cfg.system.fft_size)
 
 
+def fft_lengths(cfg) -> dict:
+    """The calibrated model's FFT length (the recording's pupil sampling at ``system.q``)."""
+    return {"model": _n_fft(cfg, load(cfg))}
+
+
 def _iterations(cfg) -> list:
     return sorted(set(int(k) for k in cfg.study.record_at) | {int(cfg.study.n_iter)})
 
@@ -258,7 +263,7 @@ def _cal_payload(cfg) -> dict:
 
 def _calibration_chunk(cfg, i):
     rec = load(cfg)
-    cal = calibrate(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype])
+    cal = calibrate(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system))
     res = fit(cal, rec, max_nfev=int(cfg.study.fit_max_nfev)) if cfg.study.fit else None
     fitted = res.calibration if res else cal
     before = model_frames(cal, rec)
@@ -291,7 +296,8 @@ def calibration(cfg, cache) -> tuple:
     cal = Calibration(n_fft=_n_fft(cfg, rec), structure=a["structure"], diameter=float(a["diameter"]),
                       centres=a["centres"], levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
                       detector_shape=tuple(rec.detector_shape), geometry=BenchGeometry(tilts_px=a["tilts_calibrated"]),
-                      reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype])
+                      reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype],
+                      fft_backend=cpu_backend(cfg.system))
     fitted = replace(cal, geometry=BenchGeometry(tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]),
                                                  scale=float(a["scale"]), gap_depth=float(a["gap_depth"])))
     return cal, fitted, a
@@ -466,4 +472,5 @@ def summary(tree) -> dict:
 
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
               variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
-              validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint)
+              validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint,
+              fft_lengths=fft_lengths)

@@ -21,7 +21,7 @@ from pipeline.figures import broadband as figures
 from pipeline.optics.polychromatic import PolychromaticSensor, flat_spectrum
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, validate_system
+from studies.common import build_system, fft_lengths, validate_system
 
 BANDS = ("mono", "broad")
 PARTS = ("z19", "convergence")
@@ -136,4 +136,5 @@ def summary(ds) -> dict:
 
 STUDY = Study(name="broadband", schema=BroadbandConfig, coords=coords, case_dims=("band", "part"),
               batch_dim="part", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate)
+              figures=figures.make, validate=validate,
+              fft_lengths=fft_lengths)

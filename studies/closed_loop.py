@@ -51,7 +51,7 @@ from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import (MATRIX_CHUNKS, _combine_chunks, _matrices, build_system, camera_amplitude, pupil_axis,
+from studies.common import (MATRIX_CHUNKS, fft_lengths, _combine_chunks, _matrices, build_system, camera_amplitude, pupil_axis,
                             validate_system)
 
 CONTROLLERS = ("linear", "gs", "gs_warm", "fgs")
@@ -483,4 +483,5 @@ def summary(ds) -> dict:
 
 STUDY = Study(name="closed_loop", schema=ClosedLoopConfig, coords=coords, case_dims=("screen", "controller"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=shared)
+              figures=figures.make, validate=validate, shared=shared,
+              fft_lengths=fft_lengths)

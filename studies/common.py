@@ -10,7 +10,7 @@ reconstruction model instead).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -144,34 +144,62 @@ def build_sensors(system, with_modulated: bool = False) -> Sensors:
     times finer than the model and binned.
     """
     plain = OmegaConf.to_container(system, resolve=True) if isinstance(system, DictConfig) else dict(system)
-    return worker_cached(("sensors", plain, bool(with_modulated)), lambda: _build_sensors(system, with_modulated))
+    # Kept apart, so that the studies of one cluster (study=all) share the plain sensors whichever
+    # of them also needs the modulated one.
+    s = worker_cached(("sensors", plain), lambda: _build_sensors(system))
+    if not with_modulated:
+        return s
+    modulated, basis = worker_cached(("modulated-sensor", plain), lambda: _build_modulated(system, s))
+    return replace(s, modulated=modulated, modulated_basis=basis)
 
 
-def _build_sensors(system, with_modulated):
+def _build_sensors(system):
     validate_system(system)
     dtype = DTYPES[system.dtype]
     mask = FocalMask.pyramid(system.separation)
     p, o = int(system.pupil_px), int(system.oversample)
     pupil = circular_pupil(p, obstruction=system.obstruction)
     n_fft = fft_length(p, system.q, system.fft_size)
-    # The forward models run on the CPU; a GPU backend serves the GS loop only.
-    cpu = "auto" if system.fft_backend == "cupy" else system.fft_backend
+    cpu = cpu_backend(system)
     model = PyramidModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
     fine = PyramidModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
                         dtype=dtype, fft_backend=cpu)
     basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
-    s = Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
-                basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
-    if with_modulated:
-        mo = int(system.modulated_oversample)
-        if o % mo:
-            raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
-        inner = model if mo == 1 else PyramidModel(circular_pupil(p * mo, obstruction=system.obstruction), mask,
-                                                   n_fft=n_fft * mo, dtype=dtype, fft_backend=cpu)
-        s.modulated = BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo)
-        s.modulated_basis = basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil,
-                                                                dtype=np.float32)
-    return s
+    return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
+                   basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
+
+
+def _build_modulated(system, s: Sensors):
+    """(modulated sensor, its basis) of ``system``, beside the plain sensors ``s``."""
+    p, o, mo = int(system.pupil_px), int(system.oversample), int(system.modulated_oversample)
+    if o % mo:
+        raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
+    model = s.model
+    inner = model if mo == 1 else PyramidModel(circular_pupil(p * mo, obstruction=system.obstruction), model.mask,
+                                               n_fft=model.n_fft * mo, dtype=model.dtype,
+                                               fft_backend=cpu_backend(system))
+    basis = s.basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil, dtype=np.float32)
+    return BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo), basis
+
+
+def cpu_backend(system):
+    """The forward models' FFT backend: a name, or auto's plan per length (``system.fft_plan``).
+
+    The forward models run on the CPU; a GPU backend serves the GS loop only.
+    """
+    if system.fft_backend == "cupy":
+        return "auto"
+    if system.fft_backend == "auto" and system.get("fft_plan"):
+        plan = system.fft_plan
+        return dict(OmegaConf.to_container(plan) if isinstance(plan, DictConfig) else plan)
+    return system.fft_backend
+
+
+def fft_lengths(cfg) -> dict:
+    """``{role: n}``: the FFT lengths of the model, the measurement simulator and the modulated sensor."""
+    s = cfg.system
+    n = fft_length(int(s.pupil_px), s.q, s.fft_size)
+    return {"model": n, "simulator": n * int(s.oversample), "modulated": n * int(s.modulated_oversample)}
 
 
 def build_system(system, cache, with_linear: bool = True, with_modulated: bool = False) -> System:

@@ -20,7 +20,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import convergence as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, pupil_axis, validate_screen_study, validate_system
+from studies.common import build_system, fft_lengths, interaction_matrices, pupil_axis, validate_screen_study, validate_system
 
 #: Plateau: the first recorded iteration whose median error is within this factor of the last one.
 PLATEAU_FACTOR = 1.1
@@ -149,4 +149,5 @@ def _num(v):
 STUDY = Study(name="convergence", schema=ConvergenceConfig, coords=coords, case_dims=("D_over_r0", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=False))
+              shared=lambda cfg: interaction_matrices(cfg, modulated=False),
+              fft_lengths=fft_lengths)

@@ -18,7 +18,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import dynamic_range as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, validate_system
+from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
 
 RECONSTRUCTORS = ("linear", "modulated", "gs_unwrap_25", "gs_unwrap_200")
 THRESHOLD = 0.10   # the paper's 'satisfying reconstruction' error
@@ -141,4 +141,5 @@ def summary(ds) -> dict:
 STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=True))
+              shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              fft_lengths=fft_lengths)

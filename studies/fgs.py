@@ -20,7 +20,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import fgs as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, camera_amplitude, pupil_axis, validate_screen_study, validate_system
+from studies.common import build_system, fft_lengths, camera_amplitude, pupil_axis, validate_screen_study, validate_system
 
 METHODS = ("gs", "fgs")
 
@@ -111,4 +111,5 @@ def summary(ds) -> dict:
 
 STUDY = Study(name="fgs", schema=FgsConfig, coords=coords, case_dims=("D_over_r0", "screen"), batch_dim="screen",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
-              validate=validate)
+              validate=validate,
+              fft_lengths=fft_lengths)

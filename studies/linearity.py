@@ -19,7 +19,7 @@ from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import linearity as figures
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, validate_system
+from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
 
 RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
 #: The linear range: the largest A with |measured - a| <= TOLERANCE |a| for every tested |a| <= A ...
@@ -161,4 +161,5 @@ def _num(v):
 STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims=("mode", "amplitude"),
               batch_dim="amplitude", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=True))
+              shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              fft_lengths=fft_lengths)

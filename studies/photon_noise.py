@@ -21,7 +21,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
 from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, interaction_matrices, validate_system
+from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
 
 CASES = ("flat", "turbulent")
 RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
@@ -137,4 +137,5 @@ def summary(ds) -> dict:
 
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True))
+              figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              fft_lengths=fft_lengths)

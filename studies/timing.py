@@ -21,14 +21,14 @@ import scipy.fft
 
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.fft import FFT2, available_backends, fft_length
+from pipeline.fft import available_backends, fastest, fft_length, time_backends
 from pipeline.figures import timing as figures
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 
-FFT_BACKENDS = ("numpy", "scipy", "ducc0", "pyfftw")
+FFT_BACKENDS = ("numpy", "scipy", "ducc0", "mkl_fft", "pyfftw")
 DTYPES = ("complex64", "complex128")
 IMPLS = ("naive_numpy_complex128", "pipeline", "pipeline_exact")
 PAPER = {"fft_ms": {"424": {"numpy": 7.1}, "448": {"numpy": 3.2}, "212": {"fftw": 0.64}},
@@ -83,6 +83,9 @@ def variables(cfg) -> dict:
                                "measurement-iterations per second of the pipeline GS, both cores busy or one",
                                reproducible=False),
         "gs_fft_size": Variable(("impl",), np.int64, "px", "FFT size of each implementation's GS loop"),
+        "gs_backend": Variable(("impl",), np.int64, "", "FFT library of each implementation's GS loop, as an index "
+                                                       "into backend (the fastest installed at its length, as "
+                                                       "fft_backend=auto picks)", reproducible=False),
     }
 
 
@@ -121,6 +124,12 @@ def _fft_callable(backend, dtype, workers, n):
         import ducc0.fft
 
         return lambda: ducc0.fft.c2c(x, axes=(0, 1), out=x, nthreads=workers)
+    if backend == "mkl_fft":
+        if "mkl_fft" not in available_backends():
+            return None
+        from mkl_fft.interfaces import scipy_fft as mkl
+
+        return lambda: mkl.fft2(x, workers=workers, overwrite_x=True)
     if backend == "pyfftw":
         try:
             import pyfftw
@@ -156,12 +165,20 @@ def time_ffts(cfg) -> np.ndarray:
     return out
 
 
-def _seal_model(p, policy, threads, dtype=np.complex64):
+def _seal_model(p, policy, threads, dtype=np.complex64, backend="auto"):
     return PyramidModel(circular_pupil(p), FocalMask.pyramid(1.2), n_fft=fft_length(p, 4.0, policy), dtype=dtype,
-                        threads=threads)
+                        threads=threads, fft_backend=backend)
 
 
-def time_gs(cfg) -> np.ndarray:
+def gs_backends(cfg) -> dict:
+    """``{impl: backend}``: each pipeline GS on the installed backend fastest at its FFT length (as auto picks)."""
+    p = int(cfg.study.pupil_px)
+    lengths = {impl: fft_length(p, 4.0, policy) for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact"))}
+    plan = fastest(time_backends(set(lengths.values()), repeats=3))
+    return {impl: plan[str(n)] for impl, n in lengths.items()}
+
+
+def time_gs(cfg, backends) -> np.ndarray:
     s = cfg.study
     k = int(s.gs_iterations)
     rng = np.random.default_rng(1)
@@ -170,7 +187,7 @@ def time_gs(cfg) -> np.ndarray:
     runs = {}
     for t_i, threads in enumerate((1, 2)):
         for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact")):
-            model = _seal_model(p, policy, threads)
+            model = _seal_model(p, policy, threads, backend=backends[impl])
             gs = GerchbergSaxton(model)
             images = model.image(phase)
             for b_i, b in enumerate(s.batches):
@@ -193,9 +210,9 @@ def time_gs(cfg) -> np.ndarray:
     return out
 
 
-def throughput_worker(p: int, seconds: float, threads: int, batch: int) -> None:
+def throughput_worker(p: int, seconds: float, threads: int, batch: int, backend: str = "auto") -> None:
     """Child process: run pipeline GS for ``seconds``, print measurement-iterations per second."""
-    model = _seal_model(p, "fast", threads)
+    model = _seal_model(p, "fast", threads, backend=backend)
     gs = GerchbergSaxton(model)
     images = model.image(np.random.default_rng(2).normal(size=(batch, p, p)) * 0.3)
     gs.reconstruct(images, n_iter=3)
@@ -206,30 +223,34 @@ def throughput_worker(p: int, seconds: float, threads: int, batch: int) -> None:
     print(n / (time.perf_counter() - t0))
 
 
-def _spawn(p, seconds, threads, batch):
-    code = f"from studies.timing import throughput_worker; throughput_worker({p}, {seconds}, {threads}, {batch})"
+def _spawn(p, seconds, threads, batch, backend):
+    code = (f"from studies.timing import throughput_worker; "
+            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r})")
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
 
 
-def measure_throughput(cfg) -> np.ndarray:
+def measure_throughput(cfg, backend) -> np.ndarray:
     """Measurement-iterations per second: one process, two processes, two threads (batch 1 and 8)."""
     sec, p = float(cfg.study.throughput_seconds), int(cfg.study.pupil_px)
 
     def rate(procs):
         return sum(float(proc.communicate()[0].strip().splitlines()[-1]) for proc in procs)
 
-    one = rate([_spawn(p, sec, 1, 1)])
-    two_workers = rate([_spawn(p, sec, 1, 1), _spawn(p, sec, 1, 1)])
-    two_threads = rate([_spawn(p, sec, 2, 1)])
-    two_threads_b8 = rate([_spawn(p, sec, 2, 8)])
+    one = rate([_spawn(p, sec, 1, 1, backend)])
+    two_workers = rate([_spawn(p, sec, 1, 1, backend), _spawn(p, sec, 1, 1, backend)])
+    two_threads = rate([_spawn(p, sec, 2, 1, backend)])
+    two_threads_b8 = rate([_spawn(p, sec, 2, 8, backend)])
     return np.array([one, two_workers, two_threads, two_threads_b8])
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
     p = int(cfg.study.pupil_px)
     sizes = [fft_length(p, 4.0, "exact"), fft_length(p, 4.0, "fast"), fft_length(p, 4.0, "exact")]
-    return {"fft_ms": time_ffts(cfg), "gs_iteration_ms": time_gs(cfg), "throughput": measure_throughput(cfg),
-            "gs_fft_size": np.asarray(sizes)}
+    backends = gs_backends(cfg)
+    return {"fft_ms": time_ffts(cfg), "gs_iteration_ms": time_gs(cfg, backends),
+            "throughput": measure_throughput(cfg, backends["pipeline"]), "gs_fft_size": np.asarray(sizes),
+            "gs_backend": np.asarray([FFT_BACKENDS.index(b) for b in ("numpy", backends["pipeline"],
+                                                                      backends["pipeline_exact"])])}
 
 
 def _cpu_model() -> str:
@@ -273,9 +294,11 @@ def summary(ds) -> dict:
     out["throughput_iter_per_s"] = {"one_core": tp["one_core"], "two_cores": tp[two], "two_cores_by": two,
                                     "two_core_ratio": _num(tp[two] / tp["one_core"]) if tp["one_core"] else None,
                                     "all": tp}
+    lib = {str(i): str(ds["backend"].values[int(b)]) for i, b in zip(ds["impl"].values, ds["gs_backend"].values)}
     out["policy"] = {"pipeline": f"fft_size=fast (n_fft={n_of['pipeline']}), complex64, "
-                                 "pruned pupil-plane FFTs, in-place projections, best FFT backend",
-                     "pipeline_exact": f"fft_size=exact (n_fft={n_of['pipeline_exact']}), otherwise the same",
+                                 f"pruned pupil-plane FFTs, in-place projections, {lib['pipeline']} (fastest here)",
+                     "pipeline_exact": f"fft_size=exact (n_fft={n_of['pipeline_exact']}), "
+                                       f"{lib['pipeline_exact']}, otherwise the same",
                      "naive_numpy_complex128": f"numpy.fft.fft2, complex128, angle/exp (n_fft={n_of['pipeline_exact']})"}
     out["machine"] = {"cpu": ds.attrs.get("cpu", "unknown"), "cores": ds.attrs.get("cores")}
     out["paper"] = PAPER

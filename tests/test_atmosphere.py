@@ -105,3 +105,14 @@ def test_remove_piston_and_rms():
 def test_bad_arguments(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name}\b"):
         von_karman_screen(**kwargs)
+
+
+def test_hcipy_screens_run_without_fft_warnings():
+    """With mkl_fft installed, HCIpy's own FFT would try it first and warn on every call (mkl_fft 2
+    rejects its overwrite_x); pipeline.hcipy_import steers it to scipy."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        screen = von_karman_screen(32, 8.0, 3.0, seed=0)
+    assert np.all(np.isfinite(screen))

@@ -145,3 +145,42 @@ def test_fft_length_policies():
         assert k == 1 and m >= 4 * p
     with pytest.raises(ValueError, match=r"^fft_size\b"):
         fft_length(106, 4, "fastest")
+
+
+# -- auto: the fastest backend per length ---------------------------------------------
+
+@pytest.mark.parametrize("backend", BACKENDS_HERE)
+def test_stacked_forward_is_normalised_per_frame(backend):
+    """(B, N, N) forward == B single-frame forwards: mkl_fft's own norm="ortho" has scaled by sqrt(B N^2)."""
+    fft = FFT2(backend)
+    x = _field((5, 32, 32), np.complex64, seed=7)
+    batch = fft.forward(x.copy())
+    for b in range(5):
+        np.testing.assert_allclose(batch[b], np.fft.fft2(x[b].astype(np.complex128)) / 32, atol=1e-5 * 32)
+
+
+def test_resolve_backend_takes_a_plan_per_length():
+    from pipeline.fft import resolve_backend
+
+    assert resolve_backend("scipy", 432) == "scipy"
+    assert resolve_backend({"432": "mkl_fft", "1728": "scipy"}, 1728) == "scipy"
+    assert resolve_backend({432: "mkl_fft"}, 432) == "mkl_fft"
+    assert resolve_backend({"432": "mkl_fft"}, 424) == "auto"      # not planned: auto's default
+
+
+def test_fastest_keeps_the_preferred_backend_within_the_margin():
+    from pipeline.fft import fastest
+
+    t = {432: {"scipy": 1.0, "ducc0": 0.8, "mkl_fft": 0.5}, 1728: {"scipy": 40.0, "ducc0": 38.0}}
+    assert fastest(t, prefer="scipy") == {"432": "mkl_fft", "1728": "scipy"}    # 5 % faster is noise
+    assert fastest(t, prefer="scipy", margin=0.0) == {"432": "mkl_fft", "1728": "ducc0"}
+    assert fastest({96: {"scipy": 2.0, "ducc0": 1.0}}, prefer="mkl_fft") == {"96": "ducc0"}   # preferred absent
+
+
+def test_time_backends_times_every_installed_backend():
+    from pipeline.fft import time_backends
+
+    t = time_backends([24, 32], repeats=2, min_seconds=0.001)
+    assert sorted(t) == [24, 32]
+    for per in t.values():
+        assert sorted(per) == sorted(BACKENDS_HERE) and all(0 < ms < 1e3 for ms in per.values())

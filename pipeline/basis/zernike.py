@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.hcipy_import import hcipy as import_hcipy
+
 
 class ZernikeBasis:
     """Zernike modes on an ``n_px``-across pupil.
@@ -59,7 +61,7 @@ class ZernikeBasis:
         ys = (np.arange(n_px) - (n_px - 1) / 2 - cy) / d
         gx, gy = np.meshgrid(xs, ys)
         gx[(gx == 0) & (gy == 0)] = 1e-12   # HCIpy's radial recurrence divides by r^2 at the centre
-        import hcipy   # here, not at module level: it takes ~2 s, and the CLI refuses bad input without it
+        hcipy = import_hcipy()   # on first use: the CLI refuses bad input without it
 
         grid = hcipy.CartesianGrid(hcipy.UnstructuredCoords((gx.ravel(), gy.ravel())))
         disk = (gx**2 + gy**2) <= 0.25

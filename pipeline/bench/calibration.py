@@ -189,7 +189,7 @@ class Calibration:
         The dark-subtracted reference frame.
     dark : ndarray or None
     dtype, fft_backend
-        Precision and FFT library of the models it builds.
+        Precision and FFT library (a name or a plan per length) of the models it builds.
     """
 
     n_fft: int
@@ -203,7 +203,7 @@ class Calibration:
     reference: np.ndarray
     dark: np.ndarray | None = None
     dtype: object = np.complex64
-    fft_backend: str = "auto"
+    fft_backend: object = "auto"
 
     @property
     def n_pupil(self) -> int:

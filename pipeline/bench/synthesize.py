@@ -41,6 +41,7 @@ import yaml
 from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
 from pipeline.bench.recording import FORMAT, QUADRANT_LABELS, write_recording
+from pipeline.hcipy_import import hcipy as import_hcipy
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.mask import QUADRANT_SIGNS as SIGNS
@@ -156,7 +157,7 @@ class _HcipyBench:
     face tilts as its pyramid surface, imaged on the detector window ``oversample`` times finer."""
 
     def __init__(self, spec, diameter, delta, tilts_px, window_axis, shape):
-        import hcipy
+        hcipy = import_hcipy()
 
         o, p = spec.oversample, spec.pupil_px
         self.o = o

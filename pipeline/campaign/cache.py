@@ -4,13 +4,14 @@
 worker's memory, keyed by the hash of the config that determines it, so tasks
 never ship it. ``disk_cached`` persists arrays that are slow to build
 (interaction matrices) under ``cache_dir``, so later runs, other studies and
-other workers on the same filesystem load them instead of rebuilding.
+other workers on the same filesystem load (memory-map) them instead of rebuilding.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -44,24 +45,39 @@ def worker_cached(key, build):
 
 
 class DiskCache:
-    """Arrays saved as ``<cache_dir>/<name>-<hash>.npz``; a ``None`` folder caches nothing."""
+    """Arrays saved as ``<cache_dir>/<name>-<hash>/<key>.npy``; a ``None`` folder caches nothing.
+
+    Large arrays are memory-mapped read-only when loaded: the workers of one
+    machine then share one copy in the page cache (SEAL's interaction and
+    command matrices are 360 MB each), and a load costs no read up front.
+    Nothing read is ever unpickled.
+    """
+
+    #: Arrays at least this large (bytes) are memory-mapped rather than read.
+    MMAP_BYTES = 16 * 2**20
 
     def __init__(self, folder: str | None):
         self.folder = Path(folder) if folder else None
 
     def path(self, name: str, payload) -> Path | None:
-        return None if self.folder is None else self.folder / f"{name}-{config_hash(payload)}.npz"
+        return None if self.folder is None else self.folder / f"{name}-{config_hash(payload)}"
 
     def load(self, name: str, payload) -> dict | None:
         """The stored arrays, or None when absent (or unreadable: then rebuilt)."""
         path = self.path(name, payload)
-        if path is None or not path.exists():
+        if path is None or not path.is_dir():
             return None
         try:
-            with np.load(path) as f:
-                return {k: f[k] for k in f.files}
+            out = {}
+            for f in sorted(path.glob("*.npy")):
+                big = f.stat().st_size >= self.MMAP_BYTES
+                out[f.stem] = np.load(f, mmap_mode="r" if big else None, allow_pickle=False)
+            if not out:
+                raise ValueError("no arrays")
+            return out
         except (OSError, ValueError) as exc:
-            log.warning("cache: ignoring unreadable %s (%s)", path, exc)
+            log.warning("cache: removing unreadable %s (%s); it will be rebuilt", path, exc)
+            shutil.rmtree(path, ignore_errors=True)   # complete folders only are renamed in: this one is bad
             return None
 
     def put(self, name: str, payload, arrays: dict) -> None:
@@ -69,9 +85,15 @@ class DiskCache:
         if path is None:
             return
         self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)  # atomic: a reader sees the whole file or none
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        for key, value in arrays.items():
+            np.save(tmp / f"{key}.npy", np.asarray(value), allow_pickle=False)
+        try:
+            os.rename(tmp, path)   # atomic: a reader sees the whole folder or none
+        except OSError:            # another process stored it first: same payload, same arrays
+            shutil.rmtree(tmp, ignore_errors=True)
 
     def get(self, name: str, payload, build):
         """Arrays ``build()`` returns (a dict), from disk when ``payload`` was built before."""

@@ -24,9 +24,9 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from pipeline.campaign import executor, store
+from pipeline.campaign import executor, fft_plan, store
 from pipeline.campaign.cache import DiskCache, worker_context
 from pipeline.campaign.lock import ResultsLock
 from pipeline.campaign.study import GROUP
@@ -76,7 +76,8 @@ def computation_payload(cfg: DictConfig, study=None) -> dict:
     their content, so a store follows its data, not the data's path.
     """
     c = _plain(cfg)
-    payload = {"study": c["study"], "system": c["system"], "seed": c["seed"]}
+    system = {k: v for k, v in c["system"].items() if k != "fft_plan"}   # which library: rounding only
+    payload = {"study": c["study"], "system": system, "seed": c["seed"]}
     if study is not None and study.fingerprint is not None:
         payload["study"].update(study.fingerprint(cfg))
     return payload
@@ -217,13 +218,17 @@ class _RunLog:
         return False
 
 
-def run(cfg: DictConfig) -> Path:
+def run(cfg: DictConfig, client=None) -> Path:
     """Run (or resume) the campaign ``cfg`` describes; returns its results folder.
 
     Everything that can be checked from the config, the executor and an
     existing store is checked before anything is written, so a run that fails
     that early leaves ``results_dir`` as it found it. Once the store exists, a
     failure or an interrupt leaves it resumable: rerun the same command.
+
+    ``client``: a connected dask client to run on (``study=all`` shares one
+    cluster between its studies, so that workers keep what they built);
+    by default the run connects to ``cfg.executor`` and closes it at the end.
     """
     from studies import REGISTRY
 
@@ -260,10 +265,15 @@ def run(cfg: DictConfig) -> Path:
         with ResultsLock(out):
             if path.exists():
                 todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
-            client = cluster = None
-            if todo:
-                client, cluster = executor.connect(cfg.executor)   # before the store: a bad executor makes none
+            own = cluster = None
+            if todo and client is None:
+                own, cluster = executor.connect(cfg.executor)   # before the store: a bad executor makes none
+                client = own
+            elif todo:
+                executor.reset_peak_rss(client)
             try:
+                if todo:
+                    _fft_plan(study, cfg, path)
                 if not path.exists():
                     _create(study, cfg, out, path, layout, digest, batch_size)
                 fresh = []                                          # from here on the folder is the store's
@@ -274,11 +284,26 @@ def run(cfg: DictConfig) -> Path:
                     store.update_attrs(path, end_time=store.now())
                     finish(study, path, out, cfg)
             finally:
-                if client is not None:
-                    executor.close(client, cluster)
+                if own is not None:
+                    executor.close(own, cluster)
     finally:
         _remove_if_empty(fresh)
     return out
+
+
+def _fft_plan(study, cfg, path: Path) -> None:
+    """``system.fft_plan`` for ``fft_backend=auto``: a resumed store keeps the plan it was started with."""
+    if study.fft_lengths is None or cfg.system.fft_backend != "auto":
+        return
+    lengths = {k: int(v) for k, v in study.fft_lengths(cfg).items()}
+    if path.exists():
+        stored = store.read_attrs(path).get("fft_plan")
+        if stored and not cfg.system.get("fft_plan"):
+            with open_dict(cfg):
+                cfg.system.fft_plan = {int(n): b for n, b in json.loads(stored).items()}
+    plan = fft_plan.resolve(cfg, lengths)
+    if path.exists():
+        store.update_attrs(path, fft_plan=json.dumps(plan), fft_lengths=json.dumps(lengths))
 
 
 def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool) -> list:
@@ -305,6 +330,10 @@ def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_
     """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
     attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
     attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
+    if study.fft_lengths is not None:
+        attrs.update(fft_lengths=json.dumps({k: int(v) for k, v in study.fft_lengths(cfg).items()}),
+                     fft_plan=json.dumps(_plain(cfg)["system"].get("fft_plan")),
+                     fft_backend=cfg.system.fft_backend)
     tmp = out / "data.zarr.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     if study.groups is None:

@@ -191,6 +191,15 @@ def reset_own_peak_rss() -> None:
         pass
 
 
+def reset_peak_rss(client) -> None:
+    """Restart the peak-RSS count of this process and of every worker (a cluster shared by several runs)."""
+    reset_own_peak_rss()
+    try:
+        client.run(reset_own_peak_rss)
+    except Exception:   # noqa: BLE001 -- a measurement, never a reason to fail a run
+        pass
+
+
 def peak_rss(client) -> dict:
     """Peak RSS in MiB: ``{"driver": ..., "workers": {address: ...}}`` (workers that answer)."""
     try:

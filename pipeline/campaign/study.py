@@ -123,6 +123,10 @@ class Study:
     prepare : callable(cfg) -> cfg, optional
         Run in the driver before anything else (not with ``figures_only``):
         resolve the study's inputs (e.g. an input file, or one made for the run).
+    fft_lengths : callable(cfg) -> dict[str, int], optional
+        ``{role: n}`` of the square FFTs the study's models run (``model``,
+        ``simulator``, ...): ``system.fft_backend=auto`` times the installed
+        backends at these lengths and the store records the choice.
     fingerprint : callable(cfg) -> dict, optional
         ``{study key: digest}`` for the keys that name input files (e.g. a
         recording): the store's config hash takes the digest of their
@@ -145,6 +149,7 @@ class Study:
     groups: Callable | None = None
     prepare: Callable | None = None
     fingerprint: Callable | None = None
+    fft_lengths: Callable | None = None
     attrs: Mapping = field(default_factory=dict)
 
     def layout(self, cfg) -> dict:

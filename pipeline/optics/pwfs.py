@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from pipeline.fft import FFT2
+from pipeline.fft import FFT2, resolve_backend
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil, pad
 
@@ -29,6 +29,16 @@ def _check_phase(phase: np.ndarray, n_pupil: int, name: str = "phase") -> np.nda
     if not np.all(np.isfinite(phase)):
         raise ValueError(f"{name}: contains NaN or infinite values")
     return phase
+
+
+def intensity(field: np.ndarray, dtype) -> np.ndarray:
+    """``|field|**2`` in ``dtype``, a frame at a time (one frame's arrays stay in cache)."""
+    flat = field.reshape((-1,) + field.shape[-2:])
+    out = np.empty(flat.shape, dtype)
+    for b in range(flat.shape[0]):
+        np.multiply(flat[b].real, flat[b].real, out=out[b])
+        out[b] += flat[b].imag ** 2
+    return out.reshape(field.shape)
 
 
 class PyramidModel:
@@ -49,7 +59,8 @@ class PyramidModel:
     dtype : {numpy.complex64, numpy.complex128}
         Precision of fields.
     fft_backend, threads
-        See :class:`pipeline.fft.FFT2`.
+        See :class:`pipeline.fft.FFT2`; ``fft_backend`` may also be a plan
+        ``{n_fft: backend}`` (:func:`pipeline.fft.resolve_backend`).
     apex_offset : (float, float)
         Position (x, y) of the mask's apex relative to the optical axis, in
         lambda/D of this model's grid (``q`` pixels per lambda/D): a PSF that
@@ -57,7 +68,7 @@ class PyramidModel:
     """
 
     def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
-                 dtype=np.complex64, fft_backend: str = "auto", threads: int = 1,
+                 dtype=np.complex64, fft_backend="auto", threads: int = 1,
                  apex_offset: tuple[float, float] = (0.0, 0.0)):
         pupil = np.asarray(pupil, dtype=float)
         if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
@@ -88,7 +99,7 @@ class PyramidModel:
         self.offset = (self.n_fft - p) // 2
         self.apex_offset = apex_offset
         self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
-        self.fft = FFT2(fft_backend, threads)
+        self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
 
     # -- planes ---------------------------------------------------------------
     def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
@@ -99,7 +110,17 @@ class PyramidModel:
 
     def focal_field(self, phase: np.ndarray) -> np.ndarray:
         """Field at the pyramid apex (FFT order, orthonormal), before the mask."""
-        return self.fft.forward(self.pupil_field(phase))
+        phase = _check_phase(phase, self.n_pupil)
+        # A exp(i phase) as cos and sin in the field's precision: 7x faster than a complex128 exp.
+        rd = self.real_dtype
+        box = np.empty(phase.shape, self.dtype)
+        np.cos(phase, out=box.real, dtype=rd)
+        np.sin(phase, out=box.imag, dtype=rd)
+        box *= self.pupil.astype(rd)
+        n, lead = self.n_fft, box.shape[:-2]
+        # Only the pupil's rows are non-zero: the pruned transform does (n + p) / 2n of the work.
+        return self.fft.forward_padded(box, n, out=np.empty(lead + (n, n), self.dtype),
+                                       rows=np.empty(lead + (self.n_pupil, n), self.dtype))
 
     def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
         """Detector field from a padded pupil field (pupil -> mask -> detector)."""
@@ -116,12 +137,13 @@ class PyramidModel:
     # -- measurements ---------------------------------------------------------
     def detector_field(self, phase: np.ndarray) -> np.ndarray:
         """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
-        return self.propagate(self.pupil_field(phase))
+        f = self.focal_field(phase)
+        f *= self.mask_field
+        return self.fft.inverse(f, out=f)
 
     def image(self, phase: np.ndarray) -> np.ndarray:
         """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""
-        e = self.detector_field(phase)
-        return (e.real**2 + e.imag**2).astype(self.real_dtype)
+        return intensity(self.detector_field(phase), self.real_dtype)
 
     def psf(self, phase: np.ndarray) -> np.ndarray:
         """PSF at the apex on the model's focal grid, centred (zero frequency at n_fft//2)."""
@@ -192,13 +214,30 @@ class ModulatedPyramid:
         """Modulation-averaged detector intensity, shape (..., n_fft, n_fft)."""
         m = self.model
         focal = m.focal_field(phase)
-        out = np.zeros(focal.shape, dtype=m.real_dtype)
-        buf = np.empty_like(focal)
-        for k, a in enumerate(self.angles):
-            np.multiply(focal, self._masks[k] if self._masks is not None else self._mask(a), out=buf)
+        n = m.n_fft
+        flat = focal.reshape((-1, n, n))
+        out = np.zeros(flat.shape, dtype=m.real_dtype)
+        buf = np.empty((n, n), dtype=m.dtype)
+        sq = np.empty((2, n, n), dtype=m.real_dtype)
+        # One frame at a time through all the points: its few MB stay in cache (2.3x faster
+        # accumulation at 432^2 than whole batches), and no temporary is allocated per point.
+        # Masks too large to keep are made once per point instead, for every frame.
+        pairs = ([(b, k) for b in range(flat.shape[0]) for k in range(self.n_points)] if self._masks is not None
+                 else [(b, k) for k in range(self.n_points) for b in range(flat.shape[0])])
+        mask = None
+        for b, k in pairs:
+            if self._masks is not None:
+                mask = self._masks[k]
+            elif b == 0:
+                mask = self._mask(self.angles[k])
+            np.multiply(flat[b], mask, out=buf)
             e = m.fft.inverse(buf, out=buf)
-            out += e.real**2 + e.imag**2
-        return out / self.n_points
+            np.multiply(e.real, e.real, out=sq[0])
+            np.multiply(e.imag, e.imag, out=sq[1])
+            out[b] += sq[0]
+            out[b] += sq[1]
+        out /= self.n_points
+        return out.reshape(focal.shape)
 
 
 def default_modulation_points(radius: float, q: float) -> int:

@@ -19,8 +19,8 @@ def test_a_pickled_cache_file_is_ignored_never_unpickled(tmp_path, caplog):
     cache = DiskCache(tmp_path / "cache")
     payload = {"n": 3}
     trap = tmp_path / "unpickled"
-    cache.folder.mkdir()
-    np.savez(cache.path("matrix", payload), m=np.array([_Trap(trap)], dtype=object), allow_pickle=True)
+    cache.path("matrix", payload).mkdir(parents=True)
+    np.save(cache.path("matrix", payload) / "m.npy", np.array([_Trap(trap)], dtype=object), allow_pickle=True)
     with caplog.at_level("WARNING"):
         assert cache.load("matrix", payload) is None
     assert not trap.exists()
@@ -34,3 +34,16 @@ def test_put_is_atomic_and_leaves_no_temporary(tmp_path):
     cache = DiskCache(tmp_path)
     cache.put("a", {"k": 1}, {"x": np.ones(4)})
     assert [p.name for p in tmp_path.iterdir()] == [cache.path("a", {"k": 1}).name]
+
+
+def test_large_arrays_are_memory_mapped_read_only_and_small_ones_loaded(tmp_path, monkeypatch):
+    monkeypatch.setattr(DiskCache, "MMAP_BYTES", 1000)
+    cache = DiskCache(tmp_path)
+    big, small = np.arange(500.0).reshape(20, 25), np.arange(3, dtype=np.int32)
+    cache.put("m", {"k": 2}, {"big": big, "small": small})
+    got = cache.load("m", {"k": 2})
+    np.testing.assert_array_equal(got["big"], big)
+    np.testing.assert_array_equal(got["small"], small)
+    assert isinstance(got["big"], np.memmap) and not got["big"].flags.writeable
+    assert not isinstance(got["small"], np.memmap) and got["small"].flags.writeable
+    assert got["big"].dtype == big.dtype and got["small"].dtype == np.int32

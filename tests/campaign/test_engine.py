@@ -131,3 +131,24 @@ def test_batches_cover_cases_once():
     for r in regions:
         hit[r["a"], r["b"]] += 1
     assert np.all(hit == 1) and len(regions) == 6
+
+
+@pytest.mark.slow
+def test_study_all_runs_every_study_on_one_cluster(tmp_path):
+    """``study=all``: one folder per study, each store complete, on one shared LocalCluster; then
+    ``figures_only`` redraws them all without starting a cluster."""
+    from studies import REGISTRY
+
+    res = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.count("study ") >= len(REGISTRY)
+    for name in REGISTRY:
+        attrs = store.read_attrs(tmp_path / name / "data.zarr")
+        assert attrs["study"] == name and attrs.get("end_time"), name
+        assert (tmp_path / name / "summary.json").exists(), name
+    # The workers were shared: each study's peak-RSS record names the same two worker processes.
+    workers = {name: tuple(json.loads(store.read_attrs(tmp_path / name / "data.zarr")["peak_rss_mib"])["workers"])
+               for name in REGISTRY}
+    assert len(set(workers.values())) == 1 and len(next(iter(workers.values()))) == 2, workers
+    again = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", "figures_only=true")
+    assert again.returncode == 0, again.stderr[-2000:]

@@ -29,11 +29,13 @@ analytically and confirmed by experiment (see tests/optics/test_pwfs.py):
 
 from __future__ import annotations
 
-import hcipy
 import numpy as np
 
+from pipeline.hcipy_import import hcipy as _import_hcipy
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil
+
+hcipy = _import_hcipy()
 
 
 def matching_mask(separation: float) -> FocalMask:

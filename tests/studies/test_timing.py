@@ -31,7 +31,12 @@ def test_timing_smoke_contract(make_cfg, tmp_path):
     ds = xr.open_zarr(str(tmp_path / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     assert ds["fft_ms"].dims == ("size", "backend", "dtype", "workers")
     assert ds["gs_iteration_ms"].dims == ("impl", "batch", "threads")
-    assert {"numpy", "scipy", "ducc0", "pyfftw"} == set(ds["backend"].values)
+    assert {"numpy", "scipy", "ducc0", "mkl_fft", "pyfftw"} == set(ds["backend"].values)
+    # Each pipeline GS ran on the installed backend that was fastest at its length.
+    from pipeline.fft import available_backends
+
+    libs = [str(ds["backend"].values[int(i)]) for i in ds["gs_backend"].values]
+    assert libs[0] == "numpy" and set(libs[1:]) <= set(available_backends()), libs
     assert {"naive_numpy_complex128", "pipeline"} <= set(ds["impl"].values)
     scipy_ms = ds["fft_ms"].sel(backend="scipy").values
     assert np.all(np.isfinite(scipy_ms)) and np.all(scipy_ms > 0)
@@ -42,3 +47,4 @@ def test_timing_smoke_contract(make_cfg, tmp_path):
     assert s["speedup_vs_naive"]["pipeline_exact"] > 1
     assert s["throughput_iter_per_s"]["one_core"] > 0 and s["throughput_iter_per_s"]["two_cores"] > 0
     assert s["paper"]["fft_ms"]["424"]["numpy"] == 7.1
+    assert libs[1] in s["policy"]["pipeline"]

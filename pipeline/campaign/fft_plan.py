@@ -1,0 +1,97 @@
+"""``system.fft_backend=auto``: the fastest installed FFT library per length, measured once per machine.
+
+Which library is fastest depends on the transform length and the CPU (on
+one Intel machine MKL took 0.45 ms at 432² and ducc0 0.98 ms, while at 424²
+ducc0 was twice as fast as MKL). The driver times every installed CPU
+backend at the lengths a study runs (:func:`pipeline.fft.time_backends`),
+keeps the timings in ``cache_dir/fft-timings-<machine>.json`` so that the
+next run on this machine measures nothing, and writes the choice into the
+config (``system.fft_plan``) that every task receives. The plan is measured
+where the driver runs: on a cluster of other machines, pin a backend.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import socket
+from importlib import metadata
+from pathlib import Path
+
+from omegaconf import open_dict
+
+from pipeline.campaign.store import config_hash
+from pipeline.fft import available_backends, fastest, time_backends
+
+log = logging.getLogger(__name__)
+
+#: Shorter transforms are not timed: they cost little whichever library runs them, and
+#: timing noise there would change the plan (and the last bits of the numbers) run to run.
+MIN_TIMED_LENGTH = 256
+
+
+def machine() -> dict:
+    """What the timings depend on: host, CPU, cores and the FFT libraries' versions."""
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("numpy", "scipy", "ducc0", "mkl_fft"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return {"host": socket.gethostname(), "cpu": cpu, "cores": os.cpu_count(), "versions": versions,
+            "backends": list(available_backends())}
+
+
+def resolve(cfg, lengths: dict) -> dict | None:
+    """Fill ``cfg.system.fft_plan`` for ``lengths`` ({role: n}) when ``system.fft_backend`` is auto.
+
+    Returns the plan (``{n: backend}``), or None when a backend is pinned.
+    Entries the config already holds are kept; lengths below
+    :data:`MIN_TIMED_LENGTH` keep ``auto``'s default.
+    """
+    system = cfg.system
+    if system.fft_backend != "auto":
+        return None
+    plan = {int(n): str(b) for n, b in (system.get("fft_plan") or {}).items()}
+    todo = sorted({int(n) for n in lengths.values() if int(n) >= MIN_TIMED_LENGTH and int(n) not in plan})
+    if todo:
+        timings = _timings(cfg.get("cache_dir"), todo, str(system.dtype))
+        plan.update({int(n): b for n, b in fastest({n: timings[str(n)] for n in todo}).items()})
+        log.info("fft_backend=auto: %s", ", ".join(
+            f"{n}: {plan[n]} ({', '.join(f'{b} {ms:.2f}' for b, ms in timings[str(n)].items())} ms)"
+            for n in todo))
+    with open_dict(cfg):
+        cfg.system.fft_plan = plan
+    return plan
+
+
+def _timings(cache_dir, lengths: list, dtype: str) -> dict:
+    """``{str(n): {backend: ms}}`` for ``lengths``, from the cache where measured before on this machine."""
+    import numpy as np
+
+    m = machine()
+    path = Path(cache_dir) / f"fft-timings-{config_hash({**m, 'dtype': dtype})}.json" if cache_dir else None
+    known = {}
+    if path is not None and path.exists():
+        try:
+            known = json.loads(path.read_text())["timings_ms"]
+        except (OSError, ValueError, KeyError) as exc:
+            log.warning("fft_backend=auto: ignoring unreadable %s (%s)", path, exc)
+    missing = [n for n in lengths if str(n) not in known]
+    if missing:
+        measured = time_backends(missing, dtype=np.dtype(dtype))
+        known.update({str(n): v for n, v in measured.items()})
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps({"machine": m, "dtype": dtype, "timings_ms": known}, indent=1))
+            os.replace(tmp, path)
+    return known
