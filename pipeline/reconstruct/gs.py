@@ -156,6 +156,12 @@ class GerchbergSaxton:
         n, p = m.n_fft, m.n_pupil
         if (n_iter is None) == (record_at is None):
             raise ValueError("n_iter: give exactly one of n_iter or record_at")
+        images = np.asarray(images)
+        if self.xp is np and images.ndim > 2 and int(np.prod(images.shape[:-2])) > 1:
+            # On the CPU one frame at a time: its buffers stay in cache (a batch of 8 cost 8.8x one
+            # frame), and the frames are independent, so the numbers are the same.
+            return self._frame_by_frame(images, n_iter, record_at, focal_amplitude, focal_support,
+                                        detector_support, start, return_start)
         if n_iter is not None:
             if int(n_iter) != n_iter or n_iter < 1:
                 raise ValueError(f"n_iter: must be an integer >= 1, got {n_iter}")
@@ -251,6 +257,34 @@ class GerchbergSaxton:
             return out
         det_start = det_start if xp is np else xp.asnumpy(det_start)
         return out, det_start.astype(rd).reshape(lead + (n, n))
+
+    def _frame_by_frame(self, images, n_iter, record_at, focal_amplitude, focal_support, detector_support, start,
+                        return_start):
+        n = self.model.n_fft
+        lead = images.shape[:-2]
+        frames = _check_images(images, n, "images").reshape((-1, n, n))
+        b = frames.shape[0]
+
+        def per_frame(a, name):
+            if a is None or np.ndim(a) == 2:
+                return lambda i: a
+            flat = np.asarray(a).reshape((-1,) + np.shape(a)[-2:])
+            if flat.shape[0] not in (1, b):
+                raise ValueError(f"{name}: {flat.shape[0]} frames for {b} images")
+            return (lambda i: flat[0]) if flat.shape[0] == 1 else (lambda i: flat[i])
+
+        fa, fs, st = (per_frame(focal_amplitude, "focal_amplitude"), per_frame(focal_support, "focal_support"),
+                      per_frame(start, "start"))
+        res = [self.reconstruct(frames[i], n_iter=n_iter, record_at=record_at, focal_amplitude=fa(i),
+                                focal_support=fs(i), detector_support=detector_support, start=st(i),
+                                return_start=return_start) for i in range(b)]
+        phases = [r[0] for r in res] if return_start else res
+        axis = 0 if n_iter is not None else 1
+        out = np.stack(phases, axis=axis)
+        out = out.reshape(out.shape[:axis] + lead + out.shape[axis + 1:])
+        if not return_start:
+            return out
+        return out, np.stack([r[1] for r in res]).reshape(lead + (n, n))
 
     def _phase(self, field_box: np.ndarray) -> np.ndarray:
         """Wrapped phase with the global phase removed (mean phasor made real)."""
