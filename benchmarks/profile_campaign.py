@@ -25,6 +25,7 @@ from collections import defaultdict
 #: (activity, markers): a marker is a substring of the stack ("Class.function (path/file.py" as py-spy
 #: writes a frame); "a&b" needs both.
 ACTIVITIES = (
+    ("imports and start-up", ("_find_and_load",)),    # first: module-level code of any file runs inside it
     ("bench calibration and fit", ("_calibration_chunk", "pipeline/bench/calibration.py", "pipeline/bench/fit.py")),
     ("DM registration", ("pipeline/control/registration.py",)),
     ("interaction matrices (modulated)", ("push_pull_columns (pipeline/reconstruct/linear.py&ModulatedPyramid.image",)),
@@ -45,7 +46,6 @@ ACTIVITIES = (
     ("timing measurements", ("studies/timing.py", "throughput_worker")),
     ("store writes and reads", ("pipeline/campaign/store.py", "zarr/")),
     ("summary and figures", ("finish (pipeline/campaign/engine.py", "pipeline/figures/", "matplotlib")),
-    ("imports and start-up", ("_find_and_load",)),
     ("other study code", ("(studies/", "(pipeline/")),
     ("dask scheduler and workers", ("distributed/", "tornado/", "asyncio/", "dask/")),
 )
@@ -69,7 +69,7 @@ def classify(stack: str) -> tuple[str, str]:
     if any(leaf.startswith(w) for w in IDLE_LEAVES):
         return None, ""
     activity = next((name for name, markers in ACTIVITIES if any(_matches(stack, m) for m in markers)), "other")
-    studies = [s for s in _STUDY_FRAME.findall(stack) if s in STUDIES]
+    studies = [s for s in _STUDY_FRAME.findall(stack) if s in STUDIES] if "_find_and_load" not in stack else []
     study = studies[-1] if studies else ""
     if not study and activity.startswith("interaction matrices"):
         # common.py's matrices: the modulated one is linearity's, the nPWFS one convergence's (first built).
@@ -100,13 +100,16 @@ def wall_times(log_path: str | None) -> dict:
 
     if not log_path:
         return {}
-    marks, last = [], None
+    marks, first, last = [], None, None
     for line in open(log_path):
         m = re.match(r"\[([^\]]+)\]\[([\w.]+)\]\[\w+\] - (?:study (\w+) ->)?", line)
         if m:
             last = datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S,%f")
+            first = first or last
             if m.group(3) and m.group(2) == "pipeline":
                 marks.append((last, m.group(3)))
+    if not marks and first:   # one study's run: its first to last record
+        return {"(the run)": (last - first).total_seconds()}
     marks.append((last, None))   # the last record ends the last study
     return {s: (t1 - t0).total_seconds() for (t0, s), (t1, _) in zip(marks, marks[1:]) if s}
 

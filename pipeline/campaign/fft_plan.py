@@ -20,6 +20,7 @@ import socket
 from importlib import metadata
 from pathlib import Path
 
+import numpy as np
 from omegaconf import open_dict
 
 from pipeline.campaign.store import config_hash
@@ -61,6 +62,11 @@ def resolve(cfg, lengths: dict) -> dict | None:
     if system.fft_backend != "auto":
         return None
     plan = {int(n): str(b) for n, b in (system.get("fft_plan") or {}).items()}
+    missing = {n: b for n, b in plan.items() if b not in available_backends()}
+    if missing:   # e.g. a store resumed on a machine without that library: time those lengths again
+        log.warning("fft_backend=auto: %s not installed here; timing those lengths again",
+                    ", ".join(f"{b} (length {n})" for n, b in sorted(missing.items())))
+        plan = {n: b for n, b in plan.items() if n not in missing}
     todo = sorted({int(n) for n in lengths.values() if int(n) >= MIN_TIMED_LENGTH and int(n) not in plan})
     if todo:
         timings = _timings(cfg.get("cache_dir"), todo, str(system.dtype))
@@ -75,8 +81,6 @@ def resolve(cfg, lengths: dict) -> dict | None:
 
 def _timings(cache_dir, lengths: list, dtype: str) -> dict:
     """``{str(n): {backend: ms}}`` for ``lengths``, from the cache where measured before on this machine."""
-    import numpy as np
-
     m = machine()
     path = Path(cache_dir) / f"fft-timings-{config_hash({**m, 'dtype': dtype})}.json" if cache_dir else None
     known = {}

@@ -37,9 +37,10 @@ def test_timings_are_measured_once_and_read_back(make_cfg, tmp_path):
     cached.write_text(json.dumps(data))
     again = make_cfg(*SMOKE, f"cache_dir={tmp_path}")
     assert fft_plan.resolve(again, {"model": n}) == {n: slowest}
-    # An entry given in the config is kept, not timed.
-    given = make_cfg(*SMOKE, f"cache_dir={tmp_path}", f"+system.fft_plan={{{n}:scipy}}")
-    assert fft_plan.resolve(given, {"model": n}) == {n: "scipy"}
+    # An entry given in the config is kept, not timed; one naming a library not installed here is timed again.
+    given = make_cfg(*SMOKE, f"cache_dir={tmp_path}", f"+system.fft_plan={{{n}:scipy,{n + 1}:pyfftw}}")
+    plan = fft_plan.resolve(given, {"model": n, "other": n + 1})
+    assert plan[n] == "scipy" and plan[n + 1] in available_backends() and set(plan) == {n, n + 1}
 
 
 def test_the_plan_is_recorded_not_hashed_and_kept_on_resume(make_cfg, tmp_path):
