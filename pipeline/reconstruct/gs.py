@@ -158,8 +158,9 @@ class GerchbergSaxton:
             raise ValueError("n_iter: give exactly one of n_iter or record_at")
         images = np.asarray(images)
         if self.xp is np and images.ndim > 2 and int(np.prod(images.shape[:-2])) > 1:
-            # On the CPU one frame at a time: its buffers stay in cache (a batch of 8 cost 8.8x one
-            # frame), and the frames are independent, so the numbers are the same.
+            # On the CPU one frame at a time: its buffers stay in cache (a batch of 8 cost 8.6x one
+            # frame). The frames are independent: the same numbers to float32 rounding (ducc0 vectorises
+            # a stacked transform across frames: 5e-7 rad; scipy and mkl_fft bit for bit).
             return self._frame_by_frame(images, n_iter, record_at, focal_amplitude, focal_support,
                                         detector_support, start, return_start)
         if n_iter is not None:
