@@ -272,10 +272,9 @@ def run(cfg: DictConfig, client=None) -> Path:
             elif todo:
                 executor.reset_peak_rss(client)
             try:
-                if todo:
-                    _fft_plan(study, cfg, path)
+                lengths = _fft_plan(study, cfg, path) if todo else None
                 if not path.exists():
-                    _create(study, cfg, out, path, layout, digest, batch_size)
+                    _create(study, cfg, out, path, layout, digest, batch_size, lengths)
                 fresh = []                                          # from here on the folder is the store's
                 with _RunLog(out):
                     if todo:
@@ -291,11 +290,16 @@ def run(cfg: DictConfig, client=None) -> Path:
     return out
 
 
-def _fft_plan(study, cfg, path: Path) -> None:
-    """``system.fft_plan`` for ``fft_backend=auto``: a resumed store keeps the plan it was started with."""
-    if study.fft_lengths is None or cfg.system.fft_backend != "auto":
-        return
+def _fft_plan(study, cfg, path: Path) -> dict | None:
+    """``system.fft_plan`` for ``fft_backend=auto`` (a resumed store keeps the plan it was started with).
+
+    Returns the study's FFT lengths ``{role: n}`` (None when it declares none).
+    """
+    if study.fft_lengths is None:
+        return None
     lengths = {k: int(v) for k, v in study.fft_lengths(cfg).items()}
+    if cfg.system.fft_backend != "auto":
+        return lengths
     if path.exists():
         stored = store.read_attrs(path).get("fft_plan")
         if stored and not cfg.system.get("fft_plan"):
@@ -304,6 +308,7 @@ def _fft_plan(study, cfg, path: Path) -> None:
     plan = fft_plan.resolve(cfg, lengths)
     if path.exists():
         store.update_attrs(path, fft_plan=json.dumps(plan), fft_lengths=json.dumps(lengths))
+    return lengths
 
 
 def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool) -> list:
@@ -326,12 +331,13 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
     return todo
 
 
-def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int) -> None:
+def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int,
+            fft_lengths: dict | None) -> None:
     """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
     attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
     attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
-    if study.fft_lengths is not None:
-        attrs.update(fft_lengths=json.dumps({k: int(v) for k, v in study.fft_lengths(cfg).items()}),
+    if fft_lengths is not None:
+        attrs.update(fft_lengths=json.dumps(fft_lengths),
                      fft_plan=json.dumps(_plain(cfg)["system"].get("fft_plan")),
                      fft_backend=cfg.system.fft_backend)
     tmp = out / "data.zarr.tmp"
