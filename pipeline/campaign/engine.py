@@ -130,27 +130,41 @@ def _prepare_shared(study, cfg, cfg_dict, client) -> None:
 
 
 class _Progress:
-    """A text progress bar over batches on a terminal, log lines elsewhere."""
+    """One bar per study over its batches, with an ETA (tqdm) on a terminal; log lines elsewhere.
 
-    def __init__(self, total: int, enabled: bool, label: str):
-        self.total, self.n, self.enabled, self.label = total, 0, enabled, label
-        self.tty = sys.stderr.isatty()
-        self.t0 = time.perf_counter()
+    Off a terminal (a batch job, CI, a pipe) a record is logged at most every
+    ``interval`` seconds, and at the last batch, so that a log stays short.
+    """
+
+    def __init__(self, total: int, enabled: bool, label: str, interval: float = 30.0):
+        self.total, self.n, self.enabled, self.label, self.interval = total, 0, enabled, label, interval
+        self.t0 = self.last = time.perf_counter()
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc=label, unit="batch", file=sys.stderr, dynamic_ncols=True)
 
     def step(self):
         self.n += 1
         if not self.enabled:
             return
-        el = time.perf_counter() - self.t0
-        if self.tty:
-            w = 30
-            fill = int(w * self.n / max(self.total, 1))
-            sys.stderr.write(f"\r{self.label} [{'#' * fill}{'.' * (w - fill)}] {self.n}/{self.total} batches {el:.0f}s")
+        if self.bar is not None:
+            self.bar.update(1)
             if self.n == self.total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-        else:
-            log.info("%s: %d/%d batches (%.0f s)", self.label, self.n, self.total, el)
+                self.bar.close()
+            return
+        t = time.perf_counter()
+        if t - self.last < self.interval and self.n < self.total:
+            return
+        self.last, el = t, t - self.t0
+        eta = el / self.n * (self.total - self.n)
+        log.info("%s: %d/%d batches (%.0f%%), %.0f s elapsed, ETA %.0f s", self.label, self.n, self.total,
+                 100.0 * self.n / max(self.total, 1), el, eta)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _fresh_dirs(out: Path) -> list[Path]:
@@ -264,6 +278,7 @@ def run(cfg: DictConfig, client=None) -> Path:
     try:
         with ResultsLock(out):
             if path.exists():
+                store.unconsolidate(path)                           # it is about to change
                 todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
             own = cluster = None
             if todo and client is None:
@@ -281,7 +296,9 @@ def run(cfg: DictConfig, client=None) -> Path:
                         _compute(study, cfg, path, todo, layout, client)
                         store.update_attrs(path, peak_rss_mib=json.dumps(executor.peak_rss(client)))
                     store.update_attrs(path, end_time=store.now())
-                    finish(study, path, out, cfg)
+                    complete = finish(study, path, out, cfg)
+                    if complete:
+                        store.consolidate(path)                     # the last write: plain readers open it
             finally:
                 if own is not None:
                     executor.close(own, cluster)
@@ -358,26 +375,30 @@ def _compute(study, cfg, path, todo, layout, client):
     cfg_dict = _plain(cfg)
     with executor.one_line_failures(cfg.executor, path):
         _prepare_shared(study, cfg, cfg_dict, client)
-        bar = _Progress(len(todo), bool(cfg.progress), study.name)
         tasks = [delayed(run_batch, pure=False)(study.name, cfg_dict, region,
                                                 dask_key_name=f"{study.name}-batch-{i}")
                  for i, region in enumerate(todo)]
         futures = client.compute(tasks)
         region_of = {f.key: r for f, r in zip(futures, todo)}
-        for fut in as_completed(futures):
-            values = fut.result()
-            region = region_of[fut.key]
-            gname = region.get(GROUP, "")
-            unknown = set(values) - set(dims_of[gname])
-            if unknown:
-                raise CampaignError(f"study {study.name}: compute returned undeclared variables {sorted(unknown)}")
-            store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname)
-            fut.release()   # stored: the worker may drop the batch's result
-            bar.step()
+        bar = _Progress(len(todo), bool(cfg.progress), study.name)
+        try:
+            for fut in as_completed(futures):
+                values = fut.result()
+                region = region_of[fut.key]
+                gname = region.get(GROUP, "")
+                unknown = set(values) - set(dims_of[gname])
+                if unknown:
+                    raise CampaignError(f"study {study.name}: compute returned undeclared variables "
+                                        f"{sorted(unknown)}")
+                store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname)
+                fut.release()   # stored: the worker may drop the batch's result
+                bar.step()
+        finally:
+            bar.close()
 
 
-def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> None:
-    """Summary, figures and config.yaml from the stored data alone."""
+def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> bool:
+    """Summary, figures and config.yaml from the stored data alone; True when every case is computed."""
     # Summaries and figures need the data whole; it is small.
     ds = (store.open_dataset(path) if study.groups is None else store.open_tree(path)).load()
     nodes = [ds] if study.groups is None else [n.dataset for n in ds.subtree if store.DONE in n.dataset]
@@ -391,3 +412,4 @@ def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = T
     study.figures(ds, figdir)
     if write_config:
         (out / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    return bool(done.all())

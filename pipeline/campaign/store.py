@@ -4,8 +4,12 @@ The template is written once (metadata only, arrays filled with NaN or 0 by
 their fill value); each finished batch is then written into its region with
 zarr directly by the driver alone, followed by its ``done`` marks, so a
 crash loses at most the batches in flight. One consolidation setting
-(``consolidated=False``) is used for every read and write: metadata stay
-exact while regions are being filled.
+(``consolidated=False``) is used for every read and write by the pipeline:
+metadata stay exact while regions are being filled. A run that completes
+consolidates the metadata (``.zmetadata``) as its last write, so that a plain
+``xarray.open_zarr(path)`` opens a finished store without a warning; a run
+that writes into an existing store removes it first (a stale ``.zmetadata``
+would hide the new attrs from such readers).
 """
 
 from __future__ import annotations
@@ -265,6 +269,16 @@ def update_attrs(path: Path, **attrs) -> None:
     zarr.open_group(str(path), mode="r+").attrs.update(attrs)
 
 
+def consolidate(path: Path) -> None:
+    """Write ``.zmetadata`` (every group's and array's metadata in one file) for plain readers."""
+    zarr.consolidate_metadata(str(path), zarr_format=2)
+
+
+def unconsolidate(path: Path) -> None:
+    """Remove ``.zmetadata`` before the store changes (readers then fall back to the exact metadata)."""
+    (Path(path) / ".zmetadata").unlink(missing_ok=True)
+
+
 def read_attrs(path: Path) -> dict:
     return dict(zarr.open_group(str(path), mode="r").attrs)
 
@@ -281,7 +295,8 @@ def _git_describe() -> str:
 def provenance(config_yaml: str) -> dict:
     """Attrs recording how a store was made."""
     versions = {}
-    for pkg in ("numpy", "scipy", "hcipy", "dask", "distributed", "xarray", "zarr", "hydra-core", "ducc0"):
+    for pkg in ("numpy", "scipy", "hcipy", "dask", "distributed", "xarray", "zarr", "hydra-core", "ducc0",
+                "mkl_fft"):
         try:
             versions[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
@@ -296,8 +311,22 @@ def provenance(config_yaml: str) -> dict:
         "git_describe": _git_describe(),
         "versions": json.dumps(versions),
         "python": platform.python_version(),
+        "machine": json.dumps(machine()),
         "start_time": now(),
     }
+
+
+def machine() -> dict:
+    """Where a store was computed: host, CPU model, logical cores, OS."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"host": platform.node(), "cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(terse=True)}
 
 
 def now() -> str:

@@ -77,11 +77,25 @@ def test_resume_gives_identical_arrays(reference_run, tmp_path, make_cfg):
     group["error_gs"][1, :, :] = np.nan
     group["error_linear"][1, :] = np.nan
     group["phase_gs"][1] = np.nan
+    group.attrs["marker"] = "changed after consolidation"   # the stale .zmetadata does not know it
     computed = run_counting_writes(cfg)
     assert computed and all(r["D_over_r0"] == slice(1, 2) for r in computed), computed
     a, b = _arrays(reference_run), _arrays(out)
     for k in a:  # one worker (here) and two (reference): identical numbers
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # The resumed run consolidated again at its end: plain readers see the store as it is now.
+    assert xr.open_zarr(str(out / "data.zarr")).attrs.get("marker") == "changed after consolidation"
+
+
+def test_finished_store_opens_plainly_without_warnings(reference_run):
+    """Consolidated metadata written as a completed run's last step: ``xr.open_zarr(path)`` as is."""
+    import warnings
+
+    assert (reference_run / "data.zarr" / ".zmetadata").exists()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = xr.open_zarr(str(reference_run / "data.zarr"))
+        assert int(ds["done"].sum()) == ds["done"].size and ds.attrs["end_time"]
 
 
 def test_figures_only_recomputes_summary(reference_run, tmp_path):

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+import xarray as xr
 import zarr
 
 from pipeline.campaign import engine, store
@@ -67,6 +68,9 @@ def test_sigkill_at_random_moments_then_rerun(long_reference, tmp_path):
         path = out / "data.zarr"
         if path.exists():
             before, done_before = chunk_files(path), store.done_mask(path)
+            if not done_before.all():   # unfinished: no consolidated metadata, still readable
+                assert not (path / ".zmetadata").exists()
+                assert xr.open_zarr(str(path), consolidated=False)["done"].size == done_before.size
         else:
             before, done_before = {}, None
         res = run_cli(*args)
