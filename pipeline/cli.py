@@ -59,6 +59,10 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
     finally:
         if client is not None:
             executor.close(client, cluster)
+    from pipeline.report.render import build
+
+    html_path, _ = build(root)
+    log.info("report: %s (one self-contained file: open it in a browser) and report.md", html_path)
 
 
 def _terminate(signum, frame):
@@ -144,8 +148,43 @@ def _precheck(argv: list[str]) -> str | None:
     return None
 
 
+#: ``python -m pipeline <command> key=value ...``: stages that read results, not Hydra runs.
+COMMANDS = {"report": ("results_dir", "readme"), "collect": ("results_dir",)}
+
+
+def _command(name: str, argv: list[str]) -> None:
+    """``report`` (report.html + report.md from a results folder) or ``collect`` (a multirun into sweep.zarr)."""
+    allowed = COMMANDS[name]
+    args = {}
+    for a in argv:
+        key, eq, value = a.partition("=")
+        if not eq or key not in allowed:
+            _fail(f"{key or a}: {name} takes {' '.join(k + '=...' for k in allowed)} only, got {a!r}")
+        args[key] = value
+    if not args.get("results_dir"):
+        _fail(f"results_dir: {name} needs results_dir=PATH")
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    root = Path(args["results_dir"])
+    try:
+        if name == "collect":
+            from pipeline.report.sweep import collect
+
+            out = collect(root)
+            log.info("collected %s", out)
+        else:
+            from pipeline.report.render import build
+
+            html_path, md_path = build(root, Path(args["readme"]) if args.get("readme") else None)
+            log.info("report: %s (open it in a browser: it is one self-contained file) and %s", html_path, md_path)
+    except (ValueError, OSError) as exc:
+        _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+
 def main() -> None:
     """Console-script entry point (``gs-npwfs``)."""
+    if len(sys.argv) > 1 and sys.argv[1] in COMMANDS:
+        _command(sys.argv[1], sys.argv[2:])
+        return
     problem = _precheck(sys.argv[1:])
     if problem:
         _fail(problem)

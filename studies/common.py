@@ -48,6 +48,7 @@ def validate_system(system) -> None:
         ("fft_backend", system.fft_backend in BACKENDS, f"must be one of {BACKENDS}"),
         ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
         ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
+        ("pupil_edge", system.get("pupil_edge", "binary") in ("binary", "grey"), "must be 'binary' or 'grey'"),
         ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),
         ("modulation_radius", system.modulation_radius > 0, "must be > 0"),
         ("modulated_oversample", system.modulated_oversample >= 1, "must be >= 1"),
@@ -223,10 +224,24 @@ def build_system(system, cache, with_linear: bool = True, with_modulated: bool =
                                                      lambda: s.matrix_sensor("modulated-zernike")))
     pupil = s.model.pupil
     return System(model=s.model, simulator=s.simulator, basis=s.basis, basis_fine=s.basis_fine, **extra,
-                  gs=GerchbergSaxton(s.model, backend=system.fft_backend if system.fft_backend == "cupy" else None),
+                  gs=GerchbergSaxton(s.model, pupil_amplitude=gs_pupil_amplitude(system),
+                                     backend=system.fft_backend if system.fft_backend == "cupy" else None),
                   linear=linear, pupil=pupil,
                   interior=erode(pupil, int(system.error_erosion_px)).astype(float),
                   oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
+
+
+def gs_pupil_amplitude(system) -> np.ndarray | None:
+    """GS's pupil amplitude for ``system.pupil_edge`` (None: the model's binary pupil).
+
+    ``grey``: the area fraction of each model pixel inside the disk, integrated
+    on the simulator's ``oversample`` x finer grid, i.e. the binned fine
+    pupil. It is the pixel average of the pupil field the simulator
+    propagates, so the model's edge pixels carry the field the measurement saw.
+    """
+    if system.get("pupil_edge", "binary") == "binary":
+        return None
+    return circular_pupil(int(system.pupil_px), obstruction=system.obstruction, oversample=int(system.oversample))
 
 
 def matrix_payload(system, kind: str) -> dict:

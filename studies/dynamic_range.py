@@ -9,6 +9,7 @@ unwrapping at 25 and 200 iterations (one GS run records both).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import List, Optional
 
 import numpy as np
 
@@ -30,6 +31,7 @@ class DynamicRangeConfig(StudyConfig):
     name: str = "dynamic_range"
     rms_max: float = 3.0            # rad rms
     rms_step: float = 0.1
+    levels: Optional[List[float]] = None   # explicit input rms levels (rad), instead of rms_step ... rms_max
     n_screens: int = 100            # per amplitude
     d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
     project_screens: bool = True    # on the modal basis (the linear reconstructors' space)
@@ -41,12 +43,17 @@ def validate(cfg) -> None:
     s = cfg.study
     if s.rms_max <= 0 or s.rms_step <= 0:
         raise ValueError("study.rms_step: rms_max and rms_step must be > 0")
+    if s.get("levels") is not None and (not s.levels or min(s.levels) <= 0
+                                         or list(s.levels) != sorted(set(s.levels))):
+        raise ValueError("study.levels: needs distinct increasing input rms values > 0")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
 
 
 def levels(cfg) -> np.ndarray:
     s = cfg.study
+    if s.get("levels") is not None:
+        return np.round(np.asarray(list(s.levels), dtype=float), 6)
     n = int(round(s.rms_max / s.rms_step))
     return np.round(np.linspace(s.rms_step, n * s.rms_step, n), 6)
 
@@ -129,6 +136,9 @@ def summary(ds) -> dict:
             n: _match_from_zero(x, mean.sel(reconstructor=f"gs_unwrap_{n}").values, mod) for n in ("25", "200")},
         "mean_error": {str(r): {f"{v:g}": round(float(e), 4) for v, e in zip(x, mean.sel(reconstructor=r).values)}
                        for r in ds["reconstructor"].values},
+        "mean_error_interior": {str(r): {f"{v:g}": round(float(e), 4)
+                                         for v, e in zip(x, mean_int.sel(reconstructor=r).values)}
+                                for r in ds["reconstructor"].values},
         "definitions": {
             "range": f"largest input rms (rad) up to which the mean eps over screens stays <= {THRESHOLD}",
             "gs_matches_modulated_up_to": f"largest input rms where GS's mean eps <= modulated's + {MATCH_MARGIN}",

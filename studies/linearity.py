@@ -36,7 +36,7 @@ class LinearityConfig(StudyConfig):
     n_amplitudes: int = 41            # from -max to +max
     gs_iterations: int = 25
     iteration_mode: int = 19          # recorded at every n_iter too
-    n_iter: List[int] = field(default_factory=lambda: [1, 25, 200])
+    n_iter: List[int] = field(default_factory=lambda: [1, 2, 25, 200])   # 2: "two suffice at small phase"
     batch_size: int = 6
 
 

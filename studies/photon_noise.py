@@ -128,8 +128,19 @@ def summary(ds) -> dict:
         out["bias_error"][str(case)] = {str(r): round(float(ds["bias_error"].sel(case=case, reconstructor=r)), 5)
                                         for r in ds["reconstructor"].values}
     out["flux"] = {"high_flux": float(hi), "low_flux": float(lo)}
+    # Noise in Noll 2-11 at the flux nearest the paper's modal plot (8000 photons), flat wavefront.
+    p8 = ph[np.argmin(np.abs(np.log(ph / 8000.0)))]
+    var = ds["noise_variance"].sel(case=CASES[0], photons=p8)
+    low = ds["mode"].values <= 11
+    out["low_order_noise"] = {"photons": float(p8), "noll": "2-11", **{
+        str(r): {"rad2": round(float(var.sel(reconstructor=r).values[low].sum()), 5),
+                 "fraction": round(float(var.sel(reconstructor=r).values[low].sum()
+                                         / max(var.sel(reconstructor=r).values.sum(), 1e-300)), 4)}
+        for r in ("gs", "gs_unwrap")}}
     out["definitions"] = {"ordering": "reconstructors by noise_error, smallest first",
-                          "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad"}
+                          "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad",
+                          "low_order_noise": "flat wavefront, flux nearest 8000 photons: noise variance summed over "
+                                             "Noll 2-11 (rad^2) and its fraction of the total"}
     out["paper"] = {"ordering": PAPER_ORDER,
                     "unwrapping_moves_noise_to_low_orders": True}
     return out

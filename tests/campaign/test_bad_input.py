@@ -35,6 +35,8 @@ CONFIG_CASES = [
     ("unparsable-override", ["study.d_over_r0=[1,"], "study.d_over_r0"),
     ("unknown-dtype", ["system.dtype=float16"], "system.dtype"),
     ("unknown-unwrap", ["system.unwrap=magic"], "system.unwrap"),
+    ("unknown-pupil-edge", ["system.pupil_edge=soft"], "system.pupil_edge"),
+    ("unsorted-dynamic-range-levels", ["study=dynamic_range", "study.levels=[0.5,0.1]"], "study.levels"),
     ("q-below-nyquist", ["system.q=1.5"], "system.q"),
     ("zero-photons", ["study=photon_noise", "study.photons=[0,100]"], "study.photons"),
     ("negative-photons", ["study=photon_noise", "study.photons=[-5,100]"], "study.photons"),

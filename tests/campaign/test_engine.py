@@ -164,5 +164,12 @@ def test_study_all_runs_every_study_on_one_cluster(tmp_path):
     workers = {name: tuple(json.loads(store.read_attrs(tmp_path / name / "data.zarr")["peak_rss_mib"])["workers"])
                for name in REGISTRY}
     assert len(set(workers.values())) == 1 and len(next(iter(workers.values()))) == 2, workers
+    # ... and it ends with the report: one section per study, each study's figures in it.
+    report = (tmp_path / "report.html").read_text(encoding="utf-8")
+    for name in REGISTRY:
+        assert f'<h2 id="{name}">' in report, name
+        for fig in (tmp_path / name / "figures").glob("*.png"):
+            assert fig.name in report, fig
+    assert (tmp_path / "report.md").exists()
     again = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", "figures_only=true")
     assert again.returncode == 0, again.stderr[-2000:]

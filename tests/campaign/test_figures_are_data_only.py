@@ -1,16 +1,20 @@
-"""Figure code reads only stored data: it must not import the numerical core."""
+"""Figure and report code reads only stored data: it must not import the numerical core."""
 
 import ast
 from pathlib import Path
 
+import pytest
+
 import pipeline.figures
+import pipeline.report
 
 CORE = ("pipeline.optics", "pipeline.basis", "pipeline.reconstruct", "pipeline.atmosphere", "pipeline.noise",
-        "pipeline.fft", "studies")
+        "pipeline.fft", "pipeline.bench", "pipeline.control", "studies")
 
 
-def test_figure_modules_import_no_core_module():
-    folder = Path(pipeline.figures.__file__).parent
+@pytest.mark.parametrize("package", [pipeline.figures, pipeline.report], ids=["figures", "report"])
+def test_figure_and_report_modules_import_no_core_module(package):
+    folder = Path(package.__file__).parent
     files = sorted(folder.glob("*.py"))
     assert len(files) >= 2
     for f in files:

@@ -118,6 +118,21 @@ def test_small_phase_gs_on_the_binned_simulator(seal32, modal_screen):
     assert relative_error(rec, phase, s.pupil) < 0.05
 
 
+def test_grey_pupil_edge_lowers_the_small_phase_floor(seal32, modal_screen):
+    """GS with a grey-edged pupil amplitude (each pixel's area fraction inside the simulator's 4x finer
+    disk) against the binary one, on the same binned measurements, 0.05 rad rms, 10 iterations: the edge
+    error that sets the floor shrinks. Measured at P = 32, seeds 0-2: 0.25 -> 0.18-0.21."""
+    s = seal32
+    grey = circular_pupil(s.P, oversample=s.oversample)
+    binary_gs, grey_gs = GerchbergSaxton(s.model), GerchbergSaxton(s.model, pupil_amplitude=grey)
+    for seed in (0, 1, 2):
+        _, phase, fine = modal_screen(s, rms=0.05, seed=seed)
+        img = s.sim.image(fine)
+        e_binary = relative_error(binary_gs.reconstruct(img, n_iter=10), phase, s.pupil)
+        e_grey = relative_error(grey_gs.reconstruct(img, n_iter=10), phase, s.pupil)
+        assert e_grey < 0.87 * e_binary, (seed, e_grey, e_binary)
+
+
 def test_d_r0_1_on_the_binned_simulator(seal32, modal_screen):
     """D/r0 = 1 (0.3-0.6 rad rms here): eps < 10% within 10 iterations.
     Measured 0.033-0.057 for seeds 0-2."""

@@ -1,0 +1,126 @@
+"""Where a study's numbers came from, read from its store's attrs and its config.yaml.
+
+Nothing here computes physics: it reads zarr attributes and the ``done``
+marks, and compares the run's study config with the ``paper`` scale's to
+say what was reduced (e.g. ``n_screens: 2 of 10``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from pathlib import Path
+
+import numpy as np
+import zarr
+from omegaconf import OmegaConf
+
+#: Study keys that change how work is cut, not the statistics.
+_NOT_STATISTICS = {"name", "batch_size", "chunk"}
+
+
+def _json(value, default=None):
+    try:
+        return json.loads(value) if isinstance(value, str) else (value if value is not None else default)
+    except ValueError:
+        return default
+
+
+def _wall(start: str | None, end: str | None) -> float | None:
+    try:
+        return (_dt.datetime.fromisoformat(end) - _dt.datetime.fromisoformat(start)).total_seconds()
+    except (TypeError, ValueError):
+        return None
+
+
+def _done(group) -> tuple[int, int]:
+    """(computed, total) cases of a store's ``done`` marks, over every group that has them."""
+    n = total = 0
+    arrays = [group["done"]] if "done" in group else []
+    arrays += [g["done"] for _, g in group.groups() if "done" in g]
+    for a in arrays:
+        v = np.asarray(a[...])
+        n, total = n + int((v == 1).sum()), total + v.size
+    return n, total
+
+
+def read(folder: Path) -> dict:
+    """The provenance of the study run in ``folder`` (a results folder with ``data.zarr``).
+
+    Returns a dict of plain values: ``git_describe``, ``config_hash``,
+    ``package_version``, ``versions`` (dict), ``python``, ``machine`` (dict),
+    ``start_time``, ``end_time``, ``wall_s``, ``scale``, ``fft_backend``,
+    ``fft_plan``, ``peak_rss_mib``, ``cases_done`` and ``cases_total``; a
+    store that cannot be read gives ``{"error": reason}``.
+    """
+    path = folder / "data.zarr"
+    try:
+        group = zarr.open_group(str(path), mode="r")
+        attrs = dict(group.attrs)
+        done, total = _done(group)
+    except Exception as exc:   # noqa: BLE001 -- the report says so and goes on
+        return {"error": f"{path}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"}
+    return {
+        "git_describe": attrs.get("git_describe", "not recorded"),
+        "config_hash": attrs.get("config_hash", "not recorded"),
+        "package_version": attrs.get("package_version", "not recorded"),
+        "versions": _json(attrs.get("versions"), {}),
+        "python": attrs.get("python", "not recorded"),
+        "machine": _json(attrs.get("machine"), {}),
+        "start_time": attrs.get("start_time"),
+        "end_time": attrs.get("end_time"),
+        "wall_s": _wall(attrs.get("start_time"), attrs.get("end_time")),
+        "scale": attrs.get("scale", "not recorded"),
+        "fft_backend": attrs.get("fft_backend"),
+        "fft_plan": _json(attrs.get("fft_plan"), {}),
+        "peak_rss_mib": _json(attrs.get("peak_rss_mib"), {}),
+        "cases_done": done,
+        "cases_total": total,
+    }
+
+
+def _describe(value) -> str:
+    if isinstance(value, list):
+        if len(value) > 4 and all(isinstance(v, (int, float)) for v in value):
+            return f"{len(value)} values {value[0]:g}…{value[-1]:g}"
+        return "[" + ", ".join(str(v) for v in value) + "]"
+    return str(value)
+
+
+def paper_study_config(study: str) -> dict | None:
+    """The ``study`` section of ``study=<study> scale=paper`` as Hydra composes it (None if it cannot)."""
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    overrides = [f"study={study}", "scale=paper"]
+    try:
+        if GlobalHydra.instance().is_initialized():
+            cfg = compose(config_name="config", overrides=overrides)
+        else:
+            with initialize_config_module(config_module="conf", version_base="1.3"):
+                cfg = compose(config_name="config", overrides=overrides)
+    except Exception:   # noqa: BLE001 -- a study the package no longer knows: nothing to compare with
+        return None
+    return OmegaConf.to_container(cfg.study, resolve=True)
+
+
+def reductions(folder: Path, study: str) -> list[str]:
+    """How the run's statistics differ from the paper scale's: ``"n_screens: 2 (paper 10)"``, ..."""
+    cfg_file = folder / "config.yaml"
+    if not cfg_file.exists():
+        return ["config.yaml missing: cannot compare with the paper scale"]
+    ours = OmegaConf.to_container(OmegaConf.load(cfg_file), resolve=False).get("study", {})
+    paper = paper_study_config(study)
+    if paper is None:
+        return ["no paper scale for this study"]
+    out = []
+    for key in sorted(set(ours) | set(paper)):
+        if key in _NOT_STATISTICS or ours.get(key) == paper.get(key):
+            continue
+        a, b = ours.get(key), paper.get(key)
+        if isinstance(a, dict) or isinstance(b, dict):
+            sub = [k for k in sorted(set(a or {}) | set(b or {})) if (a or {}).get(k) != (b or {}).get(k)]
+            out += [f"{key}.{k}: {_describe((a or {}).get(k))} (paper {_describe((b or {}).get(k))})" for k in sub]
+        else:
+            out.append(f"{key}: {_describe(a)} (paper {_describe(b)})")
+    return out

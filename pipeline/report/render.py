@@ -1,0 +1,379 @@
+"""``report.html`` (one self-contained file) and ``report.md`` from a results folder.
+
+The report reads only what runs stored: each study folder's
+``summary.json``, ``data.zarr`` attrs, ``config.yaml`` and ``figures/``, and
+each collected ``sweep.zarr``. Verdicts come from
+:mod:`pipeline.report.claims`; figures are embedded in the HTML as base64
+PNG (no network, no file beside it needed); ``report.md`` links them by
+relative path.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+import os
+import subprocess
+from collections import Counter
+from pathlib import Path
+
+from pipeline.report import claims as C
+from pipeline.report import provenance
+from pipeline.report.experiments import EXPERIMENTS
+from pipeline.report.sweep import SWEEP, job_points, open_sweep
+
+STUDY_ORDER = ["convergence", "linearity", "dynamic_range", "photon_noise", "broadband", "fgs", "closed_loop",
+               "timing", "bench_replay"]
+README_BEGIN, README_END = "<!-- claims:begin -->", "<!-- claims:end -->"
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
+color:#222;line-height:1.4}
+table{border-collapse:collapse;margin:0.8em 0;font-size:0.92em}
+th,td{border:1px solid #ccc;padding:0.3em 0.6em;text-align:left;vertical-align:top}
+th{background:#f3f3f3}
+td.v{font-size:1.2em;text-align:center}
+.v-ok{color:#1a7f37}.v-near{color:#9a6700}.v-no{color:#cf222e}.v-none{color:#777}
+figure{display:inline-block;margin:0.5em;max-width:48%;vertical-align:top}
+figure img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:0.85em;color:#555}
+code{background:#f6f8fa;padding:0 0.2em}
+dl.prov{display:grid;grid-template-columns:max-content auto;gap:0.1em 1em;font-size:0.9em}
+dl.prov dt{font-weight:600}
+"""
+_VCLASS = {C.REPRODUCED: "v-ok", C.WITHIN: "v-near", C.NOT_REPRODUCED: "v-no", C.NOT_RUN: "v-none"}
+
+
+def _git_describe() -> str:
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def discover(root: Path) -> tuple[dict, list]:
+    """Study folders ``{study: folder}`` and collected sweeps ``[path]`` under ``root``.
+
+    A study folder holds ``summary.json`` and ``config.yaml`` (its study is the
+    config's ``study.name``); folders inside a multirun are the sweep's jobs,
+    shown through their ``sweep.zarr``, not as studies.
+    """
+    from omegaconf import OmegaConf
+
+    studies, sweeps = {}, []
+    for summary in sorted(root.rglob("summary.json")):
+        folder = summary.parent
+        if "multirun" in folder.relative_to(root).parts or "multirun" in root.parts:
+            continue
+        cfg = folder / "config.yaml"
+        try:
+            name = OmegaConf.load(cfg).study.name if cfg.exists() else folder.name
+        except Exception:   # noqa: BLE001 -- a broken config: name it by its folder
+            name = folder.name
+        studies.setdefault(str(name), folder)
+    for s in sorted(root.rglob(SWEEP)):
+        if s.is_dir() and not s.name.endswith(".tmp"):
+            sweeps.append(s)
+    return dict(sorted(studies.items(), key=lambda kv: (STUDY_ORDER.index(kv[0]) if kv[0] in STUDY_ORDER
+                                                          else len(STUDY_ORDER), kv[0]))), sweeps
+
+
+def _load_summary(folder: Path | None) -> tuple[dict | None, str | None]:
+    if folder is None:
+        return None, None
+    try:
+        return json.loads((folder / "summary.json").read_text()), None
+    except (OSError, ValueError) as exc:
+        return None, f"{folder / 'summary.json'}: {exc}"
+
+
+def _figures(folder: Path) -> list[tuple[str, list[Path]]]:
+    """``[(stem, [files])]`` of a study's figures folder, PNG first."""
+    figdir = folder / "figures"
+    if not figdir.is_dir():
+        return []
+    stems: dict[str, list[Path]] = {}
+    for f in sorted(figdir.iterdir()):
+        if f.is_file():
+            stems.setdefault(f.stem, []).append(f)
+    return [(s, sorted(fs, key=lambda f: (f.suffix != ".png", f.suffix))) for s, fs in sorted(stems.items())]
+
+
+def _fmt_wall(s) -> str:
+    return "not recorded" if s is None else f"{s:.0f} s ({s / 60:.1f} min)"
+
+
+def _prov_items(prov: dict, reductions: list[str]) -> list[tuple[str, str]]:
+    if "error" in prov:
+        return [("store", prov["error"])]
+    m = prov.get("machine") or {}
+    versions = ", ".join(f"{k} {v}" for k, v in (prov.get("versions") or {}).items())
+    plan = prov.get("fft_plan") or {}
+    items = [
+        ("git describe", prov["git_describe"]), ("config hash", prov["config_hash"]),
+        ("package", f"gs-npwfs {prov['package_version']}, Python {prov['python']}"),
+        ("versions", versions or "not recorded"),
+        ("machine", ", ".join(f"{k} {v}" for k, v in m.items()) if m else "not recorded"),
+        ("started / ended", f"{prov['start_time']} / {prov['end_time']}"),
+        ("wall time", _fmt_wall(prov["wall_s"])),
+        ("scale", str(prov["scale"])),
+        ("cases", f"{prov['cases_done']} of {prov['cases_total']} computed"),
+        ("FFT", f"{prov['fft_backend'] or 'n/a'}" + (f"; plan {', '.join(f'{n}: {b}' for n, b in plan.items())}"
+                                                     if plan else "")),
+        ("reduced statistics", "; ".join(reductions) if reductions else "none: the paper's scale"),
+    ]
+    if prov.get("peak_rss_mib"):
+        items.append(("peak RSS (MiB)", ", ".join(f"{k} {v}" for k, v in prov["peak_rss_mib"].items())))
+    return items
+
+
+class _Doc:
+    """The report built once, written as HTML and Markdown."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.studies, self.sweeps = discover(root)
+        self.rows: list[C.Row] = []
+        self.sections = []   # (study, folder, rows, prov items, figures, error)
+        # A folder of sweeps only (a multirun) lists no study sections; otherwise every study appears,
+        # "not run" where its folder is missing.
+        names = STUDY_ORDER + [s for s in self.studies if s not in STUDY_ORDER] if self.studies else []
+        for name in names:
+            folder = self.studies.get(name)
+            summary, err = _load_summary(folder)
+            rows = C.judge(name, summary)
+            self.rows += rows
+            items = _prov_items(provenance.read(folder), provenance.reductions(folder, name)) if folder else []
+            self.sections.append((name, folder, rows, items, _figures(folder) if folder else [], err))
+        self.sweep_sections = [self._sweep(p) for p in self.sweeps]
+
+    def _sweep(self, path: Path) -> dict:
+        ds = open_sweep(path)
+        study = ds.attrs.get("study", "?")
+        swept = json.loads(ds.attrs.get("swept_keys", "[]"))
+        exp = EXPERIMENTS.get(path.parent.parent.name) if path.parent.name == "multirun" else None
+        jobs = []
+        for point in job_points(ds):
+            sel = ds.sel(point)
+            text = str(sel["job_summary"].values)
+            try:
+                summary = json.loads(text) if text else None
+            except ValueError:
+                summary = None
+            jobs.append((point, summary, str(sel["job_dir"].values), str(sel["job_git_describe"].values),
+                         float(sel["job_wall_s"].values)))
+        metrics = []
+        if exp is not None:
+            from pipeline.report.experiments import value
+
+            metrics = [(label, [value(s or {}, p) for _, s, *_ in jobs]) for label, p in exp.metrics]
+        conclusion = exp.conclude([(p, s or {}) for p, s, *_ in jobs]) if exp and exp.conclude else None
+        return {"path": path, "study": study, "swept": swept, "values": {k: ds[k].values.tolist() for k in swept},
+                "jobs": jobs, "experiment": exp, "metrics": metrics, "conclusion": conclusion,
+                "claims": [[r for r in C.judge(study, s)] for _, s, *_ in jobs]}
+
+    def counts(self) -> Counter:
+        return Counter(r.verdict for r in self.rows)
+
+
+# -- HTML ---------------------------------------------------------------------------------------------
+
+def _e(x) -> str:
+    return html.escape(str(x))
+
+
+def _vcell(v: str) -> str:
+    return f'<td class="v {_VCLASS[v]}" title="{_e(C.VERDICTS[v])}">{_e(v)}</td>'
+
+
+def _claims_table_html(rows, with_study=False) -> str:
+    head = ("<th>study</th>" if with_study else "") + "<th>claim</th><th>paper</th><th>ours</th><th>tolerance</th>" \
+        "<th>verdict</th>"
+    body = "".join("<tr>" + (f"<td>{_e(r.study)}</td>" if with_study else "") + f"<td>{_e(r.claim)}</td>"
+                   f"<td>{_e(r.paper)}</td><td>{_e(r.ours)}</td><td>{_e(r.tolerance)}</td>{_vcell(r.verdict)}</tr>"
+                   for r in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<img alt="{_e(path.name)}" src="data:image/png;base64,{data}">'
+
+
+def _sweep_html(sw: dict) -> str:
+    exp = sw["experiment"]
+    title = exp.title if exp else f"sweep of {sw['study']}: {', '.join(sw['swept'])}"
+    out = [f"<h3>{_e(title)}</h3>"]
+    if exp:
+        out.append(f"<p>{_e(exp.question)}</p><p>Rerun: " + " ; ".join(f"<code>{_e(c)}</code>" for c in exp.commands)
+                   + "</p>")
+    out.append(f"<p><code>{_e(sw['path'])}</code>: study <b>{_e(sw['study'])}</b>, "
+               f"{len(sw['jobs'])} jobs, swept " + ", ".join(f"<code>{_e(k)}</code> ∈ {_e(v)}"
+                                                           for k, v in sw["values"].items()) + "</p>")
+    names = [r.claim for r in (sw["claims"][0] if sw["claims"] else [])]
+    head = "".join(f"<th>{_e(k)}</th>" for k in sw["swept"]) + "".join(f"<th>{_e(m)}</th>" for m, _ in sw["metrics"])
+    head += "".join(f"<th>{_e(n)}</th>" for n in names) + "<th>job</th>"
+    body = []
+    for j, (point, _, job, git, wall) in enumerate(sw["jobs"]):
+        cells = "".join(f"<td>{_e(point[k])}</td>" for k in sw["swept"])
+        cells += "".join(f"<td>{_e(C.fmt(vals[j]))}</td>" for _, vals in sw["metrics"])
+        cells += "".join(f'<td class="{_VCLASS[r.verdict]}">{_e(r.verdict)} {_e(r.ours)}</td>' for r in sw["claims"][j])
+        cells += f"<td>{_e(job)}<br>{_e(git)}, {wall:.0f} s</td>"
+        body.append(f"<tr>{cells}</tr>")
+    out.append(f"<table><tr>{head}</tr>{''.join(body)}</table>")
+    if sw["conclusion"]:
+        out.append(f"<p><b>Outcome</b> (computed from the jobs' summaries): {_e(sw['conclusion'])}</p>")
+    return "\n".join(out)
+
+
+def to_html(doc: _Doc) -> str:
+    n = doc.counts()
+    tally = ", ".join(f"{n.get(v, 0)} {v} {C.VERDICTS[v]}" for v in C.VERDICTS)
+    parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
+             f"<title>GS-nPWFS reproduction report</title><style>{CSS}</style></head><body>",
+             "<h1>Reproduction report: GS reconstruction of non-modulated pyramid WFS signals</h1>",
+             f"<p>Results folder <code>{_e(doc.root.resolve())}</code>; report generated "
+             f"{_e(_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'))} by gs-npwfs "
+             f"<code>{_e(_git_describe())}</code>. Claims: {_e(tally)}.</p>",
+             "<p>Verdicts are computed from each study's <code>summary.json</code> against the stated tolerance: "
+             "✔ reproduced, ≈ within the looser tolerance (or only at this reduced scale), ✘ not reproduced, "
+             "— not run. Measurements are always from the 4× finer binned simulator, never from the "
+             "reconstruction model.</p>",
+             "<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
+    for name, folder, rows, items, figs, err in doc.sections:
+        parts.append(f'<h2 id="{_e(name)}">{_e(name)}</h2>')
+        if folder is None:
+            parts.append("<p>— not run in this results folder.</p>")
+        else:
+            parts.append(f"<p><code>{_e(folder)}</code></p>")
+        if err:
+            parts.append(f"<p class=\"v-no\">{_e(err)}</p>")
+        parts.append(_claims_table_html(rows))
+        if items:
+            parts.append('<dl class="prov">' + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in items)
+                         + "</dl>")
+        for stem, files in figs:
+            png = [f for f in files if f.suffix == ".png"]
+            names = " · ".join(f.name for f in files)
+            if png:
+                parts.append(f"<figure>{_img(png[0])}<figcaption>{_e(names)}</figcaption></figure>")
+            else:
+                parts.append(f"<p>figure files (no PNG to embed): {_e(names)}</p>")
+    parts.append("<h2>Sweeps and fidelity experiments</h2>")
+    for sw in doc.sweep_sections:
+        parts.append(_sweep_html(sw))
+    missing = _missing_experiments(doc)
+    if missing:
+        parts.append("<p>Experiments not collected under this folder (run them with the commands shown; "
+                     "the report of their folder, or of a folder above it, shows them):</p><ul>"
+                     + "".join(f"<li>{_e(e.title)}: " + " ; ".join(f"<code>{_e(c)}</code>" for c in e.commands)
+                               + "</li>" for e in missing) + "</ul>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+# -- Markdown -------------------------------------------------------------------------------------------
+
+def _md(x) -> str:
+    return str(x).replace("|", "\\|").replace("\n", " ")
+
+
+def claims_table_md(rows, with_study=True) -> str:
+    """The claims as a Markdown table (the README's table is this, generated)."""
+    head = ("| study " if with_study else "") + "| claim | paper | ours | tolerance | verdict |"
+    sep = ("|---" if with_study else "") + "|---|---|---|---|:-:|"
+    lines = [head, sep]
+    for r in rows:
+        lines.append(("| " + _md(r.study) + " " if with_study else "") + f"| {_md(r.claim)} | {_md(r.paper)} | "
+                     f"{_md(r.ours)} | {_md(r.tolerance)} | {r.verdict} |")
+    return "\n".join(lines)
+
+
+def to_markdown(doc: _Doc, here: Path) -> str:
+    n = doc.counts()
+    out = ["# Reproduction report: GS reconstruction of non-modulated pyramid WFS signals", "",
+           f"Results folder `{doc.root.resolve()}`; gs-npwfs `{_git_describe()}`. Claims: "
+           + ", ".join(f"{n.get(v, 0)} {v} {C.VERDICTS[v]}" for v in C.VERDICTS) + ".", "",
+           "Verdicts are computed from each study's `summary.json`: ✔ reproduced, ≈ within the looser tolerance "
+           "(or only at this reduced scale), ✘ not reproduced, — not run.", "", "## Claims", "",
+           claims_table_md(doc.rows), ""]
+    for name, folder, rows, items, figs, err in doc.sections:
+        out += [f"## {name}", "", "— not run in this results folder." if folder is None else f"`{folder}`", ""]
+        if err:
+            out += [f"**{err}**", ""]
+        out += [claims_table_md(rows, with_study=False), ""]
+        out += [f"- **{k}**: {_md(v)}" for k, v in items] + ([""] if items else [])
+        for stem, files in figs:
+            png = [f for f in files if f.suffix == ".png"]
+            names = ", ".join(f.name for f in files)
+            if png:
+                out += [f"![{stem}]({os.path.relpath(png[0], here)})", f"*{names}*", ""]
+            else:
+                out += [f"figure files: {names}", ""]
+    out += ["## Sweeps and fidelity experiments", ""]
+    for sw in doc.sweep_sections:
+        exp = sw["experiment"]
+        out += [f"### {exp.title if exp else 'sweep of ' + sw['study'] + ': ' + ', '.join(sw['swept'])}", ""]
+        if exp:
+            out += [exp.question, "", "Rerun: " + " ; ".join(f"`{c}`" for c in exp.commands), ""]
+        out += [f"`{sw['path']}`: {len(sw['jobs'])} jobs, swept "
+                + ", ".join(f"`{k}` ∈ {v}" for k, v in sw["values"].items()), ""]
+        names = [r.claim for r in (sw["claims"][0] if sw["claims"] else [])]
+        cols = sw["swept"] + [m for m, _ in sw["metrics"]] + names
+        out += ["| " + " | ".join(_md(c) for c in cols) + " |", "|" + "---|" * len(cols)]
+        for j, (point, *_rest) in enumerate(sw["jobs"]):
+            cells = [str(point[k]) for k in sw["swept"]] + [C.fmt(v[j]) for _, v in sw["metrics"]]
+            cells += [f"{r.verdict} {r.ours}" for r in sw["claims"][j]]
+            out.append("| " + " | ".join(_md(c) for c in cells) + " |")
+        out.append("")
+        if sw["conclusion"]:
+            out += [f"**Outcome** (computed): {sw['conclusion']}", ""]
+    missing = _missing_experiments(doc)
+    if missing:
+        out += ["Experiments not collected under this folder (run them with the commands shown; the report of "
+                "their folder, or of a folder above it, shows them):", ""]
+        out += [f"- {e.title}: " + " ; ".join(f"`{c}`" for c in e.commands) for e in missing] + [""]
+    return "\n".join(out) + "\n"
+
+
+def _missing_experiments(doc: _Doc) -> list:
+    found = {sw["experiment"].id for sw in doc.sweep_sections if sw["experiment"]}
+    return [e for e in EXPERIMENTS.values() if e.id not in found]
+
+
+def update_readme(readme: Path, doc: _Doc) -> None:
+    """Replace the README's generated claims table (between the markers) with this report's."""
+    text = readme.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        raise ValueError(f"readme: {readme} has no {README_BEGIN} ... {README_END} block to replace")
+    a, b = text.index(README_BEGIN) + len(README_BEGIN), text.index(README_END)
+    table = claims_table_md(doc.rows)
+    note = (f"\n<!-- generated by `python -m pipeline report results_dir={doc.root} readme={readme.name}`; "
+            "do not edit by hand -->\n")
+    readme.write_text(text[:a] + note + table + "\n" + text[b:])
+
+
+def build(root: Path, readme: Path | None = None) -> tuple[Path, Path]:
+    """Write ``root/report.html`` and ``root/report.md``; returns their paths.
+
+    Both are written under temporary names and renamed, so a failure leaves
+    no half-written report.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise ValueError(f"results_dir: {root} is not a folder")
+    doc = _Doc(root)
+    if not doc.studies and not doc.sweeps:
+        raise ValueError(f"results_dir: {root} holds no study results (summary.json) and no sweep.zarr")
+    html_path, md_path = root / "report.html", root / "report.md"
+    pieces = {html_path: to_html(doc), md_path: to_markdown(doc, root)}
+    for p, text in pieces.items():
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(p)
+    if readme is not None:
+        update_readme(Path(readme), doc)
+    return html_path, md_path
