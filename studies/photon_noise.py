@@ -117,7 +117,7 @@ def _order(values: dict) -> list:
 def summary(ds) -> dict:
     ph = ds["photons"].values
     hi, lo = ph.max(), ph.min()
-    out = {"noise_error": {}, "ordering": {}, "bias_error": {}}
+    out = {"noise_error": {}, "ordering": {}, "bias_error": {}, "total_error": {}, "ordering_total": {}}
     for case in ds["case"].values:
         ne = ds["noise_error"].sel(case=case)
         out["noise_error"][str(case)] = {str(r): {f"{p:g}": round(float(ne.sel(reconstructor=r, photons=p)), 5)
@@ -127,6 +127,14 @@ def summary(ds) -> dict:
         out["ordering"][str(case)] = {f: _order(v) for f, v in at.items()}
         out["bias_error"][str(case)] = {str(r): round(float(ds["bias_error"].sel(case=case, reconstructor=r)), 5)
                                         for r in ds["reconstructor"].values}
+        # Error against the truth rather than against the noise-free estimate: the noise and the
+        # reconstructor's own (noise-free) bias in quadrature.
+        total = np.sqrt(ne**2 + ds["bias_error"].sel(case=case) ** 2)
+        out["total_error"][str(case)] = {str(r): {f"{p:g}": round(float(total.sel(reconstructor=r, photons=p)), 5)
+                                                  for p in ph} for r in ds["reconstructor"].values}
+        out["ordering_total"][str(case)] = {
+            f: _order({str(r): float(total.sel(reconstructor=r, photons=p)) for r in ds["reconstructor"].values})
+            for f, p in (("high_flux", hi), ("low_flux", lo))}
     out["flux"] = {"high_flux": float(hi), "low_flux": float(lo)}
     # Noise in Noll 2-11 at the flux nearest the paper's modal plot (8000 photons), flat wavefront.
     p8 = ph[np.argmin(np.abs(np.log(ph / 8000.0)))]
@@ -139,6 +147,8 @@ def summary(ds) -> dict:
         for r in ("gs", "gs_unwrap")}}
     out["definitions"] = {"ordering": "reconstructors by noise_error, smallest first",
                           "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad",
+                          "total_error": "sqrt(noise_error^2 + bias_error^2): the error against the true phase, rad",
+                          "ordering_total": "reconstructors by total_error, smallest first",
                           "low_order_noise": "flat wavefront, flux nearest 8000 photons: noise variance summed over "
                                              "Noll 2-11 (rad^2) and its fraction of the total"}
     out["paper"] = {"ordering": PAPER_ORDER,

@@ -73,19 +73,42 @@ def _fgs_4000(jobs):
 
 
 def _dynamic_range(jobs):
-    return _best(jobs, ("range_ratio_gs25_vs_linear",), 3.0, "the GS(25)/linear 10 % range ratio")
+    text = _best(jobs, ("range_ratio_gs25_vs_linear",), 3.0, "the GS(25)/linear 10 % range ratio")
+    lin = [value(s, ("range", "linear")) for _, s in jobs]
+    gs = [value(s, ("range", "gs_unwrap_25")) for _, s in jobs]
+    if None in lin or None in gs or not lin:
+        return text
+    need = max(gs) / 3.0   # the linear range the paper's ratio would imply, with our GS range
+    at = [v for _, s in jobs if (v := _error_at(s, "linear", need)) is not None]
+    text += f"; the linear range is {min(lin):g}–{max(lin):g} rad in every job"
+    if at:
+        text += (f"; a ratio of 3 with GS's {max(gs):g} rad needs a linear range of {need:.2g} rad, where the linear "
+                 f"nPWFS's mean ε is {min(at):.2f}–{max(at):.2f} (threshold 0.10)")
+    return text
+
+
+def _error_at(summary, reconstructor, rms):
+    """The mean ε at the tested level nearest ``rms``."""
+    try:
+        levels = get(summary, "mean_error", reconstructor)
+    except Missing:
+        return None
+    key = min(levels, key=lambda k: abs(float(k) - rms))
+    return levels[key]
 
 
 def _photon(jobs):
     out = []
     for p, s in jobs:
         try:
-            order = get(s, "ordering", "flat", "high_flux")
+            noise, total = get(s, "ordering", "flat", "high_flux"), get(s, "ordering_total", "flat", "high_flux")
         except Missing:
             continue
-        out.append(f"{', '.join(f'{k}={x}' for k, x in p.items())}: {' < '.join(order)}")
-    return "flat, high flux: " + "; ".join(out) + " (paper: linear < modulated < gs < gs_unwrap)" if out else \
-        "no job recorded an ordering"
+        out.append(f"{', '.join(f'{k}={x}' for k, x in p.items())}: noise {' < '.join(noise)}, "
+                   f"noise + bias {' < '.join(total)}")
+    if not out:
+        return "no job recorded an ordering"
+    return "flat, high flux: " + "; ".join(out) + " (paper: linear < modulated < gs < gs_unwrap)"
 
 
 def _edge(jobs):
@@ -131,17 +154,23 @@ EXPERIMENTS: dict[str, Experiment] = {e.id: e for e in [
         "than on the measuring simulator, or with another push-pull amplitude?",
         "dynamic_range",
         [("linear range", ("range", "linear")), ("GS 25 range", ("range", "gs_unwrap_25")),
-         ("ratio", ("range_ratio_gs25_vs_linear",)), ("linear ε at 0.25", ("mean_error", "linear", "0.25"))],
+         ("ratio", ("range_ratio_gs25_vs_linear",)), ("linear ε at 0.25", ("mean_error", "linear", "0.25")),
+         ("linear ε at 0.5", ("mean_error", "linear", "0.5")),
+         ("modulated range", ("range", "modulated"))],
         _dynamic_range),
     Experiment(
         "d_photon_noise_high_flux", "d. photon noise at high flux",
         "The paper: at high flux GS without unwrapping propagates more noise than the linear and modulated "
-        "sensors; ours ≈ linear. Does it depend on the number of GS iterations?",
+        "sensors; ours ≈ linear. Does it depend on the number of GS iterations, or on the reference the error "
+        "is taken against (the noise-free estimate: noise only; the true phase: noise and GS's own bias)?",
         "photon_noise",
         [("linear 1e8", ("noise_error", "flat", "linear", "1e+08")),
          ("modulated 1e8", ("noise_error", "flat", "modulated", "1e+08")),
          ("GS 1e8", ("noise_error", "flat", "gs", "1e+08")),
-         ("GS + unwrap 1e8", ("noise_error", "flat", "gs_unwrap", "1e+08"))],
+         ("GS + unwrap 1e8", ("noise_error", "flat", "gs_unwrap", "1e+08")),
+         ("GS bias (flat)", ("bias_error", "flat", "gs")),
+         ("GS noise + bias 1e8", ("total_error", "flat", "gs", "1e+08")),
+         ("modulated noise + bias 1e8", ("total_error", "flat", "modulated", "1e+08"))],
         _photon),
     Experiment(
         "e_edge_floor", "e. the small-phase floor at the pupil edge",

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pipeline.report import claims as C
 from pipeline.report import provenance
-from pipeline.report.experiments import EXPERIMENTS
+from pipeline.report.experiments import EXPERIMENTS, value
 from pipeline.report.sweep import SWEEP, job_points, open_sweep
 
 STUDY_ORDER = ["convergence", "linearity", "dynamic_range", "photon_noise", "broadband", "fgs", "closed_loop",
@@ -167,13 +167,11 @@ class _Doc:
                          float(sel["job_wall_s"].values)))
         metrics = []
         if exp is not None:
-            from pipeline.report.experiments import value
-
             metrics = [(label, [value(s or {}, p) for _, s, *_ in jobs]) for label, p in exp.metrics]
         conclusion = exp.conclude([(p, s or {}) for p, s, *_ in jobs]) if exp and exp.conclude else None
         return {"path": path, "study": study, "swept": swept, "values": {k: ds[k].values.tolist() for k in swept},
                 "jobs": jobs, "experiment": exp, "metrics": metrics, "conclusion": conclusion,
-                "claims": [[r for r in C.judge(study, s)] for _, s, *_ in jobs]}
+                "claims": [C.judge(study, s) for _, s, *_ in jobs]}
 
     def counts(self) -> Counter:
         return Counter(r.verdict for r in self.rows)

@@ -44,7 +44,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def _label(value):
-    """A coordinate value: scalars as they are, anything else as its YAML-ish text."""
+    """A coordinate value: scalars as they are (None as "none"), anything else as its JSON text."""
     if isinstance(value, (bool, int, float, str)) or value is None:
         return "none" if value is None else value
     return json.dumps(value)

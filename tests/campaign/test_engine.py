@@ -173,3 +173,35 @@ def test_study_all_runs_every_study_on_one_cluster(tmp_path):
     assert (tmp_path / "report.md").exists()
     again = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", "figures_only=true")
     assert again.returncode == 0, again.stderr[-2000:]
+
+
+def test_progress_bar_on_a_terminal_and_log_records_elsewhere(monkeypatch, caplog):
+    """A terminal gets tqdm's bar with its remaining-time estimate; a log gets a record at most every
+    ``interval`` seconds plus the last one, each with an ETA."""
+    import io
+    import logging
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    monkeypatch.setattr("sys.stderr", tty)
+    bar = engine._Progress(4, True, "fgs")
+    for _ in range(4):
+        bar.step()
+    bar.close()
+    text = tty.getvalue()
+    assert "fgs" in text and "4/4" in text and "<00:00" in text, text   # tqdm's [elapsed<remaining]
+
+    monkeypatch.setattr("sys.stderr", io.StringIO())
+    clock = iter(np.arange(0.0, 100.0, 10.0))   # 10 s per batch
+    monkeypatch.setattr(engine.time, "perf_counter", lambda: float(next(clock)))
+    with caplog.at_level(logging.INFO, logger=engine.log.name):
+        bar = engine._Progress(6, True, "fgs", interval=30.0)
+        for _ in range(6):
+            bar.step()
+    records = [r.getMessage() for r in caplog.records if "batches" in r.getMessage()]
+    assert records == ["fgs: 3/6 batches (50%), 30 s elapsed, ETA 30 s",
+                       "fgs: 6/6 batches (100%), 60 s elapsed, ETA 0 s"], records
+    assert not engine._Progress(3, False, "fgs").bar
