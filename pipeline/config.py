@@ -38,9 +38,9 @@ class SystemConfig:
     fft_plan: Dict[int, str] = field(default_factory=dict)
     fft_size: str = "fast"         # fast: next 2-3-5 length >= q * pupil_px (432 for SEAL, q = 4.075); exact: q * pupil_px
     unwrap: str = "wls"            # wls | skimage | none
-    # GS's pupil amplitude: binary (pixel centres inside the disk) | grey (each pixel's area fraction inside
-    # the disk, as the oversample x finer simulator's binning integrates the edge)
-    pupil_edge: str = "binary"
+    # GS's pupil amplitude: grey (each pixel's area fraction inside the disk, as the oversample x finer
+    # simulator's binning integrates the edge; fidelity experiment e) | binary (pixel centres inside the disk)
+    pupil_edge: str = "grey"
     push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model
     error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this

@@ -165,9 +165,9 @@ def _amplitude(path, target, step=0.25):
     return judge
 
 
-def _ordering(case, flux):
+def _ordering(case, flux, key="ordering"):
     def judge(s):
-        ours = list(get(s, "ordering", case, flux))
+        ours = list(get(s, key, case, flux))
         paper = list(get(s, "paper", "ordering", case, flux))
         d = kendall_distance(ours, paper)
         return (REPRODUCED if d == 0 else WITHIN if d == 1 else NOT_REPRODUCED), " < ".join(ours) + (
@@ -302,6 +302,9 @@ CLAIMS: dict[str, list[Claim]] = {
               "✔ the same order, ≈ one adjacent swap", _ordering("flat", "high_flux")),
         Claim("photon_noise", "flat wavefront, low flux: noise ordering", "linear < gs < modulated < gs_unwrap",
               "✔ the same order, ≈ one adjacent swap", _ordering("flat", "low_flux")),
+        Claim("photon_noise", "flat wavefront, high flux: ordering of the error against the true phase "
+              "(noise and each reconstructor's noise-free bias)", "linear < modulated < gs < gs_unwrap",
+              "✔ the same order, ≈ one adjacent swap", _ordering("flat", "high_flux", "ordering_total")),
         Claim("photon_noise", "the linear nPWFS propagates less noise than the modulated PWFS", "at every flux",
               "✔ every flux, ≈ most", _linear_below_modulated),
         Claim("photon_noise", "unwrapping moves noise into the low orders", "modal plot at 8000 photons",

@@ -239,8 +239,9 @@ def to_html(doc: _Doc) -> str:
              "<p>Verdicts are computed from each study's <code>summary.json</code> against the stated tolerance: "
              "✔ reproduced, ≈ within the looser tolerance (or only at this reduced scale), ✘ not reproduced, "
              "— not run. Measurements are always from the 4× finer binned simulator, never from the "
-             "reconstruction model.</p>",
-             "<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
+             "reconstruction model.</p>"]
+    if doc.rows:
+        parts += ["<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
     for name, folder, rows, items, figs, err in doc.sections:
         parts.append(f'<h2 id="{_e(name)}">{_e(name)}</h2>')
         if folder is None:
@@ -296,8 +297,9 @@ def to_markdown(doc: _Doc, here: Path) -> str:
            f"Results folder `{doc.root.resolve()}`; gs-npwfs `{_git_describe()}`. Claims: "
            + ", ".join(f"{n.get(v, 0)} {v} {C.VERDICTS[v]}" for v in C.VERDICTS) + ".", "",
            "Verdicts are computed from each study's `summary.json`: ✔ reproduced, ≈ within the looser tolerance "
-           "(or only at this reduced scale), ✘ not reproduced, — not run.", "", "## Claims", "",
-           claims_table_md(doc.rows), ""]
+           "(or only at this reduced scale), ✘ not reproduced, — not run.", ""]
+    if doc.rows:
+        out += ["## Claims", "", claims_table_md(doc.rows), ""]
     for name, folder, rows, items, figs, err in doc.sections:
         out += [f"## {name}", "", "— not run in this results folder." if folder is None else f"`{folder}`", ""]
         if err:
