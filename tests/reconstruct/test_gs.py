@@ -109,7 +109,9 @@ def test_precisions_agree():
 @pytest.mark.xfail(strict=True, reason=(
     "MODEL FIDELITY (issue threshold not met; not a coding error): with binned 4x measurements GS "
     "keeps an absolute error floor of ~0.01-0.02 rad at the pupil edge, so at 0.05 rad rms eps after "
-    "10 iterations is ~0.25 at P = 32 (0.14 at 48, 0.09 at 106), not < 0.05; see DESIGN.md 'Model fidelity'"))
+    "10 iterations is ~0.25 at P = 32 (0.14 at 48, 0.09 at 106), not < 0.05; see DESIGN.md 'Model fidelity'. "
+    "The grey-edged pupil amplitude (system.pupil_edge=grey) lowers it to ~0.19 at P = 32 and 0.06 at 106 "
+    "(the next test; fidelity experiment e), still not < 0.05"))
 def test_small_phase_gs_on_the_binned_simulator(seal32, modal_screen):
     """0.05 rad rms, measurements from the 4x binned simulator, 10 iterations: eps < 5%."""
     s = seal32
