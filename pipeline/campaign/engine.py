@@ -278,7 +278,6 @@ def run(cfg: DictConfig, client=None) -> Path:
     try:
         with ResultsLock(out):
             if path.exists():
-                store.unconsolidate(path)                           # it is about to change
                 todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
             own = cluster = None
             if todo and client is None:
@@ -338,6 +337,7 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
         raise CampaignError(f"results_dir: {path} holds a different configuration "
                             f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
     _checked_store(path, layout, batch_size, repair)
+    store.unconsolidate(path)   # sound and ours: it is about to change (a refused store is left as it was)
     n = store.remove_partial_writes(path)
     if n:
         log.info("%s: removed %d partial chunk write(s) of an interrupted run", path, n)

@@ -196,6 +196,7 @@ def repair(path: Path, damage: list[Damage], layout: dict, batch_size: int) -> i
     recompute a few cases that were fine). ``layout`` maps a group's name to
     its :class:`~pipeline.campaign.study.Group`.
     """
+    unconsolidate(path)
     with warnings.catch_warnings():   # zarr warns of the folder whose metadata is being rewritten
         warnings.simplefilter("ignore")
         return _repair(Path(path), damage, layout, batch_size)
