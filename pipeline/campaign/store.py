@@ -32,6 +32,17 @@ import zarr
 
 CONSOLIDATED = False
 DONE = "done"
+_ZARR3 = int(zarr.__version__.split(".")[0]) >= 3
+
+
+def open_group(path: Path, mode: str = "r"):
+    """The store's root group from its exact metadata, never from a consolidated copy.
+
+    zarr 3 reads ``.zmetadata`` when it exists; a completed store has one, and
+    a damaged store's copy would hide the damage from :func:`inspect`.
+    """
+    kw = {"use_consolidated": False} if _ZARR3 else {}
+    return zarr.open_group(str(path), mode=mode, **kw)
 
 
 def config_hash(payload) -> str:
@@ -85,7 +96,7 @@ def _template(coords, variables, case_dims, batch_dim, batch_size, attrs):
 
 
 def _group(path: Path, name: str, mode: str):
-    root = zarr.open_group(str(path), mode=mode)
+    root = open_group(path, mode)
     return root[name] if name else root
 
 
@@ -145,7 +156,7 @@ def inspect(path: Path, expected: dict | None = None) -> list[Damage]:
 
 
 def _inspect(path: Path, expected: dict | None) -> list[Damage]:
-    root = zarr.open_group(str(path), mode="r")
+    root = open_group(path, "r")
     damage: list[Damage] = []
     groups = dict(expected) if expected is not None else {"": None}
     if expected is None:
@@ -267,7 +278,7 @@ def open_tree(path: Path) -> xr.DataTree:
 
 
 def update_attrs(path: Path, **attrs) -> None:
-    zarr.open_group(str(path), mode="r+").attrs.update(attrs)
+    open_group(path, "r+").attrs.update(attrs)
 
 
 def consolidate(path: Path) -> None:
@@ -281,7 +292,7 @@ def unconsolidate(path: Path) -> None:
 
 
 def read_attrs(path: Path) -> dict:
-    return dict(zarr.open_group(str(path), mode="r").attrs)
+    return dict(open_group(path, "r").attrs)
 
 
 def _git_describe() -> str:

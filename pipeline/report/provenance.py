@@ -12,8 +12,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-import zarr
 from omegaconf import OmegaConf
+
+from pipeline.campaign import store
 
 #: Study keys that change how work is cut, not the statistics.
 _NOT_STATISTICS = {"name", "batch_size", "chunk"}
@@ -55,7 +56,7 @@ def read(folder: Path) -> dict:
     """
     path = folder / "data.zarr"
     try:
-        group = zarr.open_group(str(path), mode="r")
+        group = store.open_group(path)
         attrs = dict(group.attrs)
         done, total = _done(group)
     except Exception as exc:   # noqa: BLE001 -- the report says so and goes on

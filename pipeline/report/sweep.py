@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-import zarr
 from omegaconf import OmegaConf
+
+from pipeline.campaign import store
 
 from pipeline.report.provenance import read as read_provenance
 
@@ -117,7 +118,7 @@ def collect(root: Path) -> Path:
 def _job_dataset(job: Path, point: dict) -> xr.Dataset:
     path = job / "data.zarr"
     try:
-        group = zarr.open_group(str(path), mode="r")
+        group = store.open_group(path)
     except Exception as exc:   # noqa: BLE001
         raise CollectError(f"collect: {path} is not a readable store ({type(exc).__name__})") from None
     if "done" not in group:
