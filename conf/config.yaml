@@ -25,4 +25,4 @@ hydra:
     config:
       override_dirname:
         exclude_keys: [results_dir, executor, executor.n_workers, executor.address, executor.connect_timeout,
-                       progress, figures_only, repair, cache_dir]
+                       progress, progress_interval, figures_only, repair, cache_dir]

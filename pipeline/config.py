@@ -87,6 +87,7 @@ class Config:
     seed: int = 0
     figures_only: bool = False
     progress: bool = True
+    progress_interval: float = 30.0   # s between progress log records off a terminal (0: every batch)
     repair: bool = False              # recompute the cases a damaged store lost, instead of refusing it
     cache_dir: Optional[str] = None   # heavy objects (interaction matrices); default results_dir/../.cache
 

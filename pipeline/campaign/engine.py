@@ -380,7 +380,7 @@ def _compute(study, cfg, path, todo, layout, client):
                  for i, region in enumerate(todo)]
         futures = client.compute(tasks)
         region_of = {f.key: r for f, r in zip(futures, todo)}
-        bar = _Progress(len(todo), bool(cfg.progress), study.name)
+        bar = _Progress(len(todo), bool(cfg.progress), study.name, float(cfg.get("progress_interval", 30.0)))
         try:
             for fut in as_completed(futures):
                 values = fut.result()

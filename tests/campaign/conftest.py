@@ -172,9 +172,9 @@ def run_until(args, when_done: int, action):
     """Run the CLI, call ``action(proc)`` once ``when_done`` batches are stored; returns ``(rc, stdout, stderr, at)``.
 
     ``at`` is ``(batches stored, batches in all)`` when the action ran (None if never). Progress is
-    read from the log lines a run prints when not on a terminal.
+    read from the log lines a run prints when not on a terminal (asked for at every batch).
     """
-    proc = start_cli(*args)
+    proc = start_cli(*args, "progress_interval=0")
     lines, err = queue.Queue(), []
     threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True).start()
     threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True).start()
