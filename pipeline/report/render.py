@@ -148,7 +148,12 @@ class _Doc:
             self.rows += rows
             items = _prov_items(provenance.read(folder), provenance.reductions(folder, name)) if folder else []
             self.sections.append((name, folder, rows, items, _figures(folder) if folder else [], err))
-        self.sweep_sections = [self._sweep(p) for p in self.sweeps]
+        self.sweep_sections, self.sweep_errors = [], []
+        for p in self.sweeps:
+            try:
+                self.sweep_sections.append(self._sweep(p))
+            except Exception as exc:   # noqa: BLE001 -- one unreadable sweep is reported, not fatal
+                self.sweep_errors.append(f"{p}: cannot be read ({type(exc).__name__}: {str(exc)[:200]})")
 
     def _sweep(self, path: Path) -> dict:
         ds = open_sweep(path)
@@ -264,6 +269,7 @@ def to_html(doc: _Doc) -> str:
     parts.append("<h2>Sweeps and fidelity experiments</h2>")
     for sw in doc.sweep_sections:
         parts.append(_sweep_html(sw))
+    parts += [f'<p class="v-no">{_e(err)}</p>' for err in doc.sweep_errors]
     missing = _missing_experiments(doc)
     if missing:
         parts.append("<p>Experiments not collected under this folder (run them with the commands shown; "
@@ -331,6 +337,7 @@ def to_markdown(doc: _Doc, here: Path) -> str:
         out.append("")
         if sw["conclusion"]:
             out += [f"**Outcome** (computed): {sw['conclusion']}", ""]
+    out += [f"**{err}**\n" for err in doc.sweep_errors]
     missing = _missing_experiments(doc)
     if missing:
         out += ["Experiments not collected under this folder (run them with the commands shown; the report of "

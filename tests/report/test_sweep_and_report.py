@@ -159,3 +159,14 @@ def test_report_and_collect_bad_input_in_one_line(args, needle, tmp_path):
     assert res.returncode != 0
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], res.stderr
+
+
+def test_an_unreadable_sweep_is_named_in_the_report_not_fatal(tmp_path):
+    bad = tmp_path / "x" / "multirun" / "sweep.zarr"
+    bad.mkdir(parents=True)
+    (bad / ".zattrs").write_text("{")
+    render.build(tmp_path)
+    md = (tmp_path / "report.md").read_text(encoding="utf-8")
+    assert f"{bad}: cannot be read" in md
+    with pytest.raises(ValueError, match="holds no study results"):
+        render.build(tmp_path / "x" / "multirun" / "sweep.zarr")
