@@ -295,7 +295,8 @@ def read_attrs(path: Path) -> dict:
     return dict(open_group(path, "r").attrs)
 
 
-def _git_describe() -> str:
+def git_describe() -> str:
+    """``git describe --always --dirty`` of the package's checkout (``unknown`` outside one)."""
     try:
         out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True,
                              timeout=10, cwd=Path(__file__).resolve().parent)
@@ -320,7 +321,7 @@ def provenance(config_yaml: str) -> dict:
     return {
         "config": config_yaml,
         "package_version": version,
-        "git_describe": _git_describe(),
+        "git_describe": git_describe(),
         "versions": json.dumps(versions),
         "python": platform.python_version(),
         "machine": json.dumps(machine()),

@@ -15,10 +15,10 @@ import datetime as _dt
 import html
 import json
 import os
-import subprocess
 from collections import Counter
 from pathlib import Path
 
+from pipeline.campaign import store
 from pipeline.report import claims as C
 from pipeline.report import provenance
 from pipeline.report.experiments import EXPERIMENTS, value
@@ -43,15 +43,6 @@ dl.prov{display:grid;grid-template-columns:max-content auto;gap:0.1em 1em;font-s
 dl.prov dt{font-weight:600}
 """
 _VCLASS = {C.REPRODUCED: "v-ok", C.WITHIN: "v-near", C.NOT_REPRODUCED: "v-no", C.NOT_RUN: "v-none"}
-
-
-def _git_describe() -> str:
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def discover(root: Path) -> tuple[dict, list]:
@@ -240,7 +231,7 @@ def to_html(doc: _Doc) -> str:
              "<h1>Reproduction report: GS reconstruction of non-modulated pyramid WFS signals</h1>",
              f"<p>Results folder <code>{_e(doc.root.resolve())}</code>; report generated "
              f"{_e(_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'))} by gs-npwfs "
-             f"<code>{_e(_git_describe())}</code>. Claims: {_e(tally)}.</p>",
+             f"<code>{_e(store.git_describe())}</code>. Claims: {_e(tally)}.</p>",
              "<p>Verdicts are computed from each study's <code>summary.json</code> against the stated tolerance: "
              "✔ reproduced, ≈ within the looser tolerance (or only at this reduced scale), ✘ not reproduced, "
              "— not run. Measurements are always from the 4× finer binned simulator, never from the "
@@ -300,7 +291,7 @@ def claims_table_md(rows, with_study=True) -> str:
 def to_markdown(doc: _Doc, here: Path) -> str:
     n = doc.counts()
     out = ["# Reproduction report: GS reconstruction of non-modulated pyramid WFS signals", "",
-           f"Results folder `{doc.root.resolve()}`; gs-npwfs `{_git_describe()}`. Claims: "
+           f"Results folder `{doc.root.resolve()}`; gs-npwfs `{store.git_describe()}`. Claims: "
            + ", ".join(f"{n.get(v, 0)} {v} {C.VERDICTS[v]}" for v in C.VERDICTS) + ".", "",
            "Verdicts are computed from each study's `summary.json`: ✔ reproduced, ≈ within the looser tolerance "
            "(or only at this reduced scale), ✘ not reproduced, — not run.", ""]
