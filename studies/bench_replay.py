@@ -14,8 +14,9 @@ so does the interaction matrix, in parallel chunks of modes.
 
 from __future__ import annotations
 
+import logging
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
@@ -23,13 +24,13 @@ from typing import List, Optional
 
 import numpy as np
 import yaml
-from omegaconf import open_dict
+from omegaconf import OmegaConf, open_dict
 
-from pipeline.bench.calibration import BenchGeometry, Calibration, calibrate, nominal, pupil_grid_size, relative_residual
-from pipeline.bench.fit import fit, model_frames
+from pipeline.bench.calibration import DIAMETER_TOLERANCE, calibrate, pupil_grid_size
+from pipeline.bench.procedure import MODELS, calibrate_and_fit, kept_model
 from pipeline.bench.recording import QUADRANT_LABELS, read_recording
 from pipeline.bench.replay import BenchReplay
-from pipeline.bench.synthesize import BenchSpec, synthesize
+from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
 from pipeline.campaign.cache import DiskCache, worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
@@ -42,6 +43,7 @@ from studies.common import DTYPES, MATRIX_CHUNKS, cpu_backend, _combine_chunks, 
 from studies.linearity import linear_range
 
 CALIBRATION = "calibration"
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -56,7 +58,7 @@ class SyntheticConfig:
     d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])
     focal_camera_set: float = 32.0
     z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
-    segments_across: int = 6
+    pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, missing segments, vanes, obstruction, ...
     photons: float = 1e9
 
 
@@ -68,6 +70,7 @@ class BenchReplayConfig(StudyConfig):
     record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
     fit: bool = True                  # refine the calibrated model by least squares
     fit_max_nfev: int = 150
+    diameter_tolerance: float = DIAMETER_TOLERANCE   # located vs the manifest's pupil.diameter_px, relative
     batch_size: int = 2
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
 
@@ -80,7 +83,7 @@ def _spec(cfg) -> BenchSpec:
                      wavelength=float(s.wavelength), separation=float(s.separation), simulator=sy.simulator,
                      orientation=sy.orientation, detector_px=int(sy.detector_px), n_screens=int(sy.n_screens),
                      focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
-                     focal_camera_set=float(sy.focal_camera_set), segments_across=int(sy.segments_across),
+                     focal_camera_set=float(sy.focal_camera_set), pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
                      photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
 
 
@@ -91,7 +94,7 @@ def prepare(cfg):
     if rec is None:
         path = Path(cfg.results_dir).resolve() / "recording"
         spec = _spec(cfg)
-        want = {"spec": yaml.safe_load(yaml.safe_dump(spec.__dict__)), "seed": int(cfg.seed)}
+        want = {"spec": yaml.safe_load(yaml.safe_dump(asdict(spec))), "seed": int(cfg.seed)}
         if path.exists():
             try:
                 made = yaml.safe_load((path / "synthesis.yaml").read_text())
@@ -137,6 +140,8 @@ def _validate_keys(cfg) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
     if s.fit_max_nfev < 1:
         raise ValueError(f"study.fit_max_nfev: must be >= 1, got {s.fit_max_nfev}")
+    if not 0 < s.diameter_tolerance < 1:
+        raise ValueError(f"study.diameter_tolerance: must be in (0, 1), got {s.diameter_tolerance}")
 
 
 def validate(cfg) -> None:
@@ -149,8 +154,10 @@ def validate(cfg) -> None:
             raise ValueError(f"study.recording: set {ms.name!r} has noll {ms.noll}, outside the reconstructor's "
                              f"Noll 2..{int(cfg.system.n_modes) + 1} (system.n_modes)")
     n = _n_fft(cfg, rec)
-    if n < 2 * pupil_grid_size(rec):
+    if n < 2 * pupil_grid_size(rec, float(cfg.study.diameter_tolerance)):
         raise ValueError(f"system.q: an FFT grid of {n} px cannot hold the {rec.diameter_px:g}-px pupil twice over")
+    # Every refusal of the calibration happens here, before anything is written (about a second).
+    calibrate(rec, n, diameter_tolerance=float(cfg.study.diameter_tolerance))
 
 
 def _n_fft(cfg, rec) -> int:
@@ -172,7 +179,8 @@ def groups(cfg) -> dict:
     rec = load(cfg)
     p = rec.pupil_px
     rows, cols = rec.detector_shape
-    n_cal = worker_cached(("bench-grid", rec.digest), lambda: pupil_grid_size(rec))   # every batch asks
+    n_cal = worker_cached(("bench-grid", rec.digest, float(cfg.study.diameter_tolerance)),   # every batch asks
+                          lambda: pupil_grid_size(rec, float(cfg.study.diameter_tolerance)))
     cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
     scalar = lambda desc, units="1": Variable((), units=units, description=desc)  # noqa: E731
     out = {CALIBRATION: Group(
@@ -180,7 +188,7 @@ def groups(cfg) -> dict:
                 "row": np.arange(rows), "col": np.arange(cols)},
         case_dims=(), batch_dim=None,
         variables={
-            "pupil": Variable(("y", "x"), units="1", description="fitted model's pupil amplitude on its grid "
+            "pupil": Variable(("y", "x"), units="1", description="kept model's pupil amplitude on its grid "
                                                                  "(detector pixels from its centre)"),
             "gap_depth": scalar("fitted depth of the measured gaps (1: as measured, 0: none)"),
             "face_tilts": Variable(("face", "axis"), units="px", description="fitted image displacement per face"),
@@ -193,10 +201,19 @@ def groups(cfg) -> dict:
             "pupil_scale": scalar("fitted magnification of the calibrated pupil"),
             "reference_residual_nominal": scalar("relative L2 of a nominal model's flat image vs reference"),
             "reference_residual_before": scalar("relative L2 of the calibrated model's flat image vs reference"),
-            "reference_residual_after": scalar("relative L2 of the fitted model's flat image vs reference"),
+            "reference_residual_after": scalar("relative L2 of the kept model's flat image vs reference"),
             "pupil_residual_before": Variable(("face",), description="relative L2 of the model's pupil frames"),
             "pupil_residual_after": Variable(("face",), description="the same after the fit"),
             "fit_evaluations": Variable((), dtype=np.int32, description="residual evaluations of the fit"),
+            "reference_residual_fitted": scalar("relative L2 of the least-squares fit's flat image vs reference, "
+                                                "kept or not (NaN without a fit)"),
+            "model_kept": Variable((), dtype=np.int8, description="the model the recording is replayed through, the "
+                                   "one of lowest reference residual: " +
+                                   ", ".join(f"{k} {m}" for k, m in enumerate(MODELS))),
+            "fit_limit_reached": Variable((), dtype=np.int8, description="1: the fit stopped at study.fit_max_nfev "
+                                          "evaluations, not at a minimum"),
+            "n_modes_supported": Variable((), dtype=np.int32, description="independent Zernike modes the calibrated "
+                                          "pupil carries (of system.n_modes)"),
             "reference": Variable(("row", "col"), units="count", description="measured reference, dark subtracted"),
             "reference_model_before": Variable(("row", "col"), units="count", description="calibrated model, flat"),
             "reference_model_after": Variable(("row", "col"), units="count", description="fitted model, flat"),
@@ -258,49 +275,23 @@ def groups(cfg) -> dict:
 def _cal_payload(cfg) -> dict:
     s = cfg.system
     return {"kind": "bench-calibration", "recording": load(cfg).digest, "q": s.q, "fft_size": s.fft_size,
-            "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev)}
+            "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev),
+            "diameter_tolerance": float(cfg.study.diameter_tolerance)}
 
 
 def _calibration_chunk(cfg, i):
     rec = load(cfg)
-    cal = calibrate(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system))
-    res = fit(cal, rec, max_nfev=int(cfg.study.fit_max_nfev)) if cfg.study.fit else None
-    fitted = res.calibration if res else cal
-    before = model_frames(cal, rec)
-    after = model_frames(fitted, rec) if res else before
-    nom = nominal(cal, rec.diameter_px)
-    g = fitted.geometry
-    return {
-        "structure": cal.structure, "pupil": fitted.pupil, "diameter": np.float64(cal.diameter),
-        "centres": cal.centres, "levels": cal.levels, "origin": np.asarray(cal.origin),
-        "tilts_calibrated": cal.geometry.tilts_px, "tilts": g.tilts_px, "apex_offset": np.asarray(g.apex_offset),
-        "scale": np.float64(g.scale), "gap_depth": np.float64(g.gap_depth),
-        "residual_nominal": relative_residual(model_frames(nom, rec)[0], cal.reference),
-        "pupil_before": relative_residual(before[1:], cal.subtract_dark(rec.pupil_frames)),
-        "pupil_after": relative_residual(after[1:], cal.subtract_dark(rec.pupil_frames)),
-        # Model flat images in counts: the gain is the model's flux over the detector / the reference's.
-        "reference_before": before[0] * cal.reference.sum() / before[0].sum(),
-        "reference_after": after[0] * cal.reference.sum() / after[0].sum(),
-        "residual_before": relative_residual(before[0], cal.reference),
-        "residual_after": relative_residual(after[0], cal.reference),
-        "nfev": np.int64(res.n_evaluations if res else 0),
-    }
+    return calibrate_and_fit(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system),
+                             fit=bool(cfg.study.fit), max_nfev=int(cfg.study.fit_max_nfev),
+                             diameter_tolerance=float(cfg.study.diameter_tolerance))
 
 
 def calibration(cfg, cache) -> tuple:
-    """(calibrated, fitted) :class:`Calibration` of the recording, and the stored arrays."""
+    """(the kept :class:`Calibration` of the recording, the stored arrays)."""
     cache = cache if cache is not None else DiskCache(cfg.get("cache_dir"))
     a = cache.get("bench-calibration", _cal_payload(cfg), lambda: _calibration_chunk(cfg, 0))
     rec = load(cfg)
-    ref = rec.reference - (0 if rec.dark is None else rec.dark)
-    cal = Calibration(n_fft=_n_fft(cfg, rec), structure=a["structure"], diameter=float(a["diameter"]),
-                      centres=a["centres"], levels=a["levels"], origin=tuple(int(v) for v in a["origin"]),
-                      detector_shape=tuple(rec.detector_shape), geometry=BenchGeometry(tilts_px=a["tilts_calibrated"]),
-                      reference=ref, dark=rec.dark, dtype=DTYPES[cfg.system.dtype],
-                      fft_backend=cpu_backend(cfg.system))
-    fitted = replace(cal, geometry=BenchGeometry(tilts_px=a["tilts"], apex_offset=tuple(a["apex_offset"]),
-                                                 scale=float(a["scale"]), gap_depth=float(a["gap_depth"])))
-    return cal, fitted, a
+    return kept_model(a, rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system)), a
 
 
 def _im_payload(cfg) -> dict:
@@ -309,7 +300,7 @@ def _im_payload(cfg) -> dict:
 
 
 def _replay(cfg, cache=None) -> BenchReplay:
-    _, fitted, _ = calibration(cfg, cache)
+    fitted, _ = calibration(cfg, cache)
     rec = load(cfg)
     return worker_cached(("bench-replay", _im_payload(cfg), cfg.system.unwrap),
                          lambda: BenchReplay(fitted, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
@@ -333,7 +324,7 @@ def shared(cfg) -> list:
 
 
 def setup(cfg, cache):
-    _, _, arrays = calibration(cfg, cache)
+    _, arrays = calibration(cfg, cache)
     rp = _replay(cfg, cache)
 
     def build():   # without a disk cache (the engine builds it in parallel chunks when there is one)
@@ -343,7 +334,7 @@ def setup(cfg, cache):
     m = cache.get("interaction-matrix", _im_payload(cfg), build)
     linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
     return SimpleNamespace(recording=load(cfg), replay=rp, linear=linear, calibration=arrays,
-                           interior=erode(rp.truth_disk, int(cfg.system.error_erosion_px)).astype(float))
+                           interior=erode(rp.truth_pupil, int(cfg.system.error_erosion_px)).astype(float))
 
 
 # -- the cases -------------------------------------------------------------------------------
@@ -354,9 +345,11 @@ def compute(ctx, cfg, region, seeds) -> dict:
         a = ctx.calibration
         return {"pupil": a["pupil"], "face_tilts": a["tilts"], "face_tilts_calibrated": a["tilts_calibrated"],
                 "pupil_centres": a["centres"], "face_levels": a["levels"], "apex_offset": a["apex_offset"],
-                "pupil_diameter": a["diameter"] * a["scale"], "pupil_diameter_calibrated": a["diameter"],
+                "pupil_diameter": a["diameter"] * a["scale"], "pupil_diameter_calibrated": a["diameter_calibrated"],
                 "pupil_scale": a["scale"], "gap_depth": a["gap_depth"], "reference_residual_nominal": a["residual_nominal"],
                 "reference_residual_before": a["residual_before"], "reference_residual_after": a["residual_after"],
+                "reference_residual_fitted": a["residual_fitted"], "model_kept": a["model_kept"],
+                "fit_limit_reached": a["fit_limit_reached"], "n_modes_supported": np.int32(ctx.replay.basis.n_supported),
                 "pupil_residual_before": a["pupil_before"][_face_order(ctx)],
                 "pupil_residual_after": a["pupil_after"][_face_order(ctx)], "fit_evaluations": a["nfev"],
                 "reference": ctx.replay.cal.reference, "reference_model_before": a["reference_before"],
@@ -383,7 +376,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
            "phase_gs_iter": phase_it, "phase_gs_wrapped_iter": np.moveaxis(rp.to_truth_grid(wrapped), 0, 1),
            "phase_gs_projected": rp.basis_out.synthesize(rp.project(unwrapped[-1])),
            "frame_measured": rp.cal.subtract_dark(frames), "frame_model": rp.model_frames(unwrapped[at])}
-    disk = rp.truth_disk
+    disk = rp.truth_pupil
     if ms.truth is not None:
         truth = ms.truth[region["frame"]]
         out.update(truth=truth, truth_projected=rp.basis_out.synthesize(rp.basis_out.project(truth)),
@@ -431,7 +424,16 @@ def summary(tree) -> dict:
         "pupil_residual_before": _r(np.mean(c["pupil_residual_before"].values)),
         "pupil_residual_after": _r(np.mean(c["pupil_residual_after"].values)),
         "fit_evaluations": int(c["fit_evaluations"]),
+        "reference_residual_fitted": _r(c["reference_residual_fitted"]),
+        "model_kept": MODELS[int(c["model_kept"])],
+        "fit_limit_reached": bool(int(c["fit_limit_reached"])),
+        "n_modes_supported": int(c["n_modes_supported"]),
     }, "sets": {}}
+    if out["calibration"]["fit_limit_reached"]:
+        log.warning("bench_replay: the model fit stopped at its evaluation limit (%d evaluations, "
+                    "study.fit_max_nfev), not at a minimum; the %s model is kept (reference residual %s)",
+                    out["calibration"]["fit_evaluations"], out["calibration"]["model_kept"],
+                    out["calibration"]["reference_residual_after"])
     for name in sorted(tree.children):           # a zarr group lists its children in no fixed order
         if name == CALIBRATION:
             continue
@@ -457,10 +459,14 @@ def summary(tree) -> dict:
     out["definitions"] = {
         "reference_residual_*": "relative L2 over the detector of the model's flat image against the reference "
                                 "(both normalised to unit sum): nominal (clear disk, perfect pyramid), before "
-                                "(calibrated from the pupil frames), after (least-squares fit)",
+                                "(calibrated from the pupil frames), fitted (least-squares fit), after (the kept "
+                                "model: the lowest of the three, named by model_kept)",
+        "n_modes_supported": "independent Zernike modes the calibrated pupil carries (rank of the projection's "
+                             "Gram matrix at a relative eigenvalue cutoff of 1e-6)",
         "linear_range": "the linearity study's: largest A with |measured - a| <= 0.1|a| for every |a| <= A",
-        "error_*": "median over frames of eps = rms(rec - truth) / rms(truth), piston removed, on the P x P disk "
-                   "(interior: eroded by system.error_erosion_px)",
+        "error_*": "median over frames of eps = rms(rec - truth) / rms(truth), piston removed, on the lit pupil "
+                   "of the P x P grid (the disk less where the calibrated pupil amplitude is < 1/2: vanes, "
+                   "obstruction, missing segments; interior: eroded by system.error_erosion_px)",
         "image_residual": "median relative L2 of the fitted model's image of the reconstruction against the frame",
     }
     out["paper"] = {"model_from": "4 pupil frames (tip/tilt)",

@@ -14,5 +14,6 @@ study:
     focal_screens: 2
     d_over_r0: [4.0, 16.0]
     focal_camera_set: 16.0
-    segments_across: 3
+    pupil:
+      segments_across: 3
     z_amplitudes: [-1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5]

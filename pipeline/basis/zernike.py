@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from scipy.linalg import cho_solve
+
 from pipeline.hcipy_import import hcipy as import_hcipy
+
+#: Relative eigenvalue cutoff of the projection's Gram matrix: below ``RCOND * largest`` a
+#: combination of modes is not seen by the support (an annulus, vanes, missing segments) and is
+#: left out of the least squares (its coefficients are the minimum-norm ones).
+RCOND = 1e-6
 
 
 class ZernikeBasis:
@@ -82,7 +89,7 @@ class ZernikeBasis:
         if pupil.shape != (n_px, n_px):
             raise ValueError(f"pupil: shape {pupil.shape} does not match n_px = {n_px}")
         self.weights = pupil
-        self._gram = None
+        self._solver = None
 
     def __len__(self) -> int:
         return self.modes.shape[0]
@@ -114,6 +121,11 @@ class ZernikeBasis:
     def project(self, phase: np.ndarray) -> np.ndarray:
         """Weighted least-squares coefficients of phase maps on the modes.
 
+        On any support (an annulus, vanes, missing segments, a few pixels) it returns the
+        minimum-norm least-squares solution: modes the weights cannot tell apart share their
+        coefficient (see :data:`RCOND` and :attr:`n_supported`); it never raises on a rank-deficient
+        support.
+
         Parameters
         ----------
         phase : ndarray, shape (..., n_px, n_px)
@@ -127,19 +139,42 @@ class ZernikeBasis:
         if phase.shape[-2:] != (self.n_px, self.n_px):
             raise ValueError(f"phase: expected shape (..., {self.n_px}, {self.n_px}), got {phase.shape}")
         modes = self.modes.reshape(len(self), -1)
-        if self._gram is None:
-            # The modes are only nearly orthogonal on pixels: solve the normal equations.
+        flat = (phase * self.weights).reshape(phase.shape[:-2] + (-1,))
+        rhs = np.zeros(flat.shape[:-1] + (len(self),), dtype=np.result_type(flat.dtype, np.float64))
+        for cols in self._pixel_blocks():
+            rhs += flat[..., cols] @ modes[:, cols].T.astype(np.float64)
+        b = np.moveaxis(np.atleast_2d(rhs), -1, 0).reshape(len(self), -1)
+        kind, a, w = self._normal_equations()
+        if kind == "cholesky":
+            sol = cho_solve((a, True), b)
+        else:   # the support cannot carry every mode: minimum-norm solution on the modes it sees
+            sol = a @ ((a.T @ b) / w[:, None])
+        return np.moveaxis(sol.reshape((len(self),) + rhs.shape[:-1]), 0, -1)
+
+    @property
+    def n_supported(self) -> int:
+        """How many independent mode combinations the weights carry (the Gram matrix's rank at
+        :data:`RCOND`); ``len(self)`` on a full disk."""
+        kind, a, w = self._normal_equations()
+        return len(self) if kind == "cholesky" else int(w.size)
+
+    def _normal_equations(self):
+        """The factorised Gram matrix of the weighted modes: Cholesky where it is well conditioned
+        (the modes are only nearly orthogonal on pixels), else its eigenvectors above the cutoff."""
+        if self._solver is None:
+            modes = self.modes.reshape(len(self), -1)
             w = self.weights.ravel()
             g = np.zeros((len(self), len(self)))
             for cols in self._pixel_blocks():
                 b = modes[:, cols].astype(np.float64)
                 g += (b * w[cols]) @ b.T
-            self._gram = np.linalg.cholesky(g)
-        flat = (phase * self.weights).reshape(phase.shape[:-2] + (-1,))
-        rhs = np.zeros(flat.shape[:-1] + (len(self),), dtype=np.result_type(flat.dtype, np.float64))
-        for cols in self._pixel_blocks():
-            rhs += flat[..., cols] @ modes[:, cols].T.astype(np.float64)
-        from scipy.linalg import cho_solve
-
-        sol = cho_solve((self._gram, True), np.moveaxis(np.atleast_2d(rhs), -1, 0).reshape(len(self), -1))
-        return np.moveaxis(sol.reshape((len(self),) + rhs.shape[:-1]), 0, -1)
+            lam, vec = np.linalg.eigh(g)
+            keep = lam > RCOND * max(lam[-1], np.finfo(float).tiny)
+            if keep.all():
+                try:
+                    self._solver = ("cholesky", np.linalg.cholesky(g), None)
+                except np.linalg.LinAlgError:
+                    pass
+            if self._solver is None:
+                self._solver = ("eigen", vec[:, keep], lam[keep])
+        return self._solver

@@ -1,16 +1,18 @@
 """Bench calibration (the paper's section 4.1): the nPWFS model from a recording alone.
 
-From the four tip/tilt pupil frames: each pupil image is located to sub-pixel
-precision (a circle fitted to the 50 % crossings of its edge along 360 rays,
-gaps rejected as outliers); the diameter is that circle's, corrected for the
-inward shift of a pupil image's edge seen through a single face (measured on
-the same propagation, see :func:`edge_bias`), so it is not an integer in
-general; the images are recentred by spline interpolation and averaged into
-the pupil's measured structure (segment gaps, spiders, illumination), which
-the model pupil keeps inside a disk of the calibrated diameter with a grey,
-area-sampled edge (near the edge each face's light loss blurs the images, so
-the circle stands in for them there). The face tilts are the image positions,
-each assigned to the face the recording's ``pupil_quadrants`` names (so either
+From the four tip/tilt pupil frames: each pupil image's outer edge is located
+to sub-pixel precision (:mod:`pipeline.bench.pupil_location`: whatever vanes,
+an obstruction or missing segments cut it into) and checked against the
+manifest's diameter and a square pyramid layout; the diameter is the fitted
+circle's, corrected for the inward shift of a pupil image's edge seen through
+a single face (measured on the same propagation, see :func:`edge_bias`), so it
+is not an integer in general; the images are recentred by spline
+interpolation and averaged, and the pupil's structure (segment gaps, vanes,
+obstruction, missing segments, illumination) is the amplitude whose images
+through the model reproduce that mean (:func:`measured_structure`: the blur of
+each face's light loss divided out), inside a disk of the calibrated diameter
+with a grey, area-sampled edge. The face tilts are the image positions, each
+assigned to the face the recording's ``pupil_quadrants`` names (so either
 pyramid orientation gives the right sign). The detector frame is placed on the
 model's FFT grid where those positions say it sits, and counts are turned
 into the model's intensity units with one gain taken from the ``reference``.
@@ -28,102 +30,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
+from pipeline.bench.pupil_location import check_layout, locate_pupil
 from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FocalMask
 from pipeline.optics.pwfs import PyramidModel
 
-#: Rays along which the pupil edge is located.
-N_RAYS = 360
-#: Edge level, in units of the interior intensity (see :func:`locate_pupil`).
-EDGE_LEVEL = 0.5
-
-
-@dataclass(frozen=True)
-class PupilImage:
-    """One pupil image on the detector.
-
-    Attributes
-    ----------
-    centre : (float, float)
-        Centre (x, y), detector pixels.
-    diameter : float
-        Fitted edge circle's diameter, pixels.
-    level : float
-        Median interior intensity (counts), the face's throughput times the source's.
-    """
-
-    centre: tuple
-    diameter: float
-    level: float
-
-
-def _edge_radii(frame, centre, radius, level, half_width=6.0, threshold=EDGE_LEVEL):
-    """Outermost 50 % crossing of ``frame / level`` along rays from ``centre`` (NaN where none)."""
-    angles = 2 * np.pi * np.arange(N_RAYS) / N_RAYS
-    r = np.arange(max(radius - half_width, 1.0), radius + half_width, 0.05)
-    xs = centre[0] + np.cos(angles)[:, None] * r
-    ys = centre[1] + np.sin(angles)[:, None] * r
-    g = ndimage.map_coordinates(frame, [ys, xs], order=1, mode="constant", cval=0.0) / level
-    out = np.full(N_RAYS, np.nan)
-    above = g >= threshold
-    for k in range(N_RAYS):
-        idx = np.nonzero(above[k, :-1] & ~above[k, 1:])[0]
-        if idx.size:
-            i = idx[-1]
-            t = (g[k, i] - threshold) / (g[k, i] - g[k, i + 1])
-            out[k] = r[i] + t * (r[i + 1] - r[i])
-    return angles, out
-
-
-def _fit_circle(x, y):
-    """Algebraic least-squares circle ``x^2 + y^2 + D x + E y + F = 0`` -> (cx, cy, R)."""
-    a = np.column_stack([x, y, np.ones_like(x)])
-    (d, e, f), *_ = np.linalg.lstsq(a, -(x**2 + y**2), rcond=None)
-    cx, cy = -d / 2, -e / 2
-    return cx, cy, float(np.sqrt(cx**2 + cy**2 - f))
-
-
-def _bright_region(f: np.ndarray, name: str = "frame"):
-    """(the largest region above half the top intensity, holes filled; its median interior level)."""
-    top = np.percentile(f, 99.5)
-    labels, n = ndimage.label(f > 0.5 * top) if top > 0 else (None, 0)
-    if n == 0:
-        raise ValueError(f"{name}: no illuminated pupil image found")
-    sizes = ndimage.sum_labels(np.ones_like(f), labels, index=np.arange(1, n + 1))
-    region = labels == (1 + int(np.argmax(sizes)))
-    region = ndimage.binary_fill_holes(ndimage.binary_closing(region, iterations=2))
-    interior = ndimage.binary_erosion(region, iterations=3)
-    return region, float(np.median(f[interior if interior.any() else region]))
-
-
-def locate_pupil(frame: np.ndarray, name: str = "frame") -> PupilImage:
-    """Locate the brightest pupil image of a frame to sub-pixel precision.
-
-    Parameters
-    ----------
-    frame : ndarray, shape (rows, cols)
-        Dark-subtracted intensity in which one pupil image holds most of the light.
-    name : str
-        Used in error messages.
-    """
-    f = np.asarray(frame, dtype=float)
-    region, level = _bright_region(f, name)
-    cy, cx = ndimage.center_of_mass(region)
-    radius = np.sqrt(region.sum() / np.pi)
-    if radius < 3:
-        raise ValueError(f"{name}: the brightest region is {2 * radius:.1f} px across, not a pupil image")
-    for _ in range(3):
-        angles, r = _edge_radii(f, (cx, cy), radius, level)
-        ok = np.isfinite(r)
-        for _ in range(3):   # gaps and spiders give inner crossings: reject them as outliers
-            if ok.sum() < 20:
-                raise ValueError(f"{name}: pupil edge not found")
-            cx_, cy_, rad = _fit_circle(cx + r[ok] * np.cos(angles[ok]), cy + r[ok] * np.sin(angles[ok]))
-            dist = np.hypot(cx + r * np.cos(angles) - cx_, cy + r * np.sin(angles) - cy_) - rad
-            mad = np.median(np.abs(dist[ok])) + 1e-3
-            ok = np.isfinite(r) & (np.abs(dist) < max(4 * mad, 0.3))
-        cx, cy, radius = cx_, cy_, rad
-    return PupilImage(centre=(float(cx), float(cy)), diameter=float(2 * radius), level=level)
-
+#: Default relative tolerance of the located pupil diameter against the manifest's ``pupil.diameter_px``.
+DIAMETER_TOLERANCE = 0.10
+#: Updates of :func:`measured_structure`.
+STRUCTURE_ITERATIONS = 5
 
 @dataclass(frozen=True)
 class BenchGeometry:
@@ -334,21 +248,24 @@ def grey_disk(n_px: int, diameter: float, oversample: int = 8) -> np.ndarray:
     return t.reshape(n_px, oversample, n_px, oversample).mean(axis=(1, 3))
 
 
-def edge_bias(n_fft: int, n_pupil: int, diameter: float, tilts_px, push_phases) -> float:
+def clear_model(n_fft: int, n_pupil: int, diameter: float, tilts_px) -> PyramidModel:
+    """A clear disk of ``diameter`` (amplitude sqrt(area fraction)) through a model with the measured
+    tilts: its pushed images are what the calibration frames of a clear pupil would show."""
+    # Amplitude sqrt(area fraction): a pixel half covered then holds half the light, as on a detector.
+    disk = np.sqrt(grey_disk(n_pupil, diameter))
+    return PyramidModel(disk, FocalMask(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
+
+
+def edge_bias(clear: list, diameter: float) -> float:
     """How much :func:`locate_pupil` underestimates a pupil's diameter seen through one face.
 
     The face passes only the focal quadrant around the pushed PSF, so the light of the edge's
     high spatial frequencies goes to the other faces: a coherent edge blur of ~D / (2 push)
     that moves the 50 % contour inward (by 1-2 % of D on these pupils). The bias is measured
-    on the same propagation: a clear disk of ``diameter`` (amplitude sqrt(area fraction)) through
-    a model with the measured tilts, pushed like the frames, located like them. Returns located
-    minus true diameter, pixels.
+    on the same propagation: ``clear`` are the located pushed images of a :func:`clear_model`
+    of ``diameter``. Returns located minus true diameter, pixels.
     """
-    # Amplitude sqrt(area fraction): a pixel half covered then holds half the light, as on a detector.
-    disk = np.sqrt(grey_disk(n_pupil, diameter))
-    model = PyramidModel(disk, FocalMask(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
-    images = model.image(push_phases)
-    return float(np.mean([locate_pupil(im).diameter for im in images]) - diameter)
+    return float(np.mean([im.diameter for im in clear]) - diameter)
 
 
 def _grid_size(located_diameter: float) -> int:
@@ -356,18 +273,40 @@ def _grid_size(located_diameter: float) -> int:
     return int(np.ceil(located_diameter * 1.05)) + 2
 
 
-def _pupil_images(recording) -> list:
+def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> list:
+    """The four located pupil images (recording order), checked against the manifest.
+
+    Each image's diameter must be within ``diameter_tolerance`` (relative) of the manifest's
+    ``pupil.diameter_px``, and the four centres a square layout in ``pupil_quadrants``' order
+    (:func:`~pipeline.bench.pupil_location.check_layout`).
+
+    Raises
+    ------
+    ValueError
+        One line naming the frame (``calibration.pupil_frames[k]``) or the key, and the numbers.
+    """
     dark = 0 if recording.dark is None else recording.dark
-    return [locate_pupil(recording.pupil_frames[k] - dark, name=f"calibration.pupil_frames[{k}] ({label})")
-            for k, label in enumerate(recording.pupil_quadrants)]
+    nominal_d = float(recording.diameter_px)
+    out = []
+    for k, label in enumerate(recording.pupil_quadrants):
+        where = f"calibration.pupil_frames[{k}] ({label})"
+        im = locate_pupil(recording.pupil_frames[k] - dark, name=where, diameter_guess=nominal_d)
+        if abs(im.diameter / nominal_d - 1) > diameter_tolerance:
+            raise ValueError(f"{where}: the located pupil is {im.diameter:.1f} px across, the manifest's "
+                             f"pupil.diameter_px is {nominal_d:g} (tolerance {diameter_tolerance:.0%}, "
+                             f"study.diameter_tolerance widens it)")
+        out.append(im)
+    check_layout([im.centre for im in out], recording.pupil_quadrants, [im.diameter for im in out])
+    return out
 
 
-def pupil_grid_size(recording) -> int:
+def pupil_grid_size(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> int:
     """Pixels across the model pupil :func:`calibrate` will build for ``recording``."""
-    return _grid_size(float(np.mean([im.diameter for im in _pupil_images(recording)])))
+    return _grid_size(float(np.mean([im.diameter for im in pupil_images(recording, diameter_tolerance)])))
 
 
-def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "auto") -> Calibration:
+def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "auto",
+              diameter_tolerance: float = DIAMETER_TOLERANCE) -> Calibration:
     """Calibrate the nPWFS model from a :class:`~pipeline.bench.recording.Recording`.
 
     Parameters
@@ -377,10 +316,12 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
         The model's FFT grid, detector pixels (e.g. ``q * diameter_px``).
     dtype, fft_backend
         Precision and FFT library of the model.
+    diameter_tolerance : float
+        Relative tolerance of the located diameter against the manifest's (see :func:`pupil_images`).
     """
     dark = recording.dark
     frames = recording.pupil_frames - (0 if dark is None else dark)
-    images = _pupil_images(recording)
+    images = pupil_images(recording, diameter_tolerance)
     face = [QUADRANTS.index(q) for q in recording.pupil_quadrants]
     centres = np.zeros((4, 2))
     levels = np.zeros(4)
@@ -397,21 +338,74 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     origin = tuple(int(v) for v in np.round(grid_centre - centres.mean(axis=0)))
     tilts = centres + np.asarray(origin) - grid_centre
     ref = recording.reference - (0 if dark is None else dark)
+    _check_reference(ref, images)
     cal = Calibration(n_fft=int(n_fft), structure=np.ones((n_pupil, n_pupil)), diameter=located, centres=centres,
                       levels=levels / levels.mean(), origin=origin, detector_shape=tuple(recording.detector_shape),
                       geometry=BenchGeometry(tilts_px=tilts), reference=ref, dark=dark, dtype=dtype,
                       fft_backend=fft_backend)
-    bias = edge_bias(n_fft, n_pupil, located, tilts,
-                     cal.push_phases(recording.offset_lambda_over_d, QUADRANTS))
-    cal.diameter = located - bias
-    # Inside, the measured structure; near the edge, where each face's light loss blurs the image
-    # over ~D / (2 push), the fitted circle instead: its edge is sharp (grey only by area).
-    push = min(recording.offset_lambda_over_d, n_pupil / 5) / np.sqrt(2)
-    blur = max(2.0, cal.diameter / (2 * push))
-    c = np.arange(n_pupil) - (n_pupil - 1) / 2
-    xx, yy = np.meshgrid(c, c)
-    cal.structure = np.where(np.hypot(xx, yy) < cal.diameter / 2 - blur, np.minimum(np.sqrt(intensity), 1.0), 1.0)
+    pushes = cal.push_phases(recording.offset_lambda_over_d, QUADRANTS)
+    model = clear_model(n_fft, n_pupil, located, tilts)
+    clear = [locate_pupil(im, diameter_guess=located) for im in model.image(pushes)]
+    cal.diameter = located - edge_bias(clear, located)
+    cal.structure = measured_structure(intensity, model, pushes, [im.centre for im in clear],
+                                       [im.level for im in clear], cal.diameter)
     return cal
+
+
+def _check_reference(ref: np.ndarray, images: list) -> None:
+    """Refuse a reference that shows no light where the pupil images are (any exposure is fine).
+
+    The noise is the rms of the dark-subtracted frame's negative pixels: only noise about zero
+    goes below it.
+    """
+    rows, cols = ref.shape
+    yy, xx = np.mgrid[:rows, :cols]
+    lit = np.zeros(ref.shape, bool)
+    for im in images:
+        lit |= np.hypot(xx - im.centre[0], yy - im.centre[1]) < 0.4 * im.diameter
+    inside = float(np.median(ref[lit]))
+    neg = ref[ref < 0]
+    noise = float(np.sqrt(np.mean(neg**2))) if neg.size else 0.0
+    if not inside > 5 * noise:
+        raise ValueError(f"calibration.reference: no light in the pupil images (median {inside:.3g} counts inside "
+                         f"them, noise {noise:.3g} counts)")
+
+
+def measured_structure(intensity, model: PyramidModel, push_phases, centres, levels, diameter: float,
+                       n_iter: int = STRUCTURE_ITERATIONS) -> np.ndarray:
+    """The pupil's transmission (amplitude) whose pushed images through ``model`` match ``intensity``.
+
+    Each face passes only the focal quadrant around the pushed PSF, so its pupil image is the
+    pupil blurred by the light lost to the other faces (over ~D / (2 push)): vanes, an
+    obstruction's rim and segment gaps come out shallower and wider than they are. This divides
+    that blur out with multiplicative updates ``s <- s sqrt(measured / modelled)`` (the amplitude
+    step of Gerchberg-Saxton), ``s`` kept in [0, 1], the disk's grey edge fixed.
+
+    Parameters
+    ----------
+    intensity : ndarray, shape (n, n)
+        The measured pupil images' recentred mean (:func:`recentred_mean`, interior ~1).
+    model : PyramidModel
+        A model with the calibrated tilts (its ``pupil`` is replaced while iterating).
+    push_phases : ndarray, shape (4, n, n)
+        The calibration pushes.
+    centres, levels
+        Where the model's pushed images of a clear disk sit on its grid and their levels
+        (the same recentring and normalisation as the measured images').
+    diameter : float
+        The calibrated diameter, pixels.
+    n_iter : int
+        Updates (each costs the four pushed images).
+    """
+    n = intensity.shape[0]
+    area = grey_disk(n, diameter)
+    inside = area > 0
+    s = np.ones((n, n))
+    for _ in range(n_iter):
+        model.pupil = np.sqrt(area) * s
+        m = recentred_mean(model.image(push_phases), centres, levels, n)
+        s = np.where(inside, np.clip(s * np.sqrt(intensity / np.maximum(m, 1e-6)), 0.0, 1.0), 1.0)
+    return s
 
 
 def nominal(cal: Calibration, diameter_px: float) -> Calibration:

@@ -47,6 +47,12 @@ class FitResult:
     pupil_before, pupil_after : ndarray, shape (4,)
         The same for the four pupil frames (recording order).
     n_evaluations : int
+    limit_reached : bool
+        The least squares stopped at ``max_nfev`` evaluations, not at a minimum.
+    kept : str
+        ``"fitted"``, or ``"calibrated"`` when the fit was worse on the reference.
+    reference_fitted : float
+        The fitted model's reference residual, kept or not.
     """
 
     calibration: Calibration
@@ -55,6 +61,9 @@ class FitResult:
     pupil_before: np.ndarray
     pupil_after: np.ndarray
     n_evaluations: int
+    limit_reached: bool = False
+    kept: str = "fitted"
+    reference_fitted: float = float("nan")
 
 
 def _frames(cal: Calibration, recording) -> np.ndarray:
@@ -126,7 +135,9 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
     depth = min(GAP_DEPTHS, key=lambda d: reference_residual(replace(geometry, gap_depth=d)))
     fitted = replace(cal, geometry=replace(geometry, gap_depth=float(depth)))
     after = residuals(fitted, recording)
+    kept, reference_fitted = "fitted", float(after[0])
     if after[0] > before[0]:   # never hand back a model worse on the reference than the calibrated one
-        fitted, after = cal, before
+        fitted, after, kept = cal, before, "calibrated"
     return FitResult(calibration=fitted, reference_before=float(before[0]), reference_after=float(after[0]),
-                     pupil_before=before[1:], pupil_after=after[1:], n_evaluations=int(sol.nfev))
+                     pupil_before=before[1:], pupil_after=after[1:], n_evaluations=int(sol.nfev),
+                     limit_reached=bool(sol.status == 0), kept=kept, reference_fitted=reference_fitted)

@@ -74,8 +74,12 @@ class BenchReplay:
         self._ty, self._tx = np.meshgrid(t, t, indexing="ij")
         _, self._nearest = ndimage.distance_transform_edt(~self.inside, return_indices=True)
         x = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px
-        #: The P x P disk of the truth grid: the 'full pupil' of the errors.
+        #: The P x P disk of the truth grid.
         self.truth_disk = (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
+        #: The lit pupil on the truth grid, the 'full pupil' of the errors: the disk less what the
+        #: calibrated pupil leaves dark (amplitude < 1/2: vanes, an obstruction, missing segments).
+        lit = ndimage.map_coordinates(self.weights, [self._ty, self._tx], order=1, mode="constant") >= 0.5
+        self.truth_pupil = self.truth_disk & lit
 
     @property
     def n_fft(self) -> int:

@@ -10,9 +10,10 @@ between focal pixels, its own field stop and a detector that sees the pupil
 rotated by 180 degrees), never with the reconstruction model. The errors a
 replay must calibrate or fit away:
 
-* a segmented pupil (hexagonal segments with gaps, like SEAL's IrisAO),
-  grey-edged, with a diameter on the detector that differs from the nominal
-  one and a centre off the pixel grid;
+* a segmented pupil (hexagonal segments with gaps, like SEAL's IrisAO), with
+  a diameter on the detector that differs from the nominal one and a centre
+  off the pixel grid; on request (:class:`PupilSpec`) missing segments, spider
+  vanes, a central obstruction, an illumination gradient and a bright rim;
 * face slopes off by up to ``face_error`` (1.5 %) each, in either pyramid
   orientation (``mirrored``: the face a PSF pushed to ``+x+y`` hits images
   the pupil at ``-x-y``);
@@ -51,6 +52,43 @@ from pipeline.optics.pwfs import PyramidModel
 
 
 @dataclass
+class PupilSpec:
+    """The bench pupil's structure; lengths in detector pixels, fractions of the diameter D.
+
+    The default is SEAL's IrisAO-like pupil: hexagonal segments with 0.5-px gaps. The other
+    fields grow the pupils of telescopes and testbed masks; they combine freely.
+    """
+
+    segments_across: int = 6             # hexagonal segments across the pupil (0: monolithic)
+    gap_px: float = 0.5                  # segment gap width
+    missing_segments: int = 0            # segments removed (drawn by the seed; never the central one)
+    vanes: int = 0                       # spider vanes, evenly spaced, from the centre out (2: one bar)
+    vane_width_px: float = 1.5
+    vane_angle_deg: float = 20.0         # direction of the first vane, from +x towards +y
+    obstruction: float = 0.0             # central obstruction's diameter / D
+    gradient: float = 0.0                # illumination: intensity 1 -+ gradient from one edge to the other
+    gradient_angle_deg: float = 30.0     # direction in which the illumination grows
+    rim: float = 0.0                     # bright rim: intensity x (1 + rim) on the outer rim_px
+    rim_px: float = 2.0
+
+    def check(self):
+        if self.segments_across < 0 or self.missing_segments < 0 or self.vanes < 0:
+            raise ValueError("pupil: segments_across, missing_segments and vanes must be >= 0")
+        if self.missing_segments and self.segments_across < 2:
+            raise ValueError(f"pupil.missing_segments: {self.missing_segments} needs a segmented pupil "
+                             f"(segments_across >= 2, got {self.segments_across})")
+        if not 0 <= self.obstruction < 0.9:
+            raise ValueError(f"pupil.obstruction: must be in [0, 0.9), got {self.obstruction}")
+        if not 0 <= self.gradient < 1:
+            raise ValueError(f"pupil.gradient: must be in [0, 1), got {self.gradient}")
+        for key in ("gap_px", "vane_width_px", "rim_px"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"pupil.{key}: must be >= 0, got {getattr(self, key)}")
+        if self.rim < -1:
+            raise ValueError(f"pupil.rim: must be >= -1, got {self.rim}")
+
+
+@dataclass
 class BenchSpec:
     """What the synthetic bench is (lengths in detector pixels unless said)."""
 
@@ -64,8 +102,7 @@ class BenchSpec:
     diameter_error: float = -0.004       # true diameter = pupil_px * (1 + diameter_error)
     face_error: float = 0.015            # face slopes off by up to this fraction, each component
     psf_offset: float = 0.1              # lambda/D, PSF off the apex
-    segments_across: int = 6             # hexagonal segments across the pupil (0: no gaps)
-    gap_px: float = 0.5                  # segment gap width
+    pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, vanes, obstruction, ...
     photons: float = 1e9                 # photo-electrons per frame
     read_noise: float = 2.0              # electrons rms
     bias: float = 100.0                  # dark level, ADU (1 ADU per electron)
@@ -81,6 +118,7 @@ class BenchSpec:
     wavelength: float = 635e-9
 
     def check(self):
+        self.pupil.check()
         if self.orientation not in ("normal", "mirrored"):
             raise ValueError(f"orientation: must be 'normal' or 'mirrored', got {self.orientation!r}")
         if self.simulator not in ("ours", "hcipy"):
@@ -104,44 +142,89 @@ class BenchSpec:
                              f"(at most {int(np.pi * self.pupil_px**2 / 8)})")
 
 
-def _hex_gaps(x, y, pitch, gap):
-    """True on the gaps between hexagonal segments of flat-to-flat ``pitch`` (a hexagonal lattice)."""
+def _hex_cells(x, y, pitch):
+    """(distance to the nearest segment centre in the hexagonal norm, its lattice indices i, j)
+    for hexagonal segments of flat-to-flat ``pitch``, one centred on the origin."""
     # Lattice a1 = (pitch, 0), a2 = (pitch / 2, pitch sqrt3 / 2): the cells are hexagons whose flat
     # sides face the six neighbours, i.e. have normals at 0, 60 and 120 degrees.
     b = 2 * y / (np.sqrt(3) * pitch)
     a = x / pitch - b / 2
     normals = np.deg2rad([0, 60, 120])
     best = np.full(np.shape(x), np.inf)
+    best_i, best_j = np.zeros(np.shape(x)), np.zeros(np.shape(x))
     for da in (-1, 0, 1, 2):
         for db in (-1, 0, 1, 2):
             i, j = np.floor(a) + da, np.floor(b) + db
             dx, dy = x - (i + j / 2) * pitch, y - j * np.sqrt(3) / 2 * pitch
             d = np.max([np.abs(dx * np.cos(t) + dy * np.sin(t)) for t in normals], axis=0)
+            closer = d < best
+            best_i, best_j = np.where(closer, i, best_i), np.where(closer, j, best_j)
             best = np.minimum(best, d)
-    return best > pitch / 2 - gap / 2
+    return best, best_i, best_j
+
+
+def _hex_gaps(x, y, pitch, gap):
+    """True on the gaps between hexagonal segments of flat-to-flat ``pitch`` (a hexagonal lattice)."""
+    return _hex_cells(x, y, pitch)[0] > pitch / 2 - gap / 2
+
+
+def segment_candidates(pupil: PupilSpec, diameter_px: float) -> list:
+    """Lattice indices (i, j) of the segments a recording may miss: centre inside the disk, not central."""
+    pitch = diameter_px / pupil.segments_across
+    n = pupil.segments_across + 1
+    out = []
+    for j in range(-n, n + 1):
+        for i in range(-2 * n, 2 * n + 1):
+            r = np.hypot((i + j / 2) * pitch, j * np.sqrt(3) / 2 * pitch)
+            if 0.9 * pitch < r <= diameter_px / 2 + 1e-9:
+                out.append((i, j))
+    return out
 
 
 def segmented_pupil(n_px, diameter_px, center_px, segments_across, gap_px) -> np.ndarray:
     """Binary disk of ``diameter_px`` centred ``center_px`` (x, y) off the array centre, minus hex gaps."""
+    return bench_pupil(n_px, diameter_px, center_px, PupilSpec(segments_across=segments_across, gap_px=gap_px))
+
+
+def bench_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(), px_scale: float = 1.0) -> np.ndarray:
+    """Pupil amplitude: a disk of ``diameter_px`` centred ``center_px`` (x, y) off the array centre,
+    with ``pupil``'s segments (the lattice cells ``missing`` removed), vanes, obstruction and
+    illumination. ``px_scale``: array pixels per detector pixel (``pupil``'s lengths are detector px)."""
     c = np.arange(n_px) - (n_px - 1) / 2
     x, y = np.meshgrid(c - center_px[0], c - center_px[1])
-    t = np.hypot(x, y) <= diameter_px / 2
-    if segments_across > 0:
-        t &= ~_hex_gaps(x, y, diameter_px / segments_across, gap_px)
-    return t.astype(float)
+    r = np.hypot(x, y)
+    t = r <= diameter_px / 2
+    if pupil.segments_across > 0:
+        pitch = diameter_px / pupil.segments_across
+        d, ci, cj = _hex_cells(x, y, pitch)
+        t &= ~(d > pitch / 2 - px_scale * pupil.gap_px / 2)
+        for i, j in missing:
+            t &= ~((ci == i) & (cj == j))
+    if pupil.obstruction > 0:
+        t &= r >= pupil.obstruction * diameter_px / 2
+    for k in range(pupil.vanes):
+        a = np.deg2rad(pupil.vane_angle_deg) + 2 * np.pi * k / pupil.vanes
+        along, across = x * np.cos(a) + y * np.sin(a), -x * np.sin(a) + y * np.cos(a)
+        t &= ~((along > 0) & (np.abs(across) < px_scale * pupil.vane_width_px / 2))
+    intensity = t.astype(float)
+    if pupil.gradient:
+        g = np.deg2rad(pupil.gradient_angle_deg)
+        intensity *= 1 + pupil.gradient * (x * np.cos(g) + y * np.sin(g)) / (diameter_px / 2)
+    if pupil.rim:
+        intensity *= np.where(r > diameter_px / 2 - px_scale * pupil.rim_px, 1 + pupil.rim, 1.0)
+    return np.sqrt(intensity) if (pupil.gradient or pupil.rim) else intensity
 
 
 class _OurBench:
     """This package's FFT pyramid, ``o`` times finer than the detector, binned."""
 
-    def __init__(self, spec, diameter, delta, tilts_px):
+    def __init__(self, spec, diameter, delta, tilts_px, missing=()):
         o, p = spec.oversample, spec.pupil_px
         self.o = o
         self.n = int(round(spec.q * p))
         self.p_win = p + 6
         pf, nf = o * self.p_win, o * self.n
-        self.pupil = segmented_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.segments_across,
-                                     o * spec.gap_px)
+        self.pupil = bench_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
         mask = FocalMask(np.asarray(tilts_px) * o / pf)
         self.model = PyramidModel(self.pupil, mask, n_fft=nf)
         # The undeviated pupil centre on the binned plane, in detector pixels.
@@ -156,7 +239,7 @@ class _HcipyBench:
     """HCIpy's PyramidWavefrontSensorOptics (MFT, its own focal grid and field stop) with our
     face tilts as its pyramid surface, imaged on the detector window ``oversample`` times finer."""
 
-    def __init__(self, spec, diameter, delta, tilts_px, window_axis, shape):
+    def __init__(self, spec, diameter, delta, tilts_px, window_axis, shape, missing=()):
         hcipy = import_hcipy()
 
         o, p = spec.oversample, spec.pupil_px
@@ -164,7 +247,7 @@ class _HcipyBench:
         self.p_win = p + 6
         pf = o * self.p_win
         d = diameter
-        self.pupil = segmented_pupil(pf, o * d, (o * delta[0], o * delta[1]), spec.segments_across, o * spec.gap_px)
+        self.pupil = bench_pupil(pf, o * d, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
         self.in_grid = hcipy.make_pupil_grid(pf, pf / (o * d))
         ax, ay = window_axis
         rows, cols = shape
@@ -231,7 +314,7 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     if Path(out).exists():
         raise FileExistsError(f"{out}: already exists")
     ss = np.random.SeedSequence([int(seed), 0xBE4C])
-    r_geom, r_screen, r_noise = (np.random.default_rng(s) for s in ss.spawn(3))
+    r_geom, r_screen, r_noise, r_pupil = (np.random.default_rng(s) for s in ss.spawn(4))
     p, o, det = spec.pupil_px, spec.oversample, spec.detector_px
     diameter = p * (1 + spec.diameter_error)
     delta = r_geom.uniform(-0.4, 0.4, 2)                              # pupil centre off the pixel grid
@@ -242,14 +325,21 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     psf_off = spec.psf_offset * np.array([np.cos(angle), np.sin(angle)])
     n_grid = int(round(spec.q * p))
     shift = r_geom.integers(-2, 3, 2)                                 # window off the optical axis
+    missing = []
+    if spec.pupil.missing_segments:
+        cand = segment_candidates(spec.pupil, diameter)
+        if spec.pupil.missing_segments > len(cand):
+            raise ValueError(f"pupil.missing_segments: at most {len(cand)} for {spec.pupil.segments_across} "
+                             f"segments across, got {spec.pupil.missing_segments}")
+        missing = [cand[k] for k in r_pupil.choice(len(cand), spec.pupil.missing_segments, replace=False)]
 
     if spec.simulator == "ours":
-        bench = _OurBench(spec, diameter, delta, tilts)
+        bench = _OurBench(spec, diameter, delta, tilts, missing)
         origin = np.round(bench.axis - (det - 1) / 2).astype(int) + shift
         axis = bench.axis - origin
     else:
         optical_axis = (det - 1) / 2 - shift
-        bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det))
+        bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det), missing)
         origin = None
         axis = optical_axis + delta
     p_win = bench.p_win
@@ -320,7 +410,8 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
         manifest["focal_camera"] = {"sampling": spec.focal_sampling, "frames": focal}
     truth = {"diameter_px": float(diameter), "axis": [float(v) for v in axis],
              "tilts_px": tilts.tolist(), "pupil_centres": (axis + tilts).tolist(),
-             "psf_offset": psf_off.tolist(), "spec": asdict(spec), "seed": int(seed)}
+             "psf_offset": psf_off.tolist(), "missing_segments": [[int(i), int(j)] for i, j in missing],
+             "spec": asdict(spec), "seed": int(seed)}
     folder = write_recording(out, manifest, arrays)
     (folder / "synthesis.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     return truth
@@ -331,8 +422,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.bench.synthesize", description=__doc__.splitlines()[0])
     ap.add_argument("out", help="recording directory to create (must not exist)")
     ap.add_argument("--seed", type=int, default=0)
-    defaults = BenchSpec()
-    for name, value in asdict(defaults).items():
+    pupil_keys = set(asdict(PupilSpec()))
+    flat = {k: v for k, v in asdict(BenchSpec()).items() if k != "pupil"} | asdict(PupilSpec())
+    for name, value in flat.items():
         flag = "--" + name.replace("_", "-")
         if name in ("orientation", "simulator"):
             choices = ("normal", "mirrored") if name == "orientation" else ("ours", "hcipy")
@@ -343,8 +435,9 @@ def main(argv=None) -> int:
             ap.add_argument(flag, type=type(value), default=value)
     args = vars(ap.parse_args(argv))
     out, seed = args.pop("out"), args.pop("seed")
+    pupil = PupilSpec(**{k: args.pop(k) for k in pupil_keys})
     try:
-        truth = synthesize(out, BenchSpec(**args), seed)
+        truth = synthesize(out, BenchSpec(pupil=pupil, **args), seed)
     except (ValueError, FileExistsError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2

@@ -29,12 +29,12 @@ def make(tree, folder: Path) -> list[Path]:
 
 
 def calibration(c, folder: Path) -> list[Path]:
-    """Measured vs model reference and their differences, before and after the fit; the pupil."""
+    """Measured vs model reference and their differences: the calibrated and the kept model; the pupil."""
     ref = c["reference"].values
     norm = lambda im: im / im.sum()  # noqa: E731
     fig, axes = plt.subplots(2, 3, figsize=(12, 8))
     vmax = np.percentile(norm(ref), 99.9)
-    for r, (key, label) in enumerate((("reference_model_before", "calibrated"), ("reference_model_after", "fitted"))):
+    for r, (key, label) in enumerate((("reference_model_before", "calibrated"), ("reference_model_after", "kept"))):
         model = c[key].values
         res = float(c[f"reference_residual_{'before' if r == 0 else 'after'}"])
         axes[r, 0].imshow(norm(ref), origin="lower", vmin=0, vmax=vmax)

@@ -17,11 +17,16 @@ which a type-2 DCT inverts exactly.
 
 import numpy as np
 import scipy.fft
+from scipy import ndimage
 from skimage.restoration import unwrap_phase as _sk_unwrap_phase
 
 __all__ = ["unwrap_phase"]
 
 _METHODS = ("wls", "skimage", "none")
+#: Pixels below this fraction of the largest weight do not connect regions of the pupil.
+REGION_LEVEL = 0.3
+#: How far across a cut (pixels) a region's edge is compared with its placed neighbours.
+REGION_REACH_PX = 8.0
 
 
 def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
@@ -75,9 +80,16 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
     preconditioner is applied with its constant mode set to zero, so the
     iteration stays in the complement of the global constant, and since the
     right-hand side is in the range of the matrix the (consistent) singular
-    system is solved without special treatment.  The relative piston of
-    disconnected pupil regions is undetermined: it is whatever the
-    iteration produces, and only the global weighted piston is removed.
+    system is solved without special treatment.
+
+    A pupil cut into regions (spider vanes, missing segments: pixels of weight
+    below :data:`REGION_LEVEL` of the largest) leaves each region's piston
+    undetermined by the gradients. Each region is then put back on the
+    wrapped phase (the constant that makes it equal to ``wrapped`` modulo
+    2 pi in the weighted mean), and its multiple of 2 pi is the one that
+    continues the regions already placed, largest first, across the cut
+    (the median difference to their nearest pixels within
+    :data:`REGION_REACH_PX`). A connected pupil is left exactly as solved.
     """
     if not isinstance(method, str) or method not in _METHODS:
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
@@ -95,9 +107,9 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
     if method == "none":
         phi = psi
     elif method == "skimage":
-        phi = _unwrap_skimage(psi, inside)
+        phi = _join_regions(_unwrap_skimage(psi, inside), psi, w)
     else:
-        phi = _unwrap_wls(psi, w, inside, tol, int(max_iter))
+        phi = _join_regions(_unwrap_wls(psi, w, inside, tol, int(max_iter)), psi, w)
     return _remove_piston(phi, w, inside)
 
 
@@ -153,6 +165,33 @@ def _remove_piston(phi, w, inside):
     out = phi - piston[..., None, None]
     out[..., ~inside] = 0.0
     return out
+
+
+def _join_regions(phi, psi, w):
+    """Pistons of the pupil's disconnected regions from the wrapped phase and continuity (see Notes
+    of :func:`unwrap_phase`); ``phi`` unchanged when the pupil is one region."""
+    labels, n = ndimage.label(w > REGION_LEVEL * w.max())
+    if n <= 1:
+        return phi
+    sizes = ndimage.sum_labels(np.ones_like(w), labels, index=np.arange(1, n + 1))
+    order = 1 + np.argsort(-sizes, kind="stable")
+    phi = np.array(phi, dtype=np.float64)
+    flat_phi = phi.reshape((-1,) + phi.shape[-2:])
+    flat_psi = psi.reshape(flat_phi.shape)
+    for k in order:
+        m = labels == k
+        z = np.sum(w[m] * np.exp(1j * (flat_psi[:, m] - flat_phi[:, m])), axis=-1)
+        flat_phi[:, m] += np.angle(z)[:, None]
+    placed = labels == order[0]
+    for k in order[1:]:
+        m = labels == k
+        dist, (iy, ix) = ndimage.distance_transform_edt(~placed, return_indices=True)
+        near = m & (dist <= REGION_REACH_PX)
+        if near.any():
+            jump = np.median(flat_phi[:, iy[near], ix[near]] - flat_phi[:, near], axis=-1)
+            flat_phi[:, m] += 2 * np.pi * np.round(jump / (2 * np.pi))[:, None]
+        placed |= m
+    return flat_phi.reshape(phi.shape)
 
 
 def _unwrap_skimage(psi, inside):

@@ -138,3 +138,38 @@ def test_bad_shapes():
         b.synthesize(np.zeros(4))
     with pytest.raises(ValueError, match=r"^phase\b"):
         b.project(np.zeros((15, 15)))
+
+
+def test_projection_on_an_annulus_recovers_the_coefficients():
+    """30 modes stay independent on a 35 % obstructed pupil: the ordinary least squares, exact."""
+    n = 48
+    c = np.arange(n) - (n - 1) / 2
+    r = np.hypot(*np.meshgrid(c, c)) / n
+    b = ZernikeBasis(30, n, pupil=((r <= 0.5) & (r >= 0.175)).astype(float))
+    assert b.n_supported == 30
+    coeffs = np.random.default_rng(2).normal(0, 1, (3, 30))
+    np.testing.assert_allclose(b.project(b.synthesize(coeffs)), coeffs, atol=1e-8)
+
+
+@pytest.mark.parametrize("support", ["half_disk", "forty_pixels"])
+def test_projection_on_a_support_that_cannot_carry_the_modes_does_not_fail(support):
+    """The issue's failure: 500 modes on a support that cannot tell them apart. No LinAlgError;
+    the minimum-norm solution still fits the phase on the support as well as the modes can."""
+    n = 24
+    c = np.arange(n) - (n - 1) / 2
+    x, y = np.meshgrid(c, c)
+    disk = np.hypot(x, y) <= n / 2
+    if support == "half_disk":
+        w = (disk & (x > 0)).astype(float)
+    else:
+        w = np.zeros((n, n))
+        idx = np.flatnonzero(disk)[:: max(1, disk.sum() // 40)][:40]
+        w.flat[idx] = 1.0
+    b = ZernikeBasis(500, n, pupil=w)
+    on = w > 0
+    # Fewer independent combinations than modes; about as many as pixels (224 px: 218 above the cutoff).
+    assert 0.9 * on.sum() <= b.n_supported <= on.sum() < 500
+    phase = np.sin(x / 3) + 0.1 * y
+    fit = b.synthesize(b.project(phase))
+    # The smooth phase is reproduced on the support (what is left sits in the dropped combinations).
+    assert np.all(np.isfinite(fit)) and np.abs(fit[on] - phase[on]).max() < 1e-3 * np.abs(phase[on]).max()

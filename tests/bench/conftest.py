@@ -4,11 +4,11 @@ import shutil
 
 import pytest
 
-from pipeline.bench.synthesize import BenchSpec, synthesize
+from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
 
 #: A fast bench: 20-px pupil, 2x simulator, a few frames per set.
 TINY = dict(pupil_px=20, detector_px=50, oversample=2, n_modes=20, n_screens=2, focal_screens=2,
-            d_over_r0=[4.0, 16.0], focal_camera_set=16.0, segments_across=3, z_amplitudes=[-0.5, 0.0, 0.5])
+            d_over_r0=[4.0, 16.0], focal_camera_set=16.0, pupil=PupilSpec(segments_across=3), z_amplitudes=[-0.5, 0.0, 0.5])
 
 
 @pytest.fixture(scope="session")

@@ -273,3 +273,21 @@ def test_bad_arguments_raise(kwargs, name):
     wrapped, pupil, method = args.pop("wrapped"), args.pop("pupil"), args.pop("method")
     with pytest.raises(ValueError, match=name):
         unwrap_phase(wrapped, pupil, method, **args)
+
+
+@pytest.mark.parametrize("method", ["wls", "skimage"])
+def test_a_pupil_cut_by_vanes_keeps_the_pistons_of_its_pieces(method):
+    """Two spider vanes (zero weight) cut the pupil in four: the gradients say nothing across them,
+    so each piece's piston comes from the wrapped phase and its 2 pi from continuity."""
+    n = 64
+    c = np.arange(n) - (n - 1) / 2
+    x, y = np.meshgrid(c, c)
+    pupil = (np.hypot(x, y) <= n / 2).astype(float)
+    pupil[np.abs(x - 3) < 1.5] = 0          # a vertical vane, 3 px
+    pupil[np.abs(y + 5) < 1.0] = 0          # a horizontal one, 2 px
+    truth = 0.25 * x + 0.004 * (x**2 + y**2) - 0.1 * y     # ~ 13 rad PtV: many wraps
+    wrapped = np.angle(np.exp(1j * truth))
+    inside = pupil > 0
+    got = unwrap_phase(wrapped, pupil, method)
+    err = (got - truth)[inside]
+    assert np.abs(err - err.mean()).max() < 1e-6

@@ -8,7 +8,7 @@ import xarray as xr
 import zarr
 
 from pipeline.campaign import store
-from tests.bench.conftest import tiny_recording  # noqa: F401  (shared fixture)
+from tests.bench.conftest import copy_recording, tiny_recording  # noqa: F401  (shared fixtures)
 from tests.campaign.conftest import run_cli, run_counting_writes
 
 SMOKE = ("study=bench_replay", "scale=smoke", "progress=false")
@@ -108,3 +108,46 @@ def test_another_recording_is_refused_on_an_existing_store(default_run, tiny_rec
     res = run_cli(*SMOKE, f"results_dir={out}")
     assert res.returncode != 0 and "different configuration" in res.stderr, res.stderr[-2000:]
     assert data
+
+
+def _frames_edit(rec, edit):
+    from astropy.io import fits
+
+    f = rec / "pupil_calibration.fits"
+    cube = fits.getdata(f).astype(np.float64)
+    dark = fits.getdata(rec / "dark.fits").astype(np.float64)
+    edit(cube, dark)
+    fits.PrimaryHDU(cube.astype(np.float32)).writeto(f, overwrite=True)
+
+
+@pytest.mark.parametrize("name, edit, needle", [
+    ("no-pupil", lambda c, d: c.__setitem__(1, d + np.random.default_rng(1).normal(0, 2, d.shape)),
+     "calibration.pupil_frames[1] (-x+y): no illuminated pupil image"),
+    ("two-pupils", lambda c, d: c.__setitem__(2, c[2] + c[0] - d),
+     "calibration.pupil_frames[2] (-x-y): two pupil images are lit"),
+    ("cut-by-the-edge", lambda c, d: c.__setitem__(3, np.roll(c[3], 12, axis=1)),
+     "calibration.pupil_frames[3] (+x-y): the pupil image (centre"),
+])
+def test_a_recording_that_is_not_one_pupil_per_frame_is_refused_before_anything_is_written(
+        copy_recording, tmp_path, name, edit, needle):  # noqa: F811
+    rec = copy_recording(name)
+    _frames_edit(rec, edit)
+    out = tmp_path / "out"
+    res = run_cli(*SMOKE, f"study.recording={rec}", f"results_dir={out}")
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert res.returncode == 2 and len(lines) == 1 and needle in lines[0], res.stderr[-2000:]
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_fit_stopped_at_its_limit_is_flagged_and_never_kept_when_worse(tiny_recording, tmp_path):  # noqa: F811
+    res = run_cli(*SMOKE, f"study.recording={tiny_recording}", "study.fit_max_nfev=1", f"results_dir={tmp_path}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    c = xr.open_zarr(str(tmp_path / "data.zarr"), group="calibration", consolidated=store.CONSOLIDATED).load()
+    assert int(c["fit_limit_reached"]) == 1 and int(c["fit_evaluations"]) == 1
+    residuals = [float(c[f"reference_residual_{k}"]) for k in ("nominal", "before", "fitted")]
+    assert float(c["reference_residual_after"]) == min(residuals)
+    s = json.loads((tmp_path / "summary.json").read_text())["calibration"]
+    assert s["fit_limit_reached"] is True and s["model_kept"] in ("nominal", "calibrated", "fitted")
+    assert s["n_modes_supported"] == 30                         # system.n_modes of the smoke system
+    log = (tmp_path / "run.log").read_text()
+    assert "fit stopped at its evaluation limit (1 evaluations, study.fit_max_nfev)" in log
