@@ -38,6 +38,8 @@ from pipeline.optics.pwfs import PyramidModel
 DIAMETER_TOLERANCE = 0.10
 #: Updates of :func:`measured_structure`.
 STRUCTURE_ITERATIONS = 5
+#: Deblurred amplitude under which a pupil pixel is opaque in the model.
+STRUCTURE_LEVEL = 0.5
 
 @dataclass(frozen=True)
 class BenchGeometry:
@@ -347,8 +349,12 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     model = clear_model(n_fft, n_pupil, located, tilts)
     clear = [locate_pupil(im, diameter_guess=located) for im in model.image(pushes)]
     cal.diameter = located - edge_bias(clear, located)
-    cal.structure = measured_structure(intensity, model, pushes, [im.centre for im in clear],
-                                       [im.level for im in clear], cal.diameter)
+    deblurred = measured_structure(intensity, model, pushes, [im.centre for im in clear],
+                                   [im.level for im in clear], cal.diameter)
+    # A pupil mask is opaque or clear: a pixel passing under half the light is taken as opaque. Grey
+    # transmissions left by the deblurring trap GS on some screens (at SEAL scale, an obstructed pupil:
+    # median eps 0.32 -> 0.17 at D/r0 = 8); the fit's gap_depth can still make the structure shallower.
+    cal.structure = (deblurred >= STRUCTURE_LEVEL).astype(float)
     return cal
 
 

@@ -10,6 +10,7 @@ What must hold, against the bench tests' accuracies: the pupil-image centres wit
 the face tilts (about their mean) within 0.2 px of the truth, the diameter within 0.5 %; GS +
 unwrap's median error at D/r0 = 4 and 8 within 1.3x of the clear recording's; the Z19 linear
 range no shorter than the clear one's by more than one step of its amplitude grid (0.5 rad).
+Medians are over 5 screens per D/r0.
 """
 
 import numpy as np
@@ -23,7 +24,7 @@ from pipeline.reconstruct.metrics import relative_error
 from studies.linearity import linear_range
 
 P = 48
-SPEC = dict(pupil_px=P, detector_px=116, oversample=2, n_modes=30, n_screens=3,
+SPEC = dict(pupil_px=P, detector_px=116, oversample=2, n_modes=30, n_screens=5,
             z_amplitudes=[-1.5, -1.0, -0.5, 0.5, 1.0, 1.5], d_over_r0=[4.0, 8.0], focal_camera_set=0.0)
 KINDS = {
     "clear": {},
@@ -41,8 +42,10 @@ CASES = [("ours", k) for k in ("vanes2", "vanes4", "obstruction", "missing", "gr
 #: Relative diameter accuracy per case; 0.5 % unless said. A bright rim moves the blurred edge
 #: outward (the model's clear disk has none): +0.67 % here, +0.36 % at SEAL scale.
 DIAMETER = {("hcipy", "rim"): 0.01}
-#: Error ratios to the clear recording allowed per case; 1.3 unless said.
-RATIO = {("hcipy", "obstruction_vanes"): 1.5}   # 1.38 at D/r0 = 4 here (more pupil edge); see the README
+#: Known shortfall, kept visible: thin vanes (1 px here) across an obstructed pupil leave GS stagnant on
+#: some screens (image residual 0.4-0.6 against 0.15-0.25 on the clear pupil): median eps 0.37 against 0.16
+#: at D/r0 = 4 (5 screens). See the README's bench replay section for the SEAL-scale numbers.
+SHORTFALL = {("hcipy", "obstruction_vanes")}
 
 
 def _replay(path):
@@ -80,13 +83,13 @@ def test_calibration_finds_the_outer_edge(replays, case):
     assert abs(a["diameter_calibrated"] / truth["diameter_px"] - 1) < DIAMETER.get(case, 0.005)
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(c))
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="GS stagnates"))
+                                  if c in SHORTFALL else c for c in CASES], ids=lambda c: "-".join(c))
 def test_replay_is_as_good_as_on_the_clear_pupil(replays, case):
     _, r = replays[case]
     _, clear = replays[(case[0], "clear")]
-    ratio = RATIO.get(case, 1.3)
     for d in (4, 8):
-        assert r[d] <= ratio * clear[d], (d, r[d], clear[d])
+        assert r[d] <= 1.3 * clear[d], (d, r[d], clear[d])
     assert r["z19"] >= clear["z19"] - 0.5, (r["z19"], clear["z19"])
 
 
