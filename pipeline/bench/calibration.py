@@ -8,10 +8,10 @@ circle's, corrected for the inward shift of a pupil image's edge seen through
 a single face (measured on the same propagation, see :func:`edge_bias`), so it
 is not an integer in general; the images are recentred by spline
 interpolation and averaged, and the pupil's structure (segment gaps, vanes,
-obstruction, missing segments, illumination) is the amplitude whose images
-through the model reproduce that mean (:func:`measured_structure`: the blur of
-each face's light loss divided out), inside a disk of the calibrated diameter
-with a grey, area-sampled edge. The face tilts are the image positions, each
+obstruction, missing segments) is the amplitude whose images through the model
+reproduce that mean (:func:`measured_structure`: the blur of each face's light
+loss divided out), thresholded at half transmission, inside a disk of the
+calibrated diameter with a grey, area-sampled edge. The face tilts are the image positions, each
 assigned to the face the recording's ``pupil_quadrants`` names (so either
 pyramid orientation gives the right sign). The detector frame is placed on the
 model's FFT grid where those positions say it sits, and counts are turned
