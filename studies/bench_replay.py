@@ -27,7 +27,7 @@ import yaml
 from omegaconf import OmegaConf, open_dict
 
 from pipeline.bench.calibration import DIAMETER_TOLERANCE, calibrate, pupil_grid_size
-from pipeline.bench.procedure import MODELS, calibrate_and_fit, kept_model
+from pipeline.bench.procedure import MODELS, PROCEDURE_VERSION, calibrate_and_fit, kept_model
 from pipeline.bench.recording import QUADRANT_LABELS, read_recording
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
@@ -216,7 +216,7 @@ def groups(cfg) -> dict:
                                           "pupil carries (of system.n_modes)"),
             "reference": Variable(("row", "col"), units="count", description="measured reference, dark subtracted"),
             "reference_model_before": Variable(("row", "col"), units="count", description="calibrated model, flat"),
-            "reference_model_after": Variable(("row", "col"), units="count", description="fitted model, flat"),
+            "reference_model_after": Variable(("row", "col"), units="count", description="kept model, flat"),
         })}
     its = np.asarray(_iterations(cfg))
     yx = {"y": pupil_axis(p), "x": pupil_axis(p)}
@@ -276,7 +276,7 @@ def _cal_payload(cfg) -> dict:
     s = cfg.system
     return {"kind": "bench-calibration", "recording": load(cfg).digest, "q": s.q, "fft_size": s.fft_size,
             "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev),
-            "diameter_tolerance": float(cfg.study.diameter_tolerance)}
+            "diameter_tolerance": float(cfg.study.diameter_tolerance), "procedure": PROCEDURE_VERSION}
 
 
 def _calibration_chunk(cfg, i):
@@ -300,10 +300,10 @@ def _im_payload(cfg) -> dict:
 
 
 def _replay(cfg, cache=None) -> BenchReplay:
-    fitted, _ = calibration(cfg, cache)
+    kept, _ = calibration(cfg, cache)
     rec = load(cfg)
     return worker_cached(("bench-replay", _im_payload(cfg), cfg.system.unwrap),
-                         lambda: BenchReplay(fitted, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
+                         lambda: BenchReplay(kept, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
 
 
 def _matrix_chunk(cfg, i, n_chunks):

@@ -20,6 +20,8 @@ from pipeline.bench.fit import model_frames
 
 #: The models a replay may keep, by their code in ``model_kept``.
 MODELS = ("nominal", "calibrated", "fitted")
+#: Changes whenever the procedure's numbers do (part of a cached calibration's key).
+PROCEDURE_VERSION = 2
 
 
 def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="auto", fit: bool = True,
