@@ -14,6 +14,7 @@ import logging
 import os
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 import hydra
@@ -90,6 +91,9 @@ def _main(cfg: DictConfig) -> None:
             out = run(cfg)
             log.info("results in %s", out)
     except KeyboardInterrupt:
+        # A zarr read cut short leaves an un-awaited coroutine that Python reports when it collects it at
+        # exit (two more lines on stderr, seen under load): the interruption is the one thing to say.
+        warnings.filterwarnings("ignore", message="coroutine .* was never awaited", category=RuntimeWarning)
         _fail(f"interrupted; what was computed is stored in {root}: rerun the same command to resume", 130)
     except (ValueError, CampaignError, ExecutorError, LockedError, OSError) as exc:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
