@@ -163,11 +163,6 @@ def _hex_cells(x, y, pitch):
     return best, best_i, best_j
 
 
-def _hex_gaps(x, y, pitch, gap):
-    """True on the gaps between hexagonal segments of flat-to-flat ``pitch`` (a hexagonal lattice)."""
-    return _hex_cells(x, y, pitch)[0] > pitch / 2 - gap / 2
-
-
 def segment_candidates(pupil: PupilSpec, diameter_px: float) -> list:
     """Lattice indices (i, j) of the segments a recording may miss: centre inside the disk, not central."""
     pitch = diameter_px / pupil.segments_across
@@ -179,11 +174,6 @@ def segment_candidates(pupil: PupilSpec, diameter_px: float) -> list:
             if 0.9 * pitch < r <= diameter_px / 2 + 1e-9:
                 out.append((i, j))
     return out
-
-
-def segmented_pupil(n_px, diameter_px, center_px, segments_across, gap_px) -> np.ndarray:
-    """Binary disk of ``diameter_px`` centred ``center_px`` (x, y) off the array centre, minus hex gaps."""
-    return bench_pupil(n_px, diameter_px, center_px, PupilSpec(segments_across=segments_across, gap_px=gap_px))
 
 
 def bench_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(), px_scale: float = 1.0) -> np.ndarray:
