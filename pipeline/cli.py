@@ -23,9 +23,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, open_dict
 
 from pipeline.config import register
+from studies import REGISTRY
 
 log = logging.getLogger("pipeline")
-register()
+register(REGISTRY.values())
 
 
 def _fail(message: str, status: int = 2) -> None:
@@ -40,7 +41,6 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
 
     from pipeline.campaign import executor
     from pipeline.campaign.engine import run
-    from studies import REGISTRY
 
     overrides = [o for o in HydraConfig.get().overrides.task
                  if not o.split("=", 1)[0].lstrip("+~") in ("study", "results_dir", "cache_dir")]
@@ -56,7 +56,7 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
     try:
         for name, sub in zip(REGISTRY, subs):
             log.info("study %s -> %s", name, root / name)
-            run(sub, client=client)
+            run(sub, REGISTRY[name], client=client)
     finally:
         if client is not None:
             executor.close(client, cluster)
@@ -74,6 +74,7 @@ def _terminate(signum, frame):
 def _main(cfg: DictConfig) -> None:
     from pipeline.campaign.engine import CampaignError, run
     from pipeline.campaign.executor import ExecutorError
+    from studies import resolve
     from pipeline.campaign.lock import LockedError
 
     # A multirun job writes under its own sweep folder; a single run where results_dir says.
@@ -88,7 +89,7 @@ def _main(cfg: DictConfig) -> None:
         if cfg.study.name == "all":
             _run_all(cfg, root)
         else:
-            out = run(cfg)
+            out = run(cfg, resolve(cfg.study.name))
             log.info("results in %s", out)
     except KeyboardInterrupt:
         # A zarr read cut short leaves an un-awaited coroutine that Python reports when it collects it at

@@ -3,7 +3,8 @@
 Each YAML option in ``conf/`` extends one of these schemas through its
 defaults list, so a wrong type or an unknown key fails at composition,
 before any work starts. Study schemas live beside their studies
-(``studies/<name>.py``) and are registered through :func:`register`.
+(``studies/<name>.py``); the command line registers them through
+:func:`register`, so this module knows no study.
 """
 
 from __future__ import annotations
@@ -13,6 +14,18 @@ from typing import Any, Dict, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
+
+
+@dataclass
+class MaskConfig:
+    """The focal-plane mask: which Fourier-filtering sensor (``kind``) and its parameters.
+
+    ``kind`` names an entry of :data:`pipeline.optics.mask.MASKS`; a mask's
+    parameters are fields here (unused by the other kinds).
+    """
+
+    kind: str = "pyramid"          # pyramid (the paper's 4-sided glass pyramid)
+    separation: float = 1.2        # pyramid: pupil-image centre distance, pupil diameters
 
 
 @dataclass
@@ -27,7 +40,7 @@ class SystemConfig:
     q: float = 4.0                 # focal sampling, pixels per lambda/D (Shannon 2)
     oversample: int = 4            # measurement simulator: oversample x finer, binned
     n_modes: int = 500             # Zernike modes (Noll 2 ...)
-    separation: float = 1.2        # pupil-image centre distance, pupil diameters
+    mask: MaskConfig = field(default_factory=MaskConfig)
     obstruction: float = 0.0       # central obstruction, fraction of the diameter
     wavelength: float = 635e-9     # metres
     l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
@@ -93,22 +106,25 @@ class Config:
 
 
 _registered = False
+_registered_studies: set = set()
 
 
-def register() -> None:
-    """Register every schema (idempotent)."""
+def register(studies=()) -> None:
+    """Register the base schemas and those of ``studies`` (:class:`~pipeline.campaign.study.Study` objects).
+
+    Idempotent: a study's schema is stored once.
+    """
+    cs = ConfigStore.instance()
+    for study in studies:
+        if study.schema is not None and study.name not in _registered_studies:
+            cs.store(group="study", name=f"{study.name}_schema", node=study.schema)
+            _registered_studies.add(study.name)
     global _registered
     if _registered:
         return
-    cs = ConfigStore.instance()
     cs.store(name="base_config", node=Config)
     cs.store(group="system", name="system_schema", node=SystemConfig)
     cs.store(group="executor", name="executor_schema", node=ExecutorConfig)
     cs.store(group="scale", name="scale_schema", node=ScaleConfig)
     cs.store(group="study", name="study_schema", node=StudyConfig)
-    from studies import REGISTRY
-
-    for name, study in REGISTRY.items():
-        if study.schema is not None:
-            cs.store(group="study", name=f"{name}_schema", node=study.schema)
     _registered = True

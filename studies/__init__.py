@@ -13,3 +13,17 @@ from studies.timing import STUDY as _timing
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
 REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs,
                                 _closed_loop, _timing, _bench_replay)}
+
+
+def resolve(name: str):
+    """The study ``study=<name>`` names; a one-line ``ValueError`` naming the key otherwise."""
+    if name not in REGISTRY:
+        raise ValueError(f"study: unknown study {name!r}; choose from {sorted(REGISTRY)} or 'all'")
+    return REGISTRY[name]
+
+
+def run(cfg, client=None):
+    """Run the campaign of the study ``cfg.study.name`` names (:func:`pipeline.campaign.engine.run`)."""
+    from pipeline.campaign.engine import run as run_study
+
+    return run_study(cfg, resolve(cfg.study.name), client=client)

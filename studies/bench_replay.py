@@ -31,7 +31,7 @@ from pipeline.bench.procedure import MODELS, PROCEDURE_VERSION, calibrate_and_fi
 from pipeline.bench.recording import QUADRANT_LABELS, read_recording
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
-from pipeline.campaign.cache import DiskCache, worker_cached
+from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.fft import fft_length
@@ -39,8 +39,9 @@ from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.metrics import relative_error
-from studies.common import DTYPES, MATRIX_CHUNKS, cpu_backend, _combine_chunks, _matrices, pupil_axis, validate_system
-from studies.linearity import linear_range
+from pipeline.reconstruct.metrics import linear_range
+from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
+from pipeline.fft_plan import study_hooks
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
@@ -80,7 +81,7 @@ class BenchReplayConfig(StudyConfig):
 def _spec(cfg) -> BenchSpec:
     s, sy = cfg.system, cfg.study.synthetic
     return BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
-                     wavelength=float(s.wavelength), separation=float(s.separation), simulator=sy.simulator,
+                     wavelength=float(s.wavelength), separation=float(s.mask.separation), simulator=sy.simulator,
                      orientation=sy.orientation, detector_px=int(sy.detector_px), n_screens=int(sy.n_screens),
                      focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
                      focal_camera_set=float(sy.focal_camera_set), pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
@@ -279,7 +280,7 @@ def _cal_payload(cfg) -> dict:
             "diameter_tolerance": float(cfg.study.diameter_tolerance), "procedure": PROCEDURE_VERSION}
 
 
-def _calibration_chunk(cfg, i):
+def _calibration_chunk(cfg, i, cache=None):
     rec = load(cfg)
     return calibrate_and_fit(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system),
                              fit=bool(cfg.study.fit), max_nfev=int(cfg.study.fit_max_nfev),
@@ -288,8 +289,7 @@ def _calibration_chunk(cfg, i):
 
 def calibration(cfg, cache) -> tuple:
     """(the kept :class:`Calibration` of the recording, the stored arrays)."""
-    cache = cache if cache is not None else DiskCache(cfg.get("cache_dir"))
-    a = cache.get("bench-calibration", _cal_payload(cfg), lambda: _calibration_chunk(cfg, 0))
+    a = cache.shared(_calibration_spec(cfg), cfg)
     rec = load(cfg)
     return kept_model(a, rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system)), a
 
@@ -299,15 +299,15 @@ def _im_payload(cfg) -> dict:
             "push_pull": cfg.system.push_pull}
 
 
-def _replay(cfg, cache=None) -> BenchReplay:
+def _replay(cfg, cache) -> BenchReplay:
     kept, _ = calibration(cfg, cache)
     rec = load(cfg)
     return worker_cached(("bench-replay", _im_payload(cfg), cfg.system.unwrap),
                          lambda: BenchReplay(kept, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
 
 
-def _matrix_chunk(cfg, i, n_chunks):
-    rp = _replay(cfg)
+def _matrix_chunk(cfg, i, cache, n_chunks):
+    rp = _replay(cfg, cache)
     sel = np.array_split(np.arange(len(rp.basis)), n_chunks)[i]
     out = {"columns": push_pull_columns(rp.sensor(), rp.basis.modes[sel], cfg.system.push_pull)}
     if i == 0:
@@ -315,23 +315,30 @@ def _matrix_chunk(cfg, i, n_chunks):
     return out
 
 
-def shared(cfg) -> list:
+def _first(parts: list) -> dict:
+    return parts[0]
+
+
+def _calibration_spec(cfg) -> SharedArrays:
+    return SharedArrays(name="bench-calibration", payload=_cal_payload(cfg), n_chunks=1,
+                        chunk=_calibration_chunk, combine=_first)
+
+
+def _im_spec(cfg) -> SharedArrays:
     n = min(MATRIX_CHUNKS, int(cfg.system.n_modes))
-    return [SharedArrays(name="bench-calibration", payload=_cal_payload(cfg), n_chunks=1,
-                         chunk=_calibration_chunk, combine=lambda parts: parts[0]),
-            SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=n,
-                         chunk=partial(_matrix_chunk, n_chunks=n), combine=_combine_chunks)]
+    return SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=n,
+                        chunk=partial(_matrix_chunk, n_chunks=n), combine=combine_matrix_chunks)
+
+
+def shared(cfg) -> list:
+    """The calibration, then (it reads the calibration) the bench model's interaction matrix."""
+    return [_calibration_spec(cfg), _im_spec(cfg)]
 
 
 def setup(cfg, cache):
     _, arrays = calibration(cfg, cache)
     rp = _replay(cfg, cache)
-
-    def build():   # without a disk cache (the engine builds it in parallel chunks when there is one)
-        whole = _matrix_chunk(cfg, 0, 1)
-        return _matrices(whole["reference"], whole["columns"])
-
-    m = cache.get("interaction-matrix", _im_payload(cfg), build)
+    m = cache.shared(_im_spec(cfg), cfg)
     linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
     return SimpleNamespace(recording=load(cfg), replay=rp, linear=linear, calibration=arrays,
                            interior=erode(rp.truth_pupil, int(cfg.system.error_erosion_px)).astype(float))
@@ -479,4 +486,4 @@ def summary(tree) -> dict:
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
               variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint,
-              fft_lengths=fft_lengths)
+              **study_hooks(fft_lengths))

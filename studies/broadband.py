@@ -21,7 +21,8 @@ from pipeline.figures import broadband as figures
 from pipeline.optics.polychromatic import PolychromaticSensor, flat_spectrum
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, validate_system
+from pipeline.system import validate_system
+from studies.common import FFT_HOOKS, system_of
 
 BANDS = ("mono", "broad")
 PARTS = ("z19", "convergence")
@@ -80,7 +81,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    sys = build_system(cfg.system, cache, with_linear=False)
+    sys = system_of(cfg, cache, with_linear=False)
     s = cfg.study
     broad = PolychromaticSensor(sys.simulator.sensor, coords(cfg)["wavelength"], s.wavelength_0,
                                 bin_factor=sys.oversample)
@@ -137,4 +138,4 @@ def summary(ds) -> dict:
 STUDY = Study(name="broadband", schema=BroadbandConfig, coords=coords, case_dims=("band", "part"),
               batch_dim="part", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

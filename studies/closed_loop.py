@@ -37,7 +37,6 @@ import yaml
 from omegaconf import OmegaConf
 
 from pipeline.atmosphere import remove_piston, von_karman_screen
-from pipeline.campaign.cache import DiskCache
 from pipeline.campaign.engine import study_id
 from pipeline.campaign.study import SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
@@ -51,8 +50,9 @@ from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import (MATRIX_CHUNKS, fft_lengths, _combine_chunks, _matrices, build_system, camera_amplitude, pupil_axis,
-                            validate_system)
+from pipeline.system import (MATRIX_CHUNKS, build_system, camera_amplitude, combine_matrix_chunks, plain_config,
+                             pupil_axis, validate_system)
+from studies.common import FFT_HOOKS
 
 CONTROLLERS = ("linear", "gs", "gs_warm", "fgs")
 WARM_STARTS = ("predicted", "detector")
@@ -171,16 +171,17 @@ def true_geometry(cfg) -> DMGeometry:
 
 
 def _registration_payload(cfg) -> dict:
-    keys = ("pupil_px", "q", "oversample", "separation", "obstruction", "dtype", "fft_size", "unwrap")
+    keys = ("pupil_px", "q", "oversample", "obstruction", "dtype", "fft_size", "unwrap")
     s = cfg.study
-    return {"kind": "dm-registration", **{k: cfg.system[k] for k in keys}, "dm": OmegaConf.to_container(s.dm),
+    return {"kind": "dm-registration", **{k: cfg.system[k] for k in keys}, "mask": plain_config(cfg.system.mask),
+            "dm": OmegaConf.to_container(s.dm),
             "amplitude": s.registration.amplitude, "iterations": s.registration.iterations,
             "erosion_px": s.registration.erosion_px}
 
 
-def _registration_chunk(cfg, i):
+def _registration_chunk(cfg, i, cache=None):
     """Measure the four registration frames on the simulator, reconstruct them, register the DM."""
-    sys = build_system(cfg.system, None, with_linear=False)
+    sys = build_system(cfg.system, with_linear=False)
     true, r = true_geometry(cfg), cfg.study.registration
     dm = DeformableMirror(true, sys.simulator.n_pupil, dtype=np.float32)
     frames = sys.simulator.image(dm.phase(calibration_commands(true, float(r.amplitude))))
@@ -203,10 +204,9 @@ def _with_injected_error(v: np.ndarray, cfg) -> DMGeometry:
                       coupling=math.exp(math.log(g.coupling) * (pitch / g.pitch) ** 2), gain=g.gain)
 
 
-def registration(cfg, cache=None) -> tuple[DMGeometry, dict]:
+def registration(cfg, cache) -> tuple[DMGeometry, dict]:
     """The registered DM the loops use (with any injected error), and the registration's arrays."""
-    cache = cache if cache is not None else DiskCache(cfg.get("cache_dir"))
-    a = cache.get("dm-registration", _registration_payload(cfg), lambda: _registration_chunk(cfg, 0))
+    a = cache.shared(_registration_spec(cfg), cfg)
     return _with_injected_error(a["registered"], cfg), a
 
 
@@ -230,9 +230,9 @@ def _im_sensor(cfg, sys, registered, act):
     return sys.simulator, DeformableMirror(true_geometry(cfg), sys.simulator.n_pupil, act, dtype=np.float32)
 
 
-def _im_chunk(cfg, i, n_chunks):
-    sys = build_system(cfg.system, None, with_linear=False)
-    registered, _ = registration(cfg)
+def _im_chunk(cfg, i, cache, n_chunks):
+    sys = build_system(cfg.system, with_linear=False)
+    registered, _ = registration(cfg, cache)
     act = controlled(cfg, registered)
     sensor, dm = _im_sensor(cfg, sys, registered, act)
     sel = np.array_split(np.arange(act.size), n_chunks)[i]
@@ -247,14 +247,23 @@ def _uses_linear(cfg) -> bool:
     return "linear" in cfg.study.controllers
 
 
+def _first(parts: list) -> dict:
+    return parts[0]
+
+
+def _registration_spec(cfg) -> SharedArrays:
+    return SharedArrays(name="dm-registration", payload=_registration_payload(cfg), n_chunks=1,
+                        chunk=_registration_chunk, combine=_first)
+
+
+def _im_spec(cfg) -> SharedArrays:
+    return SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=MATRIX_CHUNKS,
+                        chunk=partial(_im_chunk, n_chunks=MATRIX_CHUNKS), combine=combine_matrix_chunks)
+
+
 def shared(cfg) -> list:
-    specs = [SharedArrays(name="dm-registration", payload=_registration_payload(cfg), n_chunks=1,
-                          chunk=_registration_chunk, combine=lambda parts: parts[0])]
-    if _uses_linear(cfg):
-        n = MATRIX_CHUNKS
-        specs.append(SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=n,
-                                  chunk=partial(_im_chunk, n_chunks=n), combine=_combine_chunks))
-    return specs
+    """The registration, then (it reads the registration) the linear controller's zonal matrix."""
+    return [_registration_spec(cfg)] + ([_im_spec(cfg)] if _uses_linear(cfg) else [])
 
 
 # -- the dataset ------------------------------------------------------------------------------
@@ -309,7 +318,7 @@ def variables(cfg) -> dict:
 # -- the loops --------------------------------------------------------------------------------
 
 def setup(cfg, cache):
-    sys = build_system(cfg.system, cache, with_linear=False)
+    sys = build_system(cfg.system, with_linear=False)
     registered, arrays = registration(cfg, cache)
     act = controlled(cfg, registered)
     dm_reg = DeformableMirror(registered, sys.model.n_pupil, act)
@@ -317,11 +326,7 @@ def setup(cfg, cache):
                           dm_true=DeformableMirror(true_geometry(cfg), sys.simulator.n_pupil, act, dtype=np.float32),
                           projector=CommandProjector(dm_reg, sys.pupil), linear=None, true_projector=None)
     if _uses_linear(cfg):
-        def build():   # without a disk cache (the engine builds it in parallel chunks when there is one)
-            whole = _im_chunk(cfg, 0, 1)
-            return _matrices(whole["reference"], whole["columns"])
-
-        m = cache.get("interaction-matrix", _im_payload(cfg), build)
+        m = cache.shared(_im_spec(cfg), cfg)
         ctx.linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
     fine = sys.simulator.pupil
     ctx.flat_psf = psf_camera(fine, np.zeros(fine.shape), float(cfg.study.camera_sampling), int(cfg.study.camera_px))
@@ -484,4 +489,4 @@ def summary(ds) -> dict:
 STUDY = Study(name="closed_loop", schema=ClosedLoopConfig, coords=coords, case_dims=("screen", "controller"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=shared,
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

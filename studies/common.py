@@ -1,61 +1,17 @@
-"""What several studies share: the simulated system built from ``cfg.system``.
+"""What several study declarations share: screen-study checks, the system with its cached matrices, FFT hooks.
 
-The reconstruction model has ``pupil_px`` pixels across; measurements come
-from the same sensor simulated ``oversample`` times finer and binned (never
-from the reconstruction model: that would be an inverse crime). The linear
-reconstructor's interaction matrix is built on that simulator, as a bench
-measures its own (``system.linear_im_on=model`` builds it on the
-reconstruction model instead).
+The physics is in :mod:`pipeline.system`; this module only ties it to the
+engine (shared arrays through the disk cache, the FFT plan hook).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
 from functools import partial
 
-import numpy as np
-from omegaconf import DictConfig, OmegaConf
-
-from pipeline.atmosphere import von_karman_screen
-from pipeline.basis.zernike import ZernikeBasis
-from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import SharedArrays
-from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
-from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
-from pipeline.optics.mask import FocalMask
-from pipeline.optics.pupil import bin_image, circular_pupil, erode
-from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid, PyramidModel
-from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns, tall_pinv
-
-UNWRAP_METHODS = ("wls", "skimage", "none")
-DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
-
-
-def validate_system(system) -> None:
-    """Refuse an impossible ``system`` config with the key's name."""
-    checks = [
-        ("pupil_px", system.pupil_px >= 8, "must be >= 8"),
-        ("q", system.q >= 2, "must be >= 2 (Nyquist)"),
-        ("oversample", system.oversample >= 1, "must be >= 1"),
-        ("n_modes", system.n_modes >= 1, "must be >= 1"),
-        ("separation", system.separation > 0, "must be > 0"),
-        ("obstruction", 0 <= system.obstruction < 1, "must be in [0, 1)"),
-        ("l0_over_d", system.l0_over_d > 0, "must be > 0"),
-        ("push_pull", system.push_pull > 0, "must be > 0"),
-        ("dtype", system.dtype in DTYPES, f"must be one of {sorted(DTYPES)}"),
-        ("fft_size", system.fft_size in FFT_SIZE_POLICIES, f"must be one of {FFT_SIZE_POLICIES}"),
-        ("fft_backend", system.fft_backend in BACKENDS, f"must be one of {BACKENDS}"),
-        ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
-        ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
-        ("pupil_edge", system.get("pupil_edge", "binary") in ("binary", "grey"), "must be 'binary' or 'grey'"),
-        ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),
-        ("modulation_radius", system.modulation_radius > 0, "must be > 0"),
-        ("modulated_oversample", system.modulated_oversample >= 1, "must be >= 1"),
-    ]
-    for key, ok, why in checks:
-        if not ok:
-            raise ValueError(f"system.{key}: {why}, got {system[key]!r}")
+from pipeline.fft_plan import study_hooks
+from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
+                             matrix_chunk, matrix_kinds, matrix_payload)
 
 
 def validate_screen_study(s) -> None:
@@ -68,258 +24,39 @@ def validate_screen_study(s) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
 
 
-@dataclass
-class System:
-    """The built system: models, bases, reconstructors, pupils."""
-
-    model: PyramidModel
-    simulator: BinnedSensor
-    basis: ZernikeBasis          # on the model grid
-    basis_fine: ZernikeBasis     # on the simulator grid
-    gs: GerchbergSaxton
-    linear: LinearReconstructor | None
-    pupil: np.ndarray
-    interior: np.ndarray
-    oversample: int
-    unwrap: str
-    l0_over_d: float
-    modulated: object = None                    # sensor with image(phase) on its own grid
-    modulated_basis: ZernikeBasis | None = None  # the modes on the modulated sensor's grid
-    modulated_linear: LinearReconstructor | None = None
-
-    def _block_mean(self, phase_fine: np.ndarray, factor: int) -> np.ndarray:
-        """Pupil-weighted mean of fine-grid phases over ``factor x factor`` blocks (radians)."""
-        if factor == 1:
-            return phase_fine
-        w = self.simulator.pupil
-        num, den = bin_image(phase_fine * w, factor), bin_image(w, factor)
-        return np.divide(num, den, out=np.zeros_like(num), where=den > 0)
-
-    def modulated_phase(self, phase_fine: np.ndarray) -> np.ndarray:
-        """A fine-grid phase on the modulated sensor's grid (same function, resampled by block mean)."""
-        return self._block_mean(phase_fine, self.simulator.n_pupil // self.modulated.n_pupil)
-
-    def fine_to_model(self, phase_fine: np.ndarray) -> np.ndarray:
-        """Pupil-weighted block mean of fine-grid phases onto the model grid (radians)."""
-        return self._block_mean(phase_fine, self.oversample) * (self.pupil > 0)
-
-    def screens(self, d_over_r0: float, seeds, project: bool) -> tuple[np.ndarray, np.ndarray]:
-        """von Kármán screens on the fine grid and their model-grid truth.
-
-        With ``project`` the screens are projected on the modal basis first
-        (the convergence study: no aliasing), and both grids are synthesised
-        from the same coefficients.
-        """
-        n_fine = self.simulator.n_pupil
-        fine = np.stack([von_karman_screen(n_fine, d_over_r0, self.l0_over_d, s, pupil=self.simulator.pupil)
-                         for s in seeds])
-        if project:
-            c = self.basis_fine.project(fine)
-            return self.basis_fine.synthesize(c.astype(self.basis_fine.modes.dtype)), self.basis.synthesize(c)
-        return fine, self.fine_to_model(fine)
+def _system_lengths(cfg) -> dict:
+    return fft_lengths(cfg.system)
 
 
-@dataclass
-class Sensors:
-    """The forward models of a ``system`` config, without matrices."""
-
-    model: PyramidModel
-    simulator: BinnedSensor
-    basis: ZernikeBasis
-    basis_fine: ZernikeBasis
-    modulated: object = None
-    modulated_basis: ZernikeBasis | None = None
-
-    def matrix_sensor(self, kind: str):
-        """(sensor, modes on its grid) on which interaction matrix ``kind`` is built."""
-        if kind == "modulated-zernike":
-            return self.modulated, self.modulated_basis.modes
-        return self.simulator, self.basis_fine.modes
+#: ``Study(..., **FFT_HOOKS)``: ``system.fft_backend=auto`` plans the system's FFT lengths.
+FFT_HOOKS = study_hooks(_system_lengths)
 
 
-def build_sensors(system, with_modulated: bool = False) -> Sensors:
-    """The models of ``system``, kept per worker process (they are rebuilt only for a new config).
-
-    With ``with_modulated``, also the modulated PWFS (radius
-    ``system.modulation_radius``), simulated ``system.modulated_oversample``
-    times finer than the model and binned.
-    """
-    plain = OmegaConf.to_container(system, resolve=True) if isinstance(system, DictConfig) else dict(system)
-    # Kept apart, so that the studies of one cluster (study=all) share the plain sensors whichever
-    # of them also needs the modulated one.
-    s = worker_cached(("sensors", plain), lambda: _build_sensors(system))
-    if not with_modulated:
-        return s
-    modulated, basis = worker_cached(("modulated-sensor", plain), lambda: _build_modulated(system, s))
-    return replace(s, modulated=modulated, modulated_basis=basis)
+def _chunk(cfg, i, cache, kind, n_chunks, modulated):
+    return matrix_chunk(cfg.system, kind, i, n_chunks, modulated)
 
 
-def _build_sensors(system):
-    validate_system(system)
-    dtype = DTYPES[system.dtype]
-    mask = FocalMask.pyramid(system.separation)
-    p, o = int(system.pupil_px), int(system.oversample)
-    pupil = circular_pupil(p, obstruction=system.obstruction)
-    n_fft = fft_length(p, system.q, system.fft_size)
-    cpu = cpu_backend(system)
-    model = PyramidModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
-    fine = PyramidModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
-                        dtype=dtype, fft_backend=cpu)
-    basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
-    return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
-                   basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
-
-
-def _build_modulated(system, s: Sensors):
-    """(modulated sensor, its basis) of ``system``, beside the plain sensors ``s``."""
-    p, o, mo = int(system.pupil_px), int(system.oversample), int(system.modulated_oversample)
-    if o % mo:
-        raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
-    model = s.model
-    inner = model if mo == 1 else PyramidModel(circular_pupil(p * mo, obstruction=system.obstruction), model.mask,
-                                               n_fft=model.n_fft * mo, dtype=model.dtype,
-                                               fft_backend=cpu_backend(system))
-    basis = s.basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil, dtype=np.float32)
-    return BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo), basis
-
-
-def cpu_backend(system):
-    """The forward models' FFT backend: a name, or auto's plan per length (``system.fft_plan``).
-
-    The forward models run on the CPU; a GPU backend serves the GS loop only.
-    """
-    if system.fft_backend == "cupy":
-        return "auto"
-    if system.fft_backend == "auto" and system.get("fft_plan"):
-        plan = system.fft_plan
-        return dict(OmegaConf.to_container(plan) if isinstance(plan, DictConfig) else plan)
-    return system.fft_backend
-
-
-def fft_lengths(cfg) -> dict:
-    """``{role: n}``: the FFT lengths of the model, the measurement simulator and the modulated sensor."""
-    s = cfg.system
-    n = fft_length(int(s.pupil_px), s.q, s.fft_size)
-    return {"model": n, "simulator": n * int(s.oversample), "modulated": n * int(s.modulated_oversample)}
-
-
-def build_system(system, cache, with_linear: bool = True, with_modulated: bool = False) -> System:
-    """Build :class:`System` from a ``system`` config (interaction matrices through ``cache``).
-
-    The modulated PWFS, if asked for, gets its own push-pull interaction
-    matrix, built on that same sensor.
-    """
-    s = build_sensors(system, with_modulated)
-    if with_linear and system.linear_im_on == "model":
-        linear = _reconstructor(cache, system, "npwfs-zernike-on-model",
-                                lambda: (s.model, s.basis.modes))
-    elif with_linear:
-        linear = _reconstructor(cache, system, "npwfs-zernike", lambda: s.matrix_sensor("npwfs-zernike"))
-    else:
-        linear = None
-    extra = {}
-    if with_modulated:
-        extra = dict(modulated=s.modulated, modulated_basis=s.modulated_basis,
-                     modulated_linear=_reconstructor(cache, system, "modulated-zernike",
-                                                     lambda: s.matrix_sensor("modulated-zernike")))
-    pupil = s.model.pupil
-    return System(model=s.model, simulator=s.simulator, basis=s.basis, basis_fine=s.basis_fine, **extra,
-                  gs=GerchbergSaxton(s.model, pupil_amplitude=gs_pupil_amplitude(system),
-                                     backend=system.fft_backend if system.fft_backend == "cupy" else None),
-                  linear=linear, pupil=pupil,
-                  interior=erode(pupil, int(system.error_erosion_px)).astype(float),
-                  oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
-
-
-def gs_pupil_amplitude(system) -> np.ndarray | None:
-    """GS's pupil amplitude for ``system.pupil_edge`` (None: the model's binary pupil).
-
-    ``grey``: the area fraction of each model pixel inside the disk, integrated
-    on the simulator's ``oversample`` x finer grid, i.e. the binned fine
-    pupil. It is the pixel average of the pupil field the simulator
-    propagates, so the model's edge pixels carry the field the measurement saw.
-    """
-    if system.get("pupil_edge", "binary") == "binary":
-        return None
-    return circular_pupil(int(system.pupil_px), obstruction=system.obstruction, oversample=int(system.oversample))
-
-
-def matrix_payload(system, kind: str) -> dict:
-    """What determines interaction matrix ``kind`` (its disk-cache key)."""
-    keys = ("pupil_px", "q", "oversample", "n_modes", "separation", "obstruction", "dtype", "push_pull", "fft_size")
-    if kind.startswith("modulated"):
-        keys += ("modulation_radius", "modulated_oversample")
-    return {"kind": kind, **{k: system[k] for k in keys}}
-
-
-def _matrices(reference, columns) -> dict:
-    d = np.asarray(columns, dtype=np.float64)
-    return {"reference": np.asarray(reference), "interaction_matrix": d.astype(np.float32),
-            "command_matrix": tall_pinv(d, dtype=np.float32)}
-
-
-def _reconstructor(cache, system, kind, sensor_and_modes) -> LinearReconstructor:
-    """A push-pull reconstructor whose matrices come from ``cache`` when built before."""
-
-    def build():
-        sensor, modes = sensor_and_modes()
-        ref = sensor.image(np.zeros(modes.shape[1:]))
-        return _matrices(ref, push_pull_columns(sensor, modes, system.push_pull))
-
-    a = cache.get("interaction-matrix", matrix_payload(system, kind), build)
-    return LinearReconstructor.from_matrices(a["reference"], a["interaction_matrix"], a.get("command_matrix"))
-
-
-#: Interaction matrices are built in this many parallel chunks of modes.
-MATRIX_CHUNKS = 8
+def matrix_spec(cfg, kind: str, modulated: bool = False) -> SharedArrays:
+    """Interaction matrix ``kind`` of ``cfg.system`` as a shared array (parallel chunks of modes)."""
+    # The model's own matrix is cheap: one chunk, built where it is needed.
+    n = 1 if kind == "npwfs-zernike-on-model" else min(MATRIX_CHUNKS, int(cfg.system.n_modes))
+    return SharedArrays(name="interaction-matrix", payload=matrix_payload(cfg.system, kind), n_chunks=n,
+                        chunk=partial(_chunk, kind=kind, n_chunks=n, modulated=modulated),
+                        combine=combine_matrix_chunks)
 
 
 def interaction_matrices(cfg, modulated: bool = False) -> list[SharedArrays]:
-    """The interaction matrices a study needs, as chunked shared arrays for the engine."""
-    kinds = [] if cfg.system.linear_im_on == "model" else ["npwfs-zernike"]
-    if modulated:
-        kinds.append("modulated-zernike")
-    n = min(MATRIX_CHUNKS, int(cfg.system.n_modes))
-    return [SharedArrays(name="interaction-matrix", payload=matrix_payload(cfg.system, k), n_chunks=n,
-                         chunk=partial(_matrix_chunk, kind=k, n_chunks=n, modulated=modulated),
-                         combine=_combine_chunks) for k in kinds]
+    """The interaction matrices a study needs (``Study.shared``), built before the batches."""
+    return [matrix_spec(cfg, k, modulated) for k in matrix_kinds(cfg.system, modulated)]
 
 
-def _matrix_chunk(cfg, i, kind, n_chunks, modulated):
-    sensor, modes = build_sensors(cfg.system, modulated).matrix_sensor(kind)
-    sel = np.array_split(np.arange(modes.shape[0]), n_chunks)[i]
-    out = {"columns": push_pull_columns(sensor, modes[sel], cfg.system.push_pull)}
-    if i == 0:
-        out["reference"] = sensor.image(np.zeros(modes.shape[1:]))
-    return out
+def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False):
+    """:func:`pipeline.system.build_system` of ``cfg.system``, its matrices from the engine's shared arrays."""
+    def matrices(kind):
+        return cache.shared(matrix_spec(cfg, kind, with_modulated), cfg)
+
+    return build_system(cfg.system, matrices, with_linear=with_linear, with_modulated=with_modulated)
 
 
-def _combine_chunks(parts: list) -> dict:
-    """The chunks' columns side by side; each chunk is dropped from ``parts`` once copied (driver memory)."""
-    reference = parts[0]["reference"]
-    widths = [p["columns"].shape[1] for p in parts]
-    columns = np.empty((parts[0]["columns"].shape[0], sum(widths)))
-    start = 0
-    for w in widths:
-        columns[:, start:start + w] = parts.pop(0)["columns"]
-        start += w
-    return _matrices(reference, columns)
-
-
-def pupil_axis(n_px: int) -> np.ndarray:
-    """Pixel-centre coordinates across the pupil, in pupil diameters."""
-    return (np.arange(n_px) - (n_px - 1) / 2) / n_px
-
-
-def camera_amplitude(sys: System, fine_phase: np.ndarray, sampling: float) -> tuple[np.ndarray, np.ndarray]:
-    """f-GS input: sqrt of the PSF camera's image of fine-grid phases on the model's focal grid, and its support.
-
-    The camera (``sampling`` times Nyquist) sees the fine pupil and covers the
-    model's whole focal field.
-    """
-    m = sys.model
-    half_fov = m.n_fft / (2 * m.q)                              # lambda/D, the model's focal half-width
-    n_cam = int(2 * np.ceil(half_fov * 2 * sampling)) + 1
-    psf = psf_camera(sys.simulator.pupil, fine_phase, sampling, n_cam)
-    on_grid, support = psf_on_model_grid(psf, sampling, m.n_fft, m.q)
-    return np.sqrt(on_grid), support
+__all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
+           "linear_matrix_kind"]

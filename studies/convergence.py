@@ -20,7 +20,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import convergence as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, interaction_matrices, pupil_axis, validate_screen_study, validate_system
+from pipeline.system import pupil_axis, validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of, validate_screen_study
 
 #: Plateau: the first recorded iteration whose median error is within this factor of the last one.
 PLATEAU_FACTOR = 1.1
@@ -72,7 +73,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    return build_system(cfg.system, cache)
+    return system_of(cfg, cache)
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -150,4 +151,4 @@ STUDY = Study(name="convergence", schema=ConvergenceConfig, coords=coords, case_
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
               shared=lambda cfg: interaction_matrices(cfg, modulated=False),
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

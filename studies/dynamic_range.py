@@ -19,7 +19,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import dynamic_range as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
+from pipeline.system import validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of
 
 RECONSTRUCTORS = ("linear", "modulated", "gs_unwrap_25", "gs_unwrap_200")
 THRESHOLD = 0.10   # the paper's 'satisfying reconstruction' error
@@ -71,7 +72,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    return build_system(cfg.system, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=True)
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -152,4 +153,4 @@ STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, ca
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
               shared=lambda cfg: interaction_matrices(cfg, modulated=True),
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

@@ -20,7 +20,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import fgs as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, camera_amplitude, pupil_axis, validate_screen_study, validate_system
+from pipeline.system import camera_amplitude, pupil_axis, validate_system
+from studies.common import FFT_HOOKS, system_of, validate_screen_study
 
 METHODS = ("gs", "fgs")
 
@@ -63,7 +64,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    return build_system(cfg.system, cache, with_linear=False)
+    return system_of(cfg, cache, with_linear=False)
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -126,4 +127,4 @@ def summary(ds) -> dict:
 STUDY = Study(name="fgs", schema=FgsConfig, coords=coords, case_dims=("D_over_r0", "screen"), batch_dim="screen",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

@@ -18,14 +18,12 @@ import numpy as np
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import linearity as figures
+from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
+from pipeline.system import validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of
 
 RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
-#: The linear range: the largest A with |measured - a| <= TOLERANCE |a| for every tested |a| <= A ...
-TOLERANCE = 0.1
-#: ... amplitudes below this are exempt (their relative error is noise).
-EXEMPT = 0.02
 
 
 @dataclass
@@ -77,7 +75,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    return build_system(cfg.system, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=True)
 
 
 def _split(coeffs, k):
@@ -112,17 +110,6 @@ def compute(sys, cfg, region, seeds) -> dict:
     return out
 
 
-def linear_range(a, measured) -> float:
-    """Largest A with ``|m - a| <= 0.1 |a|`` for every tested ``|a| <= A`` (``|a| < 0.02`` exempt)."""
-    a, measured = np.asarray(a, float), np.asarray(measured, float)
-    ok = (np.abs(measured - a) <= TOLERANCE * np.abs(a)) | (np.abs(a) < EXEMPT)
-    best = 0.0
-    for level in np.unique(np.abs(a)):
-        if np.all(ok[np.abs(a) <= level]):
-            best = float(level)
-        else:
-            break
-    return round(best, 6)
 
 
 def summary(ds) -> dict:
@@ -162,4 +149,4 @@ STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims
               batch_dim="amplitude", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
               shared=lambda cfg: interaction_matrices(cfg, modulated=True),
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

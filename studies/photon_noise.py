@@ -21,7 +21,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
 from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
-from studies.common import build_system, fft_lengths, interaction_matrices, validate_system
+from pipeline.system import validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of
 
 CASES = ("flat", "turbulent")
 RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
@@ -71,7 +72,7 @@ def variables(cfg) -> dict:
 
 
 def setup(cfg, cache):
-    return build_system(cfg.system, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=True)
 
 
 def _input(sys, cfg, case: str):
@@ -159,4 +160,4 @@ def summary(ds) -> dict:
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True),
-              fft_lengths=fft_lengths)
+              **FFT_HOOKS)

@@ -7,5 +7,7 @@ pupil_px: 106
 q: 4.0
 oversample: 4
 n_modes: 500
-separation: 1.2
+mask:
+  kind: pyramid
+  separation: 1.2
 wavelength: 635.0e-9

@@ -7,4 +7,6 @@ pupil_px: 24
 q: 4.0
 oversample: 2
 n_modes: 30
-separation: 1.2
+mask:
+  kind: pyramid
+  separation: 1.2

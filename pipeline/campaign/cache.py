@@ -95,6 +95,19 @@ class DiskCache:
         except OSError:            # another process stored it first: same payload, same arrays
             shutil.rmtree(tmp, ignore_errors=True)
 
+    def shared(self, spec, cfg) -> dict:
+        """The arrays of shared-array set ``spec`` (:class:`~pipeline.campaign.study.SharedArrays`).
+
+        From disk when the engine (or an earlier run) built them; otherwise
+        built here, chunk by chunk, combined and stored: the same arrays
+        the engine's parallel build gives.
+        """
+        arrays = self.load(spec.name, spec.payload)
+        if arrays is None:
+            arrays = spec.combine([spec.chunk(cfg, i, self) for i in range(spec.n_chunks)])
+            self.put(spec.name, spec.payload, arrays)
+        return arrays
+
     def get(self, name: str, payload, build):
         """Arrays ``build()`` returns (a dict), from disk when ``payload`` was built before."""
         arrays = self.load(name, payload)

@@ -1,6 +1,6 @@
 """The campaign engine: one generic driver for every study.
 
-A run: resolve the study, validate the config, lay out (or reopen) the zarr
+A run: take the study (the command line resolves its name), validate the config, lay out (or reopen) the zarr
 store, cut the case grid into batches (hyper-rectangles, ``batch_size``
 cases along the study's batch dimension), submit the batches that are not
 ``done`` as a dask graph, write each result into its region as it arrives,
@@ -24,9 +24,9 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, OmegaConf
 
-from pipeline.campaign import executor, fft_plan, store
+from pipeline.campaign import executor, store
 from pipeline.campaign.cache import DiskCache, worker_context
 from pipeline.campaign.lock import ResultsLock
 from pipeline.campaign.study import GROUP
@@ -73,11 +73,18 @@ def computation_payload(cfg: DictConfig, study=None) -> dict:
     """The part of the config that determines the numbers (not where or how they run).
 
     Study keys that name input files are replaced by the study's fingerprint of
-    their content, so a store follows its data, not the data's path.
+    their content, so a store follows its data, not the data's path; the keys
+    the study declares :attr:`~pipeline.campaign.study.Study.unhashed` are left out.
     """
     c = _plain(cfg)
-    system = {k: v for k, v in c["system"].items() if k != "fft_plan"}   # which library: rounding only
-    payload = {"study": c["study"], "system": system, "seed": c["seed"]}
+    payload = {"study": c["study"], "system": c["system"], "seed": c["seed"]}
+    for key in () if study is None else study.unhashed:
+        *parents, leaf = key.split(".")
+        node = payload
+        for p in parents:
+            node = node.get(p) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.pop(leaf, None)
     if study is not None and study.fingerprint is not None:
         payload["study"].update(study.fingerprint(cfg))
     return payload
@@ -92,25 +99,24 @@ def _todo(layout: dict, batch_size: int) -> list[dict]:
     return out
 
 
-def run_batch(name: str, cfg_dict: dict, region: dict) -> dict:
-    """Worker task: compute one batch (the study's context is cached per worker)."""
-    from studies import REGISTRY
+def run_batch(study, cfg_dict: dict, region: dict) -> dict:
+    """Worker task: compute one batch (the study's context is cached per worker).
 
-    study = REGISTRY[name]
+    ``study`` travels to the worker as pickled by dask: its functions by their
+    import path, so any importable study runs, registered or not.
+    """
     cfg = OmegaConf.create(cfg_dict)
     ctx = worker_context(study, cfg)
     gname = region.get(GROUP, "")
     g = study.layout(cfg)[gname]
-    seeds = case_seeds(cfg.seed, f"{name}/{gname}" if gname else name, region, g.case_dims, g.coords)
+    seeds = case_seeds(cfg.seed, f"{study.name}/{gname}" if gname else study.name, region, g.case_dims, g.coords)
     return study.compute(ctx, cfg, region, seeds)
 
 
-def run_chunk(name: str, cfg_dict: dict, spec: int, i: int) -> dict:
-    """Worker task: chunk ``i`` of the study's shared array set ``spec``."""
-    from studies import REGISTRY
-
+def run_chunk(study, cfg_dict: dict, spec: int, i: int) -> dict:
+    """Worker task: chunk ``i`` of the study's shared array set ``spec`` (earlier sets are in the cache)."""
     cfg = OmegaConf.create(cfg_dict)
-    return REGISTRY[name].shared(cfg)[spec].chunk(cfg, i)
+    return study.shared(cfg)[spec].chunk(cfg, i, DiskCache(cfg.get("cache_dir")))
 
 
 def _prepare_shared(study, cfg, cfg_dict, client) -> None:
@@ -122,7 +128,7 @@ def _prepare_shared(study, cfg, cfg_dict, client) -> None:
         if cache.load(spec.name, spec.payload) is not None:
             continue
         t0 = time.perf_counter()
-        futures = [client.submit(run_chunk, study.name, cfg_dict, k, i, pure=False,
+        futures = [client.submit(run_chunk, study, cfg_dict, k, i, pure=False,
                                  key=f"{study.name}-{spec.name}-{k}-{i}") for i in range(spec.n_chunks)]
         cache.put(spec.name, spec.payload, spec.combine(client.gather(futures)))
         log.info("%s: built %s in %.0f s (%d parallel chunks)", study.name, spec.name,
@@ -232,8 +238,11 @@ class _RunLog:
         return False
 
 
-def run(cfg: DictConfig, client=None) -> Path:
-    """Run (or resume) the campaign ``cfg`` describes; returns its results folder.
+def run(cfg: DictConfig, study, client=None) -> Path:
+    """Run (or resume) ``study``'s campaign as ``cfg`` configures it; returns its results folder.
+
+    ``study`` is a :class:`~pipeline.campaign.study.Study`; the command line
+    resolves ``study=<name>`` to one (:func:`studies.resolve`).
 
     Everything that can be checked from the config, the executor and an
     existing store is checked before anything is written, so a run that fails
@@ -244,12 +253,8 @@ def run(cfg: DictConfig, client=None) -> Path:
     cluster between its studies, so that workers keep what they built);
     by default the run connects to ``cfg.executor`` and closes it at the end.
     """
-    from studies import REGISTRY
-
-    name = cfg.study.name
-    if name not in REGISTRY:
-        raise ValueError(f"study: unknown study {name!r}; choose from {sorted(REGISTRY)} or 'all'")
-    study = REGISTRY[name]
+    if cfg.study.name != study.name:
+        raise ValueError(f"study: the config is study {cfg.study.name!r}'s, the study {study.name!r}")
     out = Path(cfg.results_dir)
     path = out / "data.zarr"
     if cfg.figures_only:
@@ -286,9 +291,9 @@ def run(cfg: DictConfig, client=None) -> Path:
             elif todo:
                 executor.reset_peak_rss(client)
             try:
-                lengths = _fft_plan(study, cfg, path) if todo else None
+                planned = _plan(study, cfg, path) if todo else {}
                 if not path.exists():
-                    _create(study, cfg, out, path, layout, digest, batch_size, lengths)
+                    _create(study, cfg, out, path, layout, digest, batch_size, planned)
                 fresh = []                                          # from here on the folder is the store's
                 with _RunLog(out):
                     if todo:
@@ -306,25 +311,19 @@ def run(cfg: DictConfig, client=None) -> Path:
     return out
 
 
-def _fft_plan(study, cfg, path: Path) -> dict | None:
-    """``system.fft_plan`` for ``fft_backend=auto`` (a resumed store keeps the plan it was started with).
+def _plan(study, cfg, path: Path) -> dict:
+    """The study's plan (:attr:`~pipeline.campaign.study.Study.plan`): attrs to store, kept on resume.
 
-    Returns the study's FFT lengths ``{role: n}`` (None when it declares none).
+    A resumed store hands the plan it was started with back to the study, and
+    records the plan the run goes on with.
     """
-    if study.fft_lengths is None:
-        return None
-    lengths = {k: int(v) for k, v in study.fft_lengths(cfg).items()}
-    if cfg.system.fft_backend != "auto":
-        return lengths
-    if path.exists():
-        stored = store.read_attrs(path).get("fft_plan")
-        if stored and not cfg.system.get("fft_plan"):
-            with open_dict(cfg):
-                cfg.system.fft_plan = {int(n): b for n, b in json.loads(stored).items()}
-    plan = fft_plan.resolve(cfg, lengths)
-    if path.exists():
-        store.update_attrs(path, fft_plan=json.dumps(plan), fft_lengths=json.dumps(lengths))
-    return lengths
+    if study.plan is None:
+        return {}
+    stored = store.read_attrs(path) if path.exists() else {}
+    attrs = dict(study.plan(cfg, stored))
+    if path.exists() and attrs:
+        store.update_attrs(path, **attrs)
+    return attrs
 
 
 def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool) -> list:
@@ -349,14 +348,11 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
 
 
 def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int,
-            fft_lengths: dict | None) -> None:
+            planned: dict) -> None:
     """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
     attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
     attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
-    if fft_lengths is not None:
-        attrs.update(fft_lengths=json.dumps(fft_lengths),
-                     fft_plan=json.dumps(_plain(cfg)["system"].get("fft_plan")),
-                     fft_backend=cfg.system.fft_backend)
+    attrs.update(planned)
     tmp = out / "data.zarr.tmp"
     shutil.rmtree(tmp, ignore_errors=True)
     if study.groups is None:
@@ -375,7 +371,7 @@ def _compute(study, cfg, path, todo, layout, client):
     cfg_dict = _plain(cfg)
     with executor.one_line_failures(cfg.executor, path):
         _prepare_shared(study, cfg, cfg_dict, client)
-        tasks = [delayed(run_batch, pure=False)(study.name, cfg_dict, region,
+        tasks = [delayed(run_batch, pure=False)(study, cfg_dict, region,
                                                 dask_key_name=f"{study.name}-batch-{i}")
                  for i, region in enumerate(todo)]
         futures = client.compute(tasks)

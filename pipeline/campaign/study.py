@@ -65,10 +65,13 @@ GROUP = "group"
 class SharedArrays:
     """Arrays every batch needs, worth building once, in parallel, before the batches.
 
-    The engine runs ``chunk(cfg, i)`` for ``i < n_chunks`` as dask tasks,
-    ``combine`` on the results (in chunk order) in the driver, and stores the
-    arrays in the disk cache under ``(name, payload)``, where the study's
-    ``setup`` then finds them. Interaction matrices are the case in point.
+    The engine runs ``chunk(cfg, i, cache)`` for ``i < n_chunks`` as dask
+    tasks, ``combine`` on the results (in chunk order) in the driver, and
+    stores the arrays in the disk cache under ``(name, payload)``, where the
+    study's ``setup`` finds them with ``cache.shared(spec, cfg)`` (which builds
+    them there, chunk by chunk, when no engine did). A chunk may read the
+    sets listed before its own through ``cache.shared``. Interaction matrices
+    are the case in point.
     """
 
     name: str
@@ -123,10 +126,16 @@ class Study:
     prepare : callable(cfg) -> cfg, optional
         Run in the driver before anything else (not with ``figures_only``):
         resolve the study's inputs (e.g. an input file, or one made for the run).
-    fft_lengths : callable(cfg) -> dict[str, int], optional
-        ``{role: n}`` of the square FFTs the study's models run (``model``,
-        ``simulator``, ...): ``system.fft_backend=auto`` times the installed
-        backends at these lengths and the store records the choice.
+    plan : callable(cfg, stored_attrs) -> dict, optional
+        Run in the driver once the executor is connected, before any batch:
+        settle what may differ between machines but must not differ within a
+        store (e.g. which FFT library runs each length), writing it into
+        ``cfg`` that every task receives. Returns string attrs that the store
+        records; on a resume ``stored_attrs`` are the store's, so the plan it
+        was started with is kept. ``{}`` on a new store.
+    unhashed : tuple of str
+        Dotted config keys (e.g. ``system.fft_plan``) that change no number
+        beyond rounding: left out of the store's config hash.
     fingerprint : callable(cfg) -> dict, optional
         ``{study key: digest}`` for the keys that name input files (e.g. a
         recording): the store's config hash takes the digest of their
@@ -149,7 +158,8 @@ class Study:
     groups: Callable | None = None
     prepare: Callable | None = None
     fingerprint: Callable | None = None
-    fft_lengths: Callable | None = None
+    plan: Callable | None = None
+    unhashed: tuple = ()
     attrs: Mapping = field(default_factory=dict)
 
     def layout(self, cfg) -> dict:

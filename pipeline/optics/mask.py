@@ -131,3 +131,29 @@ def focal_coordinates(n: int, q: float) -> tuple[np.ndarray, np.ndarray]:
     """
     f = np.fft.fftfreq(n, d=1.0 / n) / q
     return np.meshgrid(f, f)
+
+
+def _pyramid(spec) -> FocalMask:
+    return FocalMask.pyramid(float(spec["separation"]))
+
+
+#: ``system.mask.kind`` -> a builder of the mask from the ``system.mask`` config (a mapping).
+#: A new Fourier-filtering sensor is one :class:`pipeline.optics.sensor.Mask` class and one entry here.
+MASKS = {"pyramid": _pyramid}
+
+
+def build_mask(spec):
+    """The focal mask ``spec`` (the ``system.mask`` config: ``kind`` and its parameters) describes.
+
+    Raises ``ValueError`` naming ``system.mask.<key>`` on an unknown kind or an impossible parameter.
+    """
+    kind = spec.get("kind")
+    if kind not in MASKS:
+        raise ValueError(f"system.mask.kind: unknown mask {kind!r}; choose from {sorted(MASKS)}")
+    try:
+        return MASKS[kind](spec)
+    except KeyError as exc:
+        raise ValueError(f"system.mask.{exc.args[0]}: missing, needed by the {kind!r} mask") from None
+    except ValueError as exc:   # the mask's own message starts with its parameter's name
+        key, _, why = str(exc).partition(":")
+        raise ValueError(f"system.mask.{key.strip()}: {why.strip()}") from None

@@ -1,12 +1,8 @@
 """Pyramid wavefront sensor models: the FFT nPWFS, its high-resolution binned
 simulation, and the modulated PWFS.
 
-The nPWFS propagates the pupil field ``Psi_p = A exp(+i phi)``, zero padded
-to ``n_fft = q * n_pupil``, to the detector::
-
-    Psi_d = IFFT(FFT(Psi_p) * m),        m = exp(i Delta)    (focal mask)
-
-and back with ``conj(m)``. The detector is the ``(n_fft, n_fft)`` grid, one
+The nPWFS is the Fourier-filtering model of :mod:`pipeline.optics.sensor`
+with the pyramid's mask ``m = exp(i Delta)``. The detector is the ``(n_fft, n_fft)`` grid, one
 pixel per pupil pixel, so the four pupil images have ``n_pupil`` pixels
 across. Every sensor here has ``image(phase) -> (..., n_det, n_det)``.
 """
@@ -17,148 +13,13 @@ import math
 
 import numpy as np
 
-from pipeline.fft import FFT2, resolve_backend
 from pipeline.optics.mask import FocalMask
-from pipeline.optics.pupil import bin_image, circular_pupil, pad
+from pipeline.optics.pupil import bin_image, circular_pupil
+from pipeline.optics.sensor import FourierFilterModel, _check_phase, intensity  # noqa: F401 (re-exported)
 
 
-def _check_phase(phase: np.ndarray, n_pupil: int, name: str = "phase") -> np.ndarray:
-    phase = np.asarray(phase)
-    if phase.ndim < 2 or phase.shape[-2:] != (n_pupil, n_pupil):
-        raise ValueError(f"{name}: expected shape (..., {n_pupil}, {n_pupil}), got {phase.shape}")
-    if not np.all(np.isfinite(phase)):
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return phase
-
-
-def intensity(field: np.ndarray, dtype) -> np.ndarray:
-    """``|field|**2`` in ``dtype``, a frame at a time (one frame's arrays stay in cache)."""
-    flat = field.reshape((-1,) + field.shape[-2:])
-    out = np.empty(flat.shape, dtype)
-    for b in range(flat.shape[0]):
-        np.multiply(flat[b].real, flat[b].real, out=out[b])
-        out[b] += flat[b].imag ** 2
-    return out.reshape(field.shape)
-
-
-class PyramidModel:
-    """Non-modulated pyramid WFS, propagated with FFTs.
-
-    Parameters
-    ----------
-    pupil : ndarray, shape (P, P)
-        Pupil amplitude (transmission), ``P`` pixels across.
-    mask : FocalMask
-        Focal-plane phase mask.
-    q : float
-        Focal sampling in pixels per lambda/D (q = 4 is Shannon 2); the FFT
-        size is ``n_fft = round(q * P)`` unless ``n_fft`` is given.
-    n_fft : int, optional
-        Explicit FFT size (e.g. a fast length >= q * P); the effective
-        sampling is then ``n_fft / P`` (see :attr:`q`).
-    dtype : {numpy.complex64, numpy.complex128}
-        Precision of fields.
-    fft_backend, threads
-        See :class:`pipeline.fft.FFT2`; ``fft_backend`` may also be a plan
-        ``{n_fft: backend}`` (:func:`pipeline.fft.resolve_backend`).
-    apex_offset : (float, float)
-        Position (x, y) of the mask's apex relative to the optical axis, in
-        lambda/D of this model's grid (``q`` pixels per lambda/D): a PSF that
-        lands ``c`` off the apex is an apex at ``-c``. Bench calibration fits it.
-    """
-
-    def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
-                 dtype=np.complex64, fft_backend="auto", threads: int = 1,
-                 apex_offset: tuple[float, float] = (0.0, 0.0)):
-        pupil = np.asarray(pupil, dtype=float)
-        if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
-            raise ValueError(f"pupil: expected a square 2-D array, got shape {pupil.shape}")
-        if not np.all(np.isfinite(pupil)) or pupil.min() < 0 or pupil.max() <= 0:
-            raise ValueError("pupil: amplitudes must be finite, >= 0 and not all zero")
-        if not isinstance(mask, FocalMask):
-            raise ValueError(f"mask: expected a FocalMask, got {type(mask).__name__}")
-        if not q >= 2:
-            raise ValueError(f"q: focal sampling must be >= 2 pixels per lambda/D (Nyquist), got {q}")
-        if np.dtype(dtype) not in (np.complex64, np.complex128):
-            raise ValueError(f"dtype: must be complex64 or complex128, got {dtype}")
-        apex_offset = tuple(float(v) for v in apex_offset)
-        if len(apex_offset) != 2 or not np.all(np.isfinite(apex_offset)):
-            raise ValueError(f"apex_offset: expected a finite (x, y) pair, got {apex_offset}")
-        p = pupil.shape[0]
-        if n_fft is None:
-            n_fft = int(round(q * p))
-        if int(n_fft) != n_fft or n_fft < 2 * p:
-            raise ValueError(f"n_fft: must be an integer >= 2 * n_pupil = {2 * p}, got {n_fft}")
-        self.n_pupil = p
-        self.n_fft = int(n_fft)
-        self.q = self.n_fft / p
-        self.dtype = np.dtype(dtype)
-        self.real_dtype = np.float32 if self.dtype == np.complex64 else np.float64
-        self.pupil = pupil
-        self.mask = mask
-        self.offset = (self.n_fft - p) // 2
-        self.apex_offset = apex_offset
-        self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
-        self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
-
-    # -- planes ---------------------------------------------------------------
-    def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
-        """Padded pupil field ``A exp(i phase)``, shape (..., n_fft, n_fft)."""
-        phase = _check_phase(phase, self.n_pupil)
-        a = self.pupil if amplitude is None else amplitude
-        return pad((a * np.exp(1j * phase)).astype(self.dtype), self.n_fft)
-
-    def focal_field(self, phase: np.ndarray) -> np.ndarray:
-        """Field at the pyramid apex (FFT order, orthonormal), before the mask."""
-        phase = _check_phase(phase, self.n_pupil)
-        # A exp(i phase) as cos and sin in the field's precision: 7x faster than a complex128 exp.
-        rd = self.real_dtype
-        box = np.empty(phase.shape, self.dtype)
-        np.cos(phase, out=box.real, dtype=rd)
-        np.sin(phase, out=box.imag, dtype=rd)
-        box *= self.pupil.astype(rd)
-        n, lead = self.n_fft, box.shape[:-2]
-        # Only the pupil's rows are non-zero: the pruned transform does (n + p) / 2n of the work.
-        return self.fft.forward_padded(box, n, out=np.empty(lead + (n, n), self.dtype),
-                                       rows=np.empty(lead + (self.n_pupil, n), self.dtype))
-
-    def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
-        """Detector field from a padded pupil field (pupil -> mask -> detector)."""
-        f = self.fft.forward(pupil_field)
-        f *= self.mask_field
-        return self.fft.inverse(f, out=f)
-
-    def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
-        """Padded pupil field from a detector field, through ``conj(m)``."""
-        f = self.fft.forward(detector_field)
-        f *= np.conj(self.mask_field)
-        return self.fft.inverse(f, out=f)
-
-    # -- measurements ---------------------------------------------------------
-    def detector_field(self, phase: np.ndarray) -> np.ndarray:
-        """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
-        f = self.focal_field(phase)
-        f *= self.mask_field
-        return self.fft.inverse(f, out=f)
-
-    def image(self, phase: np.ndarray) -> np.ndarray:
-        """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""
-        return intensity(self.detector_field(phase), self.real_dtype)
-
-    def psf(self, phase: np.ndarray) -> np.ndarray:
-        """PSF at the apex on the model's focal grid, centred (zero frequency at n_fft//2)."""
-        f = self.focal_field(phase)
-        return np.fft.fftshift((f.real**2 + f.imag**2).astype(self.real_dtype), axes=(-2, -1))
-
-    @property
-    def n_det(self) -> int:
-        """Detector pixels across."""
-        return self.n_fft
-
-    @property
-    def pupil_energy(self) -> float:
-        """``sum(pupil**2)``: what an orthonormal propagation keeps on the detector."""
-        return float(np.sum(self.pupil**2))
+#: The pyramid's FFT model is the generic Fourier-filtering model with the pyramid's mask.
+PyramidModel = FourierFilterModel
 
 
 class ModulatedPyramid:

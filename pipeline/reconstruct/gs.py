@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.fft import FFT2
-from pipeline.optics.pwfs import PyramidModel
+from pipeline.optics.sensor import Sensor
 
 def _check_images(images, n: int, name: str) -> np.ndarray:
     images = np.asarray(images)
@@ -61,12 +61,13 @@ def _project_on_support(xp, x, amp_support, work) -> None:
 
 
 class GerchbergSaxton:
-    """GS (and f-GS) phase retrieval through a :class:`PyramidModel`.
+    """GS (and f-GS) phase retrieval through any Fourier-filtering sensor model.
 
     Parameters
     ----------
-    model : PyramidModel
-        The reconstruction model (its precision is the loop's precision).
+    model : pipeline.optics.sensor.Sensor
+        The reconstruction model (its precision is the loop's precision), e.g.
+        :class:`~pipeline.optics.sensor.FourierFilterModel` with any mask.
     pupil_amplitude : ndarray, shape (P, P), optional
         Pupil amplitude imposed in step 3; default the model's pupil.
     backend : str, optional
@@ -79,8 +80,9 @@ class GerchbergSaxton:
 
     def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None,
                  backend: str | None = None, threads: int | None = None):
-        if not isinstance(model, PyramidModel):
-            raise ValueError(f"model: expected a PyramidModel, got {type(model).__name__}")
+        if not isinstance(model, Sensor):
+            raise ValueError(f"model: expected a sensor model (pipeline.optics.sensor.Sensor), "
+                             f"got {type(model).__name__}")
         self.model = model
         a = model.pupil if pupil_amplitude is None else np.asarray(pupil_amplitude, dtype=float)
         if a.shape != (model.n_pupil, model.n_pupil) or not np.all(np.isfinite(a)) or a.min() < 0:

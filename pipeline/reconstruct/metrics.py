@@ -34,3 +34,25 @@ def relative_error(phase_rec: np.ndarray, phase_in: np.ndarray, pupil: np.ndarra
     den = np.sqrt(np.sum(p**2 * w, axis=(-2, -1)) / w.sum())
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(den > 0, num / np.where(den > 0, den, 1), np.inf)
+
+
+#: The linear range: the largest A with |measured - a| <= TOLERANCE |a| for every tested |a| <= A ...
+TOLERANCE = 0.1
+#: ... amplitudes below this are exempt (their relative error is noise).
+EXEMPT = 0.02
+
+
+def linear_range(a, measured) -> float:
+    """Largest A with ``|m - a| <= 0.1 |a|`` for every tested ``|a| <= A`` (``|a| < 0.02`` exempt).
+
+    ``a`` and ``measured`` in the same unit (rad rms); the result in that unit, rounded to 1e-6.
+    """
+    a, measured = np.asarray(a, float), np.asarray(measured, float)
+    ok = (np.abs(measured - a) <= TOLERANCE * np.abs(a)) | (np.abs(a) < EXEMPT)
+    best = 0.0
+    for level in np.unique(np.abs(a)):
+        if np.all(ok[np.abs(a) <= level]):
+            best = float(level)
+        else:
+            break
+    return round(best, 6)

@@ -21,7 +21,7 @@ from pipeline.bench.recording import read_recording
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
 from pipeline.reconstruct.metrics import relative_error
-from studies.linearity import linear_range
+from pipeline.reconstruct.metrics import linear_range
 
 P = 48
 SPEC = dict(pupil_px=P, detector_px=116, oversample=2, n_modes=30, n_screens=5,

@@ -11,12 +11,14 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 
 from pipeline.config import register
+from studies import REGISTRY
+from studies import run as run_study
 
 
 @pytest.fixture
 def make_cfg():
     """Compose the app's config as the CLI would, with overrides."""
-    register()
+    register(REGISTRY.values())
 
     def _make(*overrides):
         GlobalHydra.instance().clear()
@@ -28,7 +30,7 @@ def make_cfg():
 
 
 def run_counting_writes(cfg) -> list:
-    """``engine.run(cfg)`` in this process; returns the regions it wrote (batches recomputed)."""
+    """``run_study(cfg)`` in this process; returns the regions it wrote (batches recomputed)."""
     from pipeline.campaign import engine, store
 
     written, original = [], store.write_region
@@ -39,7 +41,7 @@ def run_counting_writes(cfg) -> list:
 
     store.write_region = spy
     try:
-        engine.run(cfg)
+        run_study(cfg)
     finally:
         store.write_region = original
     return written

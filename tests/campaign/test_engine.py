@@ -9,6 +9,7 @@ import zarr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import run_cli, run_counting_writes
+from studies import run as run_study
 
 SMOKE = ("study=convergence", "scale=smoke", "progress=false")
 DATA_VARS = ("error_gs", "error_gs_wrapped", "error_gs_interior", "error_linear", "error_linear_interior",
@@ -70,7 +71,7 @@ def test_physics_at_smoke_scale(reference_run):
 def test_resume_gives_identical_arrays(reference_run, tmp_path, make_cfg):
     out = tmp_path / "resumed"
     cfg = make_cfg(*SMOKE, f"results_dir={out}", f"cache_dir={tmp_path / 'cache'}", "executor.n_workers=1")
-    engine.run(cfg)
+    run_study(cfg)
     # Forget half of the cases, as an interrupted run would have left them.
     group = zarr.open_group(str(out / "data.zarr"), mode="r+")
     group["done"][1, :] = 0
@@ -126,7 +127,7 @@ def test_bad_config_fails_before_work(tmp_path, override, needle):
 def test_store_of_another_config_is_refused(reference_run, tmp_path, make_cfg):
     cfg = make_cfg(*SMOKE, f"results_dir={reference_run}", "seed=12345")
     with pytest.raises(engine.CampaignError, match="different configuration"):
-        engine.run(cfg)
+        run_study(cfg)
 
 
 def test_case_seeds_do_not_depend_on_batching():

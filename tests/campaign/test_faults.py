@@ -20,6 +20,7 @@ import zarr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import (LONG, alive, assert_same_data, children, chunk_files, reproducible_arrays,
+from studies import run as run_study
                                      rewritten_done_chunks, run_cli, run_until, start_cli)
 
 pytestmark = pytest.mark.slow
@@ -96,7 +97,7 @@ def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monke
     args = ("study=convergence", "scale=smoke", "progress=false", "executor.n_workers=1",
             f"cache_dir={tmp_path / 'cache'}")
     ref = tmp_path / "ref"
-    engine.run(make_cfg(*args, f"results_dir={ref}"))
+    run_study(make_cfg(*args, f"results_dir={ref}"))
     crashed = tmp_path / "crashed"
     cfg = make_cfg(*args, f"results_dir={crashed}")
 
@@ -117,7 +118,7 @@ def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monke
     monkeypatch.setattr(store, "write_region", counting_write_region)
     monkeypatch.setattr(zarr.Array, "__setitem__", failing_setitem)
     with pytest.raises(OSError, match="injected"):
-        engine.run(cfg)
+        run_study(cfg)
     monkeypatch.undo()
     assert writes[:2] and store.DONE not in writes, writes
     done = store.done_mask(crashed / "data.zarr")
@@ -127,19 +128,22 @@ def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monke
     errors = zarr.open_group(str(crashed / "data.zarr"), mode="r")["error_gs"][...]
     assert np.all(np.isfinite(errors[done])), "a case marked done holds unwritten values"
     assert not (crashed / "run.lock").exists()
-    engine.run(cfg)
+    run_study(cfg)
     assert_same_data(reproducible_arrays(ref), crashed, "rerun after the crash")
 
 
 def test_ctrl_c_stops_within_seconds_and_resumes(long_reference, tmp_path):
     args = (*LONG, f"results_dir={tmp_path}", "progress=false")
-    proc = start_cli(*args)
+    # One worker (not hashed: the same store) keeps the run going long after its first stored batch,
+    # however fast the machine, so the signal finds it running.
+    proc = start_cli(*args, "executor.n_workers=1")
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         path = tmp_path / "data.zarr"
         if path.exists() and 0 < store.done_mask(path).sum():
             break
         time.sleep(0.2)
+    assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before it could be interrupted"
     t0 = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)          # a terminal's Ctrl-C reaches the whole process group
     out, err = proc.communicate(timeout=60)

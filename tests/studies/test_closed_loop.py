@@ -7,6 +7,7 @@ import xarray as xr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import run_cli
+from studies import run as run_study
 
 
 def _run(out, *overrides):
@@ -52,7 +53,7 @@ def test_closed_loop_contract_and_physics(tmp_path, make_cfg):
     assert isinstance(s["linear_diverges"], bool)
     assert c["gs"]["residual_rms_3"] < c["gs"]["residual_rms_0"] / 2
     before = (tmp_path / "summary.json").read_text()
-    engine.run(make_cfg("study=closed_loop", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
+    run_study(make_cfg("study=closed_loop", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
     assert (tmp_path / "summary.json").read_text() == before
     assert (tmp_path / "figures" / "closed_loop_psfs.png").exists()
 

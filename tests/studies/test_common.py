@@ -1,16 +1,18 @@
-"""Shared study pieces: interaction matrices built in parallel chunks equal the direct build."""
+"""Interaction matrices built in parallel chunks (as the engine does) equal the direct build."""
 
 import numpy as np
 
 from pipeline.reconstruct.linear import LinearReconstructor
-from studies.common import _combine_chunks, build_sensors, interaction_matrices
+from pipeline.campaign.cache import DiskCache
+from pipeline.system import build_sensors, combine_matrix_chunks
+from studies.common import interaction_matrices
 
 
 def test_chunked_matrices_equal_the_direct_build(make_cfg):
     cfg = make_cfg("study=linearity", "scale=smoke", "system.n_modes=12")
     for spec in interaction_matrices(cfg, modulated=True):
-        parts = [spec.chunk(cfg, i) for i in range(spec.n_chunks)]
-        chunked = _combine_chunks(parts)
+        parts = [spec.chunk(cfg, i, DiskCache(None)) for i in range(spec.n_chunks)]
+        chunked = combine_matrix_chunks(parts)
         sensor, modes = build_sensors(cfg.system, True).matrix_sensor(spec.payload["kind"])
         direct = LinearReconstructor(sensor, modes, amplitude=cfg.system.push_pull)
         # Two FFT batchings of float32 images: rounding differs (by ~1e-4 of the matrix's scale with mkl_fft,

@@ -7,6 +7,7 @@ import xarray as xr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import run_cli
+from studies import run as run_study
 
 
 def test_dynamic_range_smoke(tmp_path, make_cfg):
@@ -27,7 +28,7 @@ def test_dynamic_range_smoke(tmp_path, make_cfg):
     mean = ds["error"].mean("screen")
     assert np.all(mean.sel(reconstructor="gs_unwrap_200").values < mean.sel(reconstructor="linear").values)
     before = (tmp_path / "summary.json").read_text()
-    engine.run(make_cfg("study=dynamic_range", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
+    run_study(make_cfg("study=dynamic_range", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
     assert (tmp_path / "summary.json").read_text() == before
 
 

@@ -7,7 +7,8 @@ import pytest
 import xarray as xr
 
 from pipeline.campaign import engine, store
-from studies.linearity import linear_range
+from pipeline.reconstruct.metrics import linear_range
+from studies import run as run_study
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,7 @@ def test_summary_contract_and_physics(run):
 
 def test_figures_only_recomputes_the_same_summary(run, make_cfg):
     before = (run / "summary.json").read_text()
-    engine.run(make_cfg("study=linearity", "scale=smoke", f"results_dir={run}", "figures_only=true"))
+    run_study(make_cfg("study=linearity", "scale=smoke", f"results_dir={run}", "figures_only=true"))
     assert (run / "summary.json").read_text() == before
     assert (run / "figures" / "linearity_curves.png").exists()
     assert (run / "figures" / "linearity_iterations.pdf").exists()

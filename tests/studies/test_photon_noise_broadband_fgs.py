@@ -8,6 +8,7 @@ import xarray as xr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import run_cli
+from studies import run as run_study
 
 
 def _run(study, out):
@@ -19,7 +20,7 @@ def _run(study, out):
 
 def _figures_only_same_summary(make_cfg, study, out):
     before = (out / "summary.json").read_text()
-    engine.run(make_cfg(f"study={study}", "scale=smoke", f"results_dir={out}", "figures_only=true"))
+    run_study(make_cfg(f"study={study}", "scale=smoke", f"results_dir={out}", "figures_only=true"))
     assert (out / "summary.json").read_text() == before
 
 

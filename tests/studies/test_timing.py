@@ -11,6 +11,7 @@ from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from studies.timing import naive_gs
+from studies import run as run_study
 
 
 def test_naive_baseline_is_the_same_algorithm_as_the_pipeline():
@@ -27,7 +28,7 @@ def test_naive_baseline_is_the_same_algorithm_as_the_pipeline():
 
 def test_timing_smoke_contract(make_cfg, tmp_path):
     cfg = make_cfg("study=timing", "scale=smoke", f"results_dir={tmp_path}", "progress=false")
-    engine.run(cfg)
+    run_study(cfg)
     ds = xr.open_zarr(str(tmp_path / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     assert ds["fft_ms"].dims == ("size", "backend", "dtype", "workers")
     assert ds["gs_iteration_ms"].dims == ("impl", "batch", "threads")

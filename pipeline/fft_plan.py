@@ -8,6 +8,9 @@ keeps the timings in ``cache_dir/fft-timings-<machine>.json`` so that the
 next run on this machine measures nothing, and writes the choice into the
 config (``system.fft_plan``) that every task receives. The plan is measured
 where the driver runs: on a cluster of other machines, pin a backend.
+
+Studies hand this to the engine as their plan (:func:`study_hooks`): the
+engine itself knows nothing of FFTs.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ import os
 import platform
 import socket
 from importlib import metadata
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from omegaconf import open_dict
@@ -99,3 +104,27 @@ def _timings(cache_dir, lengths: list, dtype: str) -> dict:
             tmp.write_text(json.dumps({"machine": m, "dtype": dtype, "timings_ms": known}, indent=1))
             os.replace(tmp, path)
     return known
+
+
+def plan(lengths: Callable, cfg, stored: dict) -> dict:
+    """A study's plan hook: resolve ``system.fft_plan`` for ``lengths(cfg)`` ({role: n}).
+
+    A store being resumed (``stored`` its attrs) keeps the plan it was started
+    with, so that one store is made by one set of libraries. Returns the attrs
+    the store records: ``fft_lengths``, ``fft_plan``, ``fft_backend`` (JSON).
+    """
+    n = {k: int(v) for k, v in lengths(cfg).items()}
+    if cfg.system.fft_backend == "auto":
+        kept = json.loads(stored["fft_plan"]) if stored.get("fft_plan") else None
+        if kept and not cfg.system.get("fft_plan"):
+            with open_dict(cfg):
+                cfg.system.fft_plan = {int(k): b for k, b in kept.items()}
+        resolve(cfg, n)
+    chosen = cfg.system.get("fft_plan")
+    chosen = {} if chosen is None else {int(k): str(b) for k, b in chosen.items()}
+    return {"fft_lengths": json.dumps(n), "fft_plan": json.dumps(chosen), "fft_backend": str(cfg.system.fft_backend)}
+
+
+def study_hooks(lengths: Callable) -> dict:
+    """``Study(..., **study_hooks(lengths))``: the FFT plan as a study's plan, and not hashed."""
+    return {"plan": partial(plan, lengths), "unhashed": ("system.fft_plan",)}

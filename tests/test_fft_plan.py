@@ -4,8 +4,11 @@ import json
 
 import pytest
 
-from pipeline.campaign import engine, fft_plan, store
+from pipeline import fft_plan
+from pipeline.campaign import engine, store
+from tests.campaign.conftest import make_cfg  # noqa: F401  (shared fixture)
 from pipeline.fft import available_backends
+from studies import run as run_study
 
 SMOKE = ("study=convergence", "scale=smoke", "progress=false")
 
@@ -50,14 +53,14 @@ def test_the_plan_is_recorded_not_hashed_and_kept_on_resume(make_cfg, tmp_path):
     plain = make_cfg(*SMOKE)
     study = __import__("studies").REGISTRY["convergence"]
     assert engine.computation_payload(cfg, study) == engine.computation_payload(plain, study)
-    engine.run(cfg)
+    run_study(cfg)
     attrs = store.read_attrs(tmp_path / "run" / "data.zarr")
     assert json.loads(attrs["fft_plan"]) == {str(n): b for n, b in pinned.items()} and attrs["fft_backend"] == "auto"
     assert json.loads(attrs["fft_lengths"]) == {"model": 96, "simulator": 192, "modulated": 96}
     # A resume without the entries takes the store's plan, so one store is made by one set of libraries.
     resume = make_cfg(*SMOKE, f"results_dir={tmp_path / 'run'}", f"cache_dir={tmp_path / 'cache'}",
                       "executor.n_workers=1")
-    engine._fft_plan(study, resume, tmp_path / "run" / "data.zarr")
+    engine._plan(study, resume, tmp_path / "run" / "data.zarr")
     assert dict(resume.system.fft_plan) == pinned
 
 

@@ -1,0 +1,229 @@
+"""What every Fourier-filtering sensor is: the :class:`Mask` and :class:`Sensor` protocols, and the FFT model.
+
+A Fourier-filtering wavefront sensor (the pyramid, the Zernike WFS, ...)
+propagates the pupil field ``Psi_p = A exp(+i phi)``, zero padded to
+``n_fft = q * n_pupil``, to the detector through a focal-plane mask ``m``::
+
+    Psi_d = IFFT(FFT(Psi_p) * m)
+
+and back with ``conj(m)`` (``|m| = 1``: a phase mask conserves energy). Only
+the mask tells one sensor from another, so GS, the linear reconstructor and
+the interaction-matrix build take any :class:`Sensor` and a new sensor is one
+:class:`Mask` class (plus its factory entry in :data:`pipeline.optics.mask.MASKS`).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from pipeline.fft import FFT2, resolve_backend
+from pipeline.optics.pupil import pad
+
+
+@runtime_checkable
+class Mask(Protocol):
+    """A focal-plane mask: its complex transmission on the model's focal grid."""
+
+    def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
+              dtype=np.complex64) -> np.ndarray:
+        """The mask on an ``(n, n)`` grid of ``q`` pixels per lambda/D, FFT order (zero frequency at [0, 0]).
+
+        ``offset`` (x, y) [lambda/D] moves the mask's centre (the pyramid's apex)
+        off the optical axis. A phase mask has unit modulus.
+        """
+
+
+@runtime_checkable
+class Sensor(Protocol):
+    """What GS, the linear reconstructor and the interaction-matrix build use of a sensor model.
+
+    Attributes
+    ----------
+    n_pupil, n_fft : int
+        Pupil pixels across; FFT (and detector) pixels across.
+    q : float
+        Focal sampling, pixels per lambda/D (``n_fft / n_pupil``).
+    pupil : ndarray, shape (n_pupil, n_pupil)
+        Pupil amplitude.
+    dtype, real_dtype : numpy dtype
+        Precision of fields and of intensities.
+    mask_field : ndarray, shape (n_fft, n_fft)
+        The focal mask, FFT order.
+    fft : pipeline.fft.FFT2
+        The transforms the model runs.
+    """
+
+    n_pupil: int
+    n_fft: int
+    q: float
+    pupil: np.ndarray
+    dtype: np.dtype
+    real_dtype: type
+    mask_field: np.ndarray
+    fft: FFT2
+
+    def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
+        """Padded pupil field ``A exp(i phase)``, shape (..., n_fft, n_fft)."""
+
+    def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
+        """Detector field from a padded pupil field."""
+
+    def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
+        """Padded pupil field from a detector field (through ``conj(m)``)."""
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Detector intensity of pupil phases [rad], shape (..., n_det, n_det); sums to ``sum(pupil**2)``."""
+
+    @property
+    def n_det(self) -> int:
+        """Detector pixels across."""
+
+    @property
+    def pupil_energy(self) -> float:
+        """``sum(pupil**2)``: what the detector receives."""
+
+
+def _check_phase(phase: np.ndarray, n_pupil: int, name: str = "phase") -> np.ndarray:
+    phase = np.asarray(phase)
+    if phase.ndim < 2 or phase.shape[-2:] != (n_pupil, n_pupil):
+        raise ValueError(f"{name}: expected shape (..., {n_pupil}, {n_pupil}), got {phase.shape}")
+    if not np.all(np.isfinite(phase)):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    return phase
+
+
+def intensity(field: np.ndarray, dtype) -> np.ndarray:
+    """``|field|**2`` in ``dtype``, a frame at a time (one frame's arrays stay in cache)."""
+    flat = field.reshape((-1,) + field.shape[-2:])
+    out = np.empty(flat.shape, dtype)
+    for b in range(flat.shape[0]):
+        np.multiply(flat[b].real, flat[b].real, out=out[b])
+        out[b] += flat[b].imag ** 2
+    return out.reshape(field.shape)
+
+
+class FourierFilterModel:
+    """A Fourier-filtering WFS propagated with FFTs: pupil -> focal mask -> detector.
+
+    The non-modulated pyramid is this model with the pyramid's mask
+    (:meth:`pipeline.optics.mask.FocalMask.pyramid`); any :class:`Mask` makes
+    another sensor of the family. It implements :class:`Sensor`.
+
+    Parameters
+    ----------
+    pupil : ndarray, shape (P, P)
+        Pupil amplitude (transmission), ``P`` pixels across.
+    mask : Mask
+        Focal-plane mask (anything with the :class:`Mask` protocol's ``field``).
+    q : float
+        Focal sampling in pixels per lambda/D (q = 4 is Shannon 2); the FFT
+        size is ``n_fft = round(q * P)`` unless ``n_fft`` is given.
+    n_fft : int, optional
+        Explicit FFT size (e.g. a fast length >= q * P); the effective
+        sampling is then ``n_fft / P`` (see :attr:`q`).
+    dtype : {numpy.complex64, numpy.complex128}
+        Precision of fields.
+    fft_backend, threads
+        See :class:`pipeline.fft.FFT2`; ``fft_backend`` may also be a plan
+        ``{n_fft: backend}`` (:func:`pipeline.fft.resolve_backend`).
+    apex_offset : (float, float)
+        Position (x, y) of the mask's apex relative to the optical axis, in
+        lambda/D of this model's grid (``q`` pixels per lambda/D): a PSF that
+        lands ``c`` off the apex is an apex at ``-c``. Bench calibration fits it.
+    """
+
+    def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
+                 dtype=np.complex64, fft_backend="auto", threads: int = 1,
+                 apex_offset: tuple[float, float] = (0.0, 0.0)):
+        pupil = np.asarray(pupil, dtype=float)
+        if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
+            raise ValueError(f"pupil: expected a square 2-D array, got shape {pupil.shape}")
+        if not np.all(np.isfinite(pupil)) or pupil.min() < 0 or pupil.max() <= 0:
+            raise ValueError("pupil: amplitudes must be finite, >= 0 and not all zero")
+        if not isinstance(mask, Mask):
+            raise ValueError(f"mask: expected a focal mask (a field(n, q, offset, dtype) method), "
+                             f"got {type(mask).__name__}")
+        if not q >= 2:
+            raise ValueError(f"q: focal sampling must be >= 2 pixels per lambda/D (Nyquist), got {q}")
+        if np.dtype(dtype) not in (np.complex64, np.complex128):
+            raise ValueError(f"dtype: must be complex64 or complex128, got {dtype}")
+        apex_offset = tuple(float(v) for v in apex_offset)
+        if len(apex_offset) != 2 or not np.all(np.isfinite(apex_offset)):
+            raise ValueError(f"apex_offset: expected a finite (x, y) pair, got {apex_offset}")
+        p = pupil.shape[0]
+        if n_fft is None:
+            n_fft = int(round(q * p))
+        if int(n_fft) != n_fft or n_fft < 2 * p:
+            raise ValueError(f"n_fft: must be an integer >= 2 * n_pupil = {2 * p}, got {n_fft}")
+        self.n_pupil = p
+        self.n_fft = int(n_fft)
+        self.q = self.n_fft / p
+        self.dtype = np.dtype(dtype)
+        self.real_dtype = np.float32 if self.dtype == np.complex64 else np.float64
+        self.pupil = pupil
+        self.mask = mask
+        self.offset = (self.n_fft - p) // 2
+        self.apex_offset = apex_offset
+        self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
+        self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
+
+    # -- planes ---------------------------------------------------------------
+    def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
+        """Padded pupil field ``A exp(i phase)``, shape (..., n_fft, n_fft)."""
+        phase = _check_phase(phase, self.n_pupil)
+        a = self.pupil if amplitude is None else amplitude
+        return pad((a * np.exp(1j * phase)).astype(self.dtype), self.n_fft)
+
+    def focal_field(self, phase: np.ndarray) -> np.ndarray:
+        """Field at the mask's centre (the pyramid's apex; FFT order, orthonormal), before the mask."""
+        phase = _check_phase(phase, self.n_pupil)
+        # A exp(i phase) as cos and sin in the field's precision: 7x faster than a complex128 exp.
+        rd = self.real_dtype
+        box = np.empty(phase.shape, self.dtype)
+        np.cos(phase, out=box.real, dtype=rd)
+        np.sin(phase, out=box.imag, dtype=rd)
+        box *= self.pupil.astype(rd)
+        n, lead = self.n_fft, box.shape[:-2]
+        # Only the pupil's rows are non-zero: the pruned transform does (n + p) / 2n of the work.
+        return self.fft.forward_padded(box, n, out=np.empty(lead + (n, n), self.dtype),
+                                       rows=np.empty(lead + (self.n_pupil, n), self.dtype))
+
+    def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
+        """Detector field from a padded pupil field (pupil -> mask -> detector)."""
+        f = self.fft.forward(pupil_field)
+        f *= self.mask_field
+        return self.fft.inverse(f, out=f)
+
+    def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
+        """Padded pupil field from a detector field, through ``conj(m)``."""
+        f = self.fft.forward(detector_field)
+        f *= np.conj(self.mask_field)
+        return self.fft.inverse(f, out=f)
+
+    # -- measurements ---------------------------------------------------------
+    def detector_field(self, phase: np.ndarray) -> np.ndarray:
+        """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
+        f = self.focal_field(phase)
+        f *= self.mask_field
+        return self.fft.inverse(f, out=f)
+
+    def image(self, phase: np.ndarray) -> np.ndarray:
+        """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""
+        return intensity(self.detector_field(phase), self.real_dtype)
+
+    def psf(self, phase: np.ndarray) -> np.ndarray:
+        """PSF at the apex on the model's focal grid, centred (zero frequency at n_fft//2)."""
+        f = self.focal_field(phase)
+        return np.fft.fftshift((f.real**2 + f.imag**2).astype(self.real_dtype), axes=(-2, -1))
+
+    @property
+    def n_det(self) -> int:
+        """Detector pixels across."""
+        return self.n_fft
+
+    @property
+    def pupil_energy(self) -> float:
+        """``sum(pupil**2)``: what an orthonormal propagation keeps on the detector."""
+        return float(np.sum(self.pupil**2))
