@@ -43,7 +43,7 @@ ACTIVITIES = (
     ("disk cache (matrices) loads", ("pipeline/campaign/cache.py",)),
     ("phase screens and Zernike bases", ("pipeline/atmosphere.py", "pipeline/basis/zernike.py")),
     ("bench recording (synthesis, reading)", ("pipeline/bench/synthesize.py", "pipeline/bench/recording.py")),
-    ("timing measurements", ("studies/timing.py", "throughput_worker")),
+    ("timing measurements", ("pipeline/timers.py", "throughput_worker")),
     ("store writes and reads", ("pipeline/campaign/store.py", "zarr/")),
     ("summary and figures", ("finish (pipeline/campaign/engine.py", "pipeline/figures/", "matplotlib")),
     ("other study code", ("(studies/", "(pipeline/")),

@@ -15,22 +15,20 @@ so does the interaction matrix, in parallel chunks of modes.
 from __future__ import annotations
 
 import logging
-import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 from typing import List, Optional
 
 import numpy as np
-import yaml
 from omegaconf import OmegaConf, open_dict
 
 from pipeline.bench.calibration import DIAMETER_TOLERANCE, calibrate, pupil_grid_size
 from pipeline.bench.procedure import MODELS, PROCEDURE_VERSION, calibrate_and_fit, kept_model
-from pipeline.bench.recording import QUADRANT_LABELS, read_recording
+from pipeline.bench.recording import QUADRANT_LABELS, read_recording_once
 from pipeline.bench.replay import BenchReplay
-from pipeline.bench.synthesize import BenchSpec, PupilSpec, synthesize
+from pipeline.bench.synthesize import BenchSpec, PupilSpec, SynthesisMismatch, synthesized
 from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
@@ -38,10 +36,10 @@ from pipeline.fft import fft_length
 from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
-from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.metrics import linear_range
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
 from pipeline.fft_plan import study_hooks
+from pipeline.report import claims as C
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
@@ -93,25 +91,12 @@ def prepare(cfg):
     rec = cfg.study.recording
     _validate_keys(cfg)                       # a bad key is refused before a recording is synthesised
     if rec is None:
-        path = Path(cfg.results_dir).resolve() / "recording"
-        spec = _spec(cfg)
-        want = {"spec": yaml.safe_load(yaml.safe_dump(asdict(spec))), "seed": int(cfg.seed)}
-        if path.exists():
-            try:
-                made = yaml.safe_load((path / "synthesis.yaml").read_text())
-            except (OSError, yaml.YAMLError):
-                made = None
-            if not made or made.get("spec") != want["spec"] or made.get("seed") != want["seed"]:
-                raise ValueError(f"study.recording: {path} was synthesised with other settings; "
-                                 "delete it or use another results_dir")
-        else:
-            try:
-                spec.check()
-            except ValueError as exc:   # its keys are study.synthetic's (or system's: pupil_px, n_modes)
-                raise ValueError(f"study.synthetic: {exc}") from None
-            path.parent.mkdir(parents=True, exist_ok=True)
-            synthesize(path, spec, int(cfg.seed))
-        rec = path
+        try:
+            rec = synthesized(Path(cfg.results_dir).resolve() / "recording", _spec(cfg), int(cfg.seed))
+        except SynthesisMismatch as exc:
+            raise ValueError(f"study.recording: {exc}") from None
+        except ValueError as exc:   # its keys are study.synthetic's (or system's: pupil_px, n_modes)
+            raise ValueError(f"study.synthetic: {exc}") from None
     with open_dict(cfg):
         cfg.study.recording = str(Path(rec).expanduser().resolve())
     return cfg
@@ -119,12 +104,7 @@ def prepare(cfg):
 
 def load(cfg):
     """The recording of ``cfg``, read once per process (re-read when any of its files changes)."""
-    path = Path(cfg.study.recording)
-    try:
-        stamp = sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in os.scandir(path))
-    except OSError:
-        stamp = None
-    return worker_cached(("recording", str(path), stamp), lambda: read_recording(path))
+    return read_recording_once(cfg.study.recording)
 
 
 def fingerprint(cfg) -> dict:
@@ -362,45 +342,14 @@ def compute(ctx, cfg, region, seeds) -> dict:
                 "reference": ctx.replay.cal.reference, "reference_model_before": a["reference_before"],
                 "reference_model_after": a["reference_after"]}
     ms = ctx.recording.set(name)
-    rp, lin = ctx.replay, ctx.linear
     if ms.kind == "zernike":
-        sel = region["amplitude"]
-        frames = ms.frames[sel]
-        k = ms.noll - 2
-        wrapped, unwrapped = rp.reconstruct(frames, record_at=[int(cfg.study.n_iter)])
-        return {"measured_gs": rp.project(unwrapped[0])[:, k], "measured_gs_wrapped": rp.project(wrapped[0])[:, k],
-                "measured_linear": lin.reconstruct(rp.cal.subtract_dark(frames))[:, k],
-                "image_residual": rp.image_residual(unwrapped[0], frames)}
-    frames = ms.frames[region["frame"]]
-    its = _iterations(cfg)
-    at = its.index(int(cfg.study.n_iter))
-    wrapped, unwrapped = rp.reconstruct(frames, record_at=its)
-    phase_it = np.moveaxis(rp.to_truth_grid(unwrapped), 0, 1)            # (frame, iteration, P, P)
-    phase = phase_it[:, at]
-    coeffs = lin.reconstruct(rp.cal.subtract_dark(frames))
-    linear = rp.basis_out.synthesize(coeffs)
-    out = {"phase_gs": phase, "phase_linear": linear, "image_residual": rp.image_residual(unwrapped[at], frames),
-           "phase_gs_iter": phase_it, "phase_gs_wrapped_iter": np.moveaxis(rp.to_truth_grid(wrapped), 0, 1),
-           "phase_gs_projected": rp.basis_out.synthesize(rp.project(unwrapped[-1])),
-           "frame_measured": rp.cal.subtract_dark(frames), "frame_model": rp.model_frames(unwrapped[at])}
-    disk = rp.truth_pupil
-    if ms.truth is not None:
-        truth = ms.truth[region["frame"]]
-        out.update(truth=truth, truth_projected=rp.basis_out.synthesize(rp.basis_out.project(truth)),
-                   error_gs=relative_error(phase, truth, disk), error_linear=relative_error(linear, truth, disk),
-                   error_gs_interior=relative_error(phase, truth, ctx.interior),
-                   error_linear_interior=relative_error(linear, truth, ctx.interior),
-                   error_gs_iter=relative_error(phase_it, truth[:, None], disk))
-    if ms.focal_frames is not None:
-        fw, fu = rp.reconstruct(frames, record_at=its, focal_frames=ms.focal_frames[region["frame"]],
-                                focal_sampling=ctx.recording.focal_sampling)
-        f_it = np.moveaxis(rp.to_truth_grid(fu), 0, 1)
-        out.update(phase_fgs=f_it[:, at], image_residual_fgs=rp.image_residual(fu[at], frames))
-        if ms.truth is not None:
-            out.update(error_fgs=relative_error(f_it[:, at], truth, disk),
-                       error_fgs_interior=relative_error(f_it[:, at], truth, ctx.interior),
-                       error_fgs_iter=relative_error(f_it, truth[:, None], disk))
-    return out
+        return ctx.replay.replay_zernike(ms.frames[region["amplitude"]], ms.noll, int(cfg.study.n_iter), ctx.linear)
+    sel = region["frame"]
+    return ctx.replay.replay_screens(
+        ms.frames[sel], _iterations(cfg), int(cfg.study.n_iter), ctx.linear,
+        truth=None if ms.truth is None else ms.truth[sel], interior=ctx.interior,
+        focal_frames=None if ms.focal_frames is None else ms.focal_frames[sel],
+        focal_sampling=ctx.recording.focal_sampling)
 
 
 def _face_order(ctx):
@@ -476,14 +425,62 @@ def summary(tree) -> dict:
                    "obstruction, missing segments; interior: eroded by system.error_erosion_px)",
         "image_residual": "median relative L2 of the fitted model's image of the reconstruction against the frame",
     }
-    out["paper"] = {"model_from": "4 pupil frames (tip/tilt)",
-                    "simulated_image_of_the_reconstruction_matches_the_measured_one": True,
-                    "gs_dynamic_range_larger_than_linear_on_the_bench": True,
-                    "gs_200_and_2000_iterations_highly_similar_on_the_bench": True}
+    out["paper"] = PAPER
     return out
+
+
+
+#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
+PAPER = {"model_from": "4 pupil frames (tip/tilt)",
+    "simulated_image_of_the_reconstruction_matches_the_measured_one": True,
+    "gs_dynamic_range_larger_than_linear_on_the_bench": True,
+    "gs_200_and_2000_iterations_highly_similar_on_the_bench": True}
+
+
+# -- the paper's claims, judged on the summary -------------------------------------------------------
+
+def _bench_image_matches(s):
+    sets = C.get(s, "sets")
+    res = {k: C.get(v, "image_residual") for k, v in sets.items() if "image_residual" in v}
+    if not res:
+        raise C.Missing("sets/*/image_residual")
+    best = min(res.values())
+    text = ", ".join(f"{k} {C.fmt(v)}" for k, v in res.items())
+    return C.banded(best, 0.1, 0.2), f"image residual (relative L2): {text}"
+
+
+def _bench_range(s):
+    lr = C.get(s, "sets", "z19", "linear_range")
+    g, lin = C.get(lr, "gs"), C.get(lr, "linear")
+    return (C.REPRODUCED if g >= 2 * lin else C.WITHIN if g > lin else C.NOT_REPRODUCED), (
+        f"Z19 range GS + unwrap {C.fmt(g)} rad, linear {C.fmt(lin)} rad")
+
+
+def _bench_200_vs_2000(s):
+    rows, worst = [], 0.0
+    for name, v in C.get(s, "sets").items():
+        it = v.get("error_gs_iter") or {}
+        if "200" in it and "2000" in it:
+            worst = max(worst, abs(it["200"] - it["2000"]))
+            rows.append(f"{name} {C.fmt(it['200'])} vs {C.fmt(it['2000'])}")
+    if not rows:
+        raise C.Missing("sets/*/error_gs_iter/200,2000")
+    return C.banded(worst, 0.02, 0.05), "ε at 200 vs 2000 it.: " + ", ".join(rows)
+
+
+CLAIMS = (
+    C.Claim("bench_replay", "the model calibrated from 4 pupil frames reproduces the measured images",
+            "the simulated image of the reconstruction matches the measured one",
+            "✔ best set's relative L2 ≤ 0.1, ≈ ≤ 0.2", _bench_image_matches),
+    C.Claim("bench_replay", "GS's dynamic range is larger than the linear reconstructor's on the bench",
+            "larger", "✔ at least 2× (Z19), ≈ larger", _bench_range),
+    C.Claim("bench_replay", "200 and 2000 GS iterations give highly similar results on the bench",
+            "highly similar", "✔ |Δε| ≤ 0.02 on every set, ≈ ≤ 0.05", _bench_200_vs_2000),
+)
 
 
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
               variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint,
-              **study_hooks(fft_lengths))
+              **study_hooks(fft_lengths),
+              paper=PAPER, claims=CLAIMS)

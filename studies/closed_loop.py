@@ -41,15 +41,14 @@ from pipeline.campaign.engine import study_id
 from pipeline.campaign.study import SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.control.loop import CommandProjector, GSController, LinearController, run_loop
-from pipeline.control.registration import (PARAMETERS, calibration_commands, geometry_vector, position_errors,
-                                           push_pull_phase, register)
+from pipeline.control.registration import (PARAMETERS, geometry_vector, measure_registration, position_errors,
+                                           zonal_matrix_chunk)
 from pipeline.figures import closed_loop as figures
 from pipeline.noise import NoisySensor
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.focal_camera import psf_camera
-from pipeline.optics.pupil import erode
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
-from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.reconstruct.linear import LinearReconstructor
+from pipeline.report import claims as C
 from pipeline.system import (MATRIX_CHUNKS, build_system, camera_amplitude, combine_matrix_chunks, plain_config,
                              pupil_axis, validate_system)
 from studies.common import FFT_HOOKS
@@ -164,10 +163,9 @@ def _nominal(cfg) -> DMGeometry:
 
 def true_geometry(cfg) -> DMGeometry:
     """Where the DM really is: the nominal grid scaled, shifted (in pitches) and rotated."""
-    d, nom = cfg.study.dm, _nominal(cfg)
-    pitch = nom.pitch * float(d.scale)
-    return DMGeometry(n_across=nom.n_across, pitch=pitch, shift=(d.shift[0] * pitch, d.shift[1] * pitch),
-                      rotation=float(d.rotation), coupling=float(d.coupling), gain=float(d.gain))
+    d = cfg.study.dm
+    return _nominal(cfg).misregistered(scale=float(d.scale), shift_pitches=tuple(d.shift), rotation=float(d.rotation),
+                                       gain=float(d.gain))
 
 
 def _registration_payload(cfg) -> dict:
@@ -181,27 +179,16 @@ def _registration_payload(cfg) -> dict:
 
 def _registration_chunk(cfg, i, cache=None):
     """Measure the four registration frames on the simulator, reconstruct them, register the DM."""
-    sys = build_system(cfg.system, with_linear=False)
-    true, r = true_geometry(cfg), cfg.study.registration
-    dm = DeformableMirror(true, sys.simulator.n_pupil, dtype=np.float32)
-    frames = sys.simulator.image(dm.phase(calibration_commands(true, float(r.amplitude))))
-    ph = unwrap_phase(sys.gs.reconstruct(frames, n_iter=int(r.iterations)), sys.pupil, sys.unwrap)
-    influence = push_pull_phase(ph[0], ph[1], float(r.amplitude))
-    waffle_map = push_pull_phase(ph[2], ph[3], float(r.amplitude))
-    weights = erode(sys.pupil, int(r.erosion_px)).astype(float)
-    reg = register(influence, waffle_map, weights, _nominal(cfg))
-    return {"registered": reg.vector(), "residual": np.float64(reg.residual),
-            "influence": influence, "waffle": waffle_map}
+    sys, r = build_system(cfg.system, with_linear=False), cfg.study.registration
+    return measure_registration(sys.simulator, sys.gs, sys.pupil, sys.unwrap, true_geometry(cfg), _nominal(cfg),
+                                float(r.amplitude), int(r.iterations), int(r.erosion_px))
 
 
 def _with_injected_error(v: np.ndarray, cfg) -> DMGeometry:
     r = cfg.study.registration
     g = DMGeometry(n_across=int(cfg.study.dm.actuators_across), pitch=float(v[0]), shift=(float(v[1]), float(v[2])),
                    rotation=float(v[3]), coupling=float(v[4]), gain=float(v[5]))
-    pitch = g.pitch * float(r.error_scale)
-    return DMGeometry(n_across=g.n_across, pitch=pitch, rotation=g.rotation + float(r.error_rotation),
-                      shift=(g.shift[0] + r.error_shift[0] * g.pitch, g.shift[1] + r.error_shift[1] * g.pitch),
-                      coupling=math.exp(math.log(g.coupling) * (pitch / g.pitch) ** 2), gain=g.gain)
+    return g.rescaled(float(r.error_scale), shift_pitches=tuple(r.error_shift), rotation=float(r.error_rotation))
 
 
 def registration(cfg, cache) -> tuple[DMGeometry, dict]:
@@ -233,14 +220,8 @@ def _im_sensor(cfg, sys, registered, act):
 def _im_chunk(cfg, i, cache, n_chunks):
     sys = build_system(cfg.system, with_linear=False)
     registered, _ = registration(cfg, cache)
-    act = controlled(cfg, registered)
-    sensor, dm = _im_sensor(cfg, sys, registered, act)
-    sel = np.array_split(np.arange(act.size), n_chunks)[i]
-    maps = dm.phase(np.eye(act.size)[sel])
-    out = {"columns": push_pull_columns(sensor, maps, float(cfg.study.push_pull))}
-    if i == 0:
-        out["reference"] = sensor.image(np.zeros(maps.shape[1:]))
-    return out
+    sensor, dm = _im_sensor(cfg, sys, registered, controlled(cfg, registered))
+    return zonal_matrix_chunk(sensor, dm, i, n_chunks, float(cfg.study.push_pull))
 
 
 def _uses_linear(cfg) -> bool:
@@ -481,12 +462,50 @@ def summary(ds) -> dict:
                                   "fitting_rms (null if most screens never get there)",
         "fitting_rms": "median residual of the true DM's least-squares fit of the screens: no controller can beat it",
     }
-    out["paper"] = {"gs": "corrects the D/r0 = 32 screen in 12 steps (25 iterations + unwrap)",
-                    "linear": "diverges after a few tens of steps"}
+    out["paper"] = PAPER
     return out
+
+
+
+#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
+PAPER = {"gs": "corrects the D/r0 = 32 screen in 12 steps (25 iterations + unwrap)",
+    "linear": "diverges after a few tens of steps"}
+
+
+# -- the paper's claims, judged on the summary -------------------------------------------------------
+
+def _loop_steps(s):
+    n = C.get(s, "controllers", "gs", "steps_to_fitting_limit")
+    r12 = C.get(s, "controllers", "gs", "residual_rms_12")
+    return (C.REPRODUCED if n <= 12 else C.WITHIN if n <= 18 else C.NOT_REPRODUCED), (
+        f"{C.fmt(n)} steps to the DM's fitting limit; {C.fmt(r12)} rad after 12")
+
+
+def _gs_beats_linear_loop(s):
+    g, lin = C.get(s, "controllers", "gs", "residual_rms_12"), C.get(s, "controllers", "linear", "residual_rms_12")
+    return (C.REPRODUCED if g <= 0.5 * lin else C.WITHIN if g < lin else C.NOT_REPRODUCED), (
+        f"after 12 steps GS {C.fmt(g)} rad, linear {C.fmt(lin)} rad")
+
+
+def _linear_diverges(s):
+    div = C.get(s, "linear_diverges")
+    last = C.get(s, "last_step")
+    r0, rl = C.get(s, "controllers", "linear", "residual_rms_0"), C.get(s, "controllers", "linear", "residual_rms_last")
+    return (C.REPRODUCED if div else C.NOT_REPRODUCED), f"linear residual {C.fmt(r0)} → {C.fmt(rl)} rad in {last} steps"
+
+
+CLAIMS = (
+    C.Claim("closed_loop", "the GS loop corrects the D/r0 = 32 screen in 12 steps", "12 steps",
+            "✔ at the DM's fitting limit (1.1×) within 12 steps, ≈ 18", _loop_steps),
+    C.Claim("closed_loop", "GS corrects far better than the linear loop after 12 steps", "GS ≪ linear",
+            "✔ GS residual ≤ half the linear one, ≈ below it", _gs_beats_linear_loop),
+    C.Claim("closed_loop", "the linear (zonal) loop diverges", "diverges",
+            "✔ median residual after the last step above the uncorrected one", _linear_diverges),
+)
 
 
 STUDY = Study(name="closed_loop", schema=ClosedLoopConfig, coords=coords, case_dims=("screen", "controller"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=shared,
-              **FFT_HOOKS)
+              **FFT_HOOKS,
+              paper=PAPER, claims=CLAIMS)

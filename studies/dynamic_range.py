@@ -19,6 +19,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import dynamic_range as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.report import claims as C
 from pipeline.system import validate_system
 from studies.common import FFT_HOOKS, interaction_matrices, system_of
 
@@ -145,12 +146,33 @@ def summary(ds) -> dict:
             "gs_matches_modulated_up_to": f"largest input rms where GS's mean eps <= modulated's + {MATCH_MARGIN}",
             "gs_matches_modulated_from_zero_up_to": "the same, holding at every smaller tested rms too",
         },
-        "paper": {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}},
+        "paper": PAPER,
     }
+
+
+
+#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
+PAPER = {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}}
+
+
+# -- the paper's claims, judged on the summary -------------------------------------------------------
+
+_UP_TO = PAPER["gs_matches_modulated_up_to"]
+CLAIMS = (
+    C.Claim("dynamic_range", "GS + unwrap (25 it.) extends the linear nPWFS's 10 % range", "≈ 3×",
+            "✔ within ±15 %, ≈ ±35 %", C.ratio(("range_ratio_gs25_vs_linear",), PAPER["range_ratio"], unit="×")),
+    C.Claim("dynamic_range", "GS (25 it.) matches the 3 λ/D modulated PWFS up to", "1.5 rad rms",
+            "✔ within one amplitude step (0.25 rad), ≈ two",
+            C.amplitude_within(("gs_matches_modulated_up_to", "25"), _UP_TO["25"])),
+    C.Claim("dynamic_range", "GS (200 it.) matches the 3 λ/D modulated PWFS up to", "2.3 rad rms",
+            "✔ within one amplitude step (0.25 rad), ≈ two",
+            C.amplitude_within(("gs_matches_modulated_up_to", "200"), _UP_TO["200"])),
+)
 
 
 STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
               shared=lambda cfg: interaction_matrices(cfg, modulated=True),
-              **FFT_HOOKS)
+              **FFT_HOOKS,
+              paper=PAPER, claims=CLAIMS)

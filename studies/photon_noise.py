@@ -21,6 +21,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
 from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.report import claims as C
 from pipeline.system import validate_system
 from studies.common import FFT_HOOKS, interaction_matrices, system_of
 
@@ -152,12 +153,50 @@ def summary(ds) -> dict:
                           "ordering_total": "reconstructors by total_error, smallest first",
                           "low_order_noise": "flat wavefront, flux nearest 8000 photons: noise variance summed over "
                                              "Noll 2-11 (rad^2) and its fraction of the total"}
-    out["paper"] = {"ordering": PAPER_ORDER,
-                    "unwrapping_moves_noise_to_low_orders": True}
+    out["paper"] = PAPER
     return out
+
+
+
+#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
+PAPER = {"ordering": PAPER_ORDER, "unwrapping_moves_noise_to_low_orders": True}
+
+
+# -- the paper's claims, judged on the summary -------------------------------------------------------
+
+def _linear_below_modulated(s):
+    ne = C.get(s, "noise_error", "flat")
+    flux = list(C.get(ne, "linear"))
+    below = [C.get(ne, "linear", f) < C.get(ne, "modulated", f) for f in flux]
+    v = C.REPRODUCED if all(below) else C.WITHIN if 2 * sum(below) > len(below) else C.NOT_REPRODUCED
+    return v, f"linear < modulated at {sum(below)} of {len(below)} fluxes"
+
+
+def _noise_to_low_orders(s):
+    lo = C.get(s, "low_order_noise")
+    g, u = C.get(lo, "gs", "fraction"), C.get(lo, "gs_unwrap", "fraction")
+    v = C.REPRODUCED if u >= 2 * g else C.WITHIN if u > g else C.NOT_REPRODUCED
+    return v, (f"Noll 2–11 hold {100 * u:.0f} % of the noise with unwrapping, {100 * g:.0f} % without "
+               f"({C.fmt(C.get(lo, 'photons'))} photons)")
+
+
+CLAIMS = (
+    C.Claim("photon_noise", "flat wavefront, high flux: noise ordering", "linear < modulated < gs < gs_unwrap",
+            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "high_flux")),
+    C.Claim("photon_noise", "flat wavefront, low flux: noise ordering", "linear < gs < modulated < gs_unwrap",
+            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "low_flux")),
+    C.Claim("photon_noise", "flat wavefront, high flux: ordering of the error against the true phase "
+            "(noise and each reconstructor's noise-free bias)", "linear < modulated < gs < gs_unwrap",
+            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "high_flux", "ordering_total")),
+    C.Claim("photon_noise", "the linear nPWFS propagates less noise than the modulated PWFS", "at every flux",
+            "✔ every flux, ≈ most", _linear_below_modulated),
+    C.Claim("photon_noise", "unwrapping moves noise into the low orders", "modal plot at 8000 photons",
+            "✔ Noll 2–11's share at least doubles, ≈ grows", _noise_to_low_orders),
+)
 
 
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True),
-              **FFT_HOOKS)
+              **FFT_HOOKS,
+              paper=PAPER, claims=CLAIMS)

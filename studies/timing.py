@@ -1,34 +1,34 @@
 """Timing study (the paper's section 3.1): FFT cost, GS iteration cost, throughput.
 
-Everything is measured in one process, configurations interleaved round by
-round, medians over repeats after a warm-up, so that machine noise hits every
-configuration alike; ratios (speed-up, floor ratio) compare numbers from the
-same run. Timing numbers are, by nature, not reproducible bit for bit.
+The timers are :mod:`pipeline.timers` (configurations interleaved round by
+round, medians after a warm-up); ratios (speed-up, floor ratio) compare
+numbers from the same run. The model timed is the ``system``'s sensor
+(``system.q``, ``system.mask``) at ``study.pupil_px``. Timing numbers are, by
+nature, not reproducible bit for bit.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from typing import List
 
 import numpy as np
-import scipy.fft
 
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.fft import available_backends, fastest, fft_length, time_backends
+from pipeline.fft import fastest, fft_length, time_backends
 from pipeline.figures import timing as figures
-from pipeline.optics.mask import FocalMask
-from pipeline.optics.pupil import circular_pupil
-from pipeline.optics.pwfs import PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
+from pipeline.report import claims as C
+from pipeline.system import plain_config
+from pipeline.timers import FFT_LIBRARIES as FFT_BACKENDS
+from pipeline.timers import naive_gs, time_calls, time_fft_table, timing_model
 
-FFT_BACKENDS = ("numpy", "scipy", "ducc0", "mkl_fft", "pyfftw")
 DTYPES = ("complex64", "complex128")
 IMPLS = ("naive_numpy_complex128", "pipeline", "pipeline_exact")
 PAPER = {"fft_ms": {"424": {"numpy": 7.1}, "448": {"numpy": 3.2}, "212": {"fftw": 0.64}},
@@ -93,139 +93,44 @@ def setup(cfg, cache):
     return None
 
 
-# -- the paper's implementation style, kept as the baseline ----------------------
-def naive_gs(image, pupil, mask, n_iter):
-    """GS as the paper describes it: numpy.fft.fft2, complex128, angle and exp."""
-    n, p = image.shape[-1], pupil.shape[-1]
-    o = (n - p) // 2
-    amp_d = np.sqrt(image / image.sum() * np.sum(pupil**2))
-    a_p = np.zeros((n, n))
-    a_p[o:o + p, o:o + p] = pupil
-    phi_d = np.angle(np.fft.ifft2(np.fft.fft2(a_p) * mask))
-    for _ in range(n_iter):
-        psi_p = np.fft.ifft2(np.fft.fft2(amp_d * np.exp(1j * phi_d)) * np.conj(mask))
-        phi_p = np.angle(psi_p)
-        psi_d = np.fft.ifft2(np.fft.fft2(a_p * np.exp(1j * phi_p)) * mask)
-        phi_d = np.angle(psi_d)
-    return phi_p[o:o + p, o:o + p]
-
-
-def _fft_callable(backend, dtype, workers, n):
-    x = (np.random.default_rng(0).normal(size=(n, n)) + 0j).astype(dtype)
-    if backend == "numpy":
-        if workers != 1:
-            return None
-        return lambda: np.fft.fft2(x)
-    if backend == "scipy":
-        return lambda: scipy.fft.fft2(x, workers=workers, overwrite_x=True)
-    if backend == "ducc0":
-        if "ducc0" not in available_backends():
-            return None
-        import ducc0.fft
-
-        return lambda: ducc0.fft.c2c(x, axes=(0, 1), out=x, nthreads=workers)
-    if backend == "mkl_fft":
-        if "mkl_fft" not in available_backends():
-            return None
-        from mkl_fft.interfaces import scipy_fft as mkl
-
-        return lambda: mkl.fft2(x, workers=workers, overwrite_x=True)
-    if backend == "pyfftw":
-        try:
-            import pyfftw
-        except ImportError:
-            return None
-        a = pyfftw.empty_aligned((n, n), dtype=dtype)
-        a[...] = x
-        plan = pyfftw.FFTW(a, a, axes=(0, 1), threads=workers, flags=("FFTW_MEASURE",))
-        return plan
-    raise ValueError(backend)
-
-
-def time_ffts(cfg) -> np.ndarray:
-    s = cfg.study
-    shape = (len(s.sizes), len(FFT_BACKENDS), len(DTYPES), 2)
-    calls = {}
-    for idx in np.ndindex(*shape):
-        i, b, d, w = idx
-        f = _fft_callable(FFT_BACKENDS[b], DTYPES[d], (1, 2)[w], int(s.sizes[i]))
-        if f is not None:
-            f()  # warm-up (plans, caches)
-            calls[idx] = f
-    samples = {k: [] for k in calls}
-    for _ in range(int(s.fft_repeats)):
-        for k, f in calls.items():
-            t = time.perf_counter()
-            for _ in range(int(s.fft_calls)):
-                f()
-            samples[k].append((time.perf_counter() - t) / int(s.fft_calls))
-    out = np.full(shape, np.nan)
-    for k, v in samples.items():
-        out[k] = 1e3 * float(np.median(v))
-    return out
-
-
-def _seal_model(p, policy, threads, dtype=np.complex64, backend="auto"):
-    return PyramidModel(circular_pupil(p), FocalMask.pyramid(1.2), n_fft=fft_length(p, 4.0, policy), dtype=dtype,
-                        threads=threads, fft_backend=backend)
+def _model_args(cfg) -> tuple:
+    return float(cfg.system.q), plain_config(cfg.system.mask)
 
 
 def gs_backends(cfg) -> dict:
     """``{impl: backend}``: each pipeline GS on the installed backend fastest at its FFT length (as auto picks)."""
-    p = int(cfg.study.pupil_px)
-    lengths = {impl: fft_length(p, 4.0, policy) for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact"))}
+    p, (q, _) = int(cfg.study.pupil_px), _model_args(cfg)
+    lengths = {impl: fft_length(p, q, policy) for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact"))}
     plan = fastest(time_backends(set(lengths.values()), repeats=3))
     return {impl: plan[str(n)] for impl, n in lengths.items()}
 
 
 def time_gs(cfg, backends) -> np.ndarray:
     s = cfg.study
-    k = int(s.gs_iterations)
-    rng = np.random.default_rng(1)
-    p = int(s.pupil_px)
-    phase = rng.normal(size=(max(s.batches), p, p)) * 0.3
+    k, p, (q, mask) = int(s.gs_iterations), int(s.pupil_px), _model_args(cfg)
+    phase = np.random.default_rng(1).normal(size=(max(s.batches), p, p)) * 0.3
     runs = {}
     for t_i, threads in enumerate((1, 2)):
         for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact")):
-            model = _seal_model(p, policy, threads, backend=backends[impl])
+            model = timing_model(p, q, mask, policy, threads, backend=backends[impl])
             gs = GerchbergSaxton(model)
             images = model.image(phase)
             for b_i, b in enumerate(s.batches):
                 runs[(IMPLS.index(impl), b_i, t_i)] = (lambda g=gs, im=images[:b]: g.reconstruct(im, n_iter=k))
-    exact = _seal_model(p, "exact", 1, np.complex128)
+    exact = timing_model(p, q, mask, "exact", 1, np.complex128)
     image0 = exact.image(phase[0])
-    mask = exact.mask_field
-    runs[(0, list(s.batches).index(1) if 1 in s.batches else 0, 0)] = lambda: naive_gs(image0, exact.pupil, mask, k)
-    for f in runs.values():
-        f()
-    samples = {key: [] for key in runs}
-    for _ in range(int(s.gs_repeats)):
-        for key, f in runs.items():
-            t = time.perf_counter()
-            f()
-            samples[key].append((time.perf_counter() - t) / k)
+    runs[(0, list(s.batches).index(1) if 1 in s.batches else 0, 0)] = \
+        lambda: naive_gs(image0, exact.pupil, exact.mask_field, k)
     out = np.full((len(IMPLS), len(s.batches), 2), np.nan)
-    for key, v in samples.items():
-        out[key] = 1e3 * float(np.median(v))
+    for key, ms in time_calls(runs, int(s.gs_repeats), per_call=k).items():
+        out[key] = ms
     return out
 
 
-def throughput_worker(p: int, seconds: float, threads: int, batch: int, backend: str = "auto") -> None:
-    """Child process: run pipeline GS for ``seconds``, print measurement-iterations per second."""
-    model = _seal_model(p, "fast", threads, backend=backend)
-    gs = GerchbergSaxton(model)
-    images = model.image(np.random.default_rng(2).normal(size=(batch, p, p)) * 0.3)
-    gs.reconstruct(images, n_iter=3)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        gs.reconstruct(images, n_iter=10)
-        n += 10 * batch
-    print(n / (time.perf_counter() - t0))
-
-
-def _spawn(p, seconds, threads, batch, backend):
-    code = (f"from studies.timing import throughput_worker; "
-            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r})")
+def _spawn(cfg, p, seconds, threads, batch, backend):
+    q, mask = _model_args(cfg)
+    code = (f"from pipeline.timers import throughput_worker; "
+            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r}, {q!r}, {json.dumps(mask)!r})")
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
 
 
@@ -236,18 +141,19 @@ def measure_throughput(cfg, backend) -> np.ndarray:
     def rate(procs):
         return sum(float(proc.communicate()[0].strip().splitlines()[-1]) for proc in procs)
 
-    one = rate([_spawn(p, sec, 1, 1, backend)])
-    two_workers = rate([_spawn(p, sec, 1, 1, backend), _spawn(p, sec, 1, 1, backend)])
-    two_threads = rate([_spawn(p, sec, 2, 1, backend)])
-    two_threads_b8 = rate([_spawn(p, sec, 2, 8, backend)])
+    one = rate([_spawn(cfg, p, sec, 1, 1, backend)])
+    two_workers = rate([_spawn(cfg, p, sec, 1, 1, backend), _spawn(cfg, p, sec, 1, 1, backend)])
+    two_threads = rate([_spawn(cfg, p, sec, 2, 1, backend)])
+    two_threads_b8 = rate([_spawn(cfg, p, sec, 2, 8, backend)])
     return np.array([one, two_workers, two_threads, two_threads_b8])
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
-    p = int(cfg.study.pupil_px)
-    sizes = [fft_length(p, 4.0, "exact"), fft_length(p, 4.0, "fast"), fft_length(p, 4.0, "exact")]
+    p, (q, _), s = int(cfg.study.pupil_px), _model_args(cfg), cfg.study
+    sizes = [fft_length(p, q, "exact"), fft_length(p, q, "fast"), fft_length(p, q, "exact")]
     backends = gs_backends(cfg)
-    return {"fft_ms": time_ffts(cfg), "gs_iteration_ms": time_gs(cfg, backends),
+    fft_ms = time_fft_table(list(s.sizes), list(DTYPES), (1, 2), int(s.fft_repeats), int(s.fft_calls))
+    return {"fft_ms": fft_ms, "gs_iteration_ms": time_gs(cfg, backends),
             "throughput": measure_throughput(cfg, backends["pipeline"]), "gs_fft_size": np.asarray(sizes),
             "gs_backend": np.asarray([FFT_BACKENDS.index(b) for b in ("numpy", backends["pipeline"],
                                                                       backends["pipeline_exact"])])}
@@ -310,7 +216,25 @@ def _num(v):
     return round(v, 4) if np.isfinite(v) else None
 
 
+# -- the paper's claims, judged on the summary -------------------------------------------------------
+
+def _fft_448_vs_424(s):
+    a = C.get(s, "fft_ms", "424", "numpy", "complex128", "workers_1")
+    b = C.get(s, "fft_ms", "448", "numpy", "complex128", "workers_1")
+    r = a / b
+    if r <= 1:
+        return C.NOT_REPRODUCED, f"424² {C.fmt(a)} ms, 448² {C.fmt(b)} ms"
+    return C.banded(r / (PAPER["fft_ms"]["424"]["numpy"] / PAPER["fft_ms"]["448"]["numpy"]) - 1.0, 0.3, 0.6), f"424² {C.fmt(a)} ms / 448² {C.fmt(b)} ms = {C.fmt(r)}×"
+
+
+CLAIMS = (
+    C.Claim("timing", "a 448² FFT is faster than a 424² one (numpy)", "7.1 / 3.2 ms = 2.2×",
+            "✔ ratio within ±30 %, ≈ ±60 % (absolute times are the machine's)", _fft_448_vs_424),
+)
+
+
 STUDY = Study(name="timing", schema=TimingConfig, coords=coords, case_dims=("run",), batch_dim="run",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
-              attrs={"cpu": _cpu_model(), "cores": os.cpu_count()})
+              attrs={"cpu": _cpu_model(), "cores": os.cpu_count()},
+              paper=PAPER, claims=CLAIMS)

@@ -11,6 +11,7 @@ recording directory; one that leaves it is refused.
 from __future__ import annotations
 
 import hashlib
+import os
 import math
 import re
 from dataclasses import dataclass, field
@@ -356,3 +357,23 @@ def write_recording(folder, manifest: dict, arrays: dict) -> Path:
     (tmp / MANIFEST).write_text(yaml.safe_dump(manifest, sort_keys=False))
     tmp.rename(folder)
     return folder
+
+
+#: The recording last read by :func:`read_recording_once`: ``(folder, stamp, Recording)``.
+_LAST: list = []
+
+
+def read_recording_once(folder) -> Recording:
+    """:func:`read_recording`, kept in this process until any file of ``folder`` changes (name, size, mtime).
+
+    A worker replays many batches of one recording: it reads it once.
+    """
+    path = Path(folder)
+    try:
+        stamp = sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in os.scandir(path))
+    except OSError:
+        stamp = None
+    key = (str(path), stamp)
+    if not _LAST or _LAST[0] != key or stamp is None:
+        _LAST[:] = [key, read_recording(path)]
+    return _LAST[1]

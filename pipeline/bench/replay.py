@@ -19,6 +19,7 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.bench.calibration import Calibration, relative_residual
 from pipeline.optics.focal_camera import psf_on_model_grid
 from pipeline.reconstruct.gs import GerchbergSaxton
+from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 
@@ -129,3 +130,67 @@ class BenchReplay:
 
     def sensor(self) -> DetectorSensor:
         return DetectorSensor(self.cal, self.model)
+
+    # -- one measurement set ---------------------------------------------------------------
+    def replay_zernike(self, frames: np.ndarray, noll: int, n_iter: int, linear) -> dict:
+        """A Zernike-ramp set: the mode's coefficient measured by GS (unwrapped, wrapped) and by ``linear``.
+
+        ``frames`` (amplitude, rows, cols) in counts; ``linear`` a
+        :class:`~pipeline.reconstruct.linear.LinearReconstructor` on the detector.
+        Coefficients in rad rms; ``image_residual`` as :meth:`image_residual`.
+        """
+        k = int(noll) - 2
+        wrapped, unwrapped = self.reconstruct(frames, record_at=[int(n_iter)])
+        return {"measured_gs": self.project(unwrapped[0])[:, k], "measured_gs_wrapped": self.project(wrapped[0])[:, k],
+                "measured_linear": linear.reconstruct(self.cal.subtract_dark(frames))[:, k],
+                "image_residual": self.image_residual(unwrapped[0], frames)}
+
+    def replay_screens(self, frames: np.ndarray, iterations: list, n_iter: int, linear, truth=None,
+                       interior=None, focal_frames=None, focal_sampling=None) -> dict:
+        """A set of screen frames: GS (and f-GS when focal frames are given) and ``linear`` phases, with errors.
+
+        Parameters
+        ----------
+        frames : ndarray, shape (F, rows, cols)
+            Detector frames, counts.
+        iterations : list of int
+            GS iterations recorded (ascending); ``n_iter`` among them is the reported one.
+        linear : LinearReconstructor
+        truth : ndarray, shape (F, P, P), optional
+            The phases the bench applied [rad] (a synthetic recording's): then the errors ``error_*``
+            (relative rms, over the calibrated pupil and over ``interior``).
+        focal_frames, focal_sampling : optional
+            The focal camera's frames and sampling (pixels per lambda/D) for f-GS.
+
+        Returns
+        -------
+        dict
+            Phases on the truth grid [rad] (``phase_gs``, ``phase_linear``, per iteration ``phase_gs_iter``,
+            ...), the model's frames and the residuals, under the names the bench replay study stores.
+        """
+        at = list(iterations).index(int(n_iter))
+        wrapped, unwrapped = self.reconstruct(frames, record_at=iterations)
+        phase_it = np.moveaxis(self.to_truth_grid(unwrapped), 0, 1)            # (frame, iteration, P, P)
+        phase = phase_it[:, at]
+        lin = self.basis_out.synthesize(linear.reconstruct(self.cal.subtract_dark(frames)))
+        out = {"phase_gs": phase, "phase_linear": lin, "image_residual": self.image_residual(unwrapped[at], frames),
+               "phase_gs_iter": phase_it, "phase_gs_wrapped_iter": np.moveaxis(self.to_truth_grid(wrapped), 0, 1),
+               "phase_gs_projected": self.basis_out.synthesize(self.project(unwrapped[-1])),
+               "frame_measured": self.cal.subtract_dark(frames), "frame_model": self.model_frames(unwrapped[at])}
+        disk = self.truth_pupil
+        if truth is not None:
+            out.update(truth=truth, truth_projected=self.basis_out.synthesize(self.basis_out.project(truth)),
+                       error_gs=relative_error(phase, truth, disk), error_linear=relative_error(lin, truth, disk),
+                       error_gs_interior=relative_error(phase, truth, interior),
+                       error_linear_interior=relative_error(lin, truth, interior),
+                       error_gs_iter=relative_error(phase_it, truth[:, None], disk))
+        if focal_frames is not None:
+            _, fu = self.reconstruct(frames, record_at=iterations, focal_frames=focal_frames,
+                                     focal_sampling=focal_sampling)
+            f_it = np.moveaxis(self.to_truth_grid(fu), 0, 1)
+            out.update(phase_fgs=f_it[:, at], image_residual_fgs=self.image_residual(fu[at], frames))
+            if truth is not None:
+                out.update(error_fgs=relative_error(f_it[:, at], truth, disk),
+                           error_fgs_interior=relative_error(f_it[:, at], truth, interior),
+                           error_fgs_iter=relative_error(f_it, truth[:, None], disk))
+        return out

@@ -287,6 +287,33 @@ def _phases_fine(coeffs, spec, diameter, delta, p_win):
     return out
 
 
+class SynthesisMismatch(ValueError):
+    """A recording folder that was synthesised with other settings than asked for."""
+
+
+def synthesized(path, spec: BenchSpec, seed: int = 0) -> Path:
+    """The recording ``spec`` and ``seed`` make, at ``path``: synthesised there once, reused after.
+
+    Raises :class:`SynthesisMismatch` when ``path`` holds one made with other
+    settings (its ``synthesis.yaml`` says), and ``ValueError`` naming the
+    field on an impossible ``spec``, before anything is written.
+    """
+    path = Path(path)
+    want = {"spec": yaml.safe_load(yaml.safe_dump(asdict(spec))), "seed": int(seed)}
+    if path.exists():
+        try:
+            made = yaml.safe_load((path / "synthesis.yaml").read_text())
+        except (OSError, yaml.YAMLError):
+            made = None
+        if not made or made.get("spec") != want["spec"] or made.get("seed") != want["seed"]:
+            raise SynthesisMismatch(f"{path} was synthesised with other settings; delete it or use another results_dir")
+        return path
+    spec.check()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    synthesize(path, spec, int(seed))
+    return path
+
+
 def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     """Write a synthetic recording to the directory ``out``; returns the bench's ground truth.
 

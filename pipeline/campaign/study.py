@@ -133,6 +133,13 @@ class Study:
         ``cfg`` that every task receives. Returns string attrs that the store
         records; on a resume ``stored_attrs`` are the store's, so the plan it
         was started with is kept. ``{}`` on a new store.
+    paper : dict
+        What the paper reports for the study (numbers and statements): the
+        one copy that the summary's ``paper`` block, the claims' targets and
+        the report's experiments read.
+    claims : tuple
+        The paper's claims the report judges on the study's ``summary.json``
+        (:class:`pipeline.report.claims.Claim`).
     unhashed : tuple of str
         Dotted config keys (e.g. ``system.fft_plan``) that change no number
         beyond rounding: left out of the store's config hash.
@@ -160,6 +167,8 @@ class Study:
     fingerprint: Callable | None = None
     plan: Callable | None = None
     unhashed: tuple = ()
+    paper: Mapping = field(default_factory=dict)
+    claims: tuple = ()
     attrs: Mapping = field(default_factory=dict)
 
     def layout(self, cfg) -> dict:

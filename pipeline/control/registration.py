@@ -21,7 +21,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pipeline.optics.dm import DeformableMirror, DMGeometry, waffle
-from pipeline.optics.pupil import pupil_coordinates
+from pipeline.optics.pupil import erode, pupil_coordinates
+from pipeline.reconstruct.linear import push_pull_columns
+from pipeline.reconstruct.unwrap import unwrap_phase
 
 #: Registered quantities, in the order of :meth:`Registration.vector`.
 PARAMETERS = ("pitch", "shift_x", "shift_y", "rotation", "coupling", "gain")
@@ -172,5 +174,51 @@ def register(influence: np.ndarray, waffle_map: np.ndarray, weights: np.ndarray,
     return Registration(geometry=_geometry(sol.x, nominal), residual=float(np.linalg.norm(sol.fun) / norm))
 
 
-__all__ = ["PARAMETERS", "Registration", "register", "calibration_commands", "push_pull_phase", "geometry_vector",
+def measure_registration(sensor, gs, pupil: np.ndarray, unwrap: str, true: DMGeometry, nominal: DMGeometry,
+                         amplitude: float, iterations: int, erosion_px: int) -> dict:
+    """The whole procedure: four frames of the true DM on ``sensor``, GS, push-pull maps, :func:`register`.
+
+    Parameters
+    ----------
+    sensor
+        What measures the frames (the binned simulator: never the model GS runs).
+    gs : pipeline.reconstruct.gs.GerchbergSaxton
+        The reconstruction, on the model's P-px grid; ``pupil`` its pupil, ``unwrap`` its unwrapping method.
+    true, nominal : DMGeometry
+        The DM as it is (it makes the frames) and as designed (the fit's start).
+    amplitude : float
+        Push-pull command, radians.
+    iterations, erosion_px : int
+        GS iterations per frame; pixels the pupil is eroded by for the fit's weights.
+
+    Returns
+    -------
+    dict
+        ``registered`` (the :data:`PARAMETERS` vector), ``residual``, and the measured
+        ``influence`` and ``waffle`` maps (radians per unit command, model grid).
+    """
+    dm = DeformableMirror(true, sensor.n_pupil, dtype=np.float32)
+    frames = sensor.image(dm.phase(calibration_commands(true, float(amplitude))))
+    ph = unwrap_phase(gs.reconstruct(frames, n_iter=int(iterations)), pupil, unwrap)
+    influence = push_pull_phase(ph[0], ph[1], float(amplitude))
+    waffle_map = push_pull_phase(ph[2], ph[3], float(amplitude))
+    reg = register(influence, waffle_map, erode(pupil, int(erosion_px)).astype(float), nominal)
+    return {"registered": reg.vector(), "residual": np.float64(reg.residual), "influence": influence,
+            "waffle": waffle_map}
+
+
+def zonal_matrix_chunk(sensor, dm: DeformableMirror, i: int, n_chunks: int, push_pull: float) -> dict:
+    """Chunk ``i`` of ``n_chunks`` of a zonal push-pull interaction matrix: columns of a share of ``dm``'s actuators.
+
+    Chunk 0 also carries the sensor's reference image (a flat wavefront).
+    """
+    sel = np.array_split(np.arange(dm.n_commands), n_chunks)[i]
+    maps = dm.phase(np.eye(dm.n_commands)[sel])
+    out = {"columns": push_pull_columns(sensor, maps, float(push_pull))}
+    if i == 0:
+        out["reference"] = sensor.image(np.zeros(maps.shape[1:]))
+    return out
+
+
+__all__ = ["PARAMETERS", "Registration", "register", "measure_registration", "zonal_matrix_chunk", "calibration_commands", "push_pull_phase", "geometry_vector",
            "position_errors"]

@@ -87,6 +87,28 @@ class DMGeometry:
         n = int(self.n_across)
         return (n // 2) * n + n // 2
 
+    def misregistered(self, scale: float = 1.0, shift_pitches=(0.0, 0.0), rotation: float = 0.0,
+                      coupling: float | None = None, gain: float | None = None) -> "DMGeometry":
+        """This grid as it lands misaligned: pitch times ``scale``, moved by ``shift_pitches``
+        (x, y) of the new pitch, turned by ``rotation`` degrees more; ``coupling``/``gain`` replaced if given."""
+        pitch = self.pitch * float(scale)
+        return replace(self, pitch=pitch, rotation=self.rotation + float(rotation),
+                       shift=(self.shift[0] + shift_pitches[0] * pitch, self.shift[1] + shift_pitches[1] * pitch),
+                       coupling=self.coupling if coupling is None else float(coupling),
+                       gain=self.gain if gain is None else float(gain))
+
+    def rescaled(self, scale: float, shift_pitches=(0.0, 0.0), rotation: float = 0.0) -> "DMGeometry":
+        """The same mirror believed ``scale`` times larger (moved, turned): a registration error.
+
+        The influence keeps its physical width, so its coupling (influence one
+        pitch away) changes with the pitch: ``c' = c ** (scale ** 2)``.
+        """
+        pitch = self.pitch * float(scale)
+        return replace(self, pitch=pitch, rotation=self.rotation + float(rotation),
+                       shift=(self.shift[0] + shift_pitches[0] * self.pitch,
+                              self.shift[1] + shift_pitches[1] * self.pitch),
+                       coupling=math.exp(math.log(self.coupling) * (pitch / self.pitch) ** 2))
+
     def with_sigma(self, sigma: float) -> "DMGeometry":
         """The same grid with influence width ``sigma`` (pupil diameters)."""
         return replace(self, coupling=math.exp(-self.pitch**2 / (2 * sigma**2)))

@@ -14,6 +14,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from pipeline.report.claims import Missing, get
+from studies import REGISTRY
+
+
+def _paper(study: str, *path):
+    """A number the paper reports, from the study's declaration (``Study.paper``)."""
+    return get(REGISTRY[study].paper, *path)
 
 
 @dataclass(frozen=True)
@@ -55,7 +61,7 @@ def _best(jobs, path, target, label):
 
 
 def _fgs_first(jobs):
-    median = _best(jobs, ("first_iteration_ratio", "32"), 3.0, "the median over screens of ε_GS(1)/ε_fGS(1)")
+    median = _best(jobs, ("first_iteration_ratio", "32"), _paper("fgs", "first_iteration_ratio"), "the median over screens of ε_GS(1)/ε_fGS(1)")
     tops = [v for _, s in jobs if (v := value(s, ("first_iteration_ratio_screens", "32", "max"))) is not None]
     if not tops:
         return median
@@ -73,16 +79,17 @@ def _fgs_4000(jobs):
 
 
 def _dynamic_range(jobs):
-    text = _best(jobs, ("range_ratio_gs25_vs_linear",), 3.0, "the GS(25)/linear 10 % range ratio")
+    ratio = _paper("dynamic_range", "range_ratio")
+    text = _best(jobs, ("range_ratio_gs25_vs_linear",), ratio, "the GS(25)/linear 10 % range ratio")
     lin = [value(s, ("range", "linear")) for _, s in jobs]
     gs = [value(s, ("range", "gs_unwrap_25")) for _, s in jobs]
     if None in lin or None in gs or not lin:
         return text
-    need = max(gs) / 3.0   # the linear range the paper's ratio would imply, with our GS range
+    need = max(gs) / ratio   # the linear range the paper's ratio would imply, with our GS range
     at = [v for _, s in jobs if (v := _error_at(s, "linear", need)) is not None]
     text += f"; the linear range is {min(lin):g}–{max(lin):g} rad in every job"
     if at:
-        text += (f"; a ratio of 3 with GS's {max(gs):g} rad needs a linear range of {need:.2g} rad, where the linear "
+        text += (f"; a ratio of {ratio:g} with GS's {max(gs):g} rad needs a linear range of {need:.2g} rad, where the linear "
                  f"nPWFS's mean ε is {min(at):.2f}–{max(at):.2f} (threshold 0.10)")
     return text
 

@@ -24,8 +24,10 @@ from pipeline.report import provenance
 from pipeline.report.experiments import EXPERIMENTS, value
 from pipeline.report.sweep import SWEEP, job_points, open_sweep
 
-STUDY_ORDER = ["convergence", "linearity", "dynamic_range", "photon_noise", "broadband", "fgs", "closed_loop",
-               "timing", "bench_replay"]
+from studies import REGISTRY
+
+#: The report's order of studies: the registry's (``study=all``'s).
+STUDY_ORDER = list(REGISTRY)
 README_BEGIN, README_END = "<!-- claims:begin -->", "<!-- claims:end -->"
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
@@ -70,6 +72,11 @@ def discover(root: Path) -> tuple[dict, list]:
             sweeps.append(s)
     return dict(sorted(studies.items(), key=lambda kv: (STUDY_ORDER.index(kv[0]) if kv[0] in STUDY_ORDER
                                                           else len(STUDY_ORDER), kv[0]))), sweeps
+
+
+def _claims(study: str) -> tuple:
+    """The paper's claims that study ``study`` declares (none for a study this version does not know)."""
+    return REGISTRY[study].claims if study in REGISTRY else ()
 
 
 def _load_summary(folder: Path | None) -> tuple[dict | None, str | None]:
@@ -135,7 +142,7 @@ class _Doc:
         for name in names:
             folder = self.studies.get(name)
             summary, err = _load_summary(folder)
-            rows = C.judge(name, summary)
+            rows = C.judge(_claims(name), summary)
             self.rows += rows
             items = _prov_items(provenance.read(folder), provenance.reductions(folder, name)) if folder else []
             self.sections.append((name, folder, rows, items, _figures(folder) if folder else [], err))
@@ -167,7 +174,7 @@ class _Doc:
         conclusion = exp.conclude([(p, s or {}) for p, s, *_ in jobs]) if exp and exp.conclude else None
         return {"path": path, "study": study, "swept": swept, "values": {k: ds[k].values.tolist() for k in swept},
                 "jobs": jobs, "experiment": exp, "metrics": metrics, "conclusion": conclusion,
-                "claims": [C.judge(study, s) for _, s, *_ in jobs]}
+                "claims": [C.judge(_claims(study), s) for _, s, *_ in jobs]}
 
     def counts(self) -> Counter:
         return Counter(r.verdict for r in self.rows)

@@ -20,8 +20,8 @@ import zarr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import (LONG, alive, assert_same_data, children, chunk_files, reproducible_arrays,
-from studies import run as run_study
                                      rewritten_done_chunks, run_cli, run_until, start_cli)
+from studies import run as run_study
 
 pytestmark = pytest.mark.slow
 

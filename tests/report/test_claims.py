@@ -5,10 +5,16 @@ import copy
 import pytest
 
 from pipeline.report import claims as C
+from studies import REGISTRY
+
+
+def judge(study, summary):
+    """The claims study ``study`` declares, judged on ``summary``."""
+    return C.judge(REGISTRY[study].claims, summary)
 
 
 def _verdicts(study, summary):
-    return {r.claim: r.verdict for r in C.judge(study, summary)}
+    return {r.claim: r.verdict for r in judge(study, summary)}
 
 
 FGS = {"first_iteration_ratio": {"32": 3.1}, "fgs_1_vs_gs_last": {"32": -0.02}, "last_iteration": 4000}
@@ -19,36 +25,36 @@ FGS = {"first_iteration_ratio": {"32": 3.1}, "fgs_1_vs_gs_last": {"32": -0.02}, 
 def test_fgs_first_iteration_ratio_against_the_paper_three(ratio, verdict):
     s = copy.deepcopy(FGS)
     s["first_iteration_ratio"]["32"] = ratio
-    rows = C.judge("fgs", s)
+    rows = judge("fgs", s)
     assert rows[0].verdict == verdict and rows[0].ours == f"{ratio:g}×"
     assert rows[0].paper == "≈ 3× lower"
 
 
 def test_fgs_claim_at_fewer_iterations_than_the_paper_is_at_most_within_tolerance():
     s = copy.deepcopy(FGS)
-    assert C.judge("fgs", s)[1].verdict == C.REPRODUCED
+    assert judge("fgs", s)[1].verdict == C.REPRODUCED
     s["last_iteration"] = 1000
-    assert C.judge("fgs", s)[1].verdict == C.WITHIN
+    assert judge("fgs", s)[1].verdict == C.WITHIN
     s["fgs_1_vs_gs_last"]["32"] = 0.2
-    assert C.judge("fgs", s)[1].verdict == C.NOT_REPRODUCED
+    assert judge("fgs", s)[1].verdict == C.NOT_REPRODUCED
 
 
 def test_missing_numbers_and_missing_studies_read_not_run():
-    rows = C.judge("fgs", {"last_iteration": 1000})
+    rows = judge("fgs", {"last_iteration": 1000})
     assert [r.verdict for r in rows] == [C.NOT_RUN, C.NOT_RUN]
     assert "first_iteration_ratio/32" in rows[0].ours
-    assert all(r.verdict == C.NOT_RUN and r.ours == "not run" for r in C.judge("convergence", None))
+    assert all(r.verdict == C.NOT_RUN and r.ours == "not run" for r in judge("convergence", None))
 
 
 def test_closed_loop_linear_loop_that_converges_breaks_the_divergence_claim():
     s = {"last_step": 50, "linear_diverges": True,
          "controllers": {"linear": {"residual_rms_0": 7.0, "residual_rms_12": 9.0, "residual_rms_last": 20.0},
                          "gs": {"residual_rms_12": 0.65, "steps_to_fitting_limit": 9}}}
-    v = [r.verdict for r in C.judge("closed_loop", s)]
+    v = [r.verdict for r in judge("closed_loop", s)]
     assert v == [C.REPRODUCED, C.REPRODUCED, C.REPRODUCED]
     s["linear_diverges"] = False
     s["controllers"]["gs"]["steps_to_fitting_limit"] = None   # never reached: the summary's null
-    v = [r.verdict for r in C.judge("closed_loop", s)]
+    v = [r.verdict for r in judge("closed_loop", s)]
     assert v == [C.NOT_RUN, C.REPRODUCED, C.NOT_REPRODUCED]
 
 
@@ -62,21 +68,21 @@ def test_photon_noise_ordering_by_adjacent_swaps():
          "paper": {"ordering": {"flat": {"high_flux": paper, "low_flux": ["linear", "gs", "modulated", "gs_unwrap"]}}},
          "ordering": {"flat": {"high_flux": ["linear", "gs", "gs_unwrap", "modulated"],
                                "low_flux": ["gs", "linear", "modulated", "gs_unwrap"]}}}
-    rows = C.judge("photon_noise", s)
+    rows = judge("photon_noise", s)
     assert rows[0].verdict == C.NOT_REPRODUCED and rows[1].verdict == C.WITHIN
     assert rows[0].ours.startswith("linear < gs < gs_unwrap < modulated")
 
 
 def test_dynamic_range_ratio_and_match_amplitudes():
     s = {"range_ratio_gs25_vs_linear": 3.2, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.75}}
-    v = [r.verdict for r in C.judge("dynamic_range", s)]
+    v = [r.verdict for r in judge("dynamic_range", s)]
     assert v == [C.REPRODUCED, C.REPRODUCED, C.WITHIN]
     s["range_ratio_gs25_vs_linear"] = 6.0
-    assert C.judge("dynamic_range", s)[0].verdict == C.NOT_REPRODUCED
+    assert judge("dynamic_range", s)[0].verdict == C.NOT_REPRODUCED
 
 
 def test_every_study_has_claims_with_stated_tolerances():
-    for study, claims in C.CLAIMS.items():
-        assert claims, study
-        for c in claims:
+    for study, s in REGISTRY.items():
+        assert s.claims and s.paper, study
+        for c in s.claims:
             assert c.study == study and c.claim and c.paper and c.tolerance

@@ -10,7 +10,7 @@ from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from studies.timing import naive_gs
+from pipeline.timers import naive_gs
 from studies import run as run_study
 
 
