@@ -18,16 +18,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-def _stores(root: Path) -> dict:
-    if (root / "data.zarr").exists():
-        return {root.name: root / "data.zarr"}
-    return {p.parent.name: p for p in sorted(root.glob("*/data.zarr"))}
-
-
-def _datasets(path: Path) -> dict:
-    tree = xr.open_datatree(str(path), engine="zarr", consolidated=False)
-    return {n.path: n.to_dataset() for n in tree.subtree if n.data_vars}
-
+from compare_runs import _datasets, _stores   # the same folder: run as a script
 
 def _not_reproducible(path: Path) -> set:
     """The variables the study declares ``reproducible=False``, read from the store's own config."""

@@ -13,6 +13,7 @@ else the first installed of ducc0, scipy.
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from collections.abc import Mapping
 
@@ -111,7 +112,18 @@ def fastest(timings: Mapping, prefer: str | None = None, margin: float = 0.1) ->
     return plan
 
 
+#: Environment variable naming the library ``auto`` uses where it does not time (short lengths, models
+#: built without a plan): e.g. to run the test suite on each installed library in turn.
+DEFAULT_ENV = "GS_NPWFS_FFT_DEFAULT"
+
+
 def _default_backend() -> str:
+    forced = os.environ.get(DEFAULT_ENV)
+    if forced:
+        if forced not in available_backends():
+            raise ValueError(f"{DEFAULT_ENV}: {forced!r} is not an installed FFT library "
+                             f"({', '.join(available_backends())})")
+        return forced
     return "ducc0" if _ducc_fft is not None else "scipy"
 
 

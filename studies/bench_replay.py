@@ -295,13 +295,8 @@ def _matrix_chunk(cfg, i, cache, n_chunks):
     return out
 
 
-def _first(parts: list) -> dict:
-    return parts[0]
-
-
 def _calibration_spec(cfg) -> SharedArrays:
-    return SharedArrays(name="bench-calibration", payload=_cal_payload(cfg), n_chunks=1,
-                        chunk=_calibration_chunk, combine=_first)
+    return SharedArrays.whole("bench-calibration", _cal_payload(cfg), _calibration_chunk)
 
 
 def _im_spec(cfg) -> SharedArrays:

@@ -228,13 +228,8 @@ def _uses_linear(cfg) -> bool:
     return "linear" in cfg.study.controllers
 
 
-def _first(parts: list) -> dict:
-    return parts[0]
-
-
 def _registration_spec(cfg) -> SharedArrays:
-    return SharedArrays(name="dm-registration", payload=_registration_payload(cfg), n_chunks=1,
-                        chunk=_registration_chunk, combine=_first)
+    return SharedArrays.whole("dm-registration", _registration_payload(cfg), _registration_chunk)
 
 
 def _im_spec(cfg) -> SharedArrays:

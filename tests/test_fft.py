@@ -184,3 +184,14 @@ def test_time_backends_times_every_installed_backend():
     assert sorted(t) == [24, 32]
     for per in t.values():
         assert sorted(per) == sorted(BACKENDS_HERE) and all(0 < ms < 1e3 for ms in per.values())
+
+
+def test_the_default_library_can_be_forced_for_a_whole_test_run(monkeypatch):
+    from pipeline import fft
+
+    for name in fft.available_backends():
+        monkeypatch.setenv(fft.DEFAULT_ENV, name)
+        assert fft.FFT2("auto").backend == name
+    monkeypatch.setenv(fft.DEFAULT_ENV, "fftw")
+    with pytest.raises(ValueError, match=fft.DEFAULT_ENV):
+        fft.FFT2("auto")

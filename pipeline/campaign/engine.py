@@ -7,9 +7,11 @@ cases along the study's batch dimension), submit the batches that are not
 then write ``summary.json``, the figures and ``config.yaml`` from the stored
 data alone.
 
-Determinism: every case draws from ``SeedSequence([seed, study id, *case
-index])``, and batches do not depend on the number of workers, so a rerun,
-a resume or another cluster gives the same numbers.
+Determinism: every random draw comes from the engine's seeds: each case's
+``SeedSequence([seed, study id, *case index])``, and each shared draw's
+``SeedSequence([seed, study id, draw id, *index along its dims])``; batches
+do not depend on the number of workers, so a rerun, a resume or another
+cluster gives the same numbers.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from pipeline.campaign import executor, store
 from pipeline.campaign.cache import DiskCache, worker_context
 from pipeline.campaign.lock import ResultsLock
-from pipeline.campaign.study import GROUP
+from pipeline.campaign.study import GROUP, Seeds
 
 log = logging.getLogger(__name__)
 
@@ -43,14 +45,40 @@ def study_id(name: str) -> int:
     return zlib.crc32(name.encode())
 
 
-def case_seeds(seed: int, name: str, region: dict, case_dims, coords) -> np.ndarray:
-    """``SeedSequence([seed, study id, *case index])`` for every case of a region."""
+def case_seeds(seed: int, name: str, region: dict, case_dims, coords, draw: str | None = None,
+               dims=None) -> np.ndarray:
+    """``SeedSequence([seed, study id, *case index])`` for every case of a region.
+
+    With ``draw`` (a shared draw's name) and its ``dims``: ``SeedSequence([seed,
+    study id, draw id, *index along dims])``, equal for cases that differ
+    only along the other case dimensions.
+    """
     ranges = [range(*region[d].indices(len(coords[d]))) for d in case_dims]
     shape = tuple(len(r) for r in ranges)
     out = np.empty(shape, dtype=object)
+    pick = None if draw is None else [list(case_dims).index(d) for d in dims]
+    head = [int(seed), study_id(name)] + ([] if draw is None else [study_id(draw)])
     for pos, idx in zip(np.ndindex(*shape), itertools.product(*ranges)):
-        out[pos] = np.random.SeedSequence([int(seed), study_id(name), *map(int, idx)])
+        key = idx if pick is None else [idx[k] for k in pick]
+        out[pos] = np.random.SeedSequence(head + [int(i) for i in key])
     return out
+
+
+def batch_seeds(study, seed: int, name: str, region: dict, case_dims, coords) -> Seeds:
+    """Every stream of one batch: its cases' and those of the study's shared draws."""
+    shared = {draw: case_seeds(seed, name, region, case_dims, coords, draw=draw, dims=tuple(dims))
+              for draw, dims in dict(study.draws).items()}
+    return Seeds(case=case_seeds(seed, name, region, case_dims, coords), shared=shared)
+
+
+def _check_draws(study, layout: dict) -> None:
+    """A shared draw must be indexed by case dimensions of every group (a study's mistake: one line)."""
+    for draw, dims in dict(study.draws).items():
+        for g in layout.values():
+            unknown = [d for d in dims if d not in g.case_dims]
+            if unknown:
+                raise CampaignError(f"study {study.name}: draw {draw!r} is shared along {unknown}, "
+                                    f"not case dimensions {list(g.case_dims)}")
 
 
 def batches(coords: dict, case_dims, batch_dim: str, batch_size: int) -> list[dict]:
@@ -109,7 +137,8 @@ def run_batch(study, cfg_dict: dict, region: dict) -> dict:
     ctx = worker_context(study, cfg)
     gname = region.get(GROUP, "")
     g = study.layout(cfg)[gname]
-    seeds = case_seeds(cfg.seed, f"{study.name}/{gname}" if gname else study.name, region, g.case_dims, g.coords)
+    seeds = batch_seeds(study, cfg.seed, f"{study.name}/{gname}" if gname else study.name, region, g.case_dims,
+                        g.coords)
     return study.compute(ctx, cfg, region, seeds)
 
 
@@ -275,6 +304,7 @@ def run(cfg: DictConfig, study, client=None) -> Path:
         raise ValueError(f"study.batch_size: must be >= 1, got {cfg.study.batch_size}")
     executor.check(cfg.executor)
     layout = study.layout(cfg)
+    _check_draws(study, layout)
     digest = store.config_hash(computation_payload(cfg, study))
     todo = _todo(layout, batch_size)
 

@@ -62,6 +62,43 @@ GROUP = "group"
 
 
 @dataclass(frozen=True)
+class Seeds:
+    """The random streams of one batch's cases, all made by the engine.
+
+    Attributes
+    ----------
+    case : ndarray of numpy.random.SeedSequence
+        One per case of the region (shape: the region's case dimensions):
+        ``SeedSequence([seed, study id, *case index])``.
+    shared : dict[str, ndarray of SeedSequence]
+        Per draw the study declares (:attr:`Study.draws`), the same shape,
+        equal along the dimensions the draw is shared by: e.g. a screen
+        drawn per ``screen`` and seen by every controller of it.
+
+    Indexing (``seeds[0]``, ``seeds.flat``) reads :attr:`case`. A case that
+    needs several independent streams spawns them (``SeedSequence.spawn``).
+    """
+
+    case: np.ndarray
+    shared: Mapping = field(default_factory=dict)
+
+    def __getitem__(self, key):
+        return self.case[key]
+
+    @property
+    def flat(self):
+        return self.case.flat
+
+    @property
+    def shape(self) -> tuple:
+        return self.case.shape
+
+
+def _only(parts: list) -> dict:
+    return parts[0]
+
+
+@dataclass(frozen=True)
 class SharedArrays:
     """Arrays every batch needs, worth building once, in parallel, before the batches.
 
@@ -79,6 +116,11 @@ class SharedArrays:
     n_chunks: int
     chunk: Callable
     combine: Callable
+
+    @classmethod
+    def whole(cls, name: str, payload: Mapping, build: Callable) -> "SharedArrays":
+        """Arrays built in one task: ``build(cfg, 0, cache)`` returns them (e.g. a calibration)."""
+        return cls(name=name, payload=payload, n_chunks=1, chunk=build, combine=_only)
 
 
 @dataclass(frozen=True)
@@ -107,8 +149,8 @@ class Study:
         Values of every variable over the region ``{dim: slice}`` (each
         variable's shape is its dims restricted to the region); a variable
         may be left out of a batch (e.g. phase maps, kept for the first screen
-        only). ``seeds`` is an object array of ``SeedSequence``, one per case
-        of the region.
+        only). ``seeds`` (:class:`Seeds`) holds every random stream the
+        batch may use; a study never makes seeds of its own.
     summary : callable(xarray.Dataset) -> dict
         ``summary.json``, from the stored data alone.
     figures : callable(xarray.Dataset, pathlib.Path) -> list of paths
@@ -133,6 +175,11 @@ class Study:
         ``cfg`` that every task receives. Returns string attrs that the store
         records; on a resume ``stored_attrs`` are the store's, so the plan it
         was started with is kept. ``{}`` on a new store.
+    draws : dict[str, tuple of str]
+        Named random draws shared by cases: ``{name: the case dimensions that
+        index it}`` (e.g. ``{"screen": ("screen",)}``: one screen per screen
+        index, the same for every controller; ``()``: one draw for all
+        cases). Their streams are ``seeds.shared[name]``.
     paper : dict
         What the paper reports for the study (numbers and statements): the
         one copy that the summary's ``paper`` block, the claims' targets and
@@ -167,6 +214,7 @@ class Study:
     fingerprint: Callable | None = None
     plan: Callable | None = None
     unhashed: tuple = ()
+    draws: Mapping = field(default_factory=dict)
     paper: Mapping = field(default_factory=dict)
     claims: tuple = ()
     attrs: Mapping = field(default_factory=dict)

@@ -15,7 +15,7 @@ import numpy as np
 
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil
-from pipeline.optics.sensor import FourierFilterModel, _check_phase, intensity  # noqa: F401 (re-exported)
+from pipeline.optics.sensor import FourierFilterModel, intensity  # noqa: F401 (re-exported)
 
 
 #: The pyramid's FFT model is the generic Fourier-filtering model with the pyramid's mask.

@@ -85,13 +85,14 @@ class Sensor(Protocol):
         """``sum(pupil**2)``: what the detector receives."""
 
 
-def _check_phase(phase: np.ndarray, n_pupil: int, name: str = "phase") -> np.ndarray:
-    phase = np.asarray(phase)
-    if phase.ndim < 2 or phase.shape[-2:] != (n_pupil, n_pupil):
-        raise ValueError(f"{name}: expected shape (..., {n_pupil}, {n_pupil}), got {phase.shape}")
-    if not np.all(np.isfinite(phase)):
+def check_square(values, n: int, name: str = "phase") -> np.ndarray:
+    """``values`` as an array of shape (..., n, n) with finite entries; a ``ValueError`` naming ``name`` otherwise."""
+    values = np.asarray(values)
+    if values.ndim < 2 or values.shape[-2:] != (n, n):
+        raise ValueError(f"{name}: expected shape (..., {n}, {n}), got {values.shape}")
+    if not np.all(np.isfinite(values)):
         raise ValueError(f"{name}: contains NaN or infinite values")
-    return phase
+    return values
 
 
 def intensity(field: np.ndarray, dtype) -> np.ndarray:
@@ -172,13 +173,13 @@ class FourierFilterModel:
     # -- planes ---------------------------------------------------------------
     def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
         """Padded pupil field ``A exp(i phase)``, shape (..., n_fft, n_fft)."""
-        phase = _check_phase(phase, self.n_pupil)
+        phase = check_square(phase, self.n_pupil)
         a = self.pupil if amplitude is None else amplitude
         return pad((a * np.exp(1j * phase)).astype(self.dtype), self.n_fft)
 
     def focal_field(self, phase: np.ndarray) -> np.ndarray:
         """Field at the mask's centre (the pyramid's apex; FFT order, orthonormal), before the mask."""
-        phase = _check_phase(phase, self.n_pupil)
+        phase = check_square(phase, self.n_pupil)
         # A exp(i phase) as cos and sin in the field's precision: 7x faster than a complex128 exp.
         rd = self.real_dtype
         box = np.empty(phase.shape, self.dtype)

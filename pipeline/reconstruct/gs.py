@@ -21,15 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.fft import FFT2
-from pipeline.optics.sensor import Sensor
-
-def _check_images(images, n: int, name: str) -> np.ndarray:
-    images = np.asarray(images)
-    if images.ndim < 2 or images.shape[-2:] != (n, n):
-        raise ValueError(f"{name}: expected shape (..., {n}, {n}), got {images.shape}")
-    if not np.all(np.isfinite(images)):
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    return images
+from pipeline.optics.sensor import Sensor, check_square
 
 
 def _amplitudes(images: np.ndarray, energy: float, dtype) -> np.ndarray:
@@ -173,7 +165,7 @@ class GerchbergSaxton:
             record = sorted({int(k) for k in record_at})
             if not record or record[0] < 1:
                 raise ValueError(f"record_at: iterations must be integers >= 1, got {record_at}")
-        images = _check_images(images, n, "images")
+        images = check_square(images, n, "images")
         lead = images.shape[:-2]
         imgs = images.reshape((-1, n, n))
         b = imgs.shape[0]
@@ -193,7 +185,7 @@ class GerchbergSaxton:
 
         focal = None
         if focal_amplitude is not None:
-            fa = _check_images(focal_amplitude, n, "focal_amplitude").reshape((-1, n, n))
+            fa = check_square(focal_amplitude, n, "focal_amplitude").reshape((-1, n, n))
             if fa.shape[0] not in (1, b):
                 raise ValueError(f"focal_amplitude: {fa.shape[0]} frames for {b} images")
             if np.any(fa < 0):
@@ -213,7 +205,7 @@ class GerchbergSaxton:
         work = xp.empty((b, n, n), rd)
         phasor, field = self._flat_phasor, self._flat_field
         if start is not None:
-            st = _check_images(start, n, "start")
+            st = check_square(start, n, "start")
             if st.shape != images.shape and st.shape != (n, n):
                 raise ValueError(f"start: expected shape {images.shape} or ({n}, {n}), got {st.shape}")
             st = np.broadcast_to(st, images.shape).reshape((-1, n, n))
@@ -265,7 +257,7 @@ class GerchbergSaxton:
                         return_start):
         n = self.model.n_fft
         lead = images.shape[:-2]
-        frames = _check_images(images, n, "images").reshape((-1, n, n))
+        frames = check_square(images, n, "images").reshape((-1, n, n))
         b = frames.shape[0]
 
         def per_frame(a, name):

@@ -139,6 +139,36 @@ def test_case_seeds_do_not_depend_on_batching():
     assert len({draw(s) for s in whole.ravel()}) == whole.size
 
 
+def test_a_shared_draw_is_shared_along_the_other_dims_only_and_does_not_depend_on_batching():
+    from pipeline.campaign.study import Study
+
+    study = Study(name="toy", schema=None, coords=None, case_dims=("a", "b"), batch_dim="b", variables=None,
+                  setup=None, compute=None, summary=None, figures=None, draws={"screen": ("a",), "all": ()})
+    coords = {"a": np.arange(3), "b": np.arange(4)}
+    draw = np.vectorize(lambda s: int(np.random.default_rng(s).integers(1 << 30)))
+    whole = engine.batch_seeds(study, 7, "toy", {"a": slice(0, 3), "b": slice(0, 4)}, ("a", "b"), coords)
+    part = engine.batch_seeds(study, 7, "toy", {"a": slice(1, 3), "b": slice(2, 3)}, ("a", "b"), coords)
+    screen, every, case = draw(whole.shared["screen"]), draw(whole.shared["all"]), draw(whole.case)
+    assert np.all(screen == screen[:, :1]) and len(set(screen[:, 0])) == 3     # one per a, the same for every b
+    assert len(set(every.ravel())) == 1
+    assert len(set(case.ravel())) == case.size
+    assert not set(screen.ravel()) & set(case.ravel()) and every[0, 0] not in set(screen.ravel())
+    np.testing.assert_array_equal(draw(part.shared["screen"]), screen[1:3, 2:3])
+    np.testing.assert_array_equal(draw(part[...]), case[1:3, 2:3])
+
+
+def test_a_draw_along_no_case_dimension_is_refused_before_anything_is_written(make_cfg, tmp_path):
+    from dataclasses import replace
+
+    from studies import REGISTRY
+
+    study = replace(REGISTRY["convergence"], draws={"screen": ("controller",)})
+    cfg = make_cfg(*SMOKE, f"results_dir={tmp_path / 'r'}")
+    with pytest.raises(engine.CampaignError, match=r"draw 'screen' is shared along \['controller'\]"):
+        engine.run(cfg, study)
+    assert not (tmp_path / "r").exists()
+
+
 def test_batches_cover_cases_once():
     coords = {"a": np.arange(2), "b": np.arange(5)}
     regions = engine.batches(coords, ("a", "b"), "b", 2)
