@@ -186,7 +186,7 @@ def _build_sensors(system):
     cpu = cpu_backend(system)
     model = FourierFilterModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
     fine = FourierFilterModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
-                        dtype=dtype, fft_backend=cpu)
+                              dtype=dtype, fft_backend=cpu)
     basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
     return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
                    basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
@@ -198,9 +198,9 @@ def _build_modulated(system, s: Sensors):
     if o % mo:
         raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
     model = s.model
-    inner = model if mo == 1 else FourierFilterModel(circular_pupil(p * mo, obstruction=system.obstruction), model.mask,
-                                               n_fft=model.n_fft * mo, dtype=model.dtype,
-                                               fft_backend=cpu_backend(system))
+    inner = model if mo == 1 else FourierFilterModel(
+        circular_pupil(p * mo, obstruction=system.obstruction), model.mask, n_fft=model.n_fft * mo, dtype=model.dtype,
+        fft_backend=cpu_backend(system))
     basis = s.basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil, dtype=np.float32)
     return BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo), basis
 

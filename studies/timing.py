@@ -236,5 +236,5 @@ CLAIMS = (
 STUDY = Study(name="timing", schema=TimingConfig, coords=coords, case_dims=("run",), batch_dim="run",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
-              attrs={"cpu": _cpu_model(), "cores": os.cpu_count()},
+              attrs={"cpu": _cpu_model(), "cores": os.cpu_count()}, unhashed=("system.fft_plan",),
               paper=PAPER, claims=CLAIMS)

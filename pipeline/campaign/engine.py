@@ -1,11 +1,12 @@
 """The campaign engine: one generic driver for every study.
 
-A run: take the study (the command line resolves its name), validate the config, lay out (or reopen) the zarr
-store, cut the case grid into batches (hyper-rectangles, ``batch_size``
-cases along the study's batch dimension), submit the batches that are not
-``done`` as a dask graph, write each result into its region as it arrives,
-then write ``summary.json``, the figures and ``config.yaml`` from the stored
-data alone.
+A run: take the study (the command line resolves its name), validate the
+config, lay out (or reopen) the zarr store, cut the case grid into batches
+(hyper-rectangles, ``batch_size`` cases along the study's batch dimension),
+submit the batches that are not ``done`` as a dask graph, write each result
+into its region as it arrives, then write ``summary.json``, the figures and
+``config.yaml`` from the stored data alone. It knows no study and no physics:
+a study's hooks (``plan``, ``shared``, ``draws``, ...) say what it needs.
 
 Determinism: every random draw comes from the engine's seeds: each case's
 ``SeedSequence([seed, study id, *case index])``, and each shared draw's

@@ -220,5 +220,6 @@ def zonal_matrix_chunk(sensor, dm: DeformableMirror, i: int, n_chunks: int, push
     return out
 
 
-__all__ = ["PARAMETERS", "Registration", "register", "measure_registration", "zonal_matrix_chunk", "calibration_commands", "push_pull_phase", "geometry_vector",
+__all__ = ["PARAMETERS", "Registration", "register", "measure_registration", "zonal_matrix_chunk",
+           "calibration_commands", "push_pull_phase", "geometry_vector",
            "position_errors"]

@@ -61,7 +61,8 @@ def _best(jobs, path, target, label):
 
 
 def _fgs_first(jobs):
-    median = _best(jobs, ("first_iteration_ratio", "32"), _paper("fgs", "first_iteration_ratio"), "the median over screens of ε_GS(1)/ε_fGS(1)")
+    median = _best(jobs, ("first_iteration_ratio", "32"), _paper("fgs", "first_iteration_ratio"),
+                   "the median over screens of ε_GS(1)/ε_fGS(1)")
     tops = [v for _, s in jobs if (v := value(s, ("first_iteration_ratio_screens", "32", "max"))) is not None]
     if not tops:
         return median
@@ -89,7 +90,8 @@ def _dynamic_range(jobs):
     at = [v for _, s in jobs if (v := _error_at(s, "linear", need)) is not None]
     text += f"; the linear range is {min(lin):g}–{max(lin):g} rad in every job"
     if at:
-        text += (f"; a ratio of {ratio:g} with GS's {max(gs):g} rad needs a linear range of {need:.2g} rad, where the linear "
+        text += (f"; a ratio of {ratio:g} with GS's {max(gs):g} rad needs a linear range of {need:.2g} rad, "
+                 f"where the linear "
                  f"nPWFS's mean ε is {min(at):.2f}–{max(at):.2f} (threshold 0.10)")
     return text
 
