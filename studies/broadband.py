@@ -105,7 +105,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
         wrapped = sys.gs.reconstruct(_images(sensor, fine, int(s.chunk)), record_at=c["n_iter"])
         coef = sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap))[..., k]   # (n_iter, amplitude)
         return {"measured": coef[None]}
-    ss = [np.random.SeedSequence([int(cfg.seed), 0xB0AD, j]) for j in range(int(s.n_screens))]  # same screens per band
+    ss = seeds.shared["screens"].flat[0].spawn(int(s.n_screens))   # the same screens in every band
     fine, truth = sys.screens(float(s.d_over_r0), ss, True)
     wrapped = sys.gs.reconstruct(_images(sensor, fine, int(s.chunk)), record_at=c["iteration"])
     unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
@@ -167,4 +167,4 @@ STUDY = Study(name="broadband", schema=BroadbandConfig, coords=coords, case_dims
               batch_dim="part", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
               **FFT_HOOKS,
-              paper=PAPER, claims=CLAIMS)
+              draws={"screens": ()}, paper=PAPER, claims=CLAIMS)

@@ -37,7 +37,6 @@ import yaml
 from omegaconf import OmegaConf
 
 from pipeline.atmosphere import remove_piston, von_karman_screen
-from pipeline.campaign.engine import study_id
 from pipeline.campaign.study import SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.control.loop import CommandProjector, GSController, LinearController, run_loop
@@ -325,9 +324,8 @@ def _controller(ctx, cfg, name):
                         focal_support=ctx.focal_support, kind="fgs")
 
 
-def screen(cfg, sys, j: int) -> np.ndarray:
-    """Static screen ``j`` on the fine grid: the same for every controller (seeded by screen only)."""
-    ss = np.random.SeedSequence([int(cfg.seed), study_id("closed_loop"), int(j)])
+def screen(cfg, sys, ss) -> np.ndarray:
+    """A static screen on the fine grid from the engine's shared draw ``ss`` (the same for every controller)."""
     return von_karman_screen(sys.simulator.n_pupil, float(cfg.study.d_over_r0), sys.l0_over_d, ss,
                              pupil=sys.simulator.pupil)
 
@@ -352,7 +350,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     j = int(np.arange(int(s.n_screens))[region["screen"]][0])
     c_idx = int(np.arange(len(s.controllers))[region["controller"]][0])
     name = str(s.controllers[c_idx])
-    fine = screen(cfg, sys, j)
+    fine = screen(cfg, sys, seeds.shared["screen"].flat[0])
     pupil, sampling, n_cam = sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px)
 
     def observe(residual):
@@ -486,7 +484,8 @@ def _linear_diverges(s):
     div = C.get(s, "linear_diverges")
     last = C.get(s, "last_step")
     r0, rl = C.get(s, "controllers", "linear", "residual_rms_0"), C.get(s, "controllers", "linear", "residual_rms_last")
-    return (C.REPRODUCED if div else C.NOT_REPRODUCED), f"linear residual {C.fmt(r0)} → {C.fmt(rl)} rad in {last} steps"
+    return (C.REPRODUCED if div else C.NOT_REPRODUCED), (
+        f"linear residual {C.fmt(r0)} → {C.fmt(rl)} rad in {last} steps")
 
 
 CLAIMS = (
@@ -503,4 +502,4 @@ STUDY = Study(name="closed_loop", schema=ClosedLoopConfig, coords=coords, case_d
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=shared,
               **FFT_HOOKS,
-              paper=PAPER, claims=CLAIMS)
+              draws={"screen": ("screen",)}, paper=PAPER, claims=CLAIMS)

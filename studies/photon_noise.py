@@ -15,7 +15,6 @@ from typing import List
 import numpy as np
 
 from pipeline.atmosphere import scale_to_rms
-from pipeline.campaign.engine import study_id
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
@@ -76,12 +75,11 @@ def setup(cfg, cache):
     return system_of(cfg, cache, with_modulated=True)
 
 
-def _input(sys, cfg, case: str):
-    """(fine phase, modal coefficients) of a case; the screen depends on the seed only, not on the flux."""
+def _input(sys, cfg, case: str, ss):
+    """Modal coefficients of a case; the screen (the engine's shared draw ``ss``) is the same at every flux."""
     if case == "flat":
         c = np.zeros(len(sys.basis))
     else:
-        ss = np.random.SeedSequence([int(cfg.seed), study_id("photon_noise"), 1])
         _, truth = sys.screens(float(cfg.study.d_over_r0), [ss], True)
         c = sys.basis.project(scale_to_rms(truth, sys.pupil, float(cfg.study.turbulent_rms)))[0]
     return c
@@ -97,7 +95,7 @@ def _coefficients(sys, cfg, images, mod_images):
 def compute(sys, cfg, region, seeds) -> dict:
     case = CASES[region["case"].start]
     photons = np.asarray(cfg.study.photons, dtype=float)[region["photons"]][0]
-    c = _input(sys, cfg, case)
+    c = _input(sys, cfg, case, seeds.shared["screen"].flat[0])
     fine = sys.basis_fine.synthesize(c.astype(np.float32))
     clean = sys.simulator.image(fine)
     clean_mod = sys.modulated.image(sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype)))
@@ -199,4 +197,4 @@ STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True),
               **FFT_HOOKS,
-              paper=PAPER, claims=CLAIMS)
+              draws={"screen": ()}, paper=PAPER, claims=CLAIMS)
