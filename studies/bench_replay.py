@@ -424,7 +424,6 @@ def summary(tree) -> dict:
     return out
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"model_from": "4 pupil frames (tip/tilt)",
     "simulated_image_of_the_reconstruction_matches_the_measured_one": True,

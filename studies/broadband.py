@@ -136,7 +136,6 @@ def summary(ds) -> dict:
     }
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"z19": "limited impact of the broadband measurement", "plateau": "slightly above monochromatic"}
 

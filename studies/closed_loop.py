@@ -459,7 +459,6 @@ def summary(ds) -> dict:
     return out
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"gs": "corrects the D/r0 = 32 screen in 12 steps (25 iterations + unwrap)",
     "linear": "diverges after a few tens of steps"}

@@ -147,7 +147,6 @@ def _num(v):
     return v if np.isfinite(v) else None
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {
     "iterations_to_plateau": {"1": 10, "32": "> 1000"},

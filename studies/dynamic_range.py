@@ -150,7 +150,6 @@ def summary(ds) -> dict:
     }
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}}
 

@@ -125,7 +125,6 @@ def summary(ds) -> dict:
     return out
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"first_iteration_ratio": 3.0, "fgs_1_vs_gs_4000": "<= 0", "D_over_r0": 32}
 

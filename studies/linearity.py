@@ -141,7 +141,6 @@ def _num(v):
     return round(v, 4) if np.isfinite(v) else None
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {
     "gs_without_unwrapping_drops_after_rad_rms": 1.0,

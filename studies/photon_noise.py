@@ -155,7 +155,6 @@ def summary(ds) -> dict:
     return out
 
 
-
 #: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
 PAPER = {"ordering": PAPER_ORDER, "unwrapping_moves_noise_to_low_orders": True}
 
