@@ -33,13 +33,13 @@ from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.fft import fft_length
+from pipeline.fft_plan import study_hooks
 from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
 from pipeline.reconstruct.metrics import linear_range
-from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
-from pipeline.fft_plan import study_hooks
 from pipeline.report import claims as C
+from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
