@@ -32,7 +32,7 @@ from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns, tall_pinv
+from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk, tall_pinv
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
@@ -307,11 +307,7 @@ def matrix_chunk(system, kind: str, i: int, n_chunks: int, modulated: bool = Fal
     """
     s = build_sensors(system, modulated or kind.startswith("modulated"))
     sensor, modes = (s.model, s.basis.modes) if kind == "npwfs-zernike-on-model" else s.matrix_sensor(kind)
-    sel = np.array_split(np.arange(modes.shape[0]), n_chunks)[i]
-    out = {"columns": push_pull_columns(sensor, modes[sel], system.push_pull)}
-    if i == 0:
-        out["reference"] = sensor.image(np.zeros(modes.shape[1:]))
-    return out
+    return push_pull_chunk(sensor, modes, modes.shape[0], i, n_chunks, system.push_pull)
 
 
 def combine_matrix_chunks(parts: list) -> dict:

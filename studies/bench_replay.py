@@ -36,7 +36,7 @@ from pipeline.fft import fft_length
 from pipeline.fft_plan import study_hooks
 from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_columns
+from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk
 from pipeline.reconstruct.metrics import linear_range
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
@@ -288,11 +288,9 @@ def _replay(cfg, cache) -> BenchReplay:
 
 def _matrix_chunk(cfg, i, cache, n_chunks):
     rp = _replay(cfg, cache)
-    sel = np.array_split(np.arange(len(rp.basis)), n_chunks)[i]
-    out = {"columns": push_pull_columns(rp.sensor(), rp.basis.modes[sel], cfg.system.push_pull)}
-    if i == 0:
-        out["reference"] = rp.cal.reference   # a bench's linear reconstructor uses its measured reference
-    return out
+    # A bench's linear reconstructor uses its measured reference.
+    return push_pull_chunk(rp.sensor(), rp.basis.modes, len(rp.basis), i, n_chunks, cfg.system.push_pull,
+                           reference=rp.cal.reference)
 
 
 def _calibration_spec(cfg) -> SharedArrays:

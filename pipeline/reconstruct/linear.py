@@ -41,6 +41,35 @@ def push_pull_columns(sensor, modes: np.ndarray, amplitude: float, batch: int = 
     return np.concatenate(cols).T
 
 
+def push_pull_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplitude: float, reference=None) -> dict:
+    """Chunk ``i`` of ``n_chunks`` of a push-pull interaction matrix: the columns of a share of the modes.
+
+    Parameters
+    ----------
+    sensor
+        Anything with ``image(phase)``.
+    modes : ndarray (K, n, n), or callable(indices) -> ndarray
+        The modes [rad per unit], or a function making those of the chunk's indices only
+        (e.g. a DM's influence functions, too many to hold at once).
+    n_modes : int
+        ``K``.
+    reference : ndarray, optional
+        Chunk 0 carries the reference image: ``sensor.image(0)`` unless given (a bench's measured one).
+
+    Returns
+    -------
+    dict
+        ``columns`` (H*W, share of K), and ``reference`` for chunk 0; chunks in order,
+        side by side, are the whole matrix.
+    """
+    sel = np.array_split(np.arange(int(n_modes)), int(n_chunks))[i]
+    maps = modes(sel) if callable(modes) else np.asarray(modes)[sel]
+    out = {"columns": push_pull_columns(sensor, maps, amplitude)}
+    if i == 0:
+        out["reference"] = sensor.image(np.zeros(maps.shape[1:])) if reference is None else reference
+    return out
+
+
 def tall_pinv(d: np.ndarray, dtype=None, block: int = 8192) -> np.ndarray:
     """Pseudo-inverse (K, M) of a tall matrix ``d`` (M, K), M >> K, through its K x K Gram matrix.
 
