@@ -1,4 +1,8 @@
-"""Figure and report code reads only stored data: it must not import the numerical core."""
+"""Figure and report code reads only stored data: it must not import the numerical core.
+
+The report reads the studies' declarations (their order, paper targets and claims: ``studies.REGISTRY``), not
+their computations; ``tests/test_layering.py`` holds the whole set of layering rules.
+"""
 
 import ast
 from pathlib import Path
@@ -9,7 +13,7 @@ import pipeline.figures
 import pipeline.report
 
 CORE = ("pipeline.optics", "pipeline.basis", "pipeline.reconstruct", "pipeline.atmosphere", "pipeline.noise",
-        "pipeline.fft", "pipeline.bench", "pipeline.control", "studies")
+        "pipeline.fft", "pipeline.bench", "pipeline.control", "pipeline.system", "pipeline.timers")
 
 
 @pytest.mark.parametrize("package", [pipeline.figures, pipeline.report], ids=["figures", "report"])
