@@ -88,7 +88,12 @@ def test_in_place(backend, dtype):
 
 
 def test_auto_and_threads():
-    assert FFT2("auto").backend == ("ducc0" if "ducc0" in BACKENDS_HERE else "scipy")
+    import os
+
+    from pipeline.fft import DEFAULT_ENV
+
+    default = "ducc0" if "ducc0" in BACKENDS_HERE else "scipy"
+    assert FFT2("auto").backend == (os.environ.get(DEFAULT_ENV) or default)   # a forced run names its library
     assert set(BACKENDS_HERE) <= set(BACKENDS)
     x = _field((16, 16), np.complex128)
     np.testing.assert_allclose(FFT2("scipy", threads=2).forward(x), FFT2("scipy").forward(x), atol=1e-12)
