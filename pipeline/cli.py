@@ -74,8 +74,8 @@ def _terminate(signum, frame):
 def _main(cfg: DictConfig) -> None:
     from pipeline.campaign.engine import CampaignError, run
     from pipeline.campaign.executor import ExecutorError
-    from studies import resolve
     from pipeline.campaign.lock import LockedError
+    from studies import resolve
 
     # A multirun job writes under its own sweep folder; a single run where results_dir says.
     hc = HydraConfig.get()
