@@ -27,15 +27,15 @@ from collections import defaultdict
 ACTIVITIES = (
     ("imports and start-up", ("_find_and_load",)),    # first: module-level code of any file runs inside it
     ("bench calibration and fit", ("_calibration_chunk", "pipeline/bench/calibration.py", "pipeline/bench/fit.py")),
-    ("DM registration", ("pipeline/control/registration.py",)),
     ("interaction matrices (modulated)", ("push_pull_columns (pipeline/reconstruct/linear.py&ModulatedPyramid.image",)),
-    ("interaction matrices", ("push_pull_columns", "_matrix_chunk", "_combine_chunks", "tall_pinv",
-                              "_zonal_chunk")),
+    ("interaction matrices", ("push_pull_columns", "push_pull_chunk", "matrix_chunk", "combine_matrix_chunks",
+                              "tall_pinv")),
+    ("DM registration", ("pipeline/control/registration.py",)),
     ("GS / f-GS", ("pipeline/reconstruct/gs.py",)),
     ("unwrapping", ("pipeline/reconstruct/unwrap.py",)),
     ("modulated-PWFS measurements", ("ModulatedPyramid.image",)),
     ("polychromatic measurements", ("pipeline/optics/polychromatic.py",)),
-    ("high-resolution measurements", ("BinnedSensor", "pipeline/optics/pwfs.py")),
+    ("high-resolution measurements", ("BinnedSensor", "pipeline/optics/pwfs.py", "pipeline/optics/sensor.py")),
     ("linear reconstructor", ("LinearReconstructor.reconstruct",)),
     ("PSF camera", ("pipeline/optics/focal_camera.py",)),
     ("DM and loop control", ("pipeline/optics/dm.py", "pipeline/control/")),
@@ -72,7 +72,7 @@ def classify(stack: str) -> tuple[str, str]:
     studies = [s for s in _STUDY_FRAME.findall(stack) if s in STUDIES] if "_find_and_load" not in stack else []
     study = studies[-1] if studies else ""
     if not study and activity.startswith("interaction matrices"):
-        # common.py's matrices: the modulated one is linearity's, the nPWFS one convergence's (first built).
+        # pipeline/system.py's matrices: the modulated one is linearity's, the nPWFS one convergence's (first built).
         study = "linearity" if "modulated" in activity else "convergence"
     if not study and "throughput_worker" in stack:
         study = "timing"
