@@ -33,7 +33,7 @@ from pipeline.campaign.cache import worker_cached
 from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.fft import fft_length
-from pipeline.fft_plan import study_hooks
+from studies.fft_plan import study_hooks
 from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk

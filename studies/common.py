@@ -9,7 +9,7 @@ from __future__ import annotations
 from functools import partial
 
 from pipeline.campaign.study import SharedArrays
-from pipeline.fft_plan import study_hooks
+from studies.fft_plan import study_hooks
 from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
                              matrix_chunk, matrix_kinds, matrix_payload)
 

@@ -10,7 +10,9 @@ config (``system.fft_plan``) that every task receives. The plan is measured
 where the driver runs: on a cluster of other machines, pin a backend.
 
 Studies hand this to the engine as their plan (:func:`study_hooks`): the
-engine itself knows nothing of FFTs.
+engine itself knows nothing of FFTs. It is glue, not core: it writes the
+config and a timings file; the core's part (timing, choosing) is
+:func:`pipeline.fft.time_backends` and :func:`pipeline.fft.fastest`.
 """
 
 from __future__ import annotations

@@ -4,10 +4,9 @@ import json
 
 import pytest
 
-from pipeline import fft_plan
 from pipeline.campaign import engine, store
-from tests.campaign.conftest import make_cfg  # noqa: F401  (shared fixture)
 from pipeline.fft import available_backends
+from studies import fft_plan
 from studies import run as run_study
 
 SMOKE = ("study=convergence", "scale=smoke", "progress=false")
