@@ -102,11 +102,8 @@ class DiskCache:
         built here, chunk by chunk, combined and stored: the same arrays
         the engine's parallel build gives.
         """
-        arrays = self.load(spec.name, spec.payload)
-        if arrays is None:
-            arrays = spec.combine([spec.chunk(cfg, i, self) for i in range(spec.n_chunks)])
-            self.put(spec.name, spec.payload, arrays)
-        return arrays
+        return self.get(spec.name, spec.payload,
+                        lambda: spec.combine([spec.chunk(cfg, i, self) for i in range(spec.n_chunks)]))
 
     def get(self, name: str, payload, build):
         """Arrays ``build()`` returns (a dict), from disk when ``payload`` was built before."""

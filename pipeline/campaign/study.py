@@ -89,10 +89,6 @@ class Seeds:
     def flat(self):
         return self.case.flat
 
-    @property
-    def shape(self) -> tuple:
-        return self.case.shape
-
 
 def _only(parts: list) -> dict:
     return parts[0]

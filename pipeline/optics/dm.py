@@ -88,13 +88,12 @@ class DMGeometry:
         return (n // 2) * n + n // 2
 
     def misregistered(self, scale: float = 1.0, shift_pitches=(0.0, 0.0), rotation: float = 0.0,
-                      coupling: float | None = None, gain: float | None = None) -> "DMGeometry":
+                      gain: float | None = None) -> "DMGeometry":
         """This grid as it lands misaligned: pitch times ``scale``, moved by ``shift_pitches``
-        (x, y) of the new pitch, turned by ``rotation`` degrees more; ``coupling``/``gain`` replaced if given."""
+        (x, y) of the new pitch, turned by ``rotation`` degrees more; ``gain`` replaced if given."""
         pitch = self.pitch * float(scale)
         return replace(self, pitch=pitch, rotation=self.rotation + float(rotation),
                        shift=(self.shift[0] + shift_pitches[0] * pitch, self.shift[1] + shift_pitches[1] * pitch),
-                       coupling=self.coupling if coupling is None else float(coupling),
                        gain=self.gain if gain is None else float(gain))
 
     def rescaled(self, scale: float, shift_pitches=(0.0, 0.0), rotation: float = 0.0) -> "DMGeometry":
