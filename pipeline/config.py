@@ -24,8 +24,11 @@ class MaskConfig:
     parameters are fields here (unused by the other kinds).
     """
 
-    kind: str = "pyramid"          # pyramid (the paper's 4-sided glass pyramid)
-    separation: float = 1.2        # pyramid: pupil-image centre distance, pupil diameters
+    kind: str = "pyramid"          # pyramid (the paper's 4-sided glass pyramid) | pyramid3 | zernike
+    separation: float = 1.2        # pyramid: pupil-image centre distance, pupil diameters; pyramid3: the same
+    #                                face slope (pupil images on the circle of radius separation / sqrt 2)
+    theta: float = 1.5707963267948966   # zernike: phase delay of the dot at the reference wavelength, rad
+    dot_diameter: float = 1.06     # zernike: dot diameter, lambda/D at the reference wavelength
 
 
 @dataclass

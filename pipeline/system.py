@@ -27,12 +27,13 @@ from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
 from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
 from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
-from pipeline.optics.mask import build_mask
+from pipeline.optics.mask import build_mask, mask_payload
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk, tall_pinv
+from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
@@ -62,6 +63,10 @@ def validate_system(system) -> None:
         if not ok:
             raise ValueError(f"system.{key}: {why}, got {system[key]!r}")
     build_mask(system.mask)   # an unknown kind or impossible parameter, named system.mask.<key>
+    if system.mask.kind == "zernike" and not system.mask.dot_diameter < system.pupil_px:
+        # The model's focal field is pupil_px lambda/D across (n_fft / q = pupil_px at every fft_size).
+        raise ValueError(f"system.mask.dot_diameter: {system.mask.dot_diameter} lambda/D does not fit in the "
+                         f"model's focal field ({system.pupil_px} lambda/D across)")
 
 
 @dataclass
@@ -82,6 +87,7 @@ class System:
     modulated: object = None                    # sensor with image(phase) on its own grid
     modulated_basis: ZernikeBasis | None = None  # the modes on the modulated sensor's grid
     modulated_linear: LinearReconstructor | None = None
+    analytic: ZernikeAnalytic | None = None      # the ZWFS's N'Diaye et al. formula (a zernike mask only)
 
     def _block_mean(self, phase_fine: np.ndarray, factor: int) -> np.ndarray:
         """Pupil-weighted mean of fine-grid phases over ``factor x factor`` blocks (radians)."""
@@ -143,7 +149,8 @@ def build_sensors(system, with_modulated: bool = False) -> Sensors:
     plain = plain_config(system)
     # Kept apart, so that the studies of one cluster (study=all) share the plain sensors whichever
     # of them also needs the modulated one.
-    s = _kept("sensors", plain, lambda: _build_sensors(system))
+    # One per mask kind: a study of several masks (sensors) keeps each one's (their bases are shared).
+    s = _kept(f"sensors/{plain['mask']['kind']}", plain, lambda: _build_sensors(system))
     if not with_modulated:
         return s
     modulated, basis = _kept("modulated-sensor", plain, lambda: _build_modulated(system, s))
@@ -187,14 +194,17 @@ def _build_sensors(system):
     model = FourierFilterModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
     fine = FourierFilterModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
                               dtype=dtype, fft_backend=cpu)
-    basis = ZernikeBasis(int(system.n_modes), p, pupil=pupil)
-    return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis,
-                   basis_fine=ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32))
+    basis, basis_fine = _kept("bases", {"n_modes": int(system.n_modes), "pupil_px": p, "oversample": o,
+                                        "obstruction": system.obstruction},
+                              lambda: (ZernikeBasis(int(system.n_modes), p, pupil=pupil),
+                                       ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32)))
+    return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis, basis_fine=basis_fine)
 
 
 def _build_modulated(system, s: Sensors):
     """(modulated sensor, its basis) of ``system``, beside the plain sensors ``s``."""
     p, o, mo = int(system.pupil_px), int(system.oversample), int(system.modulated_oversample)
+    check_reconstructors(system.mask.kind, ["modulated"], "system.mask.kind")
     if o % mo:
         raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
     model = s.model
@@ -244,12 +254,44 @@ def build_system(system, matrices: Callable | None = None, with_linear: bool = T
         extra = dict(modulated=s.modulated, modulated_basis=s.modulated_basis,
                      modulated_linear=_reconstructor(matrices("modulated-zernike")))
     pupil = s.model.pupil
-    return System(model=s.model, simulator=s.simulator, basis=s.basis, basis_fine=s.basis_fine, **extra,
-                  gs=GerchbergSaxton(s.model, pupil_amplitude=gs_pupil_amplitude(system),
-                                     backend=system.fft_backend if system.fft_backend == "cupy" else None),
-                  linear=linear, pupil=pupil,
-                  interior=erode(pupil, int(system.error_erosion_px)).astype(float),
-                  oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
+    sys = System(model=s.model, simulator=s.simulator, basis=s.basis, basis_fine=s.basis_fine, **extra,
+                 gs=GerchbergSaxton(s.model, pupil_amplitude=gs_pupil_amplitude(system),
+                                    backend=system.fft_backend if system.fft_backend == "cupy" else None),
+                 linear=linear, pupil=pupil,
+                 interior=erode(pupil, int(system.error_erosion_px)).astype(float),
+                 oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
+    if has_reconstructor(system.mask.kind, "analytic"):
+        sys.analytic = analytic_reconstructor(sys)
+    return sys
+
+
+#: Reconstructors only some masks have (every other one works with every mask): ``{name: mask kinds}``.
+#: ``modulated`` is the modulated pyramid (4- or 3-sided); ``analytic`` the ZWFS's N'Diaye et al. formula.
+MASK_ONLY = {"modulated": ("pyramid", "pyramid3"), "analytic": ("zernike",)}
+
+
+def has_reconstructor(kind: str, name: str) -> bool:
+    """Whether the ``kind`` mask has the reconstructor ``name`` (``gs_unwrap_25`` is a ``gs_unwrap``)."""
+    return kind in MASK_ONLY.get(name, (kind,))
+
+
+def check_reconstructors(kind: str, names, key: str = "study.reconstructors") -> None:
+    """Refuse, naming ``key``, a reconstructor the ``kind`` mask has not (``analytic`` with a pyramid, ...)."""
+    for name in names:
+        if not has_reconstructor(kind, name):
+            raise ValueError(f"{key}: the {name!r} reconstructor needs a {' or '.join(MASK_ONLY[name])} mask, "
+                             f"not system.mask.kind={kind!r}")
+
+
+def analytic_reconstructor(sys: System) -> ZernikeAnalytic:
+    """The ZWFS's analytic reconstructor on ``sys``'s model, with the clear pupil its detector would record.
+
+    The clear pupil is the simulator's pupil binned to the detector (what a
+    ZELDA user records with the dot moved out), so the formula's ``P`` weighs
+    the edge pixels as the measurement does.
+    """
+    clear = bin_image(sys.simulator.pupil**2, sys.oversample)
+    return ZernikeAnalytic(sys.model, clear_pupil=clear)
 
 
 def linear_matrix_kind(system) -> str:
@@ -275,7 +317,8 @@ def matrix_payload(system, kind: str) -> dict:
     keys = ("pupil_px", "q", "oversample", "n_modes", "obstruction", "dtype", "push_pull", "fft_size")
     if kind.startswith("modulated"):
         keys += ("modulation_radius", "modulated_oversample")
-    return {"kind": kind, "mask": plain_config(system.mask), **{k: system[k] for k in keys}}
+    # Only the keys the mask reads: a pyramid's matrices keep their key whatever the Zernike dot's fields say.
+    return {"kind": kind, "mask": mask_payload(plain_config(system.mask)), **{k: system[k] for k in keys}}
 
 
 def matrices(reference, columns) -> dict:

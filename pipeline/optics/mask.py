@@ -1,4 +1,4 @@
-"""Focal-plane phase masks of Fourier-filtering sensors: pyramid and double rooftop.
+"""Focal-plane phase masks of Fourier-filtering sensors: pyramids, the double rooftop and the Zernike dot.
 
 A mask is ``m = exp(i Delta)`` with ``Delta`` piecewise linear: one plane per
 face, the four faces being the four quadrants of the focal plane. Face ``k``
@@ -98,6 +98,10 @@ class FocalMask:
             delta += _step(sx * fx) * _step(sy * fy) * (tx * fx + ty * fy)
         return -2 * np.pi * delta
 
+    def at_wavelength(self, ratio: float) -> "FocalMask":
+        """The mask at ``ratio`` times the reference wavelength: the same, in lambda/D (no dispersion)."""
+        return self
+
     def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
               dtype=np.complex64) -> np.ndarray:
         """``exp(i Delta)`` on an ``(n, n)`` FFT grid of ``q`` pixels per lambda/D.
@@ -133,13 +137,184 @@ def focal_coordinates(n: int, q: float) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(f, f)
 
 
+def _fraction_positive(m: np.ndarray, alpha: float, beta: float) -> np.ndarray:
+    """``P(m + A + B > 0)`` for ``A ~ U[-alpha, alpha]``, ``B ~ U[-beta, beta]``: the share of a pixel on the
+    positive side of a line, ``m`` the line's function at the pixel centre and ``alpha, beta`` its spread
+    over the pixel's half-widths (the CDF of a sum of two uniforms is piecewise quadratic)."""
+    alpha, beta = max(alpha, beta), min(alpha, beta)
+    s = -np.asarray(m, dtype=float)                      # P(A + B > s) = 1 - F(s)
+    if beta <= 1e-12 * max(alpha, 1e-300):
+        cdf = np.clip((s + alpha) / (2 * alpha), 0, 1) if alpha > 0 else (s >= 0).astype(float)
+        return 1 - cdf
+    low, mid_hi, top = -alpha + beta, alpha - beta, alpha + beta
+    cdf = np.where(s <= -top, 0.0,
+                   np.where(s <= low, (s + top) ** 2 / (8 * alpha * beta),
+                            np.where(s <= mid_hi, (s + alpha) / (2 * alpha),
+                                     np.where(s < top, 1 - (top - s) ** 2 / (8 * alpha * beta), 1.0))))
+    return 1 - cdf
+
+
+@dataclass(frozen=True)
+class FacetedPyramid:
+    """A pyramid of ``k`` plane faces around its apex: ``Delta(f) = -2 pi max_k (t_k . f)``.
+
+    Face ``k`` is the sector of the focal plane where its tilt ``t_k`` (pupil
+    diameters: its pupil image's displacement) wins, which for tilts of equal
+    length spread evenly in angle is the ``360/k``-degree sector centred on
+    ``t_k``; the four-sided :class:`FocalMask` is the case ``k = 4``. The
+    3-sided pyramid (Schatz et al. 2021) is :meth:`three_sided`.
+
+    Parameters
+    ----------
+    tilts : array_like, shape (k, 2)
+        Per face, the (x, y) displacement of its pupil image, pupil diameters.
+    """
+
+    tilts: tuple
+
+    def __post_init__(self):
+        t = np.asarray(self.tilts, dtype=float)
+        if t.ndim != 2 or t.shape[1] != 2 or t.shape[0] < 2 or not np.all(np.isfinite(t)):
+            raise ValueError(f"tilts: expected >= 2 finite (x, y) pairs, got {np.asarray(self.tilts).tolist()}")
+        object.__setattr__(self, "tilts", tuple(map(tuple, t.tolist())))
+
+    @classmethod
+    def three_sided(cls, separation: float) -> "FacetedPyramid":
+        """Three faces at 120 degrees, with the face slope of the four-sided pyramid of the same ``separation``.
+
+        The same glass angle deviates each beam by the same amount, so the three
+        pupil images lie on the circle of radius ``separation / sqrt(2)``
+        (pupil diameters) on which the four-sided pyramid's lie, at 90, 210
+        and 330 degrees (the first one up, +y); adjacent centres are
+        ``separation * sqrt(3/2)`` apart.
+        """
+        if not separation > 0:
+            raise ValueError(f"separation: must be > 0, got {separation}")
+        angles = np.deg2rad([90.0, 210.0, 330.0])
+        r = separation / np.sqrt(2)
+        return cls(np.stack([r * np.cos(angles), r * np.sin(angles)], axis=1))
+
+    def phase(self, fx: np.ndarray, fy: np.ndarray, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """Mask phase ``Delta`` (radians) at focal coordinates (lambda/D), apex at ``offset``."""
+        t = np.asarray(self.tilts)
+        x = np.asarray(fx, dtype=float) - offset[0]
+        y = np.asarray(fy, dtype=float) - offset[1]
+        return -2 * np.pi * np.max(t[:, 0].reshape((-1,) + (1,) * x.ndim) * x
+                                   + t[:, 1].reshape((-1,) + (1,) * y.ndim) * y, axis=0)
+
+    def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
+              dtype=np.complex64) -> np.ndarray:
+        """``exp(i Delta)`` on an ``(n, n)`` FFT grid of ``q`` pixels per lambda/D (zero frequency at [0, 0]).
+
+        As :meth:`FocalMask.field` does, a pixel that a ridge crosses takes the
+        mean of its faces' phases at the pixel's centre, weighted by the share
+        of the pixel each face covers, so the field keeps unit modulus (energy
+        is conserved, ``conj(m)`` inverts it) and moves continuously with the
+        apex. The share of face ``k`` is the product over the other faces of
+        the (exact) fraction of the pixel on ``k``'s side of their dividing
+        line, normalised: exact for a pixel one ridge crosses, continuous at
+        the apex.
+        """
+        fx, fy = focal_coordinates(n, q)
+        x, y = fx - offset[0], fy - offset[1]
+        t = np.asarray(self.tilts)
+        half = 0.5 / q
+        share = np.ones((len(t),) + x.shape)
+        for k in range(len(t)):
+            for j in range(len(t)):
+                if j != k:
+                    a, b = t[k] - t[j]
+                    share[k] *= _fraction_positive(a * x + b * y, abs(a) * half, abs(b) * half)
+        share /= share.sum(axis=0)
+        delta = np.einsum("k...,k...->...", share, t[:, 0, None, None] * x + t[:, 1, None, None] * y)
+        return np.exp(-2j * np.pi * delta).astype(dtype)
+
+    def at_wavelength(self, ratio: float) -> "FacetedPyramid":
+        """The mask at ``ratio`` times the reference wavelength: the same, in lambda/D (no dispersion)."""
+        return self
+
+
+@dataclass(frozen=True)
+class ZernikeDot:
+    """The Zernike WFS's focal phase dot: ``exp(i theta)`` inside a disk of ``diameter`` lambda/D, 1 outside.
+
+    With ``Psi_d = IFFT(FFT(Psi_p) m)`` the detector field is the pupil field
+    plus ``(exp(i theta) - 1)`` times the reference wave (the pupil field
+    low-passed by the dot), one pupil image on the optical axis (N'Diaye et
+    al. 2013; ZELDA: theta = pi/2, diameter 1.06 lambda/D).
+
+    Parameters
+    ----------
+    theta : float
+        Phase delay of the dot at the reference wavelength, radians, in (0, 2 pi).
+    diameter : float
+        Dot diameter at the reference wavelength, lambda/D (> 0).
+    """
+
+    theta: float = np.pi / 2
+    diameter: float = 1.06
+
+    def __post_init__(self):
+        if not (np.isfinite(self.theta) and 0 < self.theta < 2 * np.pi):
+            raise ValueError(f"theta: must be in (0, 2 pi) rad, got {self.theta}")
+        if not (np.isfinite(self.diameter) and self.diameter > 0):
+            raise ValueError(f"dot_diameter: must be > 0 lambda/D, got {self.diameter}")
+
+    def inside(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        """1.0 inside the dot (centred on the origin), 0.0 outside; focal coordinates in lambda/D."""
+        return (np.hypot(fx, fy) <= self.diameter / 2).astype(float)
+
+    def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
+              dtype=np.complex64) -> np.ndarray:
+        """The dot on an ``(n, n)`` FFT grid of ``q`` pixels per lambda/D, centred on ``offset`` (lambda/D).
+
+        A pixel is in the dot when its centre is (the dot is 13 pixels at
+        q = 4, for an area of 14.1): a pixel the rim crosses cannot take a
+        mean of the two transmissions and keep unit modulus, and a mean phase
+        (as the pyramid's ridges take) turns the reference wave off the
+        ``exp(i theta) - 1`` direction: against HCIpy's finely sampled dot, the
+        flat image then differs by 22 % at q = 4, the binary dot's by 1.2 %
+        (tests/optics/test_zernike_wfs.py). Raises ``ValueError`` for a dot
+        wider than the grid's field of view ``n / q`` lambda/D.
+        """
+        if self.diameter >= n / q:
+            raise ValueError(f"dot_diameter: {self.diameter} lambda/D does not fit in the model's focal field "
+                             f"({n / q:g} lambda/D across)")
+        fx, fy = focal_coordinates(n, q)
+        return np.exp(1j * self.theta * self.inside(fx - offset[0], fy - offset[1])).astype(dtype)
+
+    def at_wavelength(self, ratio: float) -> "ZernikeDot":
+        """The dot at ``ratio`` times the reference wavelength: a fixed physical depth and size.
+
+        Its phase is ``theta / ratio`` (the glass's dispersion neglected) and its
+        diameter ``diameter / ratio`` in that wavelength's lambda/D.
+        """
+        return ZernikeDot(self.theta / ratio, self.diameter / ratio)
+
+
 def _pyramid(spec) -> FocalMask:
     return FocalMask.pyramid(float(spec["separation"]))
 
 
+def _pyramid3(spec) -> FacetedPyramid:
+    return FacetedPyramid.three_sided(float(spec["separation"]))
+
+
+def _zernike(spec) -> ZernikeDot:
+    return ZernikeDot(float(spec["theta"]), float(spec["dot_diameter"]))
+
+
 #: ``system.mask.kind`` -> a builder of the mask from the ``system.mask`` config (a mapping).
 #: A new Fourier-filtering sensor is one :class:`pipeline.optics.sensor.Mask` class and one entry here.
-MASKS = {"pyramid": _pyramid}
+MASKS = {"pyramid": _pyramid, "pyramid3": _pyramid3, "zernike": _zernike}
+#: The ``system.mask`` keys each kind reads (what identifies its matrices in the cache).
+MASK_KEYS = {"pyramid": ("separation",), "pyramid3": ("separation",), "zernike": ("theta", "dot_diameter")}
+
+
+def mask_payload(spec) -> dict:
+    """The part of ``spec`` (``system.mask``) that determines the mask: its kind and the keys it reads."""
+    kind = spec.get("kind")
+    return {"kind": kind, **{k: spec[k] for k in MASK_KEYS.get(kind, ()) if k in spec}}
 
 
 def build_mask(spec):

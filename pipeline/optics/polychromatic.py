@@ -11,7 +11,9 @@ wavelength zero padding models exactly, at FFT cost, with
 less than ``1 / (2 n_lam)`` (< 0.04% for SEAL), far below a matrix Fourier
 transform's cost at 50 wavelengths on a 1696-pixel grid. The detector pixel
 is the pupil pixel at every wavelength, and each wavelength's detector frame
-is centred on the common one.
+is centred on the common one. A mask that is not scale-free in ``lam/D`` (the
+Zernike WFS's dot, of fixed physical diameter and depth) is taken at each
+wavelength from its ``at_wavelength``.
 """
 
 from __future__ import annotations
@@ -64,10 +66,11 @@ class PolychromaticSensor:
         self._models = []
         for lam in wl:
             n = int(round(model.n_fft * lam / self.wavelength_0))
-            if n == model.n_fft:
+            if n == model.n_fft and model.mask.at_wavelength(lam / self.wavelength_0) == model.mask:
                 self._models.append(model)
             else:
-                self._models.append(PyramidModel(model.pupil, model.mask, n_fft=n, dtype=model.dtype,
+                self._models.append(PyramidModel(model.pupil, model.mask.at_wavelength(lam / self.wavelength_0),
+                                                 n_fft=n, dtype=model.dtype,
                                                  fft_backend=model.fft.backend, threads=model.fft.threads))
 
     @property

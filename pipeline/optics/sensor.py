@@ -34,6 +34,13 @@ class Mask(Protocol):
         off the optical axis. A phase mask has unit modulus.
         """
 
+    def at_wavelength(self, ratio: float) -> "Mask":
+        """The same mask seen at ``ratio`` times the reference wavelength, in that wavelength's lambda/D.
+
+        A pyramid (homogeneous of degree one in ``f``, no dispersion) is itself;
+        a Zernike dot of fixed physical size and depth shrinks and thins by ``ratio``.
+        """
+
 
 @runtime_checkable
 class Sensor(Protocol):

@@ -56,3 +56,4 @@ def linear_range(a, measured) -> float:
         else:
             break
     return round(best, 6)
+

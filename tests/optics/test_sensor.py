@@ -30,6 +30,9 @@ class TurnedPyramid:
         u, v = (fx + fy) / np.sqrt(2), (fx - fy) / np.sqrt(2)
         return np.exp(-1j * np.pi * self.separation * (np.abs(u) + np.abs(v))).astype(dtype)
 
+    def at_wavelength(self, ratio):
+        return self                                            # a pyramid: the same in lambda/D at every lambda
+
 
 @pytest.fixture
 def turned(monkeypatch):

@@ -1,0 +1,104 @@
+"""The Zernike WFS's analytic reconstruction: N'Diaye et al. (2013), second order in the phase.
+
+With the dot's phase delay ``theta`` and the detector field
+``Psi_d = P exp(i phi) + (exp(i theta) - 1) b`` (``P`` the pupil amplitude,
+``b`` the reference wave: the pupil field low-passed by the dot, real for a
+flat symmetric pupil), the ZWFS intensity is::
+
+    I = P^2 + 2 b^2 (1 - cos theta) + 2 P b [sin(phi) sin(theta) - cos(phi) (1 - cos theta)]
+
+Expanding ``sin`` and ``cos`` to second order in ``phi`` gives a quadratic
+whose root near zero is the reconstruction::
+
+    phi = [-sin(theta) + sqrt(sin^2(theta) - (1 - cos theta) c / (P b))] / (1 - cos theta)
+    c   = P^2 + 2 b^2 (1 - cos theta) - 2 P b (1 - cos theta) - I
+
+The reference wave is the model's, for a flat wavefront (what ZELDA's users
+compute): it ignores that a large aberration scatters light out of the dot
+and weakens ``b``, one of the reasons the formula's range is about ±pi/4.
+A dot sampled by a few focal pixels makes ``(exp(i theta) - 1) b`` a complex
+``beta`` whose phase is not quite ``theta/2 + pi/2`` (the rim pixels delay
+less than ``theta``), so the quadratic is written with ``beta`` itself,
+``I = P^2 + |beta|^2 + 2 P (Re beta cos phi + Im beta sin phi)``, which is the
+formula above when ``beta = (exp(i theta) - 1) b`` with ``b`` real (with
+``b``'s real part alone a flat wavefront would read 0.13 rad at q = 4).
+Pure: arrays in, arrays out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.optics.mask import ZernikeDot
+from pipeline.optics.pupil import crop
+from pipeline.optics.sensor import check_square
+
+
+class ZernikeAnalytic:
+    """N'Diaye et al. (2013)'s second-order ZWFS reconstructor, its reference wave from the model.
+
+    Parameters
+    ----------
+    model : pipeline.optics.sensor.FourierFilterModel
+        The reconstruction model with a :class:`~pipeline.optics.mask.ZernikeDot` mask.
+    clear_pupil : ndarray, shape (P, P), optional
+        The pupil's image on the detector without the dot (what ZELDA records
+        beside each measurement), any scale: ``P = sqrt`` of it, scaled to the
+        model pupil's energy, and the reference wave is that pupil's. Default:
+        the model's pupil. A measured one weighs the pupil's edge pixels as the
+        measurement does (a binary pupil's edge reads radians of error there).
+    """
+
+    def __init__(self, model, clear_pupil: np.ndarray | None = None):
+        if not isinstance(getattr(model, "mask", None), ZernikeDot):
+            raise ValueError(f"model: the analytic reconstructor needs a Zernike WFS model, "
+                             f"got a {type(getattr(model, 'mask', None)).__name__} mask")
+        self.model = model
+        self.theta = float(model.mask.theta)
+        p, n = model.n_pupil, model.n_fft
+        if clear_pupil is None:
+            self.pupil = np.asarray(model.pupil, dtype=float)
+        else:
+            clear = check_square(clear_pupil, p, "clear_pupil").astype(float)
+            if clear.ndim != 2 or clear.min() < 0 or clear.sum() <= 0:
+                raise ValueError("clear_pupil: expected one image of values >= 0 holding light")
+            self.pupil = np.sqrt(clear * (model.pupil_energy / clear.sum()))
+        flat = crop(model.propagate(model.pupil_field(np.zeros((p, p)), amplitude=self.pupil)), p)
+        #: ``beta = (exp(i theta) - 1) b``: the dot's share of the flat detector field, in the pupil image.
+        self.beta = flat - self.pupil
+        #: The reference wave ``b`` (its real part where the dot were perfectly sampled).
+        self.reference_wave = (self.beta / (np.exp(1j * self.theta) - 1)).real
+        # Second-order coefficients of  alpha phi^2 + gamma phi + kappa(I) = 0.
+        self._alpha = -self.pupil * self.beta.real
+        self._gamma = 2 * self.pupil * self.beta.imag
+        self._kappa0 = self.pupil**2 + np.abs(self.beta) ** 2 + 2 * self.pupil * self.beta.real
+        self.inside = (self.pupil > 0) & (self._alpha > 0)
+        self.energy = float(np.sum(self.pupil**2))
+        self.n_det = n
+
+    def reconstruct(self, images: np.ndarray) -> np.ndarray:
+        """Phases [rad] from ZWFS detector images.
+
+        Parameters
+        ----------
+        images : ndarray, shape (..., n_fft, n_fft)
+            Detector intensities on the model's grid, any linear unit: each frame
+            is scaled so that it holds the pupil's energy (the detector receives
+            all of it).
+
+        Returns
+        -------
+        ndarray, shape (..., P, P)
+            The phase, zero outside the pupil; where the measured intensity lies
+            beyond the quadratic's turning point the root is taken at it.
+        """
+        images = check_square(images, self.n_det, "images").astype(float)
+        total = images.sum(axis=(-2, -1), keepdims=True)
+        if np.any(total <= 0):
+            raise ValueError("images: a frame holds no light")
+        i = crop(images * (self.energy / total), self.model.n_pupil)
+        al, ga = self._alpha, self._gamma
+        with np.errstate(divide="ignore", invalid="ignore"):
+            disc = ga**2 - 4 * al * (self._kappa0 - i)
+            phi = (-ga + np.sqrt(np.clip(disc, 0, None))) / (2 * al)
+        return np.where(self.inside, phi, 0.0)
