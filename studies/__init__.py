@@ -8,11 +8,12 @@ from studies.dynamic_range import STUDY as _dynamic_range
 from studies.fgs import STUDY as _fgs
 from studies.linearity import STUDY as _linearity
 from studies.photon_noise import STUDY as _photon_noise
+from studies.sensors import STUDY as _sensors
 from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
 REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs,
-                                _closed_loop, _timing, _bench_replay)}
+                                _closed_loop, _timing, _bench_replay, _sensors)}
 
 
 def resolve(name: str):

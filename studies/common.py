@@ -8,10 +8,13 @@ from __future__ import annotations
 
 from functools import partial
 
+from omegaconf import OmegaConf
+
 from pipeline.campaign.study import SharedArrays
 from studies.fft_plan import study_hooks
 from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
-                             matrix_chunk, matrix_kinds, matrix_payload)
+                             check_reconstructors, has_reconstructor, matrix_chunk, matrix_kinds, matrix_payload,
+                             plain_config)
 
 
 def validate_screen_study(s) -> None:
@@ -24,6 +27,32 @@ def validate_screen_study(s) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
 
 
+def reconstructors(cfg, names) -> list:
+    """The reconstructors a study runs: ``study.reconstructors``, or (null) each of ``names`` the mask has.
+
+    ``names`` is the study's full list, in its order (its default on the
+    4-sided pyramid is unchanged by the other masks' reconstructors).
+    """
+    kind = cfg.system.mask.kind
+    chosen = cfg.study.get("reconstructors")
+    if chosen is None:
+        return [r for r in names if has_reconstructor(kind, r)]
+    return list(chosen)
+
+
+def validate_reconstructors(cfg, names) -> None:
+    """Refuse, naming ``study.reconstructors``, an unknown one or one the mask has not."""
+    chosen = cfg.study.get("reconstructors")
+    if chosen is None:
+        return
+    if not chosen or len(set(chosen)) != len(chosen):
+        raise ValueError("study.reconstructors: needs distinct reconstructors (or null: all the mask has)")
+    for r in chosen:
+        if r not in names:
+            raise ValueError(f"study.reconstructors: unknown {r!r}; choose from {list(names)}")
+    check_reconstructors(cfg.system.mask.kind, chosen, "study.reconstructors")
+
+
 def _system_lengths(cfg) -> dict:
     return fft_lengths(cfg.system)
 
@@ -32,16 +61,27 @@ def _system_lengths(cfg) -> dict:
 FFT_HOOKS = study_hooks(_system_lengths)
 
 
-def _chunk(cfg, i, cache, kind, n_chunks, modulated):
-    return matrix_chunk(cfg.system, kind, i, n_chunks, modulated)
+def with_mask(system, mask: dict):
+    """``system`` (a config node) with ``system.mask`` replaced by ``mask`` (a plain mapping)."""
+    out = OmegaConf.create(OmegaConf.to_container(system, resolve=True))
+    out.mask = OmegaConf.merge(out.mask, mask)
+    return out
+
+
+def _chunk(cfg, i, cache, kind, n_chunks, modulated, mask):
+    # The engine hands every chunk the study's config: a study of several masks (sensors) names the
+    # chunk's own mask, which then replaces the config's.
+    system = cfg.system if plain_config(cfg.system.mask) == mask else with_mask(cfg.system, mask)
+    return matrix_chunk(system, kind, i, n_chunks, modulated)
 
 
 def matrix_spec(cfg, kind: str, modulated: bool = False) -> SharedArrays:
-    """Interaction matrix ``kind`` of ``cfg.system`` as a shared array (parallel chunks of modes)."""
+    """Interaction matrix ``kind`` of ``cfg.system`` (its mask included) as a shared array (parallel chunks)."""
     # The model's own matrix is cheap: one chunk, built where it is needed.
     n = 1 if kind == "npwfs-zernike-on-model" else min(MATRIX_CHUNKS, int(cfg.system.n_modes))
     return SharedArrays(name="interaction-matrix", payload=matrix_payload(cfg.system, kind), n_chunks=n,
-                        chunk=partial(_chunk, kind=kind, n_chunks=n, modulated=modulated),
+                        chunk=partial(_chunk, kind=kind, n_chunks=n, modulated=modulated,
+                                      mask=plain_config(cfg.system.mask)),
                         combine=combine_matrix_chunks)
 
 
@@ -59,4 +99,4 @@ def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False
 
 
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
-           "linear_matrix_kind"]
+           "linear_matrix_kind", "reconstructors", "validate_reconstructors", "with_mask"]

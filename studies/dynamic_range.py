@@ -21,9 +21,10 @@ from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, system_of
+from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
 
-RECONSTRUCTORS = ("linear", "modulated", "gs_unwrap_25", "gs_unwrap_200")
+#: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
+RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs_unwrap_25", "gs_unwrap_200")
 THRESHOLD = 0.10   # the paper's 'satisfying reconstruction' error
 MATCH_MARGIN = 0.02
 
@@ -37,6 +38,8 @@ class DynamicRangeConfig(StudyConfig):
     n_screens: int = 100            # per amplitude
     d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
     project_screens: bool = True    # on the modal basis (the linear reconstructors' space)
+    # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs_unwrap_25/200)
+    reconstructors: Optional[List[str]] = None
     batch_size: int = 4
 
 
@@ -50,6 +53,7 @@ def validate(cfg) -> None:
         raise ValueError("study.levels: needs distinct increasing input rms values > 0")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    validate_reconstructors(cfg, RECONSTRUCTORS)
 
 
 def levels(cfg) -> np.ndarray:
@@ -62,7 +66,7 @@ def levels(cfg) -> np.ndarray:
 
 def coords(cfg) -> dict:
     return {"input_rms": levels(cfg), "screen": np.arange(int(cfg.study.n_screens)),
-            "reconstructor": np.asarray(RECONSTRUCTORS)}
+            "reconstructor": np.asarray(reconstructors(cfg, RECONSTRUCTORS))}
 
 
 def variables(cfg) -> dict:
@@ -72,8 +76,12 @@ def variables(cfg) -> dict:
             "output_rms": Variable(d, units="rad", description="rms of the reconstructed phase")}
 
 
+def _modulated(cfg) -> bool:
+    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
+
+
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=_modulated(cfg))
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -83,18 +91,24 @@ def compute(sys, cfg, region, seeds) -> dict:
     fine = fine * scale[:, None, None].astype(fine.dtype)
     truth = truth * scale[:, None, None]
     images = sys.simulator.image(fine)
-    if cfg.study.project_screens:
-        c = sys.basis.project(truth)
-        mod_phase = sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype))
-    else:
-        mod_phase = sys.modulated_phase(fine)
+    names = reconstructors(cfg, RECONSTRUCTORS)
+    if "modulated" in names:
+        if cfg.study.project_screens:
+            c = sys.basis.project(truth)
+            mod_phase = sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype))
+        else:
+            mod_phase = sys.modulated_phase(fine)
+        mod_images = sys.modulated.image(mod_phase)
     del fine
-    mod_images = sys.modulated.image(mod_phase)
-    wrapped = sys.gs.reconstruct(images, record_at=(25, 200))
-    unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
-    rec = np.stack([sys.basis.synthesize(sys.linear.reconstruct(images)),
-                    sys.basis.synthesize(sys.modulated_linear.reconstruct(mod_images)),
-                    unwrapped[0], unwrapped[1]], axis=1)           # (screen, reconstructor, P, P)
+    record = [int(r.rsplit("_", 1)[1]) for r in names if r.startswith("gs_unwrap_")]
+    if record:
+        unwrapped = dict(zip(record, unwrap_phase(sys.gs.reconstruct(images, record_at=record), sys.pupil,
+                                                  sys.unwrap)))
+    by_name = {"linear": lambda: sys.basis.synthesize(sys.linear.reconstruct(images)),
+               "modulated": lambda: sys.basis.synthesize(sys.modulated_linear.reconstruct(mod_images)),
+               "analytic": lambda: sys.analytic.reconstruct(images),
+               **{f"gs_unwrap_{n}": (lambda n=n: unwrapped[n]) for n in record}}
+    rec = np.stack([by_name[r]() for r in names], axis=1)          # (screen, reconstructor, P, P)
     t = truth[:, None]
     return {"error": relative_error(rec, t, sys.pupil)[None],
             "error_interior": relative_error(rec, t, sys.interior)[None],
@@ -125,17 +139,20 @@ def summary(ds) -> dict:
     rng = {str(r): _range(x, mean.sel(reconstructor=r).values) for r in ds["reconstructor"].values}
     mean_int = ds["error_interior"].mean("screen")
     rng_int = {str(r): _range(x, mean_int.sel(reconstructor=r).values) for r in ds["reconstructor"].values}
-    ratio = (lambda a, b: round(a / b, 3) if b > 0 else None)
-    mod = mean.sel(reconstructor="modulated").values
+    ratio = (lambda a, b: round(a / b, 3) if a is not None and b else None)
+    has = set(ds["reconstructor"].values.tolist())
+    gs_n = [n for n in ("25", "200") if f"gs_unwrap_{n}" in has]
+    mod = mean.sel(reconstructor="modulated").values if "modulated" in has else None
     return {
         "range": rng,
         "range_interior": rng_int,
-        "range_ratio_gs25_vs_linear": ratio(rng["gs_unwrap_25"], rng["linear"]),
-        "range_ratio_gs200_vs_linear": ratio(rng["gs_unwrap_200"], rng["linear"]),
-        "gs_matches_modulated_up_to": {"25": _match(x, mean.sel(reconstructor="gs_unwrap_25").values, mod),
-                                       "200": _match(x, mean.sel(reconstructor="gs_unwrap_200").values, mod)},
+        "range_ratio_gs25_vs_linear": ratio(rng.get("gs_unwrap_25"), rng.get("linear")),
+        "range_ratio_gs200_vs_linear": ratio(rng.get("gs_unwrap_200"), rng.get("linear")),
+        "gs_matches_modulated_up_to": {n: _match(x, mean.sel(reconstructor=f"gs_unwrap_{n}").values, mod)
+                                       for n in gs_n} if mod is not None else {},
         "gs_matches_modulated_from_zero_up_to": {
-            n: _match_from_zero(x, mean.sel(reconstructor=f"gs_unwrap_{n}").values, mod) for n in ("25", "200")},
+            n: _match_from_zero(x, mean.sel(reconstructor=f"gs_unwrap_{n}").values, mod)
+            for n in gs_n} if mod is not None else {},
         "mean_error": {str(r): {f"{v:g}": round(float(e), 4) for v, e in zip(x, mean.sel(reconstructor=r).values)}
                        for r in ds["reconstructor"].values},
         "mean_error_interior": {str(r): {f"{v:g}": round(float(e), 4)
@@ -172,6 +189,6 @@ CLAIMS = (
 STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
               **FFT_HOOKS,
               paper=PAPER, claims=CLAIMS)

@@ -11,7 +11,7 @@ mode of ``iteration_mode`` (Noll 19) is also recorded at 1, 25 and 200.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 
@@ -22,9 +22,10 @@ from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, system_of
+from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
 
-RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
+#: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
+RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
 
 
 @dataclass
@@ -36,6 +37,8 @@ class LinearityConfig(StudyConfig):
     gs_iterations: int = 25
     iteration_mode: int = 19          # recorded at every n_iter too
     n_iter: List[int] = field(default_factory=lambda: [1, 2, 25, 200])   # 2: "two suffice at small phase"
+    # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs, gs_unwrap)
+    reconstructors: Optional[List[str]] = None
     batch_size: int = 6
 
 
@@ -51,6 +54,7 @@ def validate(cfg) -> None:
         raise ValueError("study.amplitude_max: must be > 0, with study.n_amplitudes >= 2")
     if s.gs_iterations < 1 or not s.n_iter or min(s.n_iter) < 1:
         raise ValueError("study.gs_iterations: GS iterations must be >= 1 (also study.n_iter)")
+    validate_reconstructors(cfg, RECONSTRUCTORS)
 
 
 def amplitudes(cfg) -> np.ndarray:
@@ -60,7 +64,7 @@ def amplitudes(cfg) -> np.ndarray:
 
 def coords(cfg) -> dict:
     return {"mode": np.asarray(cfg.study.modes, dtype=int), "amplitude": amplitudes(cfg),
-            "reconstructor": np.asarray(RECONSTRUCTORS),
+            "reconstructor": np.asarray(reconstructors(cfg, RECONSTRUCTORS)),
             "n_iter": np.asarray(sorted(set(int(k) for k in cfg.study.n_iter)))}
 
 
@@ -75,8 +79,12 @@ def variables(cfg) -> dict:
     }
 
 
+def _modulated(cfg) -> bool:
+    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
+
+
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=_modulated(cfg))
 
 
 def _split(coeffs, k):
@@ -92,7 +100,9 @@ def compute(sys, cfg, region, seeds) -> dict:
     fine = amp[:, None, None] * sys.basis_fine.modes[k][None]
     images = sys.simulator.image(fine)
     del fine
-    mod_images = sys.modulated.image(amp[:, None, None] * sys.modulated_basis.modes[k][None])
+    names = reconstructors(cfg, RECONSTRUCTORS)
+    if "modulated" in names:
+        mod_images = sys.modulated.image(amp[:, None, None] * sys.modulated_basis.modes[k][None])
     record = [int(cfg.study.gs_iterations)]
     is_iter_mode = noll == int(cfg.study.iteration_mode)
     if is_iter_mode:
@@ -100,8 +110,11 @@ def compute(sys, cfg, region, seeds) -> dict:
     wrapped = sys.gs.reconstruct(images, record_at=record)
     unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
     at = record.index(int(cfg.study.gs_iterations))
-    coeffs = np.stack([sys.linear.reconstruct(images), sys.modulated_linear.reconstruct(mod_images),
-                       sys.basis.project(wrapped[at]), sys.basis.project(unwrapped[at])], axis=1)
+    by_name = {"linear": lambda: sys.linear.reconstruct(images),
+               "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
+               "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
+               "gs": lambda: sys.basis.project(wrapped[at]), "gs_unwrap": lambda: sys.basis.project(unwrapped[at])}
+    coeffs = np.stack([by_name[r]() for r in names], axis=1)
     measured, crosstalk = _split(coeffs, k)
     out = {"measured": measured[None], "crosstalk": crosstalk[None]}
     if is_iter_mode:
@@ -193,6 +206,6 @@ CLAIMS = (
 STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims=("mode", "amplitude"),
               batch_dim="amplitude", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
               **FFT_HOOKS,
               paper=PAPER, claims=CLAIMS)

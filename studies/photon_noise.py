@@ -10,7 +10,7 @@ their variance per mode is the propagated noise.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 
@@ -22,10 +22,11 @@ from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, system_of
+from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
 
 CASES = ("flat", "turbulent")
-RECONSTRUCTORS = ("linear", "modulated", "gs", "gs_unwrap")
+#: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
+RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
 #: The paper's orderings of noise_error, smallest first.
 PAPER_ORDER = {"flat": {"high_flux": ["linear", "modulated", "gs", "gs_unwrap"],
                         "low_flux": ["linear", "gs", "modulated", "gs_unwrap"]},
@@ -40,6 +41,8 @@ class PhotonNoiseConfig(StudyConfig):
     turbulent_rms: float = 0.75       # rad rms
     d_over_r0: float = 8.0            # shape of the turbulent screen (it is rescaled)
     gs_iterations: int = 25
+    # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs, gs_unwrap)
+    reconstructors: Optional[List[str]] = None
     batch_size: int = 1
 
 
@@ -52,11 +55,12 @@ def validate(cfg) -> None:
         raise ValueError(f"study.n_realizations: needs >= 2 draws for a variance, got {s.n_realizations}")
     if s.turbulent_rms <= 0 or s.gs_iterations < 1:
         raise ValueError("study.turbulent_rms: must be > 0 (and study.gs_iterations >= 1)")
+    validate_reconstructors(cfg, RECONSTRUCTORS)
 
 
 def coords(cfg) -> dict:
     return {"case": np.asarray(CASES), "photons": np.asarray(cfg.study.photons, dtype=float),
-            "reconstructor": np.asarray(RECONSTRUCTORS),
+            "reconstructor": np.asarray(reconstructors(cfg, RECONSTRUCTORS)),
             "mode": np.arange(2, 2 + int(cfg.system.n_modes))}
 
 
@@ -71,8 +75,12 @@ def variables(cfg) -> dict:
     }
 
 
+def _modulated(cfg) -> bool:
+    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
+
+
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=True)
+    return system_of(cfg, cache, with_modulated=_modulated(cfg))
 
 
 def _input(sys, cfg, case: str, ss):
@@ -87,9 +95,12 @@ def _input(sys, cfg, case: str, ss):
 
 def _coefficients(sys, cfg, images, mod_images):
     wrapped = sys.gs.reconstruct(images, n_iter=int(cfg.study.gs_iterations))
-    return np.stack([sys.linear.reconstruct(images), sys.modulated_linear.reconstruct(mod_images),
-                     sys.basis.project(wrapped), sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap))],
-                    axis=-2)                                       # (..., reconstructor, mode)
+    by_name = {"linear": lambda: sys.linear.reconstruct(images),
+               "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
+               "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
+               "gs": lambda: sys.basis.project(wrapped),
+               "gs_unwrap": lambda: sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap))}
+    return np.stack([by_name[r]() for r in reconstructors(cfg, RECONSTRUCTORS)], axis=-2)   # (..., rec, mode)
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -98,14 +109,16 @@ def compute(sys, cfg, region, seeds) -> dict:
     c = _input(sys, cfg, case, seeds.shared["screen"].flat[0])
     fine = sys.basis_fine.synthesize(c.astype(np.float32))
     clean = sys.simulator.image(fine)
-    clean_mod = sys.modulated.image(sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype)))
+    modulated = _modulated(cfg)
+    clean_mod = (sys.modulated.image(sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype)))
+                 if modulated else None)
     rng = np.random.default_rng(seeds[0, 0])
     n = int(cfg.study.n_realizations)
     noisy = photon_noise(np.broadcast_to(clean, (n,) + clean.shape), photons, rng)
-    noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng)
+    noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng) if modulated else None
     coeffs = _coefficients(sys, cfg, noisy, noisy_mod)             # (draw, reconstructor, mode)
     var = coeffs.var(axis=0, ddof=1)
-    bias = _coefficients(sys, cfg, clean[None], clean_mod[None])[0] - c
+    bias = _coefficients(sys, cfg, clean[None], None if clean_mod is None else clean_mod[None])[0] - c
     return {"noise_variance": var[None, None], "noise_error": np.sqrt(var.sum(-1))[None, None],
             "bias_error": np.sqrt((bias**2).sum(-1))[None]}
 
@@ -144,7 +157,7 @@ def summary(ds) -> dict:
         str(r): {"rad2": round(float(var.sel(reconstructor=r).values[low].sum()), 5),
                  "fraction": round(float(var.sel(reconstructor=r).values[low].sum()
                                          / max(var.sel(reconstructor=r).values.sum(), 1e-300)), 4)}
-        for r in ("gs", "gs_unwrap")}}
+        for r in ("gs", "gs_unwrap") if r in ds["reconstructor"].values}}
     out["definitions"] = {"ordering": "reconstructors by noise_error, smallest first",
                           "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad",
                           "total_error": "sqrt(noise_error^2 + bias_error^2): the error against the true phase, rad",
@@ -194,6 +207,7 @@ CLAIMS = (
 
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=lambda cfg: interaction_matrices(cfg, modulated=True),
+              figures=figures.make, validate=validate,
+              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
               **FFT_HOOKS,
               draws={"screen": ()}, paper=PAPER, claims=CLAIMS)

@@ -183,6 +183,10 @@ class Study:
     claims : tuple
         The paper's claims the report judges on the study's ``summary.json``
         (:class:`pipeline.report.claims.Claim`).
+    report : callable(summary) -> dict, optional
+        What the report shows of a study that has numbers but no paper claim
+        to judge (a study beyond the paper): ``{"title", "note", "header",
+        "rows"}``, a table built from ``summary.json``, shown without verdicts.
     unhashed : tuple of str
         Dotted config keys (e.g. ``system.fft_plan``) that change no number
         beyond rounding: left out of the store's config hash.
@@ -213,6 +217,7 @@ class Study:
     draws: Mapping = field(default_factory=dict)
     paper: Mapping = field(default_factory=dict)
     claims: tuple = ()
+    report: Callable | None = None
     attrs: Mapping = field(default_factory=dict)
 
     def layout(self, cfg) -> dict:

@@ -32,3 +32,15 @@ def masked(phase, support):
     p = np.array(phase, dtype=float)
     p[~support] = np.nan
     return p
+
+
+def threshold_range(levels, mean_error, threshold: float = 0.10) -> float:
+    """Largest level up to which ``mean_error`` stays <= ``threshold`` at every level (0 if the first fails).
+
+    ``levels`` increasing (e.g. input rms, rad); ``mean_error`` the mean eps at each; NaN counts as failing.
+    A figure draws what a summary counts, so the sensors study's summary reads its ranges here too.
+    """
+    import numpy as np
+
+    bad = np.nonzero(~(np.asarray(mean_error) <= threshold))[0]
+    return float(levels[-1]) if bad.size == 0 else (float(levels[bad[0] - 1]) if bad[0] > 0 else 0.0)

@@ -74,6 +74,24 @@ def discover(root: Path) -> tuple[dict, list]:
                                                           else len(STUDY_ORDER), kv[0]))), sweeps
 
 
+def _table(study: str, summary: dict | None) -> dict | None:
+    """A study's own table of numbers (``Study.report``) for a study beyond the paper; None if it has none."""
+    make = REGISTRY[study].report if study in REGISTRY else None
+    if make is None or summary is None:
+        return None
+    try:
+        return make(summary)
+    except (KeyError, TypeError, ValueError) as exc:   # an older summary: say so, do not fail the report
+        return {"title": "numbers", "note": f"the summary cannot be tabulated ({type(exc).__name__}: {exc})",
+                "header": [], "rows": []}
+
+
+def _heading(study: str) -> str:
+    """A study's section title: its name, marked when it goes beyond the paper (numbers, no claims)."""
+    s = REGISTRY.get(study)
+    return f"{study} — beyond the paper" if s is not None and s.report is not None and not s.claims else study
+
+
 def _claims(study: str) -> tuple:
     """The paper's claims that study ``study`` declares (none for a study this version does not know)."""
     return REGISTRY[study].claims if study in REGISTRY else ()
@@ -136,6 +154,7 @@ class _Doc:
         self.studies, self.sweeps = discover(root)
         self.rows: list[C.Row] = []
         self.sections = []   # (study, folder, rows, prov items, figures, error)
+        self.tables = {}     # study -> its Study.report table (studies beyond the paper)
         # A folder of sweeps only (a multirun) lists no study sections; otherwise every study appears,
         # "not run" where its folder is missing.
         names = STUDY_ORDER + [s for s in self.studies if s not in STUDY_ORDER] if self.studies else []
@@ -144,6 +163,9 @@ class _Doc:
             summary, err = _load_summary(folder)
             rows = C.judge(_claims(name), summary)
             self.rows += rows
+            table = _table(name, summary)
+            if table is not None:
+                self.tables[name] = table
             items = _prov_items(provenance.read(folder), provenance.reductions(folder, name)) if folder else []
             self.sections.append((name, folder, rows, items, _figures(folder) if folder else [], err))
         self.sweep_sections, self.sweep_errors = [], []
@@ -199,6 +221,13 @@ def _claims_table_html(rows, with_study=False) -> str:
     return f"<table><tr>{head}</tr>{body}</table>"
 
 
+def _table_html(t: dict) -> str:
+    head = "".join(f"<th>{_e(h)}</th>" for h in t["header"])
+    body = "".join("<tr>" + "".join(f"<td>{_e(c)}</td>" for c in row) + "</tr>" for row in t["rows"])
+    return (f"<h3>{_e(t['title'])}</h3><p>{_e(t['note'])}</p>"
+            + (f"<table><tr>{head}</tr>{body}</table>" if t["header"] else ""))
+
+
 def _img(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     return f'<img alt="{_e(path.name)}" src="data:image/png;base64,{data}">'
@@ -246,14 +275,17 @@ def to_html(doc: _Doc) -> str:
     if doc.rows:
         parts += ["<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
     for name, folder, rows, items, figs, err in doc.sections:
-        parts.append(f'<h2 id="{_e(name)}">{_e(name)}</h2>')
+        parts.append(f'<h2 id="{_e(name)}">{_e(_heading(name))}</h2>')
         if folder is None:
             parts.append("<p>— not run in this results folder.</p>")
         else:
             parts.append(f"<p><code>{_e(folder)}</code></p>")
         if err:
             parts.append(f"<p class=\"v-no\">{_e(err)}</p>")
-        parts.append(_claims_table_html(rows))
+        if name in doc.tables:
+            parts.append(_table_html(doc.tables[name]))
+        elif rows or not REGISTRY.get(name) or REGISTRY[name].report is None:
+            parts.append(_claims_table_html(rows))
         if items:
             parts.append('<dl class="prov">' + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in items)
                          + "</dl>")
@@ -295,6 +327,15 @@ def claims_table_md(rows, with_study=True) -> str:
     return "\n".join(lines)
 
 
+def table_md(t: dict) -> list:
+    """A study's own table (``Study.report``) as Markdown lines."""
+    out = [f"### {_md(t['title'])}", "", _md(t["note"]), ""]
+    if t["header"]:
+        out += ["| " + " | ".join(_md(h) for h in t["header"]) + " |", "|" + "---|" * len(t["header"])]
+        out += ["| " + " | ".join(_md(c) for c in row) + " |" for row in t["rows"]] + [""]
+    return out
+
+
 def to_markdown(doc: _Doc, here: Path) -> str:
     n = doc.counts()
     out = ["# Reproduction report: GS reconstruction of non-modulated pyramid WFS signals", "",
@@ -305,10 +346,14 @@ def to_markdown(doc: _Doc, here: Path) -> str:
     if doc.rows:
         out += ["## Claims", "", claims_table_md(doc.rows), ""]
     for name, folder, rows, items, figs, err in doc.sections:
-        out += [f"## {name}", "", "— not run in this results folder." if folder is None else f"`{folder}`", ""]
+        out += [f"## {_heading(name)}", "", "— not run in this results folder." if folder is None else f"`{folder}`",
+                ""]
         if err:
             out += [f"**{err}**", ""]
-        out += [claims_table_md(rows, with_study=False), ""]
+        if name in doc.tables:
+            out += table_md(doc.tables[name])
+        elif rows or not REGISTRY.get(name) or REGISTRY[name].report is None:
+            out += [claims_table_md(rows, with_study=False), ""]
         out += [f"- **{k}**: {_md(v)}" for k, v in items] + ([""] if items else [])
         for stem, files in figs:
             png = [f for f in files if f.suffix == ".png"]

@@ -1,0 +1,301 @@
+"""Sensors study (beyond the paper): GS across the Fourier-filtering family.
+
+The paper ends on "the GS algorithm ... can be used for all Fourier-Filtering
+WFS". This study measures it for the 4-sided pyramid, the 3-sided pyramid and
+the Zernike WFS: von Kármán screens (as ``dynamic_range``) and Z19 (as
+``linearity``) at signed amplitudes, measured by each mask's 4x finer binned
+simulator and reconstructed by the linear push-pull reconstructor, GS (wrapped
+and unwrapped) and, for the ZWFS, N'Diaye et al. (2013)'s analytic formula;
+plus the noise each propagates on a flat wavefront at two fluxes. There is
+no paper claim to judge: the summary gives numbers only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from pipeline.atmosphere import pupil_rms
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import sensors as figures
+from pipeline.noise import photon_noise
+from pipeline.figures.common import threshold_range
+from pipeline.optics.mask import MASKS
+from pipeline.reconstruct.metrics import linear_range, relative_error
+from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.system import check_reconstructors, has_reconstructor, validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of, with_mask
+
+RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
+THRESHOLD = 0.10   # the 10 % range, as dynamic_range
+Z19 = 19           # Noll index of the linearity mode
+
+
+@dataclass
+class SensorsConfig(StudyConfig):
+    name: str = "sensors"
+    masks: List[str] = field(default_factory=lambda: ["pyramid", "pyramid3", "zernike"])
+    reconstructors: List[str] = field(default_factory=lambda: list(RECONSTRUCTORS))
+    # Signed amplitudes, rad rms: a screen scaled to rms |a| times sign(a); Z19 with coefficient a.
+    amplitudes: List[float] = field(default_factory=lambda: sorted(
+        s * a for s in (-1, 1) for a in (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75,
+                                         2.0, 2.5, 3.0)))
+    n_screens: int = 10             # per amplitude
+    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    project_screens: bool = True    # on the modal basis (the linear reconstructor's space)
+    gs_iterations: int = 25         # the paper's headline GS (its 3x range is at 25 iterations)
+    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6])   # per frame
+    noise_draws: int = 20           # photon-noise realisations per flux
+    batch_size: int = 4
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if not s.masks or len(set(s.masks)) != len(s.masks):
+        raise ValueError("study.masks: needs distinct mask kinds")
+    for kind in s.masks:
+        if kind not in MASKS:
+            raise ValueError(f"study.masks: unknown mask {kind!r}; choose from {sorted(MASKS)}")
+        validate_system(mask_system(cfg, kind))
+    if not s.reconstructors or len(set(s.reconstructors)) != len(s.reconstructors):
+        raise ValueError("study.reconstructors: needs distinct reconstructors")
+    for r in s.reconstructors:
+        if r not in RECONSTRUCTORS:
+            raise ValueError(f"study.reconstructors: unknown {r!r}; choose from {list(RECONSTRUCTORS)}")
+        if not any(has_reconstructor(k, r) for k in s.masks):
+            check_reconstructors(s.masks[0], [r], "study.reconstructors")
+    a = [float(v) for v in s.amplitudes]
+    if not a or 0.0 in a or len(set(a)) != len(a) or a != sorted(a):
+        raise ValueError("study.amplitudes: needs distinct increasing non-zero amplitudes (rad rms)")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    if s.gs_iterations < 1:
+        raise ValueError(f"study.gs_iterations: must be >= 1, got {s.gs_iterations}")
+    if len(s.photons) < 1 or min(s.photons) <= 0:
+        raise ValueError("study.photons: needs fluxes > 0 (photons per frame)")
+    if s.noise_draws < 2:
+        raise ValueError(f"study.noise_draws: must be >= 2 (a variance), got {s.noise_draws}")
+    if cfg.system.n_modes < Z19:
+        raise ValueError(f"system.n_modes: the sensors study measures Z{Z19}; needs >= {Z19}, "
+                         f"got {cfg.system.n_modes}")
+
+
+def mask_system(cfg, kind: str):
+    """``cfg.system`` with ``system.mask.kind = kind`` (the mask's parameters as configured)."""
+    return with_mask(cfg.system, {"kind": kind})
+
+
+def _mask_cfg(cfg, kind: str):
+    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    c.system = mask_system(cfg, kind)
+    return c
+
+
+def coords(cfg) -> dict:
+    s = cfg.study
+    return {"mask": np.asarray(list(s.masks)), "amplitude": np.round(np.asarray(list(s.amplitudes), float), 6),
+            "screen": np.arange(int(s.n_screens)), "reconstructor": np.asarray(list(s.reconstructors)),
+            "photons": np.asarray(list(s.photons), float)}
+
+
+def variables(cfg) -> dict:
+    d = ("mask", "reconstructor", "amplitude", "screen")
+    nan_note = "; NaN where the mask has no such reconstructor"
+    return {
+        "error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil, on a "
+                          "screen of rms |amplitude| times sign(amplitude)" + nan_note),
+        "error_interior": Variable(d, units="1", description="eps on the pupil eroded by error_erosion_px"
+                                   + nan_note),
+        "measured_z19": Variable(("mask", "reconstructor", "amplitude"), units="rad",
+                                 description=f"reconstructed Z{Z19} coefficient for Z{Z19} of coefficient "
+                                 "amplitude (rad rms)" + nan_note),
+        "noise_variance": Variable(("mask", "reconstructor", "photons"), units="rad2",
+                                   description="flat wavefront with photon noise: variance over draws of each "
+                                   "modal coefficient of the reconstructed phase, summed over the modes" + nan_note),
+    }
+
+
+class Systems:
+    """The study's systems, one per mask, built on first use in the worker."""
+
+    def __init__(self, cfg, cache):
+        self.cfg, self.cache, self._built = cfg, cache, {}
+
+    def __getitem__(self, kind: str):
+        if kind not in self._built:
+            self._built[kind] = system_of(_mask_cfg(self.cfg, kind), self.cache)
+        return self._built[kind]
+
+
+def setup(cfg, cache):
+    return Systems(cfg, cache)
+
+
+def _reconstruct(sys, kind, names, images, n_iter) -> np.ndarray:
+    """Phases (..., reconstructor, P, P) of ``images`` by each of ``names`` (NaN where ``kind`` has none)."""
+    lead = images.shape[:-2]
+    out = np.full(lead + (len(names),) + sys.pupil.shape, np.nan)
+    wrapped = sys.gs.reconstruct(images, n_iter=n_iter) if {"gs", "gs_unwrap"} & set(names) else None
+    for i, r in enumerate(names):
+        if not has_reconstructor(kind, r):
+            continue
+        if r == "linear":
+            out[..., i, :, :] = sys.basis.synthesize(sys.linear.reconstruct(images))
+        elif r == "analytic":
+            out[..., i, :, :] = sys.analytic.reconstruct(images)
+        elif r == "gs":
+            out[..., i, :, :] = wrapped
+        else:
+            out[..., i, :, :] = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
+    return out
+
+
+def compute(ctx, cfg, region, seeds) -> dict:
+    s = cfg.study
+    kind = str(s.masks[region["mask"].start])
+    sys = ctx[kind]
+    names = list(s.reconstructors)
+    j = region["amplitude"].start
+    a = float(coords(cfg)["amplitude"][j])
+    n_iter = int(s.gs_iterations)
+
+    screen_seeds = list(seeds.shared["screen"].reshape(-1))
+    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens))
+    scale = a / pupil_rms(truth, sys.pupil)                  # the model-grid truth gets rms |a|, sign a
+    fine = fine * scale[:, None, None].astype(fine.dtype)
+    truth = truth * scale[:, None, None]
+    rec = _reconstruct(sys, kind, names, sys.simulator.image(fine), n_iter)   # (screen, rec, P, P)
+    del fine
+    t = truth[:, None]
+    with np.errstate(invalid="ignore"):
+        out = {"error": np.moveaxis(relative_error(rec, t, sys.pupil), 0, 1)[None, :, None],
+               "error_interior": np.moveaxis(relative_error(rec, t, sys.interior), 0, 1)[None, :, None]}
+    if region["screen"].start == 0:
+        out["measured_z19"] = _z19(sys, kind, names, a, n_iter)[None, :, None]
+        if j == 0:
+            out["noise_variance"] = _noise(sys, kind, names, s, seeds.case.flat[0])[None]
+    return out
+
+
+def _z19(sys, kind, names, a, n_iter) -> np.ndarray:
+    """Per reconstructor, the Z19 coefficient reconstructed from Z19 of coefficient ``a`` (rad)."""
+    k = int(np.nonzero(sys.basis.noll == Z19)[0][0])
+    image = sys.simulator.image(a * sys.basis_fine.modes[k])
+    rec = _reconstruct(sys, kind, names, image[None], n_iter)[0]    # (rec, P, P)
+    ok = np.all(np.isfinite(rec), axis=(-2, -1))
+    out = np.full(len(names), np.nan)
+    out[ok] = sys.basis.project(rec[ok])[:, k]
+    return out
+
+
+def _noise(sys, kind, names, s, seed) -> np.ndarray:
+    """(reconstructor, photons): the flat wavefront's noise, rad^2: the variance over photon-noise draws of
+    each modal coefficient of the reconstructed phase, summed over the modes.
+
+    Every reconstructor is seen through the modal basis (the linear reconstructor's space), as the
+    photon_noise study does: a zonal GS phase would otherwise count noise no modal reconstructor can carry.
+    """
+    clean = sys.simulator.image(np.zeros((sys.simulator.n_pupil,) * 2, np.float32))
+    rngs = [np.random.default_rng(q) for q in seed.spawn(len(s.photons))]
+    out = np.full((len(names), len(s.photons)), np.nan)
+    for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
+        frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
+        rec = _reconstruct(sys, kind, names, frames, int(s.gs_iterations))   # (draw, rec, P, P)
+        for i in range(len(names)):
+            if np.all(np.isfinite(rec[:, i])):
+                out[i, f] = float(sys.basis.project(rec[:, i]).var(axis=0, ddof=1).sum())
+    return out
+
+
+# -- summary ------------------------------------------------------------------------------------
+
+def _mean_by_level(err):
+    """Mean eps over screens and the amplitude's two signs, per |amplitude| (sorted)."""
+    by = figures.by_level(err).mean(...)
+    return by["level"].values, by.values
+
+
+def summary(ds) -> dict:
+    out = {"range": {}, "range_interior": {}, "gs_gain": {}, "z19_linear_range": {}, "noise_variance": {},
+           "mean_error": {}}
+    for kind in ds["mask"].values.tolist():
+        d = ds.sel(mask=kind)
+        rows = {v: {} for v in ("range", "range_interior", "z19_linear_range", "noise_variance", "mean_error")}
+        for r in ds["reconstructor"].values.tolist():
+            e = d["error"].sel(reconstructor=r)
+            if not np.any(np.isfinite(e.values)):
+                continue
+            levels, mean = _mean_by_level(e)
+            rows["range"][r] = threshold_range(levels, mean, THRESHOLD)
+            rows["range_interior"][r] = threshold_range(
+                *_mean_by_level(d["error_interior"].sel(reconstructor=r)), THRESHOLD)
+            rows["mean_error"][r] = {f"{v:g}": round(float(m), 4) for v, m in zip(levels, mean)}
+            rows["z19_linear_range"][r] = linear_range(d["amplitude"].values,
+                                                       d["measured_z19"].sel(reconstructor=r).values)
+            rows["noise_variance"][r] = {f"{p:g}": float(f"{float(v):.4g}") for p, v in
+                                         zip(ds["photons"].values, d["noise_variance"].sel(reconstructor=r).values)}
+        for v in rows:
+            out[v][kind] = rows[v]
+        gain = {}
+        for base in ("linear", "analytic"):
+            for which in ("range", "range_interior"):
+                g, b = rows[which].get("gs_unwrap"), rows[which].get(base)
+                if g is not None and b is not None:
+                    gain[f"{which}_vs_{base}"] = round(g / b, 3) if b > 0 else None
+        out["gs_gain"][kind] = gain
+    out["definitions"] = {
+        "range": f"largest |amplitude| (rad rms) up to which the mean eps over screens and both signs stays <= "
+                 f"{THRESHOLD} (full pupil); range_interior: the same on the eroded pupil",
+        "gs_gain": "range of gs_unwrap over the range of the linear (or analytic) reconstructor, same mask",
+        "z19_linear_range": "largest A with |measured - a| <= 0.1 |a| for every tested |a| <= A",
+        "noise_variance": "rad^2 at each flux (photons per frame), flat wavefront",
+    }
+    out["paper"] = PAPER
+    return out
+
+
+#: The paper has no claim about these sensors; its pyramid range ratio is shown beside our pyramid row.
+PAPER = {"claims": "none: the paper applies GS to the nPWFS only and argues it holds for every Fourier-filtering "
+                   "WFS", "pyramid_range_ratio_gs25_vs_linear": 3}
+
+
+def report_table(summary: dict) -> dict:
+    """The report's table: per mask and reconstructor, the ranges, GS's gain, Z19's range and the noise."""
+    fluxes = sorted({f for m in summary["noise_variance"].values() for r in m.values() for f in r}, key=float)
+    header = (["mask", "reconstructor", "10 % range (rad rms)", "10 % range, interior", "GS + unwrap gain "
+               "(interior)", f"Z{Z19} linear range (rad)"] + [f"noise variance at {f} photons (rad²)" for f in fluxes])
+    rows = []
+    for kind, by_rec in summary["range"].items():
+        gain = summary["gs_gain"].get(kind, {})
+        for r, rng in by_rec.items():
+            g = ""
+            if r in ("linear", "analytic"):
+                v = gain.get(f"range_interior_vs_{r}")
+                g = "—" if v is None else f"{v:g}× over {r}"
+            noise = summary["noise_variance"][kind][r]
+            rows.append([kind, r, f"{rng:g}", f"{summary['range_interior'][kind][r]:g}", g,
+                         f"{summary['z19_linear_range'][kind][r]:g}"] + [f"{noise.get(f, float('nan')):.3g}"
+                                                                        for f in fluxes])
+    note = ("No verdicts: the paper makes no claim about these sensors (it applies GS to the nPWFS only and argues "
+            "it holds for every Fourier-filtering WFS). For the 4-sided pyramid the paper's dynamic-range study "
+            f"reports GS + unwrap (25 it.) extending the linear 10 % range {PAPER['pyramid_range_ratio_gs25_vs_linear']}×"
+            " (full pupil): compare our pyramid row. Ranges: largest |amplitude| up to which the mean eps over "
+            "screens and both signs stays <= 10 %; 'interior': on the pupil eroded by system.error_erosion_px, "
+            "where the binned simulator's edge floor does not dominate. A gain '—' is a zero baseline range.")
+    return {"title": "Beyond the paper: GS across the Fourier-filtering family", "note": note, "header": header,
+            "rows": rows}
+
+
+def _shared(cfg) -> list:
+    return [spec for kind in cfg.study.masks for spec in interaction_matrices(_mask_cfg(cfg, kind))]
+
+
+STUDY = Study(name="sensors", schema=SensorsConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),
+              batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate, shared=_shared, draws={"screen": ("screen",)},
+              **FFT_HOOKS, paper=PAPER, claims=(), report=report_table)

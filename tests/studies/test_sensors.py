@@ -1,0 +1,90 @@
+"""Sensors study at smoke scale: the dataset and summary contracts, the report's section, the other studies' masks."""
+
+import json
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.campaign import store
+from pipeline.figures.common import threshold_range
+from studies import run as run_study
+from studies.sensors import _mean_by_level, report_table
+
+
+@pytest.fixture(scope="module")
+def sensors_run(tmp_path_factory):
+    from tests.campaign.conftest import run_cli
+
+    out = tmp_path_factory.mktemp("sensors") / "results"
+    res = run_cli("study=sensors", "scale=smoke", f"results_dir={out}", "progress=false")
+    assert res.returncode == 0, res.stderr[-2000:]
+    return out
+
+
+def test_dataset_contract(sensors_run):
+    ds = xr.open_zarr(str(sensors_run / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    assert ds["error"].dims == ("mask", "reconstructor", "amplitude", "screen")
+    assert ds["measured_z19"].dims == ("mask", "reconstructor", "amplitude")
+    assert ds["noise_variance"].dims == ("mask", "reconstructor", "photons")
+    assert list(ds["mask"].values) == ["pyramid", "pyramid3", "zernike"]
+    assert list(ds["reconstructor"].values) == ["linear", "analytic", "gs", "gs_unwrap"]
+    for var in ("error", "error_interior", "measured_z19", "noise_variance"):
+        v = ds[var]
+        # the analytic reconstructor is the ZWFS's only: NaN for the pyramids, finite for the ZWFS
+        assert np.all(np.isnan(v.sel(mask=["pyramid", "pyramid3"], reconstructor="analytic").values)), var
+        assert np.all(np.isfinite(v.sel(mask="zernike").values)), var
+        assert np.all(np.isfinite(v.sel(reconstructor=["linear", "gs", "gs_unwrap"]).values)), var
+    low, high = ds["noise_variance"].sel(photons=1e4).values, ds["noise_variance"].sel(photons=1e6).values
+    assert np.all((low > 30 * high) | np.isnan(low))          # variance ~ 1 / photons: 100x in theory
+    # Z19 at 0.5 rad: every reconstructor of every mask measures it with the right sign, within 40 %
+    z = ds["measured_z19"].sel(amplitude=0.5)
+    assert np.all((np.abs(z - 0.5) < 0.2) | np.isnan(z)), z.values
+
+
+def test_summary_and_report_table(sensors_run):
+    s = json.loads((sensors_run / "summary.json").read_text())
+    for key in ("range", "range_interior", "gs_gain", "z19_linear_range", "noise_variance"):
+        assert set(s[key]) == {"pyramid", "pyramid3", "zernike"}, key
+    assert "analytic" not in s["range"]["pyramid"] and "analytic" in s["range"]["zernike"]
+    assert set(s["noise_variance"]["zernike"]["gs"]) == {"10000", "1e+06"}
+    assert s["paper"]["pyramid_range_ratio_gs25_vs_linear"] == 3
+    ds = xr.open_zarr(str(sensors_run / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    levels, mean = _mean_by_level(ds["error"].sel(mask="zernike", reconstructor="gs_unwrap"))
+    assert list(levels) == [0.5, 1.0]                        # |amplitude|, both signs of 1.0 pooled
+    assert s["range"]["zernike"]["gs_unwrap"] == threshold_range(levels, mean, 0.10)
+    table = report_table(s)
+    assert len(table["rows"]) == 3 + 3 + 4 and "No verdicts" in table["note"]
+
+
+def test_report_has_a_beyond_the_paper_section_without_verdicts(sensors_run):
+    from pipeline.report.render import build
+
+    html, md = build(sensors_run.parent)
+    text = md.read_text()
+    assert "## sensors — beyond the paper" in text
+    assert "Beyond the paper: GS across the Fourier-filtering family" in text and "No verdicts" in text
+    section = text.split("## sensors — beyond the paper")[1].split("\n## ")[0]
+    assert "| zernike | analytic |" in section and "✘" not in section and "✔" not in section
+
+
+def test_figures_only_rebuilds_the_same_summary(sensors_run, make_cfg):
+    before = (sensors_run / "summary.json").read_text()
+    run_study(make_cfg("study=sensors", "scale=smoke", f"results_dir={sensors_run}", "figures_only=true"))
+    assert (sensors_run / "summary.json").read_text() == before
+    assert {p.name for p in (sensors_run / "figures").glob("*.png")} >= {
+        "sensors_range.png", "sensors_error.png", "sensors_z19.png"}
+
+
+def test_other_studies_take_each_mask_with_its_reconstructors(make_cfg):
+    from studies import dynamic_range, linearity, photon_noise
+
+    for study in (linearity, dynamic_range, photon_noise):
+        names = list(study.coords(make_cfg(f"study={study.STUDY.name}", "scale=smoke"))["reconstructor"])
+        assert "analytic" not in names and "modulated" in names        # the paper's set, unchanged
+        z = list(study.coords(make_cfg(f"study={study.STUDY.name}", "scale=smoke",
+                                       "system.mask.kind=zernike"))["reconstructor"])
+        assert "analytic" in z and "modulated" not in z
+        p3 = list(study.coords(make_cfg(f"study={study.STUDY.name}", "scale=smoke",
+                                        "system.mask.kind=pyramid3"))["reconstructor"])
+        assert p3 == names
