@@ -56,4 +56,3 @@ def linear_range(a, measured) -> float:
         else:
             break
     return round(best, 6)
-
