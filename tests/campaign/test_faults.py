@@ -138,12 +138,15 @@ def test_ctrl_c_stops_within_seconds_and_resumes(long_reference, tmp_path):
     # however fast the machine, so the signal finds it running.
     proc = start_cli(*args, "executor.n_workers=1")
     deadline = time.monotonic() + 120
+    done_at_signal = None
     while time.monotonic() < deadline:
         path = tmp_path / "data.zarr"
-        if path.exists() and 0 < store.done_mask(path).sum():
+        if path.exists() and 0 < (done_at_signal := store.done_mask(path)).sum():
             break
-        time.sleep(0.2)
+        time.sleep(0.05)
     assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before it could be interrupted"
+    # The signal must find cases still to compute (a run past its last batch rightly ends with 0).
+    assert done_at_signal is not None and done_at_signal.sum() < done_at_signal.size, "no case left to interrupt"
     t0 = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)          # a terminal's Ctrl-C reaches the whole process group
     out, err = proc.communicate(timeout=60)

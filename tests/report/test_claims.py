@@ -83,6 +83,8 @@ def test_dynamic_range_ratio_and_match_amplitudes():
 
 def test_every_study_has_claims_with_stated_tolerances():
     for study, s in REGISTRY.items():
-        assert s.claims and s.paper, study
+        assert s.paper, study
+        # a study beyond the paper (sensors) has no claim to judge: it shows its numbers, without verdicts
+        assert s.claims or s.report is not None, study
         for c in s.claims:
             assert c.study == study and c.claim and c.paper and c.tolerance

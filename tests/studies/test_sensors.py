@@ -88,3 +88,25 @@ def test_other_studies_take_each_mask_with_its_reconstructors(make_cfg):
         p3 = list(study.coords(make_cfg(f"study={study.STUDY.name}", "scale=smoke",
                                         "system.mask.kind=pyramid3"))["reconstructor"])
         assert p3 == names
+
+
+def test_a_multirun_over_masks_is_collected(tmp_path):
+    """``-m system.mask.kind=pyramid,zernike`` on linearity: two jobs, each with its mask's reconstructors,
+    collected into one sweep whose reconstructor axis is their union (NaN where a mask has none)."""
+    from tests.campaign.conftest import run_cli
+
+    res = run_cli("-m", "study=linearity", "scale=smoke", "system.mask.kind=pyramid,zernike", "progress=false",
+                  f"results_dir={tmp_path}", timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    res = run_cli("collect", f"results_dir={tmp_path / 'multirun'}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    ds = xr.open_zarr(str(tmp_path / "multirun" / "sweep.zarr"), consolidated=True).load()
+    assert list(ds["system.mask.kind"].values) == ["pyramid", "zernike"]
+    m = ds["measured"]
+    assert set(ds["reconstructor"].values) == {"linear", "modulated", "analytic", "gs", "gs_unwrap"}
+    assert np.all(np.isnan(m.sel({"system.mask.kind": "zernike", "reconstructor": "modulated"})))
+    assert np.all(np.isnan(m.sel({"system.mask.kind": "pyramid", "reconstructor": "analytic"})))
+    assert np.all(np.isfinite(m.sel({"system.mask.kind": "zernike", "reconstructor": "analytic"})))
+    # the two masks' measurements differ: each job ran its own sensor
+    lin = m.sel(reconstructor="linear")
+    assert not np.allclose(lin.sel({"system.mask.kind": "pyramid"}), lin.sel({"system.mask.kind": "zernike"}))
