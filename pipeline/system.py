@@ -271,7 +271,8 @@ MASK_ONLY = {"modulated": ("pyramid", "pyramid3"), "analytic": ("zernike",)}
 
 
 def has_reconstructor(kind: str, name: str) -> bool:
-    """Whether the ``kind`` mask has the reconstructor ``name`` (``gs_unwrap_25`` is a ``gs_unwrap``)."""
+    """Whether the ``kind`` mask has the reconstructor ``name``: any not in :data:`MASK_ONLY` (``linear``,
+    ``gs``, ``gs_unwrap_25``, ...) works with every mask."""
     return kind in MASK_ONLY.get(name, (kind,))
 
 

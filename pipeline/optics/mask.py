@@ -15,6 +15,12 @@ rooftop with different x and y separations, or tilts fitted on a bench. Since
 ``Delta`` is homogeneous of degree one in ``f``, the same tilts hold at every
 wavelength when ``f`` is in units of that wavelength's ``lambda/D`` (no
 dispersion).
+
+:class:`FacetedPyramid` is a pyramid of any number of faces (the 3-sided one,
+``system.mask.kind=pyramid3``), each face the sector where its tilt wins.
+:class:`ZernikeDot` is the Zernike WFS's phase dot (``zernike``): of fixed
+physical size and depth, it is the one mask here that changes with the
+wavelength in ``lambda/D`` units (:meth:`ZernikeDot.at_wavelength`).
 """
 
 from __future__ import annotations
