@@ -100,7 +100,7 @@ def compute(sys, cfg, region, seeds) -> dict:
             mod_phase = sys.modulated_phase(fine)
         mod_images = sys.modulated.image(mod_phase)
     del fine
-    record = [int(r.rsplit("_", 1)[1]) for r in names if r.startswith("gs_unwrap_")]
+    record = sorted(int(r.rsplit("_", 1)[1]) for r in names if r.startswith("gs_unwrap_"))   # GS's order
     if record:
         unwrapped = dict(zip(record, unwrap_phase(sys.gs.reconstruct(images, record_at=record), sys.pupil,
                                                   sys.unwrap)))
