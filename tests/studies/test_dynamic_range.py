@@ -41,3 +41,20 @@ def test_range_and_match_definitions():
     gs, mod = np.array([0.05, 0.01, 0.03, 0.5]), np.array([0.0, 0.01, 0.02, 0.1])
     assert _match(x, gs, mod) == 1.5                           # largest rms within 0.02 of modulated
     assert _match_from_zero(x, gs, mod) == 0.0                 # fails at the first level already
+
+
+def test_a_chosen_order_of_reconstructors_keeps_each_ones_numbers(tmp_path, make_cfg):
+    """study.reconstructors in another order: the same numbers per reconstructor (GS records its iterations
+    in its own order)."""
+    base = ("study=dynamic_range", "scale=smoke", "study.n_screens=1", "study.levels=[0.5,1.5]",
+            "system.fft_backend=scipy")
+    run_study(make_cfg(*base, f"results_dir={tmp_path / 'a'}"))
+    run_study(make_cfg(*base, "study.reconstructors=[gs_unwrap_200,linear,gs_unwrap_25]",
+                       f"results_dir={tmp_path / 'b'}"))
+    a = xr.open_zarr(str(tmp_path / "a" / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    b = xr.open_zarr(str(tmp_path / "b" / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    assert list(b["reconstructor"].values) == ["gs_unwrap_200", "linear", "gs_unwrap_25"]
+    for r in b["reconstructor"].values:
+        np.testing.assert_array_equal(a["error"].sel(reconstructor=r), b["error"].sel(reconstructor=r))
+    e = b["error"]
+    assert not np.array_equal(e.sel(reconstructor="gs_unwrap_25"), e.sel(reconstructor="gs_unwrap_200"))
