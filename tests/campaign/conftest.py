@@ -1,5 +1,6 @@
 import queue
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -57,10 +58,18 @@ def run_cli(*args, cwd=None, timeout=300):
 LONG = ("study=convergence", "scale=smoke", "study.n_screens=48", "study.record_at=[1,2,5,10,20,50,100]")
 
 
+def _as_from_a_terminal():
+    # A shell that starts a job in the background without job control (CI scripts, nohup ... &) hands it
+    # SIGINT ignored, and Python then keeps it ignored: restore the default, as a terminal's job has it.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_cli(*args, **popen):
-    """``python -m pipeline`` in the background, in its own session (so a signal reaches it alone)."""
+    """``python -m pipeline`` in the background, in its own session (so a signal reaches it alone), with
+    SIGINT at its default whatever this process inherited."""
     return subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True, **popen)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_as_from_a_terminal, **popen)
 
 
 def reproducible_arrays(path) -> dict:
