@@ -16,12 +16,12 @@ whose root near zero is the reconstruction::
 The reference wave is the model's, for a flat wavefront (what ZELDA's users
 compute): it ignores that a large aberration scatters light out of the dot
 and weakens ``b``, one of the reasons the formula's range is about ±pi/4.
-A dot sampled by a few focal pixels makes ``(exp(i theta) - 1) b`` a complex
-``beta`` whose phase is not quite ``theta/2 + pi/2`` (the rim pixels delay
-less than ``theta``), so the quadratic is written with ``beta`` itself,
+The quadratic is written with the model's own ``beta = Psi_d(0) - P``,
 ``I = P^2 + |beta|^2 + 2 P (Re beta cos phi + Im beta sin phi)``, which is the
-formula above when ``beta = (exp(i theta) - 1) b`` with ``b`` real (with
-``b``'s real part alone a flat wavefront would read 0.13 rad at q = 4).
+formula above when ``beta = (exp(i theta) - 1) b`` with ``b`` real (a centred
+binary dot on a symmetric pupil) and stays exact for a flat wavefront when it
+is not (a dot off the axis, a rim of partial delays: with such a rim at q = 4,
+``b``'s real part alone read 0.13 rad on a flat wavefront).
 Pure: arrays in, arrays out.
 """
 
