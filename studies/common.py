@@ -40,6 +40,11 @@ def reconstructors(cfg, names) -> list:
     return list(chosen)
 
 
+def uses_modulated(cfg, names) -> bool:
+    """Whether the run's reconstructors (of the study's ``names``) include the modulated PWFS's."""
+    return "modulated" in reconstructors(cfg, names)
+
+
 def validate_reconstructors(cfg, names) -> None:
     """Refuse, naming ``study.reconstructors``, an unknown one or one the mask has not."""
     chosen = cfg.study.get("reconstructors")
@@ -99,4 +104,4 @@ def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False
 
 
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
-           "linear_matrix_kind", "reconstructors", "validate_reconstructors", "with_mask"]
+           "linear_matrix_kind", "reconstructors", "uses_modulated", "validate_reconstructors", "with_mask"]

@@ -21,7 +21,8 @@ from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs_unwrap_25", "gs_unwrap_200")
@@ -76,12 +77,8 @@ def variables(cfg) -> dict:
             "output_rms": Variable(d, units="rad", description="rms of the reconstructed phase")}
 
 
-def _modulated(cfg) -> bool:
-    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
-
-
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=_modulated(cfg))
+    return system_of(cfg, cache, with_modulated=uses_modulated(cfg, RECONSTRUCTORS))
 
 
 def compute(sys, cfg, region, seeds) -> dict:
@@ -189,6 +186,6 @@ CLAIMS = (
 STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
+              shared=lambda cfg: interaction_matrices(cfg, modulated=uses_modulated(cfg, RECONSTRUCTORS)),
               **FFT_HOOKS,
               paper=PAPER, claims=CLAIMS)

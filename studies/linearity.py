@@ -22,7 +22,8 @@ from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
@@ -79,12 +80,8 @@ def variables(cfg) -> dict:
     }
 
 
-def _modulated(cfg) -> bool:
-    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
-
-
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=_modulated(cfg))
+    return system_of(cfg, cache, with_modulated=uses_modulated(cfg, RECONSTRUCTORS))
 
 
 def _split(coeffs, k):
@@ -206,6 +203,6 @@ CLAIMS = (
 STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims=("mode", "amplitude"),
               batch_dim="amplitude", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
+              shared=lambda cfg: interaction_matrices(cfg, modulated=uses_modulated(cfg, RECONSTRUCTORS)),
               **FFT_HOOKS,
               paper=PAPER, claims=CLAIMS)

@@ -22,7 +22,8 @@ from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, reconstructors, system_of, validate_reconstructors
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 CASES = ("flat", "turbulent")
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
@@ -75,12 +76,8 @@ def variables(cfg) -> dict:
     }
 
 
-def _modulated(cfg) -> bool:
-    return "modulated" in reconstructors(cfg, RECONSTRUCTORS)
-
-
 def setup(cfg, cache):
-    return system_of(cfg, cache, with_modulated=_modulated(cfg))
+    return system_of(cfg, cache, with_modulated=uses_modulated(cfg, RECONSTRUCTORS))
 
 
 def _input(sys, cfg, case: str, ss):
@@ -109,7 +106,7 @@ def compute(sys, cfg, region, seeds) -> dict:
     c = _input(sys, cfg, case, seeds.shared["screen"].flat[0])
     fine = sys.basis_fine.synthesize(c.astype(np.float32))
     clean = sys.simulator.image(fine)
-    modulated = _modulated(cfg)
+    modulated = uses_modulated(cfg, RECONSTRUCTORS)
     clean_mod = (sys.modulated.image(sys.modulated_basis.synthesize(c.astype(sys.modulated_basis.modes.dtype)))
                  if modulated else None)
     rng = np.random.default_rng(seeds[0, 0])
@@ -208,6 +205,6 @@ CLAIMS = (
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),
               batch_dim="photons", variables=variables, setup=setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate,
-              shared=lambda cfg: interaction_matrices(cfg, modulated=_modulated(cfg)),
+              shared=lambda cfg: interaction_matrices(cfg, modulated=uses_modulated(cfg, RECONSTRUCTORS)),
               **FFT_HOOKS,
               draws={"screen": ()}, paper=PAPER, claims=CLAIMS)

@@ -31,7 +31,7 @@ from pipeline.system import check_reconstructors, has_reconstructor, validate_sy
 from studies.common import FFT_HOOKS, interaction_matrices, system_of, with_mask
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
-THRESHOLD = 0.10   # the 10 % range, as dynamic_range
+THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
 Z19 = 19           # Noll index of the linearity mode
 
 

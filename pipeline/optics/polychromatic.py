@@ -66,11 +66,11 @@ class PolychromaticSensor:
         self._models = []
         for lam in wl:
             n = int(round(model.n_fft * lam / self.wavelength_0))
-            if n == model.n_fft and model.mask.at_wavelength(lam / self.wavelength_0) == model.mask:
+            mask = model.mask.at_wavelength(lam / self.wavelength_0)
+            if n == model.n_fft and mask == model.mask:
                 self._models.append(model)
             else:
-                self._models.append(PyramidModel(model.pupil, model.mask.at_wavelength(lam / self.wavelength_0),
-                                                 n_fft=n, dtype=model.dtype,
+                self._models.append(PyramidModel(model.pupil, mask, n_fft=n, dtype=model.dtype,
                                                  fft_backend=model.fft.backend, threads=model.fft.threads))
 
     @property

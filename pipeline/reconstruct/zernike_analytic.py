@@ -54,7 +54,6 @@ class ZernikeAnalytic:
             raise ValueError(f"model: the analytic reconstructor needs a Zernike WFS model, "
                              f"got a {type(getattr(model, 'mask', None)).__name__} mask")
         self.model = model
-        self.theta = float(model.mask.theta)
         p, n = model.n_pupil, model.n_fft
         if clear_pupil is None:
             self.pupil = np.asarray(model.pupil, dtype=float)
@@ -66,8 +65,6 @@ class ZernikeAnalytic:
         flat = crop(model.propagate(model.pupil_field(np.zeros((p, p)), amplitude=self.pupil)), p)
         #: ``beta = (exp(i theta) - 1) b``: the dot's share of the flat detector field, in the pupil image.
         self.beta = flat - self.pupil
-        #: The reference wave ``b`` (its real part where the dot were perfectly sampled).
-        self.reference_wave = (self.beta / (np.exp(1j * self.theta) - 1)).real
         # Second-order coefficients of  alpha phi^2 + gamma phi + kappa(I) = 0.
         self._alpha = -self.pupil * self.beta.real
         self._gamma = 2 * self.pupil * self.beta.imag

@@ -86,10 +86,15 @@ def _table(study: str, summary: dict | None) -> dict | None:
                 "header": [], "rows": []}
 
 
-def _heading(study: str) -> str:
-    """A study's section title: its name, marked when it goes beyond the paper (numbers, no claims)."""
+def _beyond_the_paper(study: str) -> bool:
+    """A study with numbers of its own (``Study.report``) and no paper claim to judge."""
     s = REGISTRY.get(study)
-    return f"{study} — beyond the paper" if s is not None and s.report is not None and not s.claims else study
+    return s is not None and s.report is not None and not s.claims
+
+
+def _heading(study: str) -> str:
+    """A study's section title: its name, marked when it goes beyond the paper."""
+    return f"{study} — beyond the paper" if _beyond_the_paper(study) else study
 
 
 def _claims(study: str) -> tuple:
@@ -284,7 +289,7 @@ def to_html(doc: _Doc) -> str:
             parts.append(f"<p class=\"v-no\">{_e(err)}</p>")
         if name in doc.tables:
             parts.append(_table_html(doc.tables[name]))
-        elif rows or not REGISTRY.get(name) or REGISTRY[name].report is None:
+        elif rows or not _beyond_the_paper(name):
             parts.append(_claims_table_html(rows))
         if items:
             parts.append('<dl class="prov">' + "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in items)
@@ -352,7 +357,7 @@ def to_markdown(doc: _Doc, here: Path) -> str:
             out += [f"**{err}**", ""]
         if name in doc.tables:
             out += table_md(doc.tables[name])
-        elif rows or not REGISTRY.get(name) or REGISTRY[name].report is None:
+        elif rows or not _beyond_the_paper(name):
             out += [claims_table_md(rows, with_study=False), ""]
         out += [f"- **{k}**: {_md(v)}" for k, v in items] + ([""] if items else [])
         for stem, files in figs:
