@@ -284,8 +284,8 @@ def report_table(summary: dict) -> dict:
     note = ("No verdicts: the paper makes no claim about these sensors (it applies GS to the nPWFS only and argues "
             "it holds for every Fourier-filtering WFS). For the 4-sided pyramid the paper's dynamic-range study "
             "reports GS + unwrap (25 it.) extending the linear 10 % range "
-            f"{PAPER['pyramid_range_ratio_gs25_vs_linear']}× (full pupil): compare our pyramid row. Ranges: largest |amplitude| up to which the mean eps over "
-            "screens and both signs stays <= 10 %; 'interior': on the pupil eroded by system.error_erosion_px, "
+            f"{PAPER['pyramid_range_ratio_gs25_vs_linear']}× (full pupil): compare our pyramid row. Ranges: largest "
+            "|amplitude| up to which the mean eps over screens and both signs stays <= 10 %; 'interior': on the pupil eroded by system.error_erosion_px, "
             "where the binned simulator's edge floor does not dominate. A gain '—' is a zero baseline range.")
     return {"title": "Beyond the paper: GS across the Fourier-filtering family", "note": note, "header": header,
             "rows": rows}
