@@ -54,8 +54,8 @@ ACTIVITIES = (
 IDLE_LEAVES = ("EpollSelector.select", "select (selectors.py", "Condition.wait", "Event.wait", "_wait_for_tstate_lock",
                "poll (selectors.py", "sleep")
 
-STUDIES = ("convergence", "linearity", "dynamic_range", "photon_noise", "broadband", "fgs", "closed_loop", "timing",
-           "bench_replay")
+STUDIES = ("convergence", "linearity", "dynamic_range", "photon_noise", "broadband", "fgs", "closed_loop",
+           "closed_loop_dynamic", "timing", "bench_replay", "sensors")
 _STUDY_FRAME = re.compile(r"\((?:studies|pipeline/figures)/(\w+)\.py")
 
 

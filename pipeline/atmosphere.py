@@ -1,8 +1,10 @@
-"""von Kármán phase screens, generated with HCIpy.
+"""von Kármán phase screens, generated with HCIpy: static, or frozen flow blown across the pupil.
 
 Screens live on the pupil grid of :mod:`pipeline.optics.pupil` (pixel
 centres, diameter 1), with the telescope diameter as the length unit:
-``r0 = 1 / D_over_r0`` and ``L0 = L0_over_D``.
+``r0 = 1 / D_over_r0`` and ``L0 = L0_over_D``; a frozen-flow screen also
+needs the diameter in metres, which with the wind and the frame rate sets
+how far it moves between frames.
 """
 
 from __future__ import annotations
@@ -53,10 +55,92 @@ def von_karman_screen(n_px: int, d_over_r0: float, l0_over_d: float = 25 / 8, se
         seed = int(seed.generate_state(1, dtype=np.uint32)[0])
     layer = hcipy.FiniteAtmosphericLayer(grid, cn2, L0=l0_over_d, oversampling=int(oversampling), seed=int(seed))
     phase = np.asarray(layer.phase_for(_WAVELENGTH)).reshape(int(n_px), int(n_px))
-    if pupil is None:
-        x = (np.arange(n_px) - (n_px - 1) / 2) / n_px
-        pupil = ((x[None, :] ** 2 + x[:, None] ** 2) <= 0.25).astype(float)
-    return remove_piston(phase, pupil)
+    return remove_piston(phase, _disk(int(n_px)) if pupil is None else pupil)
+
+
+class FrozenFlowScreen:
+    """A von Kármán layer moving across the pupil at the wind speed (Taylor's frozen flow).
+
+    HCIpy's :class:`FiniteAtmosphericLayer` with a velocity: the screen of
+    :func:`von_karman_screen` (the same generator, oversampling and seed give
+    the same frame 0) translated by an exact Fourier shift, so frame ``k`` is
+    frame 0 moved by ``wind_speed * k / frame_rate`` metres along the wind.
+    The layer is periodic over ``oversampling`` pupil diameters: frames are
+    refused once the screen has travelled ``oversampling - 1`` diameters,
+    before any part of it could come back into the pupil.
+
+    Parameters
+    ----------
+    n_px : int
+        Pixels across the pupil.
+    d_over_r0, l0_over_d : float
+        Turbulence strength and outer scale, as :func:`von_karman_screen`.
+    diameter : float
+        Telescope diameter, m.
+    wind_speed : float
+        m/s (0: a static screen).
+    frame_rate : float
+        Frames per second, Hz.
+    seed : int or SeedSequence
+    direction : float
+        Wind direction, degrees from +x towards +y: the pattern moves that way.
+    oversampling : int
+        As :func:`von_karman_screen`.
+    pupil : ndarray, optional
+        ``(n_px, n_px)`` weights; piston is removed over it (default: disk).
+
+    Calling the screen with a frame index returns that frame's phase
+    (radians, piston-free, zero outside the pupil).
+    """
+
+    def __init__(self, n_px: int, d_over_r0: float, l0_over_d: float, diameter: float, wind_speed: float,
+                 frame_rate: float, seed: int | np.random.SeedSequence = 0, direction: float = 0.0,
+                 oversampling: int = 4, pupil: np.ndarray | None = None):
+        checks = (("d_over_r0", d_over_r0, d_over_r0 > 0, "> 0"), ("l0_over_d", l0_over_d, l0_over_d > 0, "> 0"),
+                  ("diameter", diameter, diameter > 0, "> 0"), ("wind_speed", wind_speed, wind_speed >= 0, ">= 0"),
+                  ("frame_rate", frame_rate, frame_rate > 0, "> 0"),
+                  ("oversampling", oversampling, int(oversampling) == oversampling and oversampling >= 2,
+                   "an integer >= 2"), ("n_px", n_px, int(n_px) == n_px and n_px >= 2, "an integer >= 2"))
+        for key, value, ok, what in checks:
+            if not ok:
+                raise ValueError(f"{key}: must be {what}, got {value!r}")
+        hcipy = import_hcipy()
+        self.n_px, self.frame_rate, self.diameter = int(n_px), float(frame_rate), float(diameter)
+        grid = hcipy.make_pupil_grid(self.n_px, 1.0)   # lengths in pupil diameters, as the static screens
+        cn2 = hcipy.Cn_squared_from_fried_parameter(1.0 / d_over_r0, _WAVELENGTH)
+        t = np.radians(float(direction))
+        #: the pattern's velocity, pupil diameters per second (x, y)
+        self.velocity = float(wind_speed) / self.diameter * np.array([np.cos(t), np.sin(t)])
+        if isinstance(seed, np.random.SeedSequence):
+            seed = int(seed.generate_state(1, dtype=np.uint32)[0])
+        # HCIpy 0.7's FiniteAtmosphericLayer moves its screen by (v_y, v_x) along (x, y): the velocity is
+        # handed over transposed, so the pattern moves along ``direction`` (checked in the tests)
+        self.layer = hcipy.FiniteAtmosphericLayer(grid, cn2, L0=l0_over_d, velocity=self.velocity[::-1].copy(),
+                                                  oversampling=int(oversampling), seed=int(seed))
+        #: the screen's shift per frame, pixels (x, y)
+        self.shift_per_frame = self.velocity / self.frame_rate * self.n_px
+        self.max_travel = float(oversampling) - 1.0
+        self.pupil = _disk(self.n_px) if pupil is None else pupil
+        self._k, self._phase = None, None
+
+    def travel(self, k: int) -> float:
+        """Pupil diameters the screen has moved by at frame ``k``."""
+        return float(np.hypot(*self.velocity)) * k / self.frame_rate
+
+    def __call__(self, k: int) -> np.ndarray:
+        if k != self._k:
+            if self.travel(k) > self.max_travel:
+                raise ValueError(f"frame {k}: the screen has moved {self.travel(k):.2f} pupil diameters, beyond "
+                                 f"the {self.max_travel:g} its periodic layer holds before repeating")
+            self.layer.evolve_until(k / self.frame_rate)
+            phase = np.asarray(self.layer.phase_for(_WAVELENGTH)).reshape(self.n_px, self.n_px)
+            self._k, self._phase = k, remove_piston(phase, self.pupil)
+        return self._phase
+
+
+def _disk(n_px: int) -> np.ndarray:
+    x = (np.arange(n_px) - (n_px - 1) / 2) / n_px
+    return ((x[None, :] ** 2 + x[:, None] ** 2) <= 0.25).astype(float)
 
 
 def remove_piston(phase: np.ndarray, pupil: np.ndarray) -> np.ndarray:

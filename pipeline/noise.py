@@ -53,13 +53,25 @@ class NoisySensor:
         Seeded per case: the draws follow the frames' order.
     read_noise : float
         Electrons rms per pixel.
+    frames : int
+        Frames averaged into each image, as a bench averages a calibration's
+        frames (each of ``photons``): the noise falls as ``1 / sqrt(frames)``.
     """
 
-    def __init__(self, sensor, photons: float, rng: np.random.Generator, read_noise: float = 0.0):
+    def __init__(self, sensor, photons: float, rng: np.random.Generator, read_noise: float = 0.0, frames: int = 1):
         if not photons > 0:
             raise ValueError(f"photons: must be > 0, got {photons}")
+        if int(frames) != frames or frames < 1:
+            raise ValueError(f"frames: must be an integer >= 1, got {frames}")
         self.sensor, self.photons, self.rng, self.read_noise = sensor, float(photons), rng, float(read_noise)
+        self.frames = int(frames)
 
     def image(self, phase: np.ndarray) -> np.ndarray:
-        """Noisy frames (photo-electrons) of ``sensor.image(phase)``."""
-        return photon_noise(self.sensor.image(phase), self.photons, self.rng, self.read_noise)
+        """Noisy frames (photo-electrons per frame) of ``sensor.image(phase)``, averaged over ``frames``."""
+        clean = self.sensor.image(phase)
+        if self.frames == 1:
+            return photon_noise(clean, self.photons, self.rng, self.read_noise)
+        out = photon_noise(clean, self.photons, self.rng, self.read_noise)
+        for _ in range(self.frames - 1):
+            out += photon_noise(clean, self.photons, self.rng, self.read_noise)
+        return out / self.frames

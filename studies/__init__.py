@@ -3,6 +3,7 @@
 from studies.bench_replay import STUDY as _bench_replay
 from studies.broadband import STUDY as _broadband
 from studies.closed_loop import STUDY as _closed_loop
+from studies.closed_loop_dynamic import STUDY as _closed_loop_dynamic
 from studies.convergence import STUDY as _convergence
 from studies.dynamic_range import STUDY as _dynamic_range
 from studies.fgs import STUDY as _fgs
@@ -13,7 +14,7 @@ from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
 REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs,
-                                _closed_loop, _timing, _bench_replay, _sensors)}
+                                _closed_loop, _closed_loop_dynamic, _timing, _bench_replay, _sensors)}
 
 
 def resolve(name: str):

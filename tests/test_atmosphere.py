@@ -1,4 +1,4 @@
-"""Tests for pipeline.atmosphere: von Karman screens (HCIpy) and rms helpers.
+"""Tests for pipeline.atmosphere: von Karman screens (HCIpy), frozen flow, and rms helpers.
 
 The statistical reference is the von Karman phase structure function
 D(r) = 2 int (1 - J0(2 pi k r)) Phi(k) 2 pi k dk with Phi(k) = 0.023 r0^(-5/3)
@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.special import j0
 
-from pipeline.atmosphere import pupil_rms, remove_piston, scale_to_rms, von_karman_screen
+from pipeline.atmosphere import FrozenFlowScreen, pupil_rms, remove_piston, scale_to_rms, von_karman_screen
 from pipeline.optics.pupil import circular_pupil
 
 
@@ -116,3 +116,48 @@ def test_hcipy_screens_run_without_fft_warnings():
         warnings.simplefilter("error")
         screen = von_karman_screen(32, 8.0, 3.0, seed=0)
     assert np.all(np.isfinite(screen))
+
+
+# -- frozen flow ------------------------------------------------------------------------------------
+
+def _moved(a, b, pupil, dx, dy):
+    """rms of ``b - a`` moved by (dx, dy) whole pixels, where both pupils overlap, piston removed, over rms(a)."""
+    n = a.shape[0]
+    ys, xs = slice(max(dy, 0), n + min(dy, 0)), slice(max(dx, 0), n + min(dx, 0))
+    ys0, xs0 = slice(max(-dy, 0), n + min(-dy, 0)), slice(max(-dx, 0), n + min(-dx, 0))
+    both = (pupil[ys, xs] > 0) & (pupil[ys0, xs0] > 0)
+    d = (b[ys, xs] - a[ys0, xs0])[both]
+    return float(np.std(d) / np.std(a[pupil > 0]))
+
+
+@pytest.mark.parametrize("direction, dx, dy", [(0.0, 3, 0), (90.0, 0, 3), (180.0, -3, 0)])
+def test_frozen_flow_moves_by_wind_times_time_over_pixel_scale(direction, dx, dy):
+    n, diameter, rate = 64, 8.0, 500.0
+    wind = 3 * (diameter / n) * rate                 # 3 pixels per frame
+    s = FrozenFlowScreen(n, 16.0, 25 / 8, diameter, wind, rate, seed=4, direction=direction)
+    np.testing.assert_allclose(s.shift_per_frame, [dx, dy], atol=1e-12)
+    f0, f1, f2 = s(0).copy(), s(1).copy(), s(2).copy()
+    assert _moved(f0, f1, s.pupil, dx, dy) < 1e-9 and _moved(f0, f2, s.pupil, 2 * dx, 2 * dy) < 1e-9
+    # and not the other way round, nor standing still
+    assert _moved(f0, f1, s.pupil, -dx, -dy) > 0.1 and _moved(f0, f1, s.pupil, 0, 0) > 0.1
+
+
+def test_frozen_flow_moves_by_sub_pixel_steps_and_starts_on_the_static_screen():
+    n, diameter, rate = 64, 8.0, 1000.0
+    s = FrozenFlowScreen(n, 16.0, 25 / 8, diameter, 0.5 * (diameter / n) * rate, rate, seed=9)
+    f0 = s(0).copy()
+    np.testing.assert_array_equal(f0, von_karman_screen(n, 16.0, 25 / 8, seed=9))
+    f1, f2 = s(1).copy(), s(2).copy()
+    assert _moved(f0, f2, s.pupil, 1, 0) < 1e-9      # two half-pixel frames: one whole pixel
+    assert _moved(f0, f1, s.pupil, 1, 0) > 0.05 and _moved(f0, f1, s.pupil, 0, 0) > 0.05
+    # the half-pixel frame is still a von Karman screen of the same strength
+    assert abs(pupil_rms(f1, s.pupil) / pupil_rms(f0, s.pupil) - 1) < 0.1
+
+
+def test_frozen_flow_refuses_frames_past_its_periodic_layer():
+    s = FrozenFlowScreen(32, 8.0, 25 / 8, 8.0, 8.0 * 100, 100.0, seed=1)   # one pupil per frame
+    s(3)
+    with pytest.raises(ValueError, match="pupil diameters"):
+        s(4)
+    with pytest.raises(ValueError, match="wind_speed"):
+        FrozenFlowScreen(32, 8.0, 25 / 8, 8.0, -1.0, 100.0)

@@ -88,3 +88,19 @@ def test_noisy_sensor_frames_are_poisson_at_the_photon_count():
     assert not np.array_equal(frames[0], frames[1])              # fresh draws frame after frame
     with pytest.raises(ValueError, match="photons"):
         NoisySensor(Flat(), 0, np.random.default_rng(0))
+
+
+def test_averaged_frames_keep_the_flux_and_divide_the_variance():
+    from pipeline.noise import NoisySensor
+
+    class Flat:
+        def image(self, phase):
+            return np.full((64, 64), 2.0)
+
+    for frames in (4, 10):
+        s = NoisySensor(Flat(), 4096 * 50.0, np.random.default_rng(1), frames=frames)
+        img = np.stack([s.image(None) for _ in range(10)])
+        assert abs(img.mean() - 50.0) < 4 * np.sqrt(50.0 / frames / img.size)   # photons per pixel per frame
+        assert abs(img.var() * frames / img.mean() - 1) < 0.05                  # Poisson / frames
+    with pytest.raises(ValueError, match="frames"):
+        NoisySensor(Flat(), 10.0, np.random.default_rng(0), frames=0)

@@ -14,7 +14,8 @@ LABELS = {"linear": "linear (zonal)", "gs": "GS", "gs_warm": "GS, warm start", "
 
 
 def make(ds, folder: Path) -> list[Path]:
-    return psfs(ds, folder) + convergence(ds, folder) + iterations(ds, folder) + registration(ds, folder)
+    out = psfs(ds, folder) + convergence(ds, folder) + iterations(ds, folder) + registration(ds, folder)
+    return out + (saturation(ds, folder) if "saturated_actuators" in ds else [])
 
 
 def _report_step(ds) -> int:
@@ -122,3 +123,20 @@ def registration(ds, folder: Path) -> list[Path]:
     pitch = float(ds["dm_registered"].sel(dm_param="pitch") / ds["dm_true"].sel(dm_param="pitch")) - 1
     fig.suptitle(f"registration: pitch error {100 * pitch:+.2f} %, central offset error {err:.3f} pitch", fontsize=10)
     return save(fig, folder, "closed_loop_registration")
+
+
+def saturation(ds, folder: Path) -> list[Path]:
+    """Actuators at the stroke's limit against step, per controller (screens' median and range)."""
+    steps = ds["step"].values
+    stroke = yaml.safe_load(ds.attrs["config"])["study"]["dm"].get("stroke")
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for i, c in enumerate(ds["controller"].values):
+        v = ds["saturated_actuators"].sel(controller=c)
+        ax.plot(steps, v.median("screen").values, "-o", ms=2.5, color=f"C{i}", label=LABELS.get(str(c), c))
+        ax.fill_between(steps, v.min("screen").values, v.max("screen").values, color=f"C{i}", alpha=0.15, lw=0)
+    ax.set_xlabel("loop step")
+    ax.set_ylabel(f"actuators at the stroke (of {int(ds['n_controlled'])})")
+    ax.set_title("unlimited stroke" if stroke is None else f"stroke ±{stroke:.3g} rad", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return save(fig, folder, "closed_loop_saturation")

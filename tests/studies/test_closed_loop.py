@@ -76,3 +76,32 @@ def test_bad_closed_loop_config_is_one_line_naming_the_key(tmp_path):
     assert not (tmp_path / "x" / "data.zarr").exists()
     res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'y'}", "study.report_step=99")
     assert res.returncode == 2 and "study.report_step" in res.stderr
+
+
+def test_stroke_clips_the_stored_commands_and_a_noisy_matrix_changes_the_linear_loop(tmp_path):
+    clean, _ = _run(tmp_path / "clean", "study.controllers=[linear,gs]")
+    ds, s = _run(tmp_path / "stroke", "study.controllers=[linear,gs]", "study.dm.stroke=0.3",
+                 "study.im_photons=1e5", "study.im_frames=2")
+    cmd = ds["commands"]
+    assert cmd.dims == ("screen", "controller", "step", "actuator")
+    driven = np.isfinite(cmd.isel(screen=0, controller=0, step=0).values)
+    assert driven.sum() == int(ds["n_controlled"]) and np.all(cmd.values[..., ~driven] != cmd.values[..., ~driven])
+    assert np.nanmax(np.abs(cmd.values)) <= 0.3 + 1e-6
+    sat = ds["saturated_actuators"]
+    assert sat.sel(step=0).max() == 0 and int(sat.isel(step=-1).max()) > 0
+    # the saturated actuators counted are those at the limit in the stored commands
+    at_limit = (np.abs(cmd.values) >= 0.3 * (1 - 1e-6)).sum(axis=-1)
+    np.testing.assert_array_equal(sat.values, at_limit)
+    # a 0.3 rad stroke cannot correct a D/r0 = 8 screen: the GS loop ends well above the unlimited one
+    g, g0 = ds["residual_rms"].sel(controller="gs"), clean["residual_rms"].sel(controller="gs")
+    assert np.all(g.isel(step=-1).values > 2 * g0.isel(step=-1).values)
+    # without saturation the stored commands of the unlimited mirror run past 0.3 rad
+    assert np.nanmax(np.abs(clean["commands"].values)) > 0.3 and int(clean["saturated_actuators"].max()) == 0
+    # the noisy matrix (1e5 photons, 2 frames) moves the linear loop, not the GS one's first frame
+    assert not np.array_equal(ds["residual_rms"].sel(controller="linear").values,
+                              clean["residual_rms"].sel(controller="linear").values)
+    assert s["calibration"] == {"dm_stroke_rad": 0.3, "im_photons": 1e5, "im_frames": 2, "leak": 0.0,
+                                "clip_integrator": False}
+    c = s["controllers"]["gs"]
+    assert len(c["saturated_actuators"]) == ds.sizes["step"] and c["saturated_actuators_max"] > 0
+    assert "linear_steps_to_divergence" in s and "linear_best_step" in s

@@ -1,0 +1,402 @@
+"""Closed loop on moving turbulence (beyond the paper): frozen flow, loop delay, GS iterations per frame.
+
+The paper closes the loop on a static screen and suggests cutting the GS
+iterations "once in the residual phases regime". Here a frozen-flow von
+Kármán layer (``telescope.diameter``, ``loop.wind_speed``) moves across the
+pupil between frames (``loop.frame_rate``); each frame's correction reaches
+the DM ``loop.delay`` frames later. The DM, its registration, the zonal
+matrix and the integrator (stroke, leak, anti-windup) are those of
+``closed_loop`` (:mod:`studies.ao_loop`: the same cache keys, so one study's
+calibration serves the other). Controllers:
+
+- ``linear``: the zonal push-pull matrix's pseudo-inverse (it spends no GS
+  iteration: its loop is run once and stored at every ``iterations_per_frame``);
+- ``gs``: GS + unwrap, warm-started from the prediction of the previous frame
+  (``gs.warm_start``, the ``predicted`` start the static loop showed stable),
+  ``gs.bootstrap_iterations`` for the first ``gs.bootstrap_steps`` frames, then
+  each of ``gs.iterations_per_frame``.
+
+The long-exposure Strehl is the peak of the focal camera's image averaged
+over the frames after ``settle_steps``, over the unaberrated peak. The cost
+of a frame's reconstruction is timed on the machine that ran the case.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+import numpy as np
+import yaml
+
+from pipeline.atmosphere import FrozenFlowScreen
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.control.loop import run_loop
+from pipeline.control.registration import PARAMETERS
+from pipeline.figures import closed_loop_dynamic as figures
+from pipeline.noise import NoisySensor
+from pipeline.optics.focal_camera import psf_camera
+from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.system import pupil_axis, validate_system
+import studies.ao_loop as L
+from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
+from studies.common import FFT_HOOKS
+
+CONTROLLERS = ("linear", "gs")
+WARM_STARTS = ("predicted", "detector", "none")
+#: Within this factor of the reference (most iterations) residual, fewer iterations per frame "keep up".
+KEEP_UP = 1.1
+#: Repeats of the reconstruction timing (the fastest is kept: the others met a busy core).
+TIMING_REPEATS = 5
+
+
+@dataclass
+class LoopConfig:
+    """The loop's clock and the wind."""
+
+    frame_rate: float = 1000.0        # Hz
+    wind_speed: float = 10.0          # m/s
+    wind_direction: float = 0.0       # degrees, from +x towards +y
+    delay: int = 1                    # frames from a measurement to its correction on the DM (1 or 2)
+
+
+@dataclass
+class TelescopeConfig:
+    diameter: float = 8.0             # m: with r0 = D / (D/r0) and the wind, sets the temporal error
+
+
+@dataclass
+class GSLoopConfig:
+    iterations_per_frame: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25])
+    bootstrap_iterations: int = 25    # per frame while the loop closes on the full turbulence
+    bootstrap_steps: int = 10         # frames at bootstrap_iterations (the static loop's ~10 steps to converge)
+    warm_start: str = "predicted"     # predicted | detector | none
+
+
+@dataclass
+class ClosedLoopDynamicConfig(StudyConfig):
+    name: str = "closed_loop_dynamic"
+    d_over_r0: List[float] = field(default_factory=lambda: [16.0, 32.0])
+    n_steps: int = 200
+    settle_steps: int = 50            # frames left out of the long exposure (bootstrap and settling)
+    gain: float = 0.5
+    controllers: List[str] = field(default_factory=lambda: ["linear", "gs"])
+    gs: GSLoopConfig = field(default_factory=GSLoopConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    telescope: TelescopeConfig = field(default_factory=TelescopeConfig)
+    push_pull: float = 0.05
+    linear_im_on: str = "simulator"
+    im_photons: Optional[float] = None
+    im_frames: int = 1
+    camera_sampling: float = 2.3
+    camera_px: int = 128
+    photons: Optional[float] = None
+    dm: DMConfig = field(default_factory=DMConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    batch_size: int = 5               # iterations_per_frame values per task (one linear loop serves them all)
+
+
+def _travel(s) -> float:
+    """Pupil diameters the screen moves over the run (0 where the clock or the diameter is refused anyway)."""
+    if not (s.loop.frame_rate > 0 and s.telescope.diameter > 0):
+        return 0.0
+    return float(s.loop.wind_speed) * int(s.n_steps) / float(s.loop.frame_rate) / float(s.telescope.diameter)
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    ipf = list(s.gs.iterations_per_frame)
+    L.refuse(cfg, [
+        ("d_over_r0", len(s.d_over_r0) > 0 and min(s.d_over_r0) > 0 and len(set(s.d_over_r0)) == len(s.d_over_r0),
+         "needs distinct values > 0"),
+        ("n_steps", s.n_steps >= 1, "must be >= 1"),
+        ("settle_steps", 0 <= s.settle_steps < s.n_steps, "must be in [0, n_steps)"),
+        ("controllers", len(s.controllers) > 0 and set(s.controllers) <= set(CONTROLLERS)
+         and len(set(s.controllers)) == len(s.controllers), f"needs distinct values from {CONTROLLERS}"),
+        ("gs.iterations_per_frame", len(ipf) > 0 and min(ipf) >= 1 and len(set(ipf)) == len(ipf),
+         "needs distinct iteration counts >= 1"),
+        ("gs.bootstrap_iterations", s.gs.bootstrap_iterations >= 1, "must be >= 1"),
+        ("gs.bootstrap_steps", 0 <= s.gs.bootstrap_steps <= s.n_steps, "must be in [0, n_steps]"),
+        ("gs.warm_start", s.gs.warm_start in WARM_STARTS, f"must be one of {WARM_STARTS}"),
+        ("loop.frame_rate", s.loop.frame_rate > 0, "must be > 0 (Hz)"),
+        ("loop.wind_speed", s.loop.wind_speed >= 0, "must be >= 0 (m/s)"),
+        ("loop.delay", s.loop.delay in (1, 2), "must be 1 or 2 (frames)"),
+        ("telescope.diameter", s.telescope.diameter > 0, "must be > 0 (m)"),
+        ("loop.wind_speed", _travel(s) <= 3.0,
+         f"moves the screen {_travel(s):.2f} pupil diameters in n_steps frames, beyond the 3 its layer holds "
+         "before repeating (lower it, or n_steps, or raise loop.frame_rate)"),
+    ] + L.loop_checks(s))
+
+
+# -- the dataset ------------------------------------------------------------------------------
+
+def _camera_axis(cfg) -> np.ndarray:
+    n = int(cfg.study.camera_px)
+    return (np.arange(n) - n // 2) / (2 * float(cfg.study.camera_sampling))
+
+
+def coords(cfg) -> dict:
+    s, p = cfg.study, int(cfg.system.pupil_px)
+    return {"controller": np.asarray(list(s.controllers)),
+            "iterations_per_frame": np.asarray(list(s.gs.iterations_per_frame), dtype=np.int32),
+            "d_over_r0": np.asarray(list(s.d_over_r0), dtype=float), "step": np.arange(int(s.n_steps) + 1),
+            "fy": _camera_axis(cfg), "fx": _camera_axis(cfg), "dm_param": np.asarray(PARAMETERS),
+            "y": pupil_axis(p), "x": pupil_axis(p)}
+
+
+_CASE = ("controller", "iterations_per_frame", "d_over_r0")
+
+
+def variables(cfg) -> dict:
+    V = Variable
+    lin = " (linear: the same loop at every iterations_per_frame: it spends none)"
+    return {
+        "residual_rms": V(_CASE + ("step",), units="rad",
+                          description="rms residual phase over the pupil, piston removed, at each frame (0: open)"
+                          + lin),
+        "strehl": V(_CASE + ("step",), units="1", description="short-exposure focal-camera peak over the "
+                                                              "unaberrated peak, at each frame" + lin),
+        "saturated_actuators": V(_CASE + ("step",), dtype=np.int32, units="1",
+                                 description="actuators at the stroke's limit at each frame"),
+        "gs_iterations": V(_CASE + ("step",), dtype=np.int32, units="1",
+                           description="GS iterations spent on each frame's measurement (0 before the first)"),
+        "long_exposure_strehl": V(_CASE, units="1",
+                                  description="peak of the focal-camera image averaged over the frames after "
+                                              "settle_steps, over the unaberrated peak"),
+        "psf_long": V(_CASE + ("fy", "fx"), units="1",
+                      description="the focal-camera image averaged over the frames after settle_steps, in units "
+                                  "of the unaberrated peak"),
+        "reconstruction_seconds": V(("controller", "iterations_per_frame"), units="s",
+                                    description="fastest of several timings of one frame's reconstruction "
+                                                "(GS + unwrap + projection, or the command matrix) on the machine "
+                                                "that ran it: a timing, not reproduced by a rerun",
+                                    reproducible=False),
+        "gs_seconds": V(("controller", "iterations_per_frame"), units="s",
+                        description="of reconstruction_seconds, the GS iterations alone (NaN: linear)",
+                        reproducible=False),
+        "fitting_rms": V(("d_over_r0", "step"), units="rad",
+                         description="residual of the true DM's least-squares fit of each frame's screen"),
+        "open_loop_rms": V(("d_over_r0", "step"), units="rad",
+                           description="rms of each frame's uncorrected screen"),
+        **L.registration_variables(),
+    }
+
+
+# -- the loops --------------------------------------------------------------------------------
+
+def setup(cfg, cache):
+    return L.setup(cfg, cache)
+
+
+def _schedule(cfg, n: int) -> tuple:
+    g = cfg.study.gs
+    return (int(g.bootstrap_iterations),) * int(g.bootstrap_steps) + (int(n),)
+
+
+def _controller(ctx, cfg, name, n):
+    if name == "linear":
+        return L.linear_controller(ctx)
+    warm = cfg.study.gs.warm_start
+    return L.gs_controller(ctx, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
+
+
+def frozen_flow(cfg, sys, d_over_r0: float, ss) -> FrozenFlowScreen:
+    """The moving screen every controller of one D/r0 sees (the engine's shared draw ``ss``)."""
+    s = cfg.study
+    return FrozenFlowScreen(sys.simulator.n_pupil, float(d_over_r0), sys.l0_over_d, float(s.telescope.diameter),
+                            float(s.loop.wind_speed), float(s.loop.frame_rate), ss,
+                            direction=float(s.loop.wind_direction), pupil=sys.simulator.pupil)
+
+
+def _loop(ctx, cfg, name, n, d_over_r0, seeds, floor=None):
+    """One loop: (run_loop's output, long-exposure PSF, controller, screen); ``floor`` (a list) receives each
+    frame's (DM fitting residual, open-loop rms)."""
+    s, sys = cfg.study, ctx.sys
+    pupil, sampling, n_cam = sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px)
+    long_sum, frame = [0.0], [0]
+
+    def observe(residual):
+        psf = psf_camera(pupil, residual, sampling, n_cam) / ctx.peak
+        if frame[0] > int(s.settle_steps):
+            long_sum[0] = long_sum[0] + psf
+        frame[0] += 1
+        return {"rms": L.rms(residual, pupil), "strehl": float(psf.max())}
+
+    screen = frozen_flow(cfg, sys, d_over_r0, seeds.shared["screen"].flat[0])
+
+    def disturbance(k):
+        phase = screen(k)
+        if floor is not None:
+            floor.append((L.fitting_rms(ctx, phase), L.rms(phase, pupil)))
+        return phase
+
+    sensor = sys.simulator
+    if s.photons is not None:   # the same photon draws for every iterations_per_frame of a controller
+        sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.shared["noise"].flat[0]))
+    controller = _controller(ctx, cfg, name, n)
+    out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), L.integrator(cfg), observe,
+                   delay=int(s.loop.delay))
+    long_psf = long_sum[0] / (int(s.n_steps) - int(s.settle_steps))
+    return out, long_psf, controller, screen
+
+
+def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple[float, float]:
+    """(one frame's reconstruction into commands, its GS iterations alone), fastest of a few timings, s."""
+    sys, best, best_gs = ctx.sys, math.inf, math.inf
+    for _ in range(TIMING_REPEATS):
+        t0 = time.perf_counter()
+        if controller.kind == "linear":
+            controller.measure(image)
+        else:
+            wrapped = sys.gs.reconstruct(image, n_iter=int(n))
+            best_gs = min(best_gs, time.perf_counter() - t0)
+            ctx.projector(unwrap_phase(wrapped, sys.pupil, sys.unwrap))
+        best = min(best, time.perf_counter() - t0)
+    return best, (np.nan if controller.kind == "linear" else best_gs)
+
+
+def compute(ctx, cfg, region, seeds) -> dict:
+    s, sys = cfg.study, ctx.sys
+    ci = int(np.arange(len(s.controllers))[region["controller"]][0])
+    ki = [int(k) for k in np.arange(len(s.gs.iterations_per_frame))[region["iterations_per_frame"]]]
+    di = int(np.arange(len(s.d_over_r0))[region["d_over_r0"]][0])
+    name, d_over_r0 = str(s.controllers[ci]), float(s.d_over_r0[di])
+    runs, floor = [], ([] if ci == 0 and ki[0] == 0 else None)   # one case per D/r0 records the floor
+    for k in ki:
+        n = int(s.gs.iterations_per_frame[k])
+        if name == "linear" and runs:      # no GS iteration: one loop serves every iterations_per_frame
+            runs.append(runs[0])
+            continue
+        runs.append(_loop(ctx, cfg, name, n, d_over_r0, seeds, floor if not runs else None))
+    per_step = {"residual_rms": "rms", "strehl": "strehl", "saturated_actuators": "saturated",
+                "gs_iterations": "iterations"}
+    values = {v: np.stack([r[0][key] for r in runs])[None, :, None] for v, key in per_step.items()}
+    values["saturated_actuators"] = values["saturated_actuators"].astype(np.int32)
+    values["gs_iterations"] = values["gs_iterations"].astype(np.int32)
+    values["psf_long"] = np.stack([r[1] for r in runs])[None, :, None].astype(np.float32)
+    values["long_exposure_strehl"] = values["psf_long"].max(axis=(-2, -1))
+    if di == 0:   # timed once per (controller, iterations_per_frame), on the last frame's image
+        img = sys.simulator.image(runs[0][3](int(s.n_steps)))
+        t = np.array([_reconstruction_seconds(ctx, r[2], img, int(s.gs.iterations_per_frame[k]))
+                      for k, r in zip(ki, runs)])
+        values["reconstruction_seconds"], values["gs_seconds"] = t[None, :, 0], t[None, :, 1]
+    if floor is not None:
+        values["fitting_rms"] = np.array([[f for f, _ in floor]])
+        values["open_loop_rms"] = np.array([[o for _, o in floor]])
+        if di == 0:
+            values.update(L.registration_values(ctx, cfg))
+    return values
+
+
+# -- summary ----------------------------------------------------------------------------------
+
+def _r(v, nd=4):
+    v = float(v)
+    return None if not math.isfinite(v) else round(v, nd)
+
+
+def summary(ds) -> dict:
+    study = yaml.safe_load(ds.attrs["config"])["study"]
+    settle = int(study["settle_steps"])
+    after = ds["step"] > settle
+    lp, tel = study["loop"], study["telescope"]
+    last = int(ds["step"].values[-1])
+    out = {"frame_rate_hz": lp["frame_rate"], "wind_speed_m_s": lp["wind_speed"], "delay_frames": lp["delay"],
+           "diameter_m": tel["diameter"], "settle_steps": settle, "last_step": last,
+           "shift_per_frame_m": _r(lp["wind_speed"] / lp["frame_rate"], 6),
+           "shift_per_frame_px": _r(lp["wind_speed"] / lp["frame_rate"] / tel["diameter"] * ds.sizes["x"], 4),
+           "travel_pupils": _r(lp["wind_speed"] * last / lp["frame_rate"] / tel["diameter"], 4),
+           "bootstrap": {"iterations": study["gs"]["bootstrap_iterations"], "steps": study["gs"]["bootstrap_steps"]},
+           "calibration": L.calibration_summary(study), "rows": [], "fewest_iterations_per_frame": {},
+           "reconstruction_seconds": {}, "gs_seconds": {}, "sustainable_frame_rate_hz": {}}
+    ipf = [int(v) for v in ds["iterations_per_frame"].values]
+    for c in ds["controller"].values:
+        for k in (ipf[:1] if str(c) == "linear" else ipf):
+            t = float(ds["reconstruction_seconds"].sel(controller=c, iterations_per_frame=k))
+            key = "linear" if str(c) == "linear" else f"gs_{k}"
+            out["reconstruction_seconds"][key] = _r(t, 6)
+            if key != "linear":
+                out["gs_seconds"][key] = _r(ds["gs_seconds"].sel(controller=c, iterations_per_frame=k), 6)
+            out["sustainable_frame_rate_hz"][key] = _r(1 / t, 1) if t > 0 else None
+    for d in ds["d_over_r0"].values:
+        fit = float(ds["fitting_rms"].sel(d_over_r0=d).where(after).mean())
+        fit2 = float((ds["fitting_rms"].sel(d_over_r0=d).where(after) ** 2).mean())
+        for c in ds["controller"].values:
+            for k in (ipf[:1] if str(c) == "linear" else ipf):
+                sel = dict(controller=c, iterations_per_frame=k, d_over_r0=d)
+                r = ds["residual_rms"].sel(**sel).where(after)
+                row = {"controller": str(c), "iterations_per_frame": None if str(c) == "linear" else k,
+                       "d_over_r0": float(d), "long_exposure_strehl": _r(ds["long_exposure_strehl"].sel(**sel)),
+                       "residual_rms": _r(r.mean()), "residual_rms_max": _r(r.max()),
+                       "beyond_fitting_rms": _r(math.sqrt(max(float((r**2).mean()) - fit2, 0.0))),
+                       "mean_strehl": _r(ds["strehl"].sel(**sel).where(after).mean()),
+                       "saturated_max": int(ds["saturated_actuators"].sel(**sel).max()),
+                       "fitting_rms": _r(fit),
+                       "reconstruction_seconds": out["reconstruction_seconds"][
+                           "linear" if str(c) == "linear" else f"gs_{k}"]}
+                out["rows"].append(row)
+        gs_rows = {row["iterations_per_frame"]: row for row in out["rows"]
+                   if row["controller"] == "gs" and row["d_over_r0"] == float(d)}
+        if gs_rows:
+            ref = gs_rows[max(gs_rows)]["residual_rms"]
+            ok = [k for k, row in sorted(gs_rows.items())
+                  if ref is not None and row["residual_rms"] is not None and row["residual_rms"] <= KEEP_UP * ref]
+            out["fewest_iterations_per_frame"][f"{float(d):g}"] = ok[0] if ok else None
+    out["paper"] = PAPER
+    out["definitions"] = {
+        "rows": f"per (controller, iterations per frame, D/r0), over the frames after settle_steps ({settle}): the "
+                "long-exposure Strehl, the mean and largest rms residual (rad), the mean short-exposure Strehl, the "
+                "most actuators saturated at once, the DM's mean fitting residual of the same frames, and the "
+                "reconstruction's time per frame",
+        "fewest_iterations_per_frame": f"per D/r0, the fewest GS iterations per frame whose mean residual is within "
+                                       f"{KEEP_UP} x that of the most iterations per frame run (null: none)",
+        "reconstruction_seconds": "one frame's reconstruction (GS + unwrap + projection; linear: the command "
+                                  "matrix), fastest of several timings on the machine that ran the study",
+        "gs_seconds": "of reconstruction_seconds, the GS iterations alone (the rest: unwrapping and projection)",
+        "sustainable_frame_rate_hz": "1 / reconstruction_seconds: the frame rate the reconstruction alone allows",
+        "shift_per_frame_px": "the screen's motion per frame in pixels of the reconstruction's pupil grid",
+    }
+    return out
+
+
+#: What the paper says of a loop on moving turbulence: a suggestion and an estimate, no measured claim.
+PAPER = {"iterations": "the number of GS iterations could be reduced once in the residual phases regime",
+         "cost": "a few iterations within a millisecond (FFTW, 212 px; cuFFT an order of magnitude further) would "
+                 "open the path to closed-loop operation"}
+
+
+def report_table(summary: dict) -> dict:
+    """The report's section: the iterations-per-frame table."""
+    rows = [[r["controller"], "" if r["iterations_per_frame"] is None else str(r["iterations_per_frame"]),
+             f"{r['d_over_r0']:g}", _cell(r["long_exposure_strehl"]), _cell(r["residual_rms"]),
+             _cell(r["beyond_fitting_rms"]), _cell(r["fitting_rms"]), _ms(r["reconstruction_seconds"])]
+            for r in summary["rows"]]
+    fewest = ", ".join(f"D/r0 {d}: {n}" for d, n in summary["fewest_iterations_per_frame"].items())
+    return {"title": "closed_loop_dynamic — beyond the paper",
+            "note": (f"Frozen flow at {summary['wind_speed_m_s']:g} m/s on a {summary['diameter_m']:g} m telescope, "
+                     f"{summary['frame_rate_hz']:g} Hz, {summary['delay_frames']} frame(s) of delay; GS warm-started, "
+                     f"{summary['bootstrap']['iterations']} iterations for the first {summary['bootstrap']['steps']} "
+                     f"frames. Fewest GS iterations per frame within {KEEP_UP}x of the most: {fewest or 'none'}."),
+            "header": ["controller", "GS it./frame", "D/r0", "long-exposure Strehl", "residual (rad)",
+                       "beyond DM fitting (rad)", "DM fitting (rad)", "reconstruction (ms)"],
+            "rows": rows}
+
+
+def _cell(v) -> str:
+    return "" if v is None else f"{v:.3g}"
+
+
+def _ms(v) -> str:
+    return "" if v is None else f"{1e3 * v:.3g}"
+
+
+STUDY = Study(name="closed_loop_dynamic", schema=ClosedLoopDynamicConfig, coords=coords, case_dims=_CASE,
+              batch_dim="iterations_per_frame", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate, shared=L.shared, **FFT_HOOKS,
+              draws={"screen": ("d_over_r0",), "noise": ("controller", "d_over_r0")}, paper=PAPER,
+              report=report_table)
