@@ -172,9 +172,10 @@ def variables(cfg) -> dict:
                       description="the focal-camera image averaged over the frames after settle_steps, in units "
                                   "of the unaberrated peak"),
         "reconstruction_seconds": V(("controller", "iterations_per_frame"), units="s",
-                                    description="fastest of several timings of one frame's reconstruction "
-                                                "(GS + unwrap + projection, or the command matrix) on the machine "
-                                                "that ran it: a timing, not reproduced by a rerun",
+                                    description="fastest of several timings of the reconstruction of its "
+                                                "loop's last frame (GS + unwrap + projection, or the command "
+                                                "matrix) on the machine that ran it: a timing, not reproduced "
+                                                "by a rerun",
                                     reproducible=False),
         "gs_seconds": V(("controller", "iterations_per_frame"), units="s",
                         description="of reconstruction_seconds, the GS iterations alone (NaN: linear)",
@@ -246,7 +247,11 @@ def _loop(ctx, cfg, name, n, d_over_r0, seeds, floor=None):
 
 
 def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple[float, float]:
-    """(one frame's reconstruction into commands, its GS iterations alone), fastest of a few timings, s."""
+    """(one frame's reconstruction into commands, its GS iterations alone), fastest of a few timings, s.
+
+    ``image`` is a closed-loop frame: the unwrapping's conjugate gradients converge faster on a residual
+    than on the open-loop screen.
+    """
     sys, best, best_gs = ctx.sys, math.inf, math.inf
     for _ in range(TIMING_REPEATS):
         t0 = time.perf_counter()
@@ -280,10 +285,11 @@ def compute(ctx, cfg, region, seeds) -> dict:
     values["gs_iterations"] = values["gs_iterations"].astype(np.int32)
     values["psf_long"] = np.stack([r[1] for r in runs])[None, :, None].astype(np.float32)
     values["long_exposure_strehl"] = values["psf_long"].max(axis=(-2, -1))
-    if di == 0:   # timed once per (controller, iterations_per_frame), on the last frame's image
-        img = sys.simulator.image(runs[0][3](int(s.n_steps)))
-        t = np.array([_reconstruction_seconds(ctx, r[2], img, int(s.gs.iterations_per_frame[k]))
-                      for k, r in zip(ki, runs)])
+    if di == 0:   # timed once per (controller, iterations_per_frame), on its loop's last frame
+        last = int(s.n_steps)
+        t = np.array([_reconstruction_seconds(
+            ctx, r[2], sys.simulator.image(r[3](last) + ctx.dm_true.phase(r[0]["commands"][last])),
+            int(s.gs.iterations_per_frame[k])) for k, r in zip(ki, runs)])
         values["reconstruction_seconds"], values["gs_seconds"] = t[None, :, 0], t[None, :, 1]
     if floor is not None:
         values["fitting_rms"] = np.array([[f for f, _ in floor]])
@@ -356,7 +362,8 @@ def summary(ds) -> dict:
         "fewest_iterations_per_frame": f"per D/r0, the fewest GS iterations per frame whose mean residual is within "
                                        f"{KEEP_UP} x that of the most iterations per frame run (null: none)",
         "reconstruction_seconds": "one frame's reconstruction (GS + unwrap + projection; linear: the command "
-                                  "matrix), fastest of several timings on the machine that ran the study",
+                                  "matrix) of the loop's last frame, fastest of several timings on the machine "
+                                  "that ran the study",
         "gs_seconds": "of reconstruction_seconds, the GS iterations alone (the rest: unwrapping and projection)",
         "sustainable_frame_rate_hz": "1 / reconstruction_seconds: the frame rate the reconstruction alone allows",
         "shift_per_frame_px": "the screen's motion per frame in pixels of the reconstruction's pupil grid",
