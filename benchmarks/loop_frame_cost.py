@@ -23,12 +23,10 @@ from pipeline.atmosphere import scale_to_rms, von_karman_screen
 from pipeline.control.loop import CommandProjector
 from pipeline.fft import resolve_backend
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
-from pipeline.optics.mask import build_mask
 from pipeline.optics.pupil import circular_pupil
-from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.unwrap import unwrap_phase
-from pipeline.timers import time_calls
+from pipeline.timers import time_calls, timing_model
 
 
 def main() -> None:
@@ -39,7 +37,8 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, nargs="+", default=[1, 2, 5, 10, 25])
     a = ap.parse_args()
     pupil = circular_pupil(a.pupil)
-    model = FourierFilterModel(pupil, build_mask({"kind": "pyramid", "separation": 1.2}), a.q, fft_backend="auto")
+    # the campaign's model: system.fft_size=fast's padded length, fft_backend=auto
+    model = timing_model(a.pupil, a.q, {"kind": "pyramid", "separation": 1.2}, "fast")
     gs = GerchbergSaxton(model)
     residual = scale_to_rms(von_karman_screen(a.pupil, 32.0, seed=1, pupil=pupil), pupil, 0.7)
     image = model.image(residual)
