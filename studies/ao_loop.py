@@ -325,9 +325,10 @@ def registration_summary(ds) -> dict:
 
 def calibration_summary(study: dict) -> dict:
     """The stroke and the zonal matrix's noise a run used (what its linear loop's fate depends on)."""
+    c = study.get("controller", {})   # a store written before these keys existed: the paper's loop
     return {"dm_stroke_rad": study["dm"].get("stroke"), "im_photons": study.get("im_photons"),
             "im_frames": study.get("im_frames") if study.get("im_photons") is not None else None,
-            "leak": study["controller"]["leak"], "clip_integrator": study["controller"]["clip_integrator"]}
+            "leak": c.get("leak", 0.0), "clip_integrator": c.get("clip_integrator", False)}
 
 
 __all__ = ["SEAL_STROKE", "DMConfig", "RegistrationConfig", "ControllerConfig", "PARAMETERS"]

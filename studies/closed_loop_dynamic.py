@@ -356,8 +356,10 @@ def summary(ds) -> dict:
     out["paper"] = PAPER
     out["definitions"] = {
         "rows": f"per (controller, iterations per frame, D/r0), over the frames after settle_steps ({settle}): the "
-                "long-exposure Strehl, the mean and largest rms residual (rad), the mean short-exposure Strehl, the "
-                "most actuators saturated at once, the DM's mean fitting residual of the same frames, and the "
+                "long-exposure Strehl, the mean and largest rms residual (rad), the residual beyond the DM's fitting "
+                "error (beyond_fitting_rms: sqrt of the mean square residual minus the mean square fitting "
+                "residual, the share of the reconstruction, the delay and the wind), the mean short-exposure "
+                "Strehl, the most actuators saturated at once, the DM's mean fitting residual of the same frames, and the "
                 "reconstruction's time per frame",
         "fewest_iterations_per_frame": f"per D/r0, the fewest GS iterations per frame whose mean residual is within "
                                        f"{KEEP_UP} x that of the most iterations per frame run (null: none)",
