@@ -305,20 +305,27 @@ def registration_values(ctx, cfg) -> dict:
             "influence_registered": DeformableMirror(reg, ctx.sys.model.n_pupil).phase(central) * ctx.sys.pupil}
 
 
-def _r(v, nd=4):
+def rounded(v, nd=4):
+    """``v`` rounded for ``summary.json`` (None where not finite)."""
     v = float(v)
     return None if not math.isfinite(v) else round(v, nd)
 
 
+def camera_axis(cfg) -> np.ndarray:
+    """The focal camera's pixel coordinates, lambda/D."""
+    n = int(cfg.study.camera_px)
+    return (np.arange(n) - n // 2) / (2 * float(cfg.study.camera_sampling))
+
+
 def registration_summary(ds) -> dict:
     return {
-        "true": {str(p): _r(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_true"].values)},
-        "registered": {str(p): _r(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_registered"].values)},
-        "pitch_error": _r(float(ds["dm_registered"].sel(dm_param="pitch") / ds["dm_true"].sel(dm_param="pitch")) - 1,
-                          5),
-        "offset_error_pitch": _r(ds["registration_offset_error"], 4),
-        "max_position_error_pitch": _r(ds["registration_max_position_error"], 4),
-        "fit_residual": _r(ds["registration_residual"], 4),
+        "true": {str(p): rounded(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_true"].values)},
+        "registered": {str(p): rounded(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_registered"].values)},
+        "pitch_error": rounded(float(ds["dm_registered"].sel(dm_param="pitch")
+                                     / ds["dm_true"].sel(dm_param="pitch")) - 1, 5),
+        "offset_error_pitch": rounded(ds["registration_offset_error"], 4),
+        "max_position_error_pitch": rounded(ds["registration_max_position_error"], 4),
+        "fit_residual": rounded(ds["registration_residual"], 4),
         "n_controlled": int(ds["n_controlled"]),
     }
 

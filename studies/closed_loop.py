@@ -104,15 +104,11 @@ def validate(cfg) -> None:
 
 # -- the dataset ------------------------------------------------------------------------------
 
-def _camera_axis(cfg) -> np.ndarray:
-    n = int(cfg.study.camera_px)
-    return (np.arange(n) - n // 2) / (2 * float(cfg.study.camera_sampling))
-
 
 def coords(cfg) -> dict:
     p = int(cfg.system.pupil_px)
     return {"screen": np.arange(int(cfg.study.n_screens)), "controller": np.asarray(list(cfg.study.controllers)),
-            "step": np.arange(int(cfg.study.n_steps) + 1), "fy": _camera_axis(cfg), "fx": _camera_axis(cfg),
+            "step": np.arange(int(cfg.study.n_steps) + 1), "fy": L.camera_axis(cfg), "fx": L.camera_axis(cfg),
             "actuator": np.arange(int(cfg.study.dm.actuators_across) ** 2),
             "dm_param": np.asarray(PARAMETERS), "y": pupil_axis(p), "x": pupil_axis(p)}
 
@@ -217,9 +213,7 @@ def _zeros_like(like):
     return like * 0
 
 
-def _r(v, nd=4):
-    v = float(v)
-    return None if not math.isfinite(v) else round(v, nd)
+_r = L.rounded
 
 
 #: "At the fitting limit": a residual within 10 % of the true DM's best fit of the screen.

@@ -135,17 +135,13 @@ def validate(cfg) -> None:
 
 # -- the dataset ------------------------------------------------------------------------------
 
-def _camera_axis(cfg) -> np.ndarray:
-    n = int(cfg.study.camera_px)
-    return (np.arange(n) - n // 2) / (2 * float(cfg.study.camera_sampling))
-
 
 def coords(cfg) -> dict:
     s, p = cfg.study, int(cfg.system.pupil_px)
     return {"controller": np.asarray(list(s.controllers)),
             "iterations_per_frame": np.asarray(list(s.gs.iterations_per_frame), dtype=np.int32),
             "d_over_r0": np.asarray(list(s.d_over_r0), dtype=float), "step": np.arange(int(s.n_steps) + 1),
-            "fy": _camera_axis(cfg), "fx": _camera_axis(cfg), "dm_param": np.asarray(PARAMETERS),
+            "fy": L.camera_axis(cfg), "fx": L.camera_axis(cfg), "dm_param": np.asarray(PARAMETERS),
             "y": pupil_axis(p), "x": pupil_axis(p)}
 
 
@@ -190,10 +186,6 @@ def variables(cfg) -> dict:
 
 # -- the loops --------------------------------------------------------------------------------
 
-def setup(cfg, cache):
-    return L.setup(cfg, cache)
-
-
 def _schedule(cfg, n: int) -> tuple:
     g = cfg.study.gs
     return (int(g.bootstrap_iterations),) * int(g.bootstrap_steps) + (int(n),)
@@ -214,9 +206,9 @@ def frozen_flow(cfg, sys, d_over_r0: float, ss) -> FrozenFlowScreen:
                             direction=float(s.loop.wind_direction), pupil=sys.simulator.pupil)
 
 
-def _loop(ctx, cfg, name, n, d_over_r0, seeds, floor=None):
-    """One loop: (run_loop's output, long-exposure PSF, controller, screen); ``floor`` (a list) receives each
-    frame's (DM fitting residual, open-loop rms)."""
+def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
+    """One loop on ``screen`` (frame index -> phase): (run_loop's output, long-exposure PSF, controller);
+    ``floor`` (a list) receives each frame's (DM fitting residual, open-loop rms)."""
     s, sys = cfg.study, ctx.sys
     pupil, sampling, n_cam = sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px)
     long_sum, frame = [0.0], [0]
@@ -227,8 +219,6 @@ def _loop(ctx, cfg, name, n, d_over_r0, seeds, floor=None):
             long_sum[0] = long_sum[0] + psf
         frame[0] += 1
         return {"rms": L.rms(residual, pupil), "strehl": float(psf.max())}
-
-    screen = frozen_flow(cfg, sys, d_over_r0, seeds.shared["screen"].flat[0])
 
     def disturbance(k):
         phase = screen(k)
@@ -243,7 +233,7 @@ def _loop(ctx, cfg, name, n, d_over_r0, seeds, floor=None):
     out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), L.integrator(cfg), observe,
                    delay=int(s.loop.delay))
     long_psf = long_sum[0] / (int(s.n_steps) - int(s.settle_steps))
-    return out, long_psf, controller, screen
+    return out, long_psf, controller
 
 
 def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple[float, float]:
@@ -271,13 +261,21 @@ def compute(ctx, cfg, region, seeds) -> dict:
     ki = [int(k) for k in np.arange(len(s.gs.iterations_per_frame))[region["iterations_per_frame"]]]
     di = int(np.arange(len(s.d_over_r0))[region["d_over_r0"]][0])
     name, d_over_r0 = str(s.controllers[ci]), float(s.d_over_r0[di])
+    flow = frozen_flow(cfg, sys, d_over_r0, seeds.shared["screen"].flat[0])
+    frames = {}   # every loop of the batch sees the same frames: made once
+
+    def screen(k):
+        if k not in frames:
+            frames[k] = flow(k)
+        return frames[k]
+
     runs, floor = [], ([] if ci == 0 and ki[0] == 0 else None)   # one case per D/r0 records the floor
     for k in ki:
         n = int(s.gs.iterations_per_frame[k])
         if name == "linear" and runs:      # no GS iteration: one loop serves every iterations_per_frame
             runs.append(runs[0])
             continue
-        runs.append(_loop(ctx, cfg, name, n, d_over_r0, seeds, floor if not runs else None))
+        runs.append(_loop(ctx, cfg, name, n, screen, seeds, floor if not runs else None))
     per_step = {"residual_rms": "rms", "strehl": "strehl", "saturated_actuators": "saturated",
                 "gs_iterations": "iterations"}
     values = {v: np.stack([r[0][key] for r in runs])[None, :, None] for v, key in per_step.items()}
@@ -286,10 +284,12 @@ def compute(ctx, cfg, region, seeds) -> dict:
     values["psf_long"] = np.stack([r[1] for r in runs])[None, :, None].astype(np.float32)
     values["long_exposure_strehl"] = values["psf_long"].max(axis=(-2, -1))
     if di == 0:   # timed once per (controller, iterations_per_frame), on its loop's last frame
-        last = int(s.n_steps)
-        t = np.array([_reconstruction_seconds(
-            ctx, r[2], sys.simulator.image(r[3](last) + ctx.dm_true.phase(r[0]["commands"][last])),
-            int(s.gs.iterations_per_frame[k])) for k, r in zip(ki, runs)])
+        last, timed = int(s.n_steps), {}
+        for k, r in zip(ki, runs):
+            if id(r) not in timed:   # the linear loop once
+                image = sys.simulator.image(screen(last) + ctx.dm_true.phase(r[0]["commands"][last]))
+                timed[id(r)] = _reconstruction_seconds(ctx, r[2], image, int(s.gs.iterations_per_frame[k]))
+        t = np.array([timed[id(r)] for r in runs])
         values["reconstruction_seconds"], values["gs_seconds"] = t[None, :, 0], t[None, :, 1]
     if floor is not None:
         values["fitting_rms"] = np.array([[f for f, _ in floor]])
@@ -301,9 +301,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
 
 # -- summary ----------------------------------------------------------------------------------
 
-def _r(v, nd=4):
-    v = float(v)
-    return None if not math.isfinite(v) else round(v, nd)
+_r = L.rounded
 
 
 def summary(ds) -> dict:
@@ -359,8 +357,8 @@ def summary(ds) -> dict:
                 "long-exposure Strehl, the mean and largest rms residual (rad), the residual beyond the DM's fitting "
                 "error (beyond_fitting_rms: sqrt of the mean square residual minus the mean square fitting "
                 "residual, the share of the reconstruction, the delay and the wind), the mean short-exposure "
-                "Strehl, the most actuators saturated at once, the DM's mean fitting residual of the same frames, and the "
-                "reconstruction's time per frame",
+                "Strehl, the most actuators saturated at once, the DM's mean fitting residual of the same frames, "
+                "and the reconstruction's time per frame",
         "fewest_iterations_per_frame": f"per D/r0, the fewest GS iterations per frame whose mean residual is within "
                                        f"{KEEP_UP} x that of the most iterations per frame run (null: none)",
         "reconstruction_seconds": "one frame's reconstruction (GS + unwrap + projection; linear: the command "
@@ -405,7 +403,7 @@ def _ms(v) -> str:
 
 
 STUDY = Study(name="closed_loop_dynamic", schema=ClosedLoopDynamicConfig, coords=coords, case_dims=_CASE,
-              batch_dim="iterations_per_frame", variables=variables, setup=setup, compute=compute, summary=summary,
+              batch_dim="iterations_per_frame", variables=variables, setup=L.setup, compute=compute, summary=summary,
               figures=figures.make, validate=validate, shared=L.shared, **FFT_HOOKS,
               draws={"screen": ("d_over_r0",), "noise": ("controller", "d_over_r0")}, paper=PAPER,
               report=report_table)
