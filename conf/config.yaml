@@ -1,5 +1,5 @@
 # python -m pipeline study=<name> scale=<smoke|quick|paper> system=<seal|...>
-#   executor=<local|distributed> results_dir=PATH seed=N figures_only=<bool> repair=<bool> [key=value ...]
+#   executor=<local|distributed|slurm> results_dir=PATH seed=N figures_only=<bool> repair=<bool> [key=value ...]
 defaults:
   - base_config
   - system: seal
@@ -24,5 +24,10 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [results_dir, executor, executor.n_workers, executor.address, executor.connect_timeout,
+        # where and how a job runs is not what it computes: the executor's keys stay out of the folder names
+        exclude_keys: [results_dir, executor, executor.n_workers, executor.threads_per_worker, executor.memory_limit,
+                       executor.address, executor.connect_timeout, executor.jobs, executor.cores, executor.processes,
+                       executor.memory, executor.walltime, executor.queue, executor.account,
+                       executor.job_extra_directives, executor.python, executor.local_directory,
+                       executor.log_directory, executor.interface, executor.death_timeout,
                        progress, progress_interval, figures_only, repair, cache_dir]

@@ -35,6 +35,22 @@ def _fail(message: str, status: int = 2) -> None:
     sys.exit(status)
 
 
+class SweepJobError(RuntimeError):
+    """A job of a sweep on SLURM (Hydra's submitit launcher) that failed: its one-line reason.
+
+    Raised, not an exit status, so that submitit hands it back to the sweep's
+    driver (a job's exit leaves the driver nothing to read where Slurm keeps
+    no accounting).
+    """
+
+
+def _stop(message: str, status: int = 2) -> None:
+    """End the run with ``message``: one line and ``status``, or, inside a submitit job, :class:`SweepJobError`."""
+    if os.environ.get("SUBMITIT_FOLDER"):
+        raise SweepJobError(f"{message} (exit status {status})") from None
+    _fail(message, status)
+
+
 def _run_all(cfg: DictConfig, root: Path) -> None:
     """``study=all``: compose and run every study with the same overrides, one folder each."""
     from hydra import compose
@@ -52,11 +68,18 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
         # One cluster for every study: its workers keep the models, bases and matrices they built
         # (per-process caches keyed by config), and nine cluster start-ups become one.
         executor.check(cfg.executor)
-        client, cluster = executor.connect(cfg.executor)
+        fresh = not root.exists()
+        root.mkdir(parents=True, exist_ok=True)   # executor=slurm keeps its job list and logs there
+        try:
+            client, cluster = executor.connect(cfg.executor, root)
+        except BaseException:
+            if fresh and not any(root.iterdir()):
+                root.rmdir()
+            raise
     try:
         for name, sub in zip(REGISTRY, subs):
             log.info("study %s -> %s", name, root / name)
-            run(sub, REGISTRY[name], client=client)
+            run(sub, REGISTRY[name], client=client, cluster=cluster)
     finally:
         if client is not None:
             executor.close(client, cluster)
@@ -95,11 +118,11 @@ def _main(cfg: DictConfig) -> None:
         # A zarr read cut short leaves an un-awaited coroutine that Python reports when it collects it at
         # exit (two more lines on stderr, seen under load): the interruption is the one thing to say.
         warnings.filterwarnings("ignore", message="coroutine .* was never awaited", category=RuntimeWarning)
-        _fail(f"interrupted; what was computed is stored in {root}: rerun the same command to resume", 130)
+        _stop(f"interrupted; what was computed is stored in {root}: rerun the same command to resume", 130)
     except (ValueError, CampaignError, ExecutorError, LockedError, OSError) as exc:
         if os.environ.get("HYDRA_FULL_ERROR") == "1":
             raise
-        _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        _stop(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
 
 
 def _one_line(exc: BaseException, overrides: list[str]) -> str:

@@ -10,7 +10,7 @@ before any work starts. Study schemas live beside their studies
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import Any, Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
@@ -74,6 +74,20 @@ class ExecutorConfig:
     threads_per_worker: int = 1
     memory_limit: str = "auto"      # per local worker: auto (RAM / n_workers) or a size, e.g. 4GiB
     connect_timeout: float = 10.0   # seconds to reach a scheduler and find a worker before giving up
+    # slurm (dask-jobqueue's SLURMCluster, started by the run): `jobs` jobs of `processes` workers each
+    jobs: int = 2                   # worker jobs kept running (a lost one is replaced)
+    cores: int = 1                  # CPUs per job (--cpus-per-task); a worker has cores / processes threads
+    processes: int = 1              # dask worker processes per job
+    memory: str = "4GiB"            # memory per job (--mem), shared by its processes
+    walltime: str = "01:00:00"      # per job (-t): HH:MM:SS or D-HH:MM:SS
+    queue: Optional[str] = None     # partition (-p); null: the cluster's default
+    account: Optional[str] = None   # -A; null: the user's default
+    job_extra_directives: List[str] = field(default_factory=list)   # more #SBATCH lines, e.g. ["--qos=debug"]
+    python: Optional[str] = None    # the workers' interpreter; null: this one (a shared file system)
+    local_directory: Optional[str] = None   # workers' scratch (spill), e.g. $TMPDIR (expanded in the job)
+    log_directory: Optional[str] = None     # the jobs' stdout/stderr; null: <results_dir>/slurm-logs
+    interface: Optional[str] = None  # network interface of scheduler and workers, e.g. ib0; null: the default
+    death_timeout: float = 60.0     # a worker job that starts after its driver died waits this long for it
 
 
 @dataclass

@@ -268,7 +268,7 @@ class _RunLog:
         return False
 
 
-def run(cfg: DictConfig, study, client=None) -> Path:
+def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     """Run (or resume) ``study``'s campaign as ``cfg`` configures it; returns its results folder.
 
     ``study`` is a :class:`~pipeline.campaign.study.Study`; the command line
@@ -282,6 +282,8 @@ def run(cfg: DictConfig, study, client=None) -> Path:
     ``client``: a connected dask client to run on (``study=all`` shares one
     cluster between its studies, so that workers keep what they built);
     by default the run connects to ``cfg.executor`` and closes it at the end.
+    ``cluster``: the client's cluster, when there is one (its SLURM job ids go
+    into the store's provenance).
     """
     if cfg.study.name != study.name:
         raise ValueError(f"study: the config is study {cfg.study.name!r}'s, the study {study.name!r}")
@@ -315,9 +317,9 @@ def run(cfg: DictConfig, study, client=None) -> Path:
         with ResultsLock(out):
             if path.exists():
                 todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
-            own = cluster = None
+            own = None
             if todo and client is None:
-                own, cluster = executor.connect(cfg.executor)   # before the store: a bad executor makes none
+                own, cluster = executor.connect(cfg.executor, out)   # before the store: a bad executor makes none
                 client = own
             elif todo:
                 executor.reset_peak_rss(client)
@@ -329,7 +331,8 @@ def run(cfg: DictConfig, study, client=None) -> Path:
                 with _RunLog(out):
                     if todo:
                         _compute(study, cfg, path, todo, layout, client)
-                        store.update_attrs(path, peak_rss_mib=json.dumps(executor.peak_rss(client)))
+                        store.update_attrs(path, peak_rss_mib=json.dumps(executor.peak_rss(client)),
+                                           **executor.provenance(cluster))
                     store.update_attrs(path, end_time=store.now())
                     complete = finish(study, path, out, cfg)
                     if complete:

@@ -1,4 +1,4 @@
-"""Where the dask graph runs: a LocalCluster, or an existing scheduler.
+"""Where the dask graph runs: a LocalCluster, an existing scheduler, or SLURM jobs (:mod:`.slurm`).
 
 :func:`check` refuses an impossible executor from the config alone, and
 :func:`connect` reaches the executor (with a timeout, and at least one
@@ -9,7 +9,9 @@ no store behind. :func:`close` shuts it down without the tracebacks
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 import resource
 import signal
 import sys
@@ -46,8 +48,12 @@ def check(ex) -> None:
                 parse_bytes(str(limit))
             except ValueError:
                 raise ValueError(f"executor.memory_limit: {limit!r} is not 'auto' or a size like '4GiB'") from None
+    elif ex.name == "slurm":
+        from pipeline.campaign import slurm
+
+        slurm.check(ex)
     else:
-        raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed)")
+        raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed | slurm)")
     if float(ex.connect_timeout) <= 0:
         raise ValueError(f"executor.connect_timeout: must be > 0 s, got {ex.connect_timeout}")
 
@@ -66,11 +72,12 @@ def _quiet(level=logging.CRITICAL):
             lg.setLevel(lv)
 
 
-def connect(ex):
+def connect(ex, folder=None):
     """``(client, cluster)`` for the executor config ``ex``; ``cluster`` is None for an existing scheduler.
 
     Raises :class:`ExecutorError` when the scheduler cannot be reached within
-    ``executor.connect_timeout`` seconds or has no worker by then.
+    ``executor.connect_timeout`` seconds or has no worker by then. ``folder``
+    (the results folder): where ``executor=slurm`` keeps its job list and logs.
     """
     from dask.distributed import Client, LocalCluster
 
@@ -79,6 +86,18 @@ def connect(ex):
     # engine meets the same failure as an exception and reports it in one line.
     logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
     timeout = float(ex.connect_timeout)
+    if ex.name == "slurm":
+        from pipeline.campaign.slurm import SlurmError, SlurmJobs
+
+        jobs = SlurmJobs(ex, folder)
+        try:
+            return jobs.start(timeout), jobs
+        except SlurmError as exc:
+            jobs.close()
+            raise ExecutorError(str(exc)) from None
+        except BaseException:   # interrupted while waiting: cancel what was submitted
+            jobs.close()
+            raise
     if ex.name == "distributed":
         with _quiet():
             try:
@@ -97,6 +116,7 @@ def connect(ex):
         except Exception:   # noqa: BLE001 -- a measurement only
             pass
         return client, None
+    _warn_beyond_allocation(ex)
     # Ctrl-C reaches the terminal's whole process group: the driver stops the cluster, so its
     # workers ignore SIGINT (inherited at their start; the plugin covers workers restarted later).
     main = threading.current_thread() is threading.main_thread()
@@ -110,6 +130,15 @@ def connect(ex):
     client = Client(cluster)
     client.register_plugin(IgnoreInterrupts(), name="ignore-interrupts")
     return client, cluster
+
+
+def _warn_beyond_allocation(ex) -> None:
+    """Inside a SLURM job (a sweep's job on SLURM), more local workers than the job's CPUs only slow it down."""
+    cpus = os.environ.get("SLURM_CPUS_PER_TASK") or os.environ.get("SLURM_JOB_CPUS_PER_NODE", "").split("(")[0]
+    if cpus.isdigit() and int(ex.n_workers) * int(ex.threads_per_worker) > int(cpus):
+        log.warning("executor.n_workers: %d local workers x %d threads in a SLURM job of %s CPUs; set "
+                    "executor.n_workers=%s (or hydra.launcher.cpus_per_task)", int(ex.n_workers),
+                    int(ex.threads_per_worker), cpus, cpus)
 
 
 class IgnoreInterrupts(WorkerPlugin):
@@ -138,7 +167,7 @@ def one_line_failures(ex, store_path):
     from distributed.comm.core import CommClosedError
     from distributed.scheduler import KilledWorker
 
-    where = ex.address if ex.name == "distributed" else "the local cluster"
+    where = {"distributed": ex.address, "slurm": "the SLURM cluster"}.get(ex.name, "the local cluster")
     try:
         yield
     except KilledWorker as exc:
@@ -151,7 +180,7 @@ def one_line_failures(ex, store_path):
 
 
 def close(client, cluster) -> None:
-    """Close the client, then the local cluster, quietly and with bounded waits."""
+    """Close the client, then the cluster (a SLURM one cancels its jobs), quietly and with bounded waits."""
     with _quiet():
         try:
             client.close(timeout=10)
@@ -159,9 +188,16 @@ def close(client, cluster) -> None:
             pass
         if cluster is not None:
             try:
-                cluster.close(timeout=20)
+                cluster.close() if hasattr(cluster, "job_ids") else cluster.close(timeout=20)
             except Exception:   # noqa: BLE001
                 pass
+
+
+def provenance(cluster) -> dict:
+    """What a store records of where it ran: the SLURM job ids (replacements included), if any."""
+    if cluster is not None and hasattr(cluster, "job_ids"):
+        return {"slurm_job_ids": json.dumps(cluster.job_ids())}
+    return {}
 
 
 def _own_peak_rss_mib() -> float:

@@ -206,3 +206,74 @@ def run_until(args, when_done: int, action):
     while not lines.empty():
         out.append(lines.get())
     return proc.returncode, "".join(out), "".join(err), at
+
+
+SLURM_SCRIPT = Path(__file__).resolve().parents[2] / ".ci" / "slurm"
+
+
+def _slurm_idle() -> bool:
+    """True when ``sinfo`` (with this process's SLURM_CONF, if any) answers with an idle node."""
+    import shutil
+
+    if shutil.which("sinfo") is None:
+        return False
+    try:
+        res = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return res.returncode == 0 and "idle" in res.stdout.split()
+
+
+@pytest.fixture(scope="session")
+def slurm():
+    """A running one-node Slurm: the one ``SLURM_CONF`` names (``.ci/run`` starts it), else one this fixture
+    starts as root with ``.ci/slurm`` (Debian's slurm-wlm installed) and stops at the end; else a skip with
+    the reason."""
+    import os
+    import shutil
+    import tempfile
+
+    if os.environ.get("SLURM_CONF") and _slurm_idle():
+        yield os.environ["SLURM_CONF"]
+        return
+    if shutil.which("slurmctld") is None or shutil.which("munged") is None:
+        pytest.skip("Slurm is not installed (Debian: .ci/slurm install, as root); .ci/run installs and starts it")
+    if os.geteuid() != 0:
+        pytest.skip("starting slurmctld and slurmd needs root (.ci/run does, as root)")
+    folder = tempfile.mkdtemp(prefix="gs-npwfs-slurm-")   # munged wants a socket folder all can traverse
+    res = subprocess.run([str(SLURM_SCRIPT), "start", folder], capture_output=True, text=True, timeout=120)
+    if res.returncode != 0:
+        subprocess.run([str(SLURM_SCRIPT), "stop", folder], capture_output=True, timeout=60)
+        pytest.fail(f"Slurm is installed but did not start: {(res.stderr or res.stdout).strip()[-500:]}")
+    previous = os.environ.get("SLURM_CONF")
+    os.environ["SLURM_CONF"] = f"{folder}/slurm.conf"
+    try:
+        yield os.environ["SLURM_CONF"]
+    finally:
+        subprocess.run([str(SLURM_SCRIPT), "stop", folder], capture_output=True, timeout=60)
+        if previous is None:
+            os.environ.pop("SLURM_CONF", None)
+        else:
+            os.environ["SLURM_CONF"] = previous
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def squeue(ids=None) -> dict:
+    """``{job id: (name, state)}`` of the queued or running SLURM jobs (only ``ids``, if given)."""
+    res = subprocess.run(["squeue", "-h", "-o", "%i|%j|%T"], capture_output=True, text=True, timeout=30)
+    out = {}
+    for line in res.stdout.splitlines():
+        jid, name, state = line.strip().split("|")
+        if ids is None or jid in ids:
+            out[jid] = (name, state)
+    return out
+
+
+def wait_until_gone(ids, timeout: float) -> float | None:
+    """Seconds until none of ``ids`` is queued or running any more (None: still there after ``timeout``)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if not squeue(set(ids)):
+            return time.monotonic() - t0
+        time.sleep(0.5)
+    return None

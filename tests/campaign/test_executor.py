@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from pipeline.campaign import slurm
 from pipeline.campaign.executor import _own_peak_rss_mib, check, reset_own_peak_rss
 from pipeline.config import ExecutorConfig
 
@@ -27,6 +28,34 @@ def test_scheduler_addresses_are_accepted(address):
 def test_impossible_executors_name_their_key(kw, key):
     with pytest.raises(ValueError, match=rf"^{key}:"):
         check(_ex(**kw))
+
+
+def _slurm(**kw):
+    return _ex(**{"name": "slurm", **kw})
+
+
+@pytest.mark.parametrize("kw, key", [(dict(jobs=0), "executor.jobs"), (dict(cores=0), "executor.cores"),
+                                     (dict(processes=2), "executor.processes"),
+                                     (dict(memory="lots"), "executor.memory"), (dict(memory="0"), "executor.memory"),
+                                     (dict(walltime="2h"), "executor.walltime"),
+                                     (dict(walltime="1:2:3:4"), "executor.walltime"),
+                                     (dict(death_timeout=0), "executor.death_timeout"),
+                                     (dict(job_extra_directives=["qos=debug"]), "executor.job_extra_directives"),
+                                     (dict(python="/no/such/python"), "executor.python")])
+def test_impossible_slurm_executors_name_their_key(kw, key):
+    with pytest.raises(ValueError, match=rf"^{key}:"):
+        check(_slurm(**kw))
+
+
+@pytest.mark.parametrize("walltime", ["30", "30:00", "04:00:00", "2-00", "2-12:00", "1-00:00:00"])
+def test_slurm_time_formats_pass_the_config_check(walltime):
+    slurm.check_config(_slurm(walltime=walltime, processes=2, cores=4, job_extra_directives=["--qos=debug"]))
+
+
+def test_slurm_without_sbatch_on_path_says_so(tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    with pytest.raises(ValueError, match=r"^executor.name: slurm needs Slurm's sbatch on PATH"):
+        check(_slurm())
 
 
 def test_memory_limits_dask_understands_pass():
