@@ -20,6 +20,8 @@ from contextlib import contextmanager
 
 from distributed import WorkerPlugin
 
+from pipeline.campaign import slurm
+
 log = logging.getLogger(__name__)
 
 _QUIET = ("distributed", "tornado", "asyncio")
@@ -49,8 +51,6 @@ def check(ex) -> None:
             except ValueError:
                 raise ValueError(f"executor.memory_limit: {limit!r} is not 'auto' or a size like '4GiB'") from None
     elif ex.name == "slurm":
-        from pipeline.campaign import slurm
-
         slurm.check(ex)
     else:
         raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed | slurm)")
@@ -87,12 +87,10 @@ def connect(ex, folder=None):
     logging.getLogger("distributed.client").setLevel(logging.CRITICAL)
     timeout = float(ex.connect_timeout)
     if ex.name == "slurm":
-        from pipeline.campaign.slurm import SlurmError, SlurmJobs
-
-        jobs = SlurmJobs(ex, folder)
+        jobs = slurm.SlurmJobs(ex, folder)
         try:
             return jobs.start(timeout), jobs
-        except SlurmError as exc:
+        except slurm.SlurmError as exc:
             jobs.close()
             raise ExecutorError(str(exc)) from None
         except BaseException:   # interrupted while waiting: cancel what was submitted
@@ -188,14 +186,14 @@ def close(client, cluster) -> None:
             pass
         if cluster is not None:
             try:
-                cluster.close() if hasattr(cluster, "job_ids") else cluster.close(timeout=20)
+                cluster.close() if isinstance(cluster, slurm.SlurmJobs) else cluster.close(timeout=20)
             except Exception:   # noqa: BLE001
                 pass
 
 
 def provenance(cluster) -> dict:
     """What a store records of where it ran: the SLURM job ids (replacements included), if any."""
-    if cluster is not None and hasattr(cluster, "job_ids"):
+    if isinstance(cluster, slurm.SlurmJobs):
         return {"slurm_job_ids": json.dumps(cluster.job_ids())}
     return {}
 

@@ -90,8 +90,12 @@ def _squeue(ids) -> dict:
     """``{job id: (name, state, reason)}`` of the listed jobs that Slurm still knows (queued or running)."""
     if not ids:
         return {}
-    res = subprocess.run(["squeue", "-h", "-j", ",".join(sorted(ids)), "-o", "%i|%j|%T|%r"],
-                         capture_output=True, text=True, timeout=30)
+    try:
+        res = subprocess.run(["squeue", "-h", "-j", ",".join(sorted(ids)), "-o", "%i|%j|%T|%r"],
+                             capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError) as exc:   # a slow controller: we only lose information
+        log.warning("slurm: squeue did not answer (%s)", type(exc).__name__)
+        return {}
     out = {}
     for line in res.stdout.splitlines():
         parts = line.strip().split("|")
@@ -102,7 +106,11 @@ def _squeue(ids) -> dict:
 
 def _scancel(ids) -> None:
     if ids:
-        subprocess.run(["scancel", *sorted(ids)], capture_output=True, text=True, timeout=30)
+        try:
+            subprocess.run(["scancel", *sorted(ids)], capture_output=True, text=True, timeout=30)
+        except (OSError, subprocess.SubprocessError) as exc:
+            log.warning("slurm: scancel %s failed (%s): cancel them by hand", " ".join(sorted(ids)),
+                        type(exc).__name__)
 
 
 def cancel_orphans(jobs_file: Path) -> list[str]:
@@ -157,8 +165,9 @@ class SlurmJobs:
         if res.returncode != 0:
             lines = [ln.replace("sbatch: error: ", "").strip() for ln in res.stderr.splitlines() if ln.strip()]
             why = "; ".join(dict.fromkeys(ln for ln in lines if not ln.startswith("Batch job submission")))
-            raise SlurmError(f"executor.queue: SLURM refuses the worker job ({self.ex.cores} cores, "
-                             f"{self.ex.memory}, {self.ex.walltime}) on {_queue(self.ex)}: {why or 'sbatch failed'}")
+            raise SlurmError(f"executor.queue: SLURM refuses the worker job (cores={self.ex.cores}, "
+                             f"memory={self.ex.memory}, walltime={self.ex.walltime}) on {_queue(self.ex)}: "
+                             f"{why or 'sbatch failed'}")
 
     def start(self, timeout: float):
         """Submit the jobs and wait for a first worker; returns the connected client.
@@ -222,17 +231,14 @@ class SlurmJobs:
 
     def close(self) -> None:
         """Cancel every job of the run, stop the cluster, remove the jobs file (and an empty log folder)."""
-        if self.keeper is not None:
-            self.cluster.loop.add_callback(self.keeper.stop)
         try:
+            if self.keeper is not None:
+                self.cluster.loop.add_callback(self.keeper.stop)
             self._record()
             self.cluster.close(timeout=20)
         except Exception:   # noqa: BLE001 -- scancel below is what must happen
             pass
-        try:
-            _scancel(self.seen)   # idempotent: a job dask-jobqueue cancelled already is simply gone
-        except (OSError, subprocess.SubprocessError):
-            pass
+        _scancel(self.seen)   # idempotent: a job dask-jobqueue cancelled already is simply gone
         if self.jobs_file is not None:
             self.jobs_file.unlink(missing_ok=True)
             self.jobs_file.with_suffix(".tmp").unlink(missing_ok=True)
