@@ -9,9 +9,9 @@ cluster).
 """
 
 import json
-import os
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -163,7 +163,7 @@ def test_a_sweep_on_slurm_with_a_cancelled_job_reruns_only_that_job(slurm, tmp_p
     import numpy as np
 
     root = tmp_path / "sweep"
-    proc = subprocess.Popen([os.sys.executable, "-m", "pipeline", *SWEEP, f"results_dir={root}"],
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", *SWEEP, f"results_dir={root}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     victim, deadline = None, time.monotonic() + 120
     while victim is None and time.monotonic() < deadline and proc.poll() is None:
@@ -185,7 +185,7 @@ def test_a_sweep_on_slurm_with_a_cancelled_job_reruns_only_that_job(slurm, tmp_p
     assert store.done_mask(seed1 / "data.zarr").all()
     untouched = chunk_files(seed1 / "data.zarr")
 
-    res = subprocess.run([os.sys.executable, "-m", "pipeline", *SWEEP, f"results_dir={root}"],
+    res = subprocess.run([sys.executable, "-m", "pipeline", *SWEEP, f"results_dir={root}"],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
     assert store.done_mask(seed0 / "data.zarr").all()
