@@ -236,7 +236,8 @@ def slurm():
     if os.environ.get("SLURM_CONF") and _slurm_idle():
         yield os.environ["SLURM_CONF"]
         return
-    if shutil.which("slurmctld") is None or shutil.which("munged") is None:
+    daemons = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/sbin"])   # not on a user's PATH
+    if shutil.which("slurmctld", path=daemons) is None or shutil.which("munged", path=daemons) is None:
         pytest.skip("Slurm is not installed (Debian: .ci/slurm install, as root); .ci/run installs and starts it")
     if os.geteuid() != 0:
         pytest.skip("starting slurmctld and slurmd needs root (.ci/run does, as root)")

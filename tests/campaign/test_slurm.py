@@ -36,8 +36,9 @@ def _stored_ids(out_dir) -> list[str]:
 
 
 def test_a_cancelled_worker_job_is_replaced_and_changes_nothing(long_reference, slurm, tmp_path, monkeypatch):
+    # One worker job: once it is cancelled the run can only finish on its replacement, however fast it goes.
     # A lost worker is given up after distributed.deploy.lost-worker-timeout (15 s by default, for workers
-    # that reconnect): 2 s here, so that the replacement job starts well before this short run ends.
+    # that reconnect): 2 s here, to keep the test short.
     monkeypatch.setenv("DASK_DISTRIBUTED__DEPLOY__LOST_WORKER_TIMEOUT", "2s")
     out_dir = tmp_path / "run"
     cancelled = []
@@ -46,13 +47,14 @@ def test_a_cancelled_worker_job_is_replaced_and_changes_nothing(long_reference, 
         cancelled.append(_job_ids(out_dir)[0])
         subprocess.run(["scancel", cancelled[0]], check=True, timeout=30)
 
-    rc, out, err, at = run_until((*LONG, *SLURM, f"results_dir={out_dir}"), 8, cancel_one)
+    one_job = tuple(a for a in SLURM if not a.startswith("executor.jobs=")) + ("executor.jobs=1",)
+    rc, out, err, at = run_until((*LONG, *one_job, f"results_dir={out_dir}"), 8, cancel_one)
     assert rc == 0, err[-3000:]
     assert at is not None and at[0] < at[1], f"the job was not cancelled mid-run ({at})"
     assert "Traceback" not in out + err, err[-3000:]
     assert_same_data(long_reference.arrays, out_dir, "slurm with a cancelled worker job vs local")
     ids = _stored_ids(out_dir)
-    assert cancelled[0] in ids and len(ids) >= 3, f"no replacement job was submitted: {ids}"
+    assert cancelled[0] in ids and len(ids) >= 2, f"no replacement job was submitted: {ids}"
     assert "submitting a replacement" in out
     assert not squeue(set(ids)), "the run's jobs outlived it"
     assert not (out_dir / JOBS_FILE).exists()
@@ -173,7 +175,8 @@ def test_a_sweep_on_slurm_with_a_cancelled_job_reruns_only_that_job(slurm, tmp_p
         except (StopIteration, OSError, KeyError, ValueError):
             continue
         if done.sum() >= 2:
-            victim = next(j for j in squeue() if j.endswith("_0"))   # the array task of seed=0
+            victim = next((j for j in squeue() if j.endswith("_0")), "")   # the array task of seed=0
+            assert victim, "the seed=0 job finished before it could be cancelled"
             subprocess.run(["scancel", victim], check=True, timeout=30)
     out, _ = proc.communicate(timeout=180)
     assert victim is not None, out[-3000:]
