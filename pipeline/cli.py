@@ -56,7 +56,7 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
     from hydra import compose
 
     from pipeline.campaign import executor
-    from pipeline.campaign.engine import run
+    from pipeline.campaign.engine import fresh_dirs, remove_if_empty, run
 
     overrides = [o for o in HydraConfig.get().overrides.task
                  if not o.split("=", 1)[0].lstrip("+~") in ("study", "results_dir", "cache_dir")]
@@ -68,13 +68,12 @@ def _run_all(cfg: DictConfig, root: Path) -> None:
         # One cluster for every study: its workers keep the models, bases and matrices they built
         # (per-process caches keyed by config), and nine cluster start-ups become one.
         executor.check(cfg.executor)
-        fresh = not root.exists()
+        fresh = fresh_dirs(root)
         root.mkdir(parents=True, exist_ok=True)   # executor=slurm keeps its job list and logs there
         try:
             client, cluster = executor.connect(cfg.executor, root)
         except BaseException:
-            if fresh and not any(root.iterdir()):
-                root.rmdir()
+            remove_if_empty(fresh)   # a refused executor leaves no folder, as a single run's does
             raise
     try:
         for name, sub in zip(REGISTRY, subs):

@@ -203,7 +203,7 @@ class _Progress:
             self.bar.close()
 
 
-def _fresh_dirs(out: Path) -> list[Path]:
+def fresh_dirs(out: Path) -> list[Path]:
     """The folders ``out.mkdir(parents=True)`` would create, deepest first."""
     made, p = [], out.resolve()
     while not p.exists():
@@ -212,7 +212,7 @@ def _fresh_dirs(out: Path) -> list[Path]:
     return made
 
 
-def _remove_if_empty(dirs: list[Path]) -> None:
+def remove_if_empty(dirs: list[Path]) -> None:
     for d in dirs:
         try:
             d.rmdir()
@@ -311,7 +311,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     digest = store.config_hash(computation_payload(cfg, study))
     todo = _todo(layout, batch_size)
 
-    fresh = _fresh_dirs(out)
+    fresh = fresh_dirs(out)
     out.mkdir(parents=True, exist_ok=True)
     try:
         with ResultsLock(out):
@@ -341,7 +341,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
                 if own is not None:
                     executor.close(own, cluster)
     finally:
-        _remove_if_empty(fresh)
+        remove_if_empty(fresh)
     return out
 
 

@@ -1,8 +1,11 @@
+import os
 import queue
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -213,8 +216,6 @@ SLURM_SCRIPT = Path(__file__).resolve().parents[2] / ".ci" / "slurm"
 
 def _slurm_idle() -> bool:
     """True when ``sinfo`` (with this process's SLURM_CONF, if any) answers with an idle node."""
-    import shutil
-
     if shutil.which("sinfo") is None:
         return False
     try:
@@ -229,10 +230,6 @@ def slurm():
     """A running one-node Slurm: the one ``SLURM_CONF`` names (``.ci/run`` starts it), else one this fixture
     starts as root with ``.ci/slurm`` (Debian's slurm-wlm installed) and stops at the end; else a skip with
     the reason."""
-    import os
-    import shutil
-    import tempfile
-
     if os.environ.get("SLURM_CONF") and _slurm_idle():
         yield os.environ["SLURM_CONF"]
         return
