@@ -51,9 +51,21 @@ def resolve_backend(backend, n: int) -> str:
     return backend
 
 
+#: Pupil pixels across per FFT pixel that :func:`time_backends` prunes to (q = 4, the paper's sampling).
+PUPIL_FRACTION = 0.25
+
+
 def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, repeats: int = 5,
-                  min_seconds: float = 0.05) -> dict:
-    """Median wall time of one forward + inverse transform pair, per length and backend.
+                  min_seconds: float = 0.05, pupil_fraction: float = PUPIL_FRACTION) -> dict:
+    """Median wall time of the transforms of one GS iteration, per length and backend.
+
+    What the models run, as they run it: a pruned forward transform of a
+    zero-padded pupil (:meth:`FFT2.forward_padded`), a full inverse, a full
+    forward, and a pruned inverse cropped to the pupil
+    (:meth:`FFT2.inverse_cropped`) — a GS iteration's four, and the
+    measurement's first two. Timing the pruned transforms matters: a library's
+    one-axis transforms can be much slower than its 2-D ones (mkl_fft's were
+    10x through ``fftn``).
 
     Parameters
     ----------
@@ -63,29 +75,39 @@ def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, re
         CPU backends to time; default every installed one.
     dtype : numpy complex dtype
     batch : int
-        Frames per call (the stacked case is what the models run).
+        Frames per call (1: the models run frame by frame).
     repeats : int
         Timed calls per length and backend; each call loops for at least
         ``min_seconds`` (s) so that small lengths are timed above the clock's noise.
+    pupil_fraction : float
+        Pupil pixels across per transform pixel (``1 / q``).
 
     Returns
     -------
-    dict: ``{n: {backend: milliseconds per pair}}``.
+    dict: ``{n: {backend: milliseconds per iteration's transforms}}``.
     """
     backends = available_backends() if backends is None else tuple(backends)
     rng = np.random.default_rng(0)
     out = {}
     for n in sorted({int(v) for v in lengths}):
-        x = (rng.normal(size=(batch, n, n)) + 1j * rng.normal(size=(batch, n, n))).astype(dtype)
+        p = max(1, min(n, int(round(pupil_fraction * n))))
+        box = (rng.normal(size=(batch, p, p)) + 1j * rng.normal(size=(batch, p, p))).astype(dtype)
         out[n] = {}
         for name in backends:
-            fft, work = FFT2(name), x.copy()
-            fft.inverse(fft.forward(work, out=work), out=work)      # warm-up: plans, twiddles, pages
+            fft = FFT2(name)
+            work, rows = np.empty((batch, n, n), dtype), np.empty((batch, p, n), dtype)
+
+            def iteration():
+                fft.forward_padded(box, n, out=work, rows=rows)
+                fft.forward(fft.inverse(work, out=work), out=work)
+                fft.inverse_cropped(work, p, out=rows)
+
+            iteration()                                       # warm-up: plans, twiddles, pages
             times = []
             for _ in range(int(repeats)):
                 k, t0 = 0, time.perf_counter()
                 while True:
-                    fft.inverse(fft.forward(work, out=work), out=work)
+                    iteration()
                     k += 1
                     el = time.perf_counter() - t0
                     if el >= min_seconds:
@@ -208,13 +230,15 @@ class FFT2:
         """
         p = box.shape[-1]
         o = (n - p) // 2
-        rows[..., o:o + p] = box
+        centre = rows[..., o:o + p]
+        if not (box.shape == centre.shape and box.strides == centre.strides
+                and box.__array_interface__["data"][0] == centre.__array_interface__["data"][0]):
+            centre[...] = box                  # (GS hands the box in place: nothing to copy then)
         rows[..., :o] = 0
         rows[..., o + p:] = 0
-        rows = self._run(rows, rows, (-1,), True)
         out[..., :o, :] = 0
         out[..., o + p:, :] = 0
-        out[..., o:o + p, :] = rows
+        self._run(rows, out[..., o:o + p, :], (-1,), True)     # the rows' transforms land in out
         return self._run(out, out, (-2,), True)
 
     def inverse_cropped(self, x, p: int, out):
@@ -227,8 +251,7 @@ class FFT2:
         n = x.shape[-1]
         o = (n - p) // 2
         x = self._run(x, x, (-2,), False)
-        out[...] = x[..., o:o + p, :]
-        out = self._run(out, out, (-1,), False)
+        out = self._run(x[..., o:o + p, :], out, (-1,), False)   # the kept rows, straight into out
         return out[..., o:o + p]
 
     def _run(self, x, out, axes, forward):
@@ -250,20 +273,26 @@ class FFT2:
 
 
     def _mkl(self, x, out, axes, forward):
-        # mkl_fft's norm="ortho" on a stacked (B, ...) input has divided by sqrt(B N^2), not
-        # sqrt(N^2) (mkl_fft 2.x): take its unnormalised transforms and scale here.
-        n = 1
-        for a in axes:
-            n *= x.shape[a]
-        if forward:
-            res = _mkl_fft.fftn(x, axes=axes, workers=self.threads)
-            scale = 1 / np.sqrt(n)
-        else:
-            res = _mkl_fft.ifftn(x, axes=axes, workers=self.threads)   # divides by n
-            scale = np.sqrt(n)
+        # One (H, W) frame at a time, a single axis through fft() rather than fftn(): mkl_fft 2.3's
+        # fftn over a stack, or over one axis, takes a path 10x slower at 432² (and its norm="ortho"
+        # on a stack divides by the stack's size too); per frame its "ortho" is right.
         if out is None:
-            out = res
-        elif res is not out:
+            out = x.copy()
+        elif out is not x:
+            out[...] = x
+        frames = out.reshape((-1,) + out.shape[-2:])
+        if not np.shares_memory(frames, out):       # a strided out that only a copy can reshape
+            res = self._mkl(np.ascontiguousarray(out), None, axes, forward)
             out[...] = res
-        out *= out.real.dtype.type(scale)
+            return out
+        if len(axes) == 2:
+            f = _mkl_fft.fft2 if forward else _mkl_fft.ifft2
+            kw = {"axes": axes}
+        else:
+            f = _mkl_fft.fft if forward else _mkl_fft.ifft
+            kw = {"axis": axes[0]}
+        for frame in frames:
+            res = f(frame, norm="ortho", workers=self.threads, overwrite_x=True, **kw)
+            if res is not frame:
+                frame[...] = res
         return out

@@ -3,7 +3,8 @@
 Which library is fastest depends on the transform length and the CPU (on
 one Intel machine MKL took 0.45 ms at 432² and ducc0 0.98 ms, while at 424²
 ducc0 was twice as fast as MKL). The driver times every installed CPU
-backend at the lengths a study runs (:func:`pipeline.fft.time_backends`),
+backend at the lengths a study runs, on the transforms a GS iteration runs
+(pruned ones included: :func:`pipeline.fft.time_backends`),
 keeps the timings in ``cache_dir/fft-timings-<machine>.json`` so that the
 next run on this machine measures nothing, and writes the choice into the
 config (``system.fft_plan``) that every task receives. The plan is measured
@@ -89,7 +90,10 @@ def resolve(cfg, lengths: dict) -> dict | None:
 def _timings(cache_dir, lengths: list, dtype: str) -> dict:
     """``{str(n): {backend: ms}}`` for ``lengths``, from the cache where measured before on this machine."""
     m = machine()
-    path = Path(cache_dir) / f"fft-timings-{config_hash({**m, 'dtype': dtype})}.json" if cache_dir else None
+    # What is timed is in the key: timings of full forward + inverse pairs (before the pruned GS
+    # transforms were timed) are not reused.
+    key = {**m, "dtype": dtype, "timed": "gs-iteration-transforms"}
+    path = Path(cache_dir) / f"fft-timings-{config_hash(key)}.json" if cache_dir else None
     known = {}
     if path is not None and path.exists():
         try:

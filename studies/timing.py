@@ -3,7 +3,11 @@
 The timers are :mod:`pipeline.timers` (configurations interleaved round by
 round, medians after a warm-up); ratios (speed-up, floor ratio) compare
 numbers from the same run. The model timed is the ``system``'s sensor
-(``system.q``, ``system.mask``) at ``study.pupil_px``. Timing numbers are, by
+(``system.q``, ``system.mask``) at ``study.pupil_px``. The pipeline's GS runs
+on the FFT library the campaign's plan picks at its length (``system.fft_plan``
+of ``fft_backend=auto``, as every study gets it, or the pinned backend) with
+the default elementwise kernels; beside it, the same iteration on every
+installed library with each kernel implementation. Timing numbers are, by
 nature, not reproducible bit for bit.
 """
 
@@ -21,16 +25,20 @@ import numpy as np
 
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.fft import fastest, fft_length, time_backends
+from pipeline.fft import FFT2, available_backends, fft_length, resolve_backend
 from pipeline.figures import timing as figures
+from pipeline import kernels as gs_kernels
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.report import claims as C
 from pipeline.system import plain_config
 from pipeline.timers import FFT_LIBRARIES as FFT_BACKENDS
 from pipeline.timers import naive_gs, time_calls, time_fft_table, timing_model
+from studies.fft_plan import study_hooks
 
 DTYPES = ("complex64", "complex128")
 IMPLS = ("naive_numpy_complex128", "pipeline", "pipeline_exact")
+POLICIES = ("fast", "exact")                  # fft_size of the pipeline and pipeline_exact GS
+KERNELS = ("numba", "numpy")                  # the GS iteration's elementwise steps (pipeline.kernels)
 PAPER = {"fft_ms": {"424": {"numpy": 7.1}, "448": {"numpy": 3.2}, "212": {"fftw": 0.64}},
          "machine": "SEAL control computer"}
 
@@ -68,7 +76,8 @@ def coords(cfg) -> dict:
     return {"run": np.arange(1), "size": np.asarray(cfg.study.sizes), "backend": np.asarray(FFT_BACKENDS),
             "dtype": np.asarray(DTYPES), "workers": np.asarray([1, 2]), "impl": np.asarray(IMPLS),
             "batch": np.asarray(cfg.study.batches), "threads": np.asarray([1, 2]),
-            "mode": np.asarray(["one_core", "two_workers", "two_threads", "two_threads_batch8"])}
+            "mode": np.asarray(["one_core", "two_workers", "two_threads", "two_threads_batch8"]),
+            "policy": np.asarray(POLICIES), "kernels": np.asarray(KERNELS)}
 
 
 def variables(cfg) -> dict:
@@ -84,8 +93,12 @@ def variables(cfg) -> dict:
                                reproducible=False),
         "gs_fft_size": Variable(("impl",), np.int64, "px", "FFT size of each implementation's GS loop"),
         "gs_backend": Variable(("impl",), np.int64, "", "FFT library of each implementation's GS loop, as an index "
-                                                       "into backend (the fastest installed at its length, as "
-                                                       "fft_backend=auto picks)", reproducible=False),
+                                                       "into backend (the campaign's plan at its length)",
+                               reproducible=False),
+        "gs_backend_iteration_ms": Variable(("policy", "backend", "kernels"), np.float64, "ms",
+                                            "median time of one GS iteration (one frame, one thread) on each FFT "
+                                            "library and kernel implementation (NaN: not installed)",
+                                            reproducible=False),
     }
 
 
@@ -97,34 +110,56 @@ def _model_args(cfg) -> tuple:
     return float(cfg.system.q), plain_config(cfg.system.mask)
 
 
-def gs_backends(cfg) -> dict:
-    """``{impl: backend}``: each pipeline GS on the installed backend fastest at its FFT length (as auto picks)."""
+def fft_lengths(cfg) -> dict:
+    """``{impl: n}``: the FFT length of each pipeline GS (what the plan hook resolves)."""
     p, (q, _) = int(cfg.study.pupil_px), _model_args(cfg)
-    lengths = {impl: fft_length(p, q, policy) for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact"))}
-    plan = fastest(time_backends(set(lengths.values()), repeats=3))
-    return {impl: plan[str(n)] for impl, n in lengths.items()}
+    return {impl: fft_length(p, q, policy) for impl, policy in zip(IMPLS[1:], POLICIES)}
 
 
-def time_gs(cfg, backends) -> np.ndarray:
+def gs_backends(cfg) -> dict:
+    """``{impl: backend}``: the library the campaign's plan runs each pipeline GS's length on.
+
+    ``system.fft_plan`` (resolved by the driver for ``fft_backend=auto``: the
+    plan hook times the GS transforms at these lengths) or the pinned
+    ``system.fft_backend``; a length the plan does not hold gets auto's default.
+    """
+    backend = cfg.system.fft_backend
+    plan = {str(k): str(v) for k, v in (cfg.system.get("fft_plan") or {}).items()} if backend == "auto" else backend
+    return {impl: FFT2(resolve_backend(plan, n)).backend for impl, n in fft_lengths(cfg).items()}
+
+
+def time_gs(cfg, backends) -> tuple[np.ndarray, np.ndarray]:
+    """``gs_iteration_ms`` (impl, batch, threads) and ``gs_backend_iteration_ms`` (policy, backend, kernels)."""
     s = cfg.study
     k, p, (q, mask) = int(s.gs_iterations), int(s.pupil_px), _model_args(cfg)
     phase = np.random.default_rng(1).normal(size=(max(s.batches), p, p)) * 0.3
     runs = {}
     for t_i, threads in enumerate((1, 2)):
-        for impl, policy in (("pipeline", "fast"), ("pipeline_exact", "exact")):
+        for impl, policy in zip(IMPLS[1:], POLICIES):
             model = timing_model(p, q, mask, policy, threads, backend=backends[impl])
             gs = GerchbergSaxton(model)
             images = model.image(phase)
             for b_i, b in enumerate(s.batches):
-                runs[(IMPLS.index(impl), b_i, t_i)] = (lambda g=gs, im=images[:b]: g.reconstruct(im, n_iter=k))
+                runs[("impl", IMPLS.index(impl), b_i, t_i)] = (lambda g=gs, im=images[:b]: g.reconstruct(im, n_iter=k))
+    for i, policy in enumerate(POLICIES):
+        for j, backend in enumerate(FFT_BACKENDS):
+            if backend not in available_backends():
+                continue
+            model = timing_model(p, q, mask, policy, 1, backend=backend)
+            image = model.image(phase[0])
+            for m, name in enumerate(KERNELS):
+                if name in gs_kernels.available():
+                    gs = GerchbergSaxton(model, kernels=name)
+                    runs[("backend", i, j, m)] = (lambda g=gs, im=image: g.reconstruct(im, n_iter=k))
     exact = timing_model(p, q, mask, "exact", 1, np.complex128)
     image0 = exact.image(phase[0])
-    runs[(0, list(s.batches).index(1) if 1 in s.batches else 0, 0)] = \
+    runs[("impl", 0, list(s.batches).index(1) if 1 in s.batches else 0, 0)] = \
         lambda: naive_gs(image0, exact.pupil, exact.mask_field, k)
-    out = np.full((len(IMPLS), len(s.batches), 2), np.nan)
+    by_impl = np.full((len(IMPLS), len(s.batches), 2), np.nan)
+    by_backend = np.full((len(POLICIES), len(FFT_BACKENDS), len(KERNELS)), np.nan)
     for key, ms in time_calls(runs, int(s.gs_repeats), per_call=k).items():
-        out[key] = ms
-    return out
+        (by_impl if key[0] == "impl" else by_backend)[key[1:]] = ms
+    return by_impl, by_backend
 
 
 def _spawn(cfg, p, seconds, threads, batch, backend):
@@ -153,7 +188,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
     sizes = [fft_length(p, q, "exact"), fft_length(p, q, "fast"), fft_length(p, q, "exact")]
     backends = gs_backends(cfg)
     fft_ms = time_fft_table(list(s.sizes), list(DTYPES), (1, 2), int(s.fft_repeats), int(s.fft_calls))
-    return {"fft_ms": fft_ms, "gs_iteration_ms": time_gs(cfg, backends),
+    by_impl, by_backend = time_gs(cfg, backends)
+    return {"fft_ms": fft_ms, "gs_iteration_ms": by_impl, "gs_backend_iteration_ms": by_backend,
             "throughput": measure_throughput(cfg, backends["pipeline"]), "gs_fft_size": np.asarray(sizes),
             "gs_backend": np.asarray([FFT_BACKENDS.index(b) for b in ("numpy", backends["pipeline"],
                                                                       backends["pipeline_exact"])])}
@@ -201,8 +237,21 @@ def summary(ds) -> dict:
                                     "two_core_ratio": _num(tp[two] / tp["one_core"]) if tp["one_core"] else None,
                                     "all": tp}
     lib = {str(i): str(ds["backend"].values[int(b)]) for i, b in zip(ds["impl"].values, ds["gs_backend"].values)}
+    kern = ds.attrs.get("gs_kernels", "numpy")
+    out["fft_plan"] = {"fft_backend": ds.attrs.get("fft_backend", "auto"),
+                       "plan": json.loads(ds.attrs.get("fft_plan") or "{}"),
+                       "gs": {impl: {"n_fft": n_of[impl], "backend": lib[impl]} for impl in IMPLS[1:]}}
+    out["gs_kernels"] = kern
+    by = ds["gs_backend_iteration_ms"]
+    out["gs_backend_iteration_ms"] = {
+        f"{policy} (n_fft={n_of[impl]})": {
+            str(b): {str(k): _num(by.sel(policy=policy, backend=b, kernels=k)) for k in ds["kernels"].values}
+            for b in ds["backend"].values if np.isfinite(by.sel(policy=policy, backend=b)).any()}
+        for impl, policy in zip(IMPLS[1:], POLICIES)}
+    out["gpu_check"] = "not run: no GPU has been lent to this project's sessions (benchmarks/gpu_check.py)"
     out["policy"] = {"pipeline": f"fft_size=fast (n_fft={n_of['pipeline']}), complex64, "
-                                 f"pruned pupil-plane FFTs, in-place projections, {lib['pipeline']} (fastest here)",
+                                 f"pruned pupil-plane FFTs, {kern} kernels for the elementwise steps, "
+                                 f"{lib['pipeline']} (the campaign's plan at n_fft={n_of['pipeline']})",
                      "pipeline_exact": f"fft_size=exact (n_fft={n_of['pipeline_exact']}), "
                                        f"{lib['pipeline_exact']}, otherwise the same",
                      "naive_numpy_complex128": f"numpy.fft.fft2, complex128, angle/exp (n_fft={n_of['pipeline_exact']})"}
@@ -236,5 +285,5 @@ CLAIMS = (
 STUDY = Study(name="timing", schema=TimingConfig, coords=coords, case_dims=("run",), batch_dim="run",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
-              attrs={"cpu": _cpu_model(), "cores": os.cpu_count()}, unhashed=("system.fft_plan",),
-              paper=PAPER, claims=CLAIMS)
+              attrs={"cpu": _cpu_model(), "cores": os.cpu_count(), "gs_kernels": gs_kernels.kernels().name},
+              paper=PAPER, claims=CLAIMS, **study_hooks(fft_lengths))

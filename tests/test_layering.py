@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Modules of the numerical core (a package name covers its submodules).
 CORE = ("pipeline.optics", "pipeline.reconstruct", "pipeline.basis", "pipeline.bench", "pipeline.control",
-        "pipeline.atmosphere", "pipeline.noise", "pipeline.fft", "pipeline.system", "pipeline.timers",
-        "pipeline.hcipy_import")
+        "pipeline.atmosphere", "pipeline.noise", "pipeline.fft", "pipeline.kernels", "pipeline.system",
+        "pipeline.timers", "pipeline.hcipy_import")
 CAMPAIGN = ("pipeline.campaign",)
 READERS = ("pipeline.figures", "pipeline.report")
 THIRD_PARTY_OFF_CORE = ("hydra", "omegaconf", "dask", "distributed", "xarray", "zarr")

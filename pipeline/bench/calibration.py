@@ -25,6 +25,8 @@ so it is absorbed in the tilts, and the model pupil sits at the grid centre.
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -242,12 +244,18 @@ def recentred_mean(frames, centres, levels, n_pupil: int) -> np.ndarray:
     return np.clip(np.mean(stack, axis=0), 0, None)
 
 
+@functools.lru_cache(maxsize=16)
 def grey_disk(n_px: int, diameter: float, oversample: int = 8) -> np.ndarray:
-    """Transmitted area fraction of each pixel of a centred disk of ``diameter`` pixels (any real)."""
+    """Transmitted area fraction of each pixel of a centred disk of ``diameter`` pixels (any real).
+
+    Read-only and kept (the fit asks for the same disk at every evaluation that leaves the scale alone).
+    """
     c = (np.arange(n_px * oversample) + 0.5) / oversample - n_px / 2
     x, y = np.meshgrid(c, c)
     t = (np.hypot(x, y) <= diameter / 2).astype(float)
-    return t.reshape(n_px, oversample, n_px, oversample).mean(axis=(1, 3))
+    out = t.reshape(n_px, oversample, n_px, oversample).mean(axis=(1, 3))
+    out.flags.writeable = False
+    return out
 
 
 def clear_model(n_fft: int, n_pupil: int, diameter: float, tilts_px) -> PyramidModel:

@@ -121,12 +121,14 @@ class FocalMask:
         continuously with the apex ``offset`` and the tilts, as a
         least-squares fit of them needs.
         """
-        fx, fy = focal_coordinates(n, q)
-        x, y = fx - offset[0], fy - offset[1]
+        f = np.fft.fftfreq(n, d=1.0 / n) / q             # focal_coordinates' axis
+        # x along the rows, y down the columns: each weight is computed once per column or row and
+        # broadcast (the same arithmetic per pixel as on full grids, at a fraction of the passes).
+        x, y = (f - offset[0])[None, :], (f - offset[1])[:, None]
         half = 0.5 / q                                   # half a pixel, lambda/D
         wx = np.clip((x + half) / (2 * half), 0, 1)      # fraction of the pixel at x > 0
         wy = np.clip((y + half) / (2 * half), 0, 1)
-        delta = np.zeros(x.shape)
+        delta = np.zeros((n, n))
         for (tx, ty), (sx, sy) in zip(self.tilts, QUADRANT_SIGNS):
             w = (wx if sx > 0 else 1 - wx) * (wy if sy > 0 else 1 - wy)
             delta += w * (tx * x + ty * y)

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from pipeline.kernels import kernels
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil
 from pipeline.optics.sensor import FourierFilterModel, intensity  # noqa: F401 (re-exported)
@@ -79,24 +80,20 @@ class ModulatedPyramid:
         flat = focal.reshape((-1, n, n))
         out = np.zeros(flat.shape, dtype=m.real_dtype)
         buf = np.empty((n, n), dtype=m.dtype)
-        sq = np.empty((2, n, n), dtype=m.real_dtype)
+        k = kernels()
         # One frame at a time through all the points: its few MB stay in cache (2.3x faster
         # accumulation at 432^2 than whole batches), and no temporary is allocated per point.
         # Masks too large to keep are made once per point instead, for every frame.
-        pairs = ([(b, k) for b in range(flat.shape[0]) for k in range(self.n_points)] if self._masks is not None
-                 else [(b, k) for k in range(self.n_points) for b in range(flat.shape[0])])
+        pairs = ([(b, i) for b in range(flat.shape[0]) for i in range(self.n_points)] if self._masks is not None
+                 else [(b, i) for i in range(self.n_points) for b in range(flat.shape[0])])
         mask = None
-        for b, k in pairs:
+        for b, point in pairs:
             if self._masks is not None:
-                mask = self._masks[k]
+                mask = self._masks[point]
             elif b == 0:
-                mask = self._mask(self.angles[k])
-            np.multiply(flat[b], mask, out=buf)
-            e = m.fft.inverse(buf, out=buf)
-            np.multiply(e.real, e.real, out=sq[0])
-            np.multiply(e.imag, e.imag, out=sq[1])
-            out[b] += sq[0]
-            out[b] += sq[1]
+                mask = self._mask(self.angles[point])
+            k.multiply_into(buf, flat[b], mask)
+            k.add_intensity(out[b], m.fft.inverse(buf, out=buf))
         out /= self.n_points
         return out.reshape(focal.shape)
 

@@ -19,6 +19,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from pipeline.fft import FFT2, resolve_backend
+from pipeline.kernels import kernels
 from pipeline.optics.pupil import pad
 
 
@@ -106,9 +107,9 @@ def intensity(field: np.ndarray, dtype) -> np.ndarray:
     """``|field|**2`` in ``dtype``, a frame at a time (one frame's arrays stay in cache)."""
     flat = field.reshape((-1,) + field.shape[-2:])
     out = np.empty(flat.shape, dtype)
+    k = kernels()
     for b in range(flat.shape[0]):
-        np.multiply(flat[b].real, flat[b].real, out=out[b])
-        out[b] += flat[b].imag ** 2
+        k.intensity(out[b], flat[b])
     return out.reshape(field.shape)
 
 
@@ -214,7 +215,7 @@ class FourierFilterModel:
     def detector_field(self, phase: np.ndarray) -> np.ndarray:
         """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
         f = self.focal_field(phase)
-        f *= self.mask_field
+        kernels().multiply(f, self.mask_field)
         return self.fft.inverse(f, out=f)
 
     def image(self, phase: np.ndarray) -> np.ndarray:

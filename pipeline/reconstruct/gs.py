@@ -13,7 +13,9 @@ iteration already gives a phase. f-GS replaces the focal amplitude at the
 apex by the square root of a measured PSF in steps 2 and 3.
 
 Amplitude projections are ``x * A / |x|`` (no ``angle``/``exp``), in place on
-preallocated buffers, batched over measurements.
+preallocated buffers; they and the mask products are the fused kernels of
+:mod:`pipeline.kernels` (numba where installed, NumPy otherwise; the two
+agree to the rounding of the field's precision).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.fft import FFT2
+from pipeline.kernels import NumpyKernels, kernels as _kernels
 from pipeline.optics.sensor import Sensor, check_square
 
 
@@ -31,25 +34,6 @@ def _amplitudes(images: np.ndarray, energy: float, dtype) -> np.ndarray:
     if np.any(total <= 0):
         raise ValueError("images: a frame has no positive pixel")
     return np.sqrt(i * (energy / total)).astype(dtype)
-
-
-def _project(xp, x, amplitude, work) -> None:
-    """In place: ``x <- amplitude * x / |x|`` (0 where ``|x| == 0``)."""
-    xp.abs(x, out=work)
-    xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
-    xp.divide(amplitude, work, out=work)
-    x *= work
-
-
-def _project_on_support(xp, x, amp_support, work) -> None:
-    """In place: ``x <- amplitude * x / |x|`` where ``support``, ``x`` unchanged elsewhere."""
-    amp, s, not_s = amp_support
-    xp.abs(x, out=work)
-    xp.maximum(work, np.finfo(work.dtype).tiny, out=work)
-    xp.divide(amp, work, out=work)
-    work *= s
-    work += not_s
-    x *= work
 
 
 class GerchbergSaxton:
@@ -68,10 +52,13 @@ class GerchbergSaxton:
         NumPy arrays).
     threads : int, optional
         Threads per FFT of the loop; default the model's.
+    kernels : {"auto", "numba", "numpy"}
+        The elementwise steps' implementation (:func:`pipeline.kernels.kernels`);
+        on the GPU always CuPy's ufuncs.
     """
 
     def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None,
-                 backend: str | None = None, threads: int | None = None):
+                 backend: str | None = None, threads: int | None = None, kernels: str = "auto"):
         if not isinstance(model, Sensor):
             raise ValueError(f"model: expected a sensor model (pipeline.optics.sensor.Sensor), "
                              f"got {type(model).__name__}")
@@ -86,6 +73,7 @@ class GerchbergSaxton:
             self.fft = FFT2(model.fft.backend if backend is None else backend,
                             model.fft.threads if threads is None else threads)
         xp = self.xp = self.fft.xp
+        self.kernels = _kernels(kernels) if xp is np else NumpyKernels
         self.energy = float(np.sum(a.astype(np.float64) ** 2))
         self.inside = a > 0
         # Step 1 of the first iteration: the phase of a flat wavefront on the detector.
@@ -170,7 +158,7 @@ class GerchbergSaxton:
         imgs = images.reshape((-1, n, n))
         b = imgs.shape[0]
         cd, rd = m.dtype, m.real_dtype
-        xp, fft = self.xp, self.fft
+        xp, fft, k = self.xp, self.fft, self.kernels
         if detector_support is None:
             amp_d = _amplitudes(imgs, self.energy, rd)
             detector = None
@@ -181,7 +169,7 @@ class GerchbergSaxton:
             amp_d = np.sqrt(np.clip(imgs, 0, None) * ds).astype(rd)
             if np.any((amp_d**2).sum(axis=(-2, -1)) <= 0):
                 raise ValueError("images: a frame has no positive pixel on detector_support")
-            detector = (xp.asarray(ds.astype(rd)), xp.asarray((~ds).astype(rd)))
+            detector = xp.asarray(ds)
 
         focal = None
         if focal_amplitude is not None:
@@ -194,11 +182,11 @@ class GerchbergSaxton:
             if support.shape[-2:] != (n, n):
                 raise ValueError(f"focal_support: expected shape (..., {n}, {n}), got {support.shape}")
             fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
-            s = np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)).astype(rd)
+            s = np.ascontiguousarray(np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)))
             # Scale the measured amplitude so the focal plane holds the pupil's energy.
             scale = np.sqrt(self.energy / np.maximum((fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True),
                                                      np.finfo(float).tiny))
-            focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s, 1 - s))
+            focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s))
 
         amp_d = xp.asarray(amp_d)
         rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers
@@ -215,7 +203,7 @@ class GerchbergSaxton:
             det = xp.multiply(amp_d, phasor, dtype=cd)   # step 1, first iteration
         else:  # measured amplitude on the support, the model's field elsewhere
             det = xp.multiply(xp.ones_like(amp_d), field, dtype=cd)
-            _project_on_support(xp, det, (amp_d,) + detector, work)
+            k.project_on_support(det, amp_d, detector, work)
         work_p = xp.empty((b, p, p), rd)
         out = np.empty((len(record), b, p, p), rd)
         last = record[-1]
@@ -225,9 +213,9 @@ class GerchbergSaxton:
             if return_start and it == last:
                 det_start = xp.angle(det)
             x = fft.forward(det, out=det)                     # step 2: back-propagation
-            x *= self._mask_conj
+            k.multiply(x, self._mask_conj)
             if focal is not None:
-                _project_on_support(xp, x, focal, work)
+                k.project_on_support(x, *focal, work)
             # Only the pupil's box of the pupil plane is needed: a pruned inverse FFT.
             yb = fft.inverse_cropped(x, p, out=rows)
             if it == record[k_rec]:
@@ -236,16 +224,16 @@ class GerchbergSaxton:
                 k_rec += 1
                 if it == last:
                     break
-            _project(xp, yb, self.pupil_amplitude, work_p)        # step 3: pupil amplitude
+            k.project(yb, self.pupil_amplitude, work_p)              # step 3: pupil amplitude
             x = fft.forward_padded(yb, n, out=det, rows=rows)  # step 3: propagation (pruned)
             if focal is not None:
-                _project_on_support(xp, x, focal, work)
-            x *= self._mask
+                k.project_on_support(x, *focal, work)
+            k.multiply(x, self._mask)
             d = fft.inverse(x, out=x)                          # step 4: detector amplitude
             if detector is None:
-                _project(xp, d, amp_d, work)
+                k.project(d, amp_d, work)
             else:
-                _project_on_support(xp, d, (amp_d,) + detector, work)
+                k.project_on_support(d, amp_d, detector, work)
             det = d
         out = out[0].reshape(lead + (p, p)) if n_iter is not None else out.reshape((len(record),) + lead + (p, p))
         if not return_start:

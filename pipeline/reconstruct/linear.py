@@ -24,11 +24,14 @@ def normalised_signal(images: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return images / total - ref / ref.sum()
 
 
-def push_pull_columns(sensor, modes: np.ndarray, amplitude: float, batch: int = 8) -> np.ndarray:
+def push_pull_columns(sensor, modes: np.ndarray, amplitude: float, batch: int = 1) -> np.ndarray:
     """Interaction-matrix columns ``(s(+a Z) - s(-a Z)) / (2 a)`` of modes (K, n, n) -> (H*W, K).
 
     The reference cancels in the difference, so any subset of modes can be
-    computed apart (e.g. in parallel) and the columns concatenated.
+    computed apart (e.g. in parallel) and the columns concatenated. ``batch``
+    modes are propagated per call: one at a time is fastest on the CPU (SEAL's
+    4x simulator, 1728² FFTs: 62 ms an image one by one, 82 ms in stacks of 8,
+    whose 190 MB arrays stream through memory on every elementwise pass).
     """
     modes = np.asarray(modes)
     cols = []
@@ -120,7 +123,7 @@ class LinearReconstructor:
     amplitude : float
         Push–pull amplitude, radians rms per mode (small: the linear regime).
     batch : int
-        Modes propagated per call (memory against overhead).
+        Modes propagated per call (see :func:`push_pull_columns`).
 
     Attributes
     ----------
@@ -132,7 +135,7 @@ class LinearReconstructor:
         The flat-wavefront image.
     """
 
-    def __init__(self, sensor, modes: np.ndarray, amplitude: float = 0.01, batch: int = 8):
+    def __init__(self, sensor, modes: np.ndarray, amplitude: float = 0.01, batch: int = 1):
         modes = np.asarray(modes)
         if modes.ndim != 3:
             raise ValueError(f"modes: expected shape (K, n, n), got {modes.shape}")
