@@ -166,6 +166,13 @@ def fft_length(n_pupil: int, q: float, policy: str = "exact") -> int:
     return n
 
 
+def _same_view(a, b) -> bool:
+    """Whether two arrays (NumPy or CuPy) are the same view of the same memory."""
+    def address(x):
+        return x.__array_interface__["data"][0] if hasattr(x, "__array_interface__") else x.data.ptr
+    return a.shape == b.shape and a.strides == b.strides and address(a) == address(b)
+
+
 def _factors(n: int) -> list[int]:
     out, f = [], 2
     while f * f <= n:
@@ -231,9 +238,8 @@ class FFT2:
         p = box.shape[-1]
         o = (n - p) // 2
         centre = rows[..., o:o + p]
-        if not (box.shape == centre.shape and box.strides == centre.strides
-                and box.__array_interface__["data"][0] == centre.__array_interface__["data"][0]):
-            centre[...] = box                  # (GS hands the box in place: nothing to copy then)
+        if not _same_view(box, centre):          # GS hands the box in place: nothing to copy then
+            centre[...] = box
         rows[..., :o] = 0
         rows[..., o + p:] = 0
         out[..., :o, :] = 0
