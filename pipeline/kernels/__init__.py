@@ -5,8 +5,9 @@ replaces amplitudes (detector, pupil, and the apex for f-GS); a measurement
 multiplies by the mask and takes ``|E|**2`` (the modulated pyramid adds it up
 over its modulation points). In NumPy each amplitude replacement
 ``x <- a x / |x|`` is four passes over the arrays (abs, maximum, divide,
-multiply) and a temporary; here it is one loop that reads ``x`` and ``a``
-and writes ``x``. The arithmetic is NumPy's formula for formula
+multiply) and a temporary, and ``|E|**2`` three; here each is one loop that
+reads its inputs once and writes in place. The mask products are one pass in
+NumPy already and stay NumPy's. The arithmetic is NumPy's formula for formula
 (``|x|`` scaled by the larger component, no fast-math), but not its
 instruction sequence (NumPy's SIMD loops fuse multiply-adds where the CPU
 has them), so the two paths agree to the last bits of the field's precision,
@@ -112,15 +113,10 @@ class NumbaKernels:
 
     name = "numba"
 
-    @staticmethod
-    def multiply(x, m):
-        """In place: ``x <- x * m``."""
-        _compiled()._multiply(_frames(x), _frames(m))
-
-    @staticmethod
-    def multiply_into(out, x, m):
-        """``out <- x * m``."""
-        _compiled()._multiply_into(_frames(out), _frames(x), _frames(m))
+    # NumPy's complex product is already one pass at memory speed (432², complex64: 0.08 ms, a compiled
+    # loop the same): the mask products stay NumPy's.
+    multiply = staticmethod(NumpyKernels.multiply)
+    multiply_into = staticmethod(NumpyKernels.multiply_into)
 
     @staticmethod
     def intensity(out, e):

@@ -13,25 +13,6 @@ _jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 @_jit
-def _multiply(x, m):
-    for b in range(x.shape[0]):
-        mb = m[b if m.shape[0] > 1 else 0]
-        xb = x[b]
-        for i in range(x.shape[1]):
-            for j in range(x.shape[2]):
-                xb[i, j] = xb[i, j] * mb[i, j]
-
-
-@_jit
-def _multiply_into(out, x, m):
-    for b in range(x.shape[0]):
-        mb, xb, ob = m[b if m.shape[0] > 1 else 0], x[b], out[b]
-        for i in range(x.shape[1]):
-            for j in range(x.shape[2]):
-                ob[i, j] = xb[i, j] * mb[i, j]
-
-
-@_jit
 def _intensity(out, e, add):
     for b in range(e.shape[0]):
         eb, ob = e[b], out[b]

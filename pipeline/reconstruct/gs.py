@@ -13,9 +13,9 @@ iteration already gives a phase. f-GS replaces the focal amplitude at the
 apex by the square root of a measured PSF in steps 2 and 3.
 
 Amplitude projections are ``x * A / |x|`` (no ``angle``/``exp``), in place on
-preallocated buffers; they and the mask products are the fused kernels of
-:mod:`pipeline.kernels` (numba where installed, NumPy otherwise; the two
-agree to the rounding of the field's precision).
+preallocated buffers, through the kernels of :mod:`pipeline.kernels`
+(fused numba loops where installed, NumPy otherwise; the two agree to the
+rounding of the field's precision).
 """
 
 from __future__ import annotations
