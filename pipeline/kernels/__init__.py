@@ -6,18 +6,21 @@ multiplies by the mask and takes ``|E|**2`` (the modulated pyramid adds it up
 over its modulation points). In NumPy each amplitude replacement
 ``x <- a x / |x|`` is four passes over the arrays (abs, maximum, divide,
 multiply) and a temporary, and ``|E|**2`` three; here each is one loop that
-reads its inputs once and writes in place. The mask products are one pass in
-NumPy already and stay NumPy's. The arithmetic is NumPy's formula for formula
-(``|x|`` scaled by the larger component, no fast-math), but not its
-instruction sequence (NumPy's SIMD loops fuse multiply-adds where the CPU
-has them), so the two paths agree to the last bits of the field's precision,
-not bit for bit (tests compare them against the array's scale).
+reads its inputs once and writes in place. The mask products are not here:
+NumPy's in-place product is one pass at memory speed already (a compiled
+loop was no faster), so the callers keep it. ``|x|`` is computed in the
+field's precision (``sqrt(re² + im²)``, so that the loop vectorises; pixels
+with ``|x|²`` below the smallest normal are redone in float64), where NumPy
+scales by the larger component: the two paths agree to the last bits of the
+field's precision, not bit for bit (tests compare them against the array's
+scale).
 
 Two implementations of one interface, chosen by name (:func:`kernels`):
 ``"numba"`` (``pip install numba``, the ``fast`` extra) and ``"numpy"``, the
 reference and the fallback. ``"auto"`` is numba where it imports, unless the
-environment variable :data:`KERNELS_ENV` names one. Arrays are one frame,
-C-contiguous, complex64 with float32 or complex128 with float64.
+environment variable :data:`KERNELS_ENV` names one. Arrays are (..., H, W)
+views of any strides that reshape to frames without a copy, complex64 with
+float32 or complex128 with float64.
 """
 
 from __future__ import annotations
@@ -42,16 +45,6 @@ class NumpyKernels:
     """The reference: NumPy ufuncs in place, ``work`` a real buffer of ``x``'s shape."""
 
     name = "numpy"
-
-    @staticmethod
-    def multiply(x, m):
-        """In place: ``x <- x * m`` (``m`` complex, broadcast)."""
-        x *= m
-
-    @staticmethod
-    def multiply_into(out, x, m):
-        """``out <- x * m``."""
-        np.multiply(x, m, out=out)
 
     @staticmethod
     def intensity(out, e):
@@ -112,11 +105,6 @@ class NumbaKernels:
     """The same steps as compiled loops (each array read once, nothing allocated)."""
 
     name = "numba"
-
-    # NumPy's complex product is already one pass at memory speed (432², complex64: 0.08 ms, a compiled
-    # loop the same): the mask products stay NumPy's.
-    multiply = staticmethod(NumpyKernels.multiply)
-    multiply_into = staticmethod(NumpyKernels.multiply_into)
 
     @staticmethod
     def intensity(out, e):

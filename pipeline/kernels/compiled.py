@@ -60,6 +60,8 @@ def _project(x, a, tiny, one):
 
 @_jit
 def _project_on_support(x, a, s, tiny, one):
+    # _project with a mask; kept apart: a broadcast all-true support read per pixel stopped the plain
+    # loop from vectorising (0.16 -> 1.06 ms at 432²).
     for b in range(x.shape[0]):
         ab, sb, xb = a[b if a.shape[0] > 1 else 0], s[b if s.shape[0] > 1 else 0], x[b]
         left = 0

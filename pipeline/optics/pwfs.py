@@ -92,7 +92,7 @@ class ModulatedPyramid:
                 mask = self._masks[point]
             elif b == 0:
                 mask = self._mask(self.angles[point])
-            k.multiply_into(buf, flat[b], mask)
+            np.multiply(flat[b], mask, out=buf)
             k.add_intensity(out[b], m.fft.inverse(buf, out=buf))
         out /= self.n_points
         return out.reshape(focal.shape)

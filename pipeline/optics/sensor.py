@@ -215,7 +215,7 @@ class FourierFilterModel:
     def detector_field(self, phase: np.ndarray) -> np.ndarray:
         """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
         f = self.focal_field(phase)
-        kernels().multiply(f, self.mask_field)
+        f *= self.mask_field
         return self.fft.inverse(f, out=f)
 
     def image(self, phase: np.ndarray) -> np.ndarray:

@@ -213,7 +213,7 @@ class GerchbergSaxton:
             if return_start and it == last:
                 det_start = xp.angle(det)
             x = fft.forward(det, out=det)                     # step 2: back-propagation
-            k.multiply(x, self._mask_conj)
+            x *= self._mask_conj
             if focal is not None:
                 k.project_on_support(x, *focal, work)
             # Only the pupil's box of the pupil plane is needed: a pruned inverse FFT.
@@ -228,7 +228,7 @@ class GerchbergSaxton:
             x = fft.forward_padded(yb, n, out=det, rows=rows)  # step 3: propagation (pruned)
             if focal is not None:
                 k.project_on_support(x, *focal, work)
-            k.multiply(x, self._mask)
+            x *= self._mask
             d = fft.inverse(x, out=x)                          # step 4: detector amplitude
             if detector is None:
                 k.project(d, amp_d, work)

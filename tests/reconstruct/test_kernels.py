@@ -34,15 +34,19 @@ def test_fused_steps_equal_numpy_to_rounding(cd, rd):
     """Each step, numba against NumPy: within a few ulps of the array's scale."""
     n = 48
     x = _field((2, n, n), cd, 1)
-    m = np.exp(1j * np.random.default_rng(2).uniform(-np.pi, np.pi, (n, n))).astype(cd)
     a = np.random.default_rng(3).uniform(0, 2, (2, n, n)).astype(rd)
     s = np.random.default_rng(4).random((n, n)) > 0.5
     tol = 4 * _eps(cd)
-    for step, args in (("multiply", (m,)), ("project", (a,)), ("project_on_support", (a, s))):
+    for step, args in (("project", (a,)), ("project_on_support", (a, s))):
         got, ref = x.copy(), x.copy()
-        extra = () if step == "multiply" else (np.empty((2, n, n), rd),)
-        getattr(K.NumbaKernels, step)(got, *args, *extra)
-        getattr(K.NumpyKernels, step)(ref, *args, *extra)
+        getattr(K.NumbaKernels, step)(got, *args, np.empty((2, n, n), rd))
+        getattr(K.NumpyKernels, step)(ref, *args, np.empty((2, n, n), rd))
+        assert np.abs(got - ref).max() <= tol * np.abs(ref).max(), step
+    e = _field((2, n, n), cd, 10)
+    for step in ("intensity", "add_intensity"):
+        got, ref = np.ones((2, n, n), rd), np.ones((2, n, n), rd)
+        getattr(K.NumbaKernels, step)(got, e)
+        getattr(K.NumpyKernels, step)(ref, e)
         assert np.abs(got - ref).max() <= tol * np.abs(ref).max(), step
 
 
@@ -88,9 +92,6 @@ def test_steps_write_through_strided_views(impl):
     k.project(box, np.ones((10, 10), np.float32), np.empty((1, 10, 10), np.float32))
     np.testing.assert_allclose(np.abs(rows[..., 15:25]), 1.0, rtol=1e-6)
     assert np.array_equal(rows[..., :15], before[..., :15]) and np.array_equal(rows[..., 25:], before[..., 25:])
-    m = np.full((10, 10), 1j, np.complex64)
-    k.multiply(box, m)
-    np.testing.assert_allclose(rows[..., 15:25], 1j * (before[..., 15:25] / np.abs(before[..., 15:25])), rtol=1e-5)
 
 
 @needs_numba
