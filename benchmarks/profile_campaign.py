@@ -28,7 +28,7 @@ ACTIVITIES = (
     ("imports and start-up", ("_find_and_load",)),    # first: module-level code of any file runs inside it
     ("bench calibration and fit", ("_calibration_chunk", "pipeline/bench/calibration.py", "pipeline/bench/fit.py")),
     ("interaction matrices (modulated)", ("push_pull_columns (pipeline/reconstruct/linear.py&ModulatedPyramid.image",)),
-    ("interaction matrices", ("push_pull_columns", "push_pull_chunk", "matrix_chunk", "combine_matrix_chunks",
+    ("interaction matrices", ("push_pull_columns", "interaction_chunk", "matrix_chunk", "combine_matrix_chunks",
                               "tall_pinv")),
     ("DM registration", ("pipeline/control/registration.py",)),
     ("GS / f-GS", ("pipeline/reconstruct/gs.py",)),

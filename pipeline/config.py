@@ -57,7 +57,10 @@ class SystemConfig:
     # GS's pupil amplitude: grey (each pixel's area fraction inside the disk, as the oversample x finer
     # simulator's binning integrates the edge; fidelity experiment e) | binary (pixel centres inside the disk)
     pupil_edge: str = "grey"
-    push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms
+    # interaction matrices of the simulation: derivative (the small-signal limit of a push-pull, one
+    # propagation per mode) | push_pull (images at +-push_pull, as a bench measures them)
+    im_method: str = "derivative"
+    push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms (im_method=push_pull)
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model
     error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this
     modulation_radius: float = 3.0  # modulated PWFS comparison point, lambda/D

@@ -32,7 +32,7 @@ from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk, tall_pinv
+from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
@@ -53,6 +53,7 @@ def validate_system(system) -> None:
         ("fft_size", system.fft_size in FFT_SIZE_POLICIES, f"must be one of {FFT_SIZE_POLICIES}"),
         ("fft_backend", system.fft_backend in BACKENDS, f"must be one of {BACKENDS}"),
         ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
+        ("im_method", system.get("im_method", "push_pull") in IM_METHODS, f"must be one of {IM_METHODS}"),
         ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
         ("pupil_edge", system.get("pupil_edge", "binary") in ("binary", "grey"), "must be 'binary' or 'grey'"),
         ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),
@@ -315,11 +316,18 @@ def gs_pupil_amplitude(system) -> np.ndarray | None:
 
 def matrix_payload(system, kind: str) -> dict:
     """What determines interaction matrix ``kind`` (its disk-cache key)."""
-    keys = ("pupil_px", "q", "oversample", "n_modes", "obstruction", "dtype", "push_pull", "fft_size")
+    keys = ("pupil_px", "q", "oversample", "n_modes", "obstruction", "dtype", "fft_size")
     if kind.startswith("modulated"):
         keys += ("modulation_radius", "modulated_oversample")
+    # A derivative matrix does not depend on push_pull; a push-pull one keeps the key it always had.
+    method = {"im_method": "derivative"} if im_method(system) == "derivative" else {"push_pull": system.push_pull}
     # Only the keys the mask reads: a pyramid's matrices keep their key whatever the Zernike dot's fields say.
-    return {"kind": kind, "mask": mask_payload(plain_config(system.mask)), **{k: system[k] for k in keys}}
+    return {"kind": kind, "mask": mask_payload(plain_config(system.mask)), **{k: system[k] for k in keys}, **method}
+
+
+def im_method(system) -> str:
+    """``system.im_method`` (push_pull in a config written before the key existed)."""
+    return system.get("im_method", "push_pull")
 
 
 def matrices(reference, columns) -> dict:
@@ -345,13 +353,13 @@ def matrix_kinds(system, modulated: bool = False) -> list:
 
 
 def matrix_chunk(system, kind: str, i: int, n_chunks: int, modulated: bool = False) -> dict:
-    """Chunk ``i`` of ``n_chunks`` of interaction matrix ``kind``: push-pull columns of a share of the modes.
+    """Chunk ``i`` of ``n_chunks`` of interaction matrix ``kind``: columns of a share of the modes by ``system.im_method``.
 
     Chunk 0 also carries the sensor's reference image (a flat wavefront).
     """
     s = build_sensors(system, modulated or kind.startswith("modulated"))
     sensor, modes = (s.model, s.basis.modes) if kind == "npwfs-zernike-on-model" else s.matrix_sensor(kind)
-    return push_pull_chunk(sensor, modes, modes.shape[0], i, n_chunks, system.push_pull)
+    return interaction_chunk(sensor, modes, modes.shape[0], i, n_chunks, system.push_pull, method=im_method(system))
 
 
 def combine_matrix_chunks(parts: list) -> dict:

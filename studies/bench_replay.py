@@ -15,6 +15,7 @@ so does the interaction matrix, in parallel chunks of modes.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -36,7 +37,7 @@ from pipeline.fft import fft_length
 from studies.fft_plan import study_hooks
 from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
-from pipeline.reconstruct.linear import LinearReconstructor, push_pull_chunk
+from pipeline.reconstruct.linear import LinearReconstructor, interaction_chunk
 from pipeline.reconstruct.metrics import linear_range
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
@@ -264,7 +265,12 @@ def _calibration_chunk(cfg, i, cache=None):
     rec = load(cfg)
     return calibrate_and_fit(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system),
                              fit=bool(cfg.study.fit), max_nfev=int(cfg.study.fit_max_nfev),
-                             diameter_tolerance=float(cfg.study.diameter_tolerance))
+                             diameter_tolerance=float(cfg.study.diameter_tolerance), threads=_cores())
+
+
+def _cores() -> int:
+    # The calibration is one task that the batches wait for: its fit may use every core this process has.
+    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 16)
 
 
 def calibration(cfg, cache) -> tuple:
@@ -289,7 +295,7 @@ def _replay(cfg, cache) -> BenchReplay:
 def _matrix_chunk(cfg, i, cache, n_chunks):
     rp = _replay(cfg, cache)
     # A bench's linear reconstructor uses its measured reference.
-    return push_pull_chunk(rp.sensor(), rp.basis.modes, len(rp.basis), i, n_chunks, cfg.system.push_pull,
+    return interaction_chunk(rp.sensor(), rp.basis.modes, len(rp.basis), i, n_chunks, cfg.system.push_pull,
                            reference=rp.cal.reference)
 
 

@@ -2,7 +2,7 @@
 
 Single Zernike modes at a range of amplitudes, measured by the high-resolution
 binned nPWFS simulator (and by the modulated PWFS for its own reconstructor),
-reconstructed four ways: ``linear`` (nPWFS push-pull matrix), ``modulated``
+reconstructed four ways: ``linear`` (nPWFS interaction matrix), ``modulated``
 (3 lambda/D, its own matrix), ``gs`` (wrapped GS phase projected on the
 modes) and ``gs_unwrap`` (unwrapped first). GS runs ``gs_iterations``; the
 mode of ``iteration_mode`` (Noll 19) is also recorded at 1, 25 and 200.

@@ -4,7 +4,7 @@ The paper ends on "the GS algorithm ... can be used for all Fourier-Filtering
 WFS". This study measures it for the 4-sided pyramid, the 3-sided pyramid and
 the Zernike WFS: von Kármán screens (as ``dynamic_range``) and Z19 (as
 ``linearity``) at signed amplitudes, measured by each mask's 4x finer binned
-simulator and reconstructed by the linear push-pull reconstructor, GS (wrapped
+simulator and reconstructed by the linear reconstructor, GS (wrapped
 and unwrapped) and, for the ZWFS, N'Diaye et al. (2013)'s analytic formula;
 plus the noise each propagates on a flat wavefront at two fluxes. There is
 no paper claim to judge: the summary gives numbers only.

@@ -14,3 +14,6 @@ hydra:
     params:
       system.linear_im_on: simulator,model
       system.push_pull: 0.01,0.1
+# The push-pull amplitudes are what this experiment varies: its matrices are push-pulls (not their derivative limit).
+system:
+  im_method: push_pull

@@ -21,6 +21,7 @@ The common displacement of the four faces is a pupil shift (see
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -85,7 +86,7 @@ def residuals(cal: Calibration, recording, geometry: BenchGeometry | None = None
 
 
 def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 150,
-        apex_search: float = 0.3, apex_steps: int = 7) -> FitResult:
+        apex_search: float = 0.3, apex_steps: int = 7, threads: int = 1) -> FitResult:
     """Refine ``cal``'s geometry by least squares against the reference and the pupil frames.
 
     Parameters
@@ -99,7 +100,18 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
     apex_search, apex_steps : float, int
         The coarse search of the apex offset: a grid of ``apex_steps``^2
         points over +-``apex_search`` lambda/D, on the reference alone.
+    threads : int
+        Threads evaluating the coarse search's points and the finite-difference
+        Jacobian's columns (SciPy's ``workers``): each evaluation is independent
+        and taken in order, so the result does not depend on ``threads``.
     """
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"threads: must be an integer >= 1, got {threads}")
+    with ThreadPoolExecutor(int(threads)) as pool:
+        return _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, pool.map)
+
+
+def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, workers) -> FitResult:
     work = replace(cal, dtype=np.complex128)   # finite differences need more than complex64's 7 digits
     data = _frames(cal, recording)
     norm = data / data.sum(axis=(-2, -1), keepdims=True)
@@ -114,14 +126,16 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
         return float(relative_residual(work.to_detector(work.model(g).image(flat)), data[0]))
 
     # Coarse search of the apex offset on the reference alone (the residual has local minima in it).
-    best, best_r = v0.copy(), before[0]
+    grid = []
     for ax in np.linspace(-apex_search, apex_search, apex_steps):
         for ay in np.linspace(-apex_search, apex_search, apex_steps):
             v = v0.copy()
             v[8:10] = ax, ay
-            r = reference_residual(BenchGeometry.from_vector(v, gap))
-            if r < best_r:
-                best, best_r = v, r
+            grid.append(v)
+    best, best_r = v0.copy(), before[0]
+    for v, r in zip(grid, workers(lambda v: reference_residual(BenchGeometry.from_vector(v, gap)), grid)):
+        if r < best_r:
+            best, best_r = v, r
     start = best
 
     def fun(x):
@@ -130,7 +144,8 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
         m = m / m.sum(axis=(-2, -1), keepdims=True)
         return (np.sqrt(weights)[:, None, None] * (m - norm) / scale[:, None, None]).ravel()
 
-    sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev)
+    sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev,
+                        workers=workers)
     geometry = BenchGeometry.from_vector(start + sol.x * SCALES, gap)
     depth = min(GAP_DEPTHS, key=lambda d: reference_residual(replace(geometry, gap_depth=d)))
     fitted = replace(cal, geometry=replace(geometry, gap_depth=float(depth)))

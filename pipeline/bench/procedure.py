@@ -25,7 +25,7 @@ PROCEDURE_VERSION = 2
 
 
 def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="auto", fit: bool = True,
-                      max_nfev: int = 150, diameter_tolerance: float = DIAMETER_TOLERANCE) -> dict:
+                      max_nfev: int = 150, diameter_tolerance: float = DIAMETER_TOLERANCE, threads: int = 1) -> dict:
     """The recording's bench model and its figures of merit, as arrays.
 
     Parameters
@@ -41,6 +41,8 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
         The fit's evaluation limit (reaching it sets ``fit_limit_reached``).
     diameter_tolerance : float
         Relative tolerance of the located pupil diameter against the manifest's.
+    threads : int
+        Threads of the fit (:func:`pipeline.bench.fit.fit`; no number depends on it).
 
     Returns
     -------
@@ -54,7 +56,7 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
         (``reference_before``, ``reference_after``), ``nfev`` and ``fit_limit_reached``.
     """
     cal = calibrate(recording, n_fft, dtype=dtype, fft_backend=fft_backend, diameter_tolerance=diameter_tolerance)
-    res = fit_model(cal, recording, max_nfev=max_nfev) if fit else None
+    res = fit_model(cal, recording, max_nfev=max_nfev, threads=threads) if fit else None
     nom = nominal(cal, recording.diameter_px)
     frames = {"nominal": model_frames(nom, recording), "calibrated": model_frames(cal, recording)}
     models = {"nominal": nom, "calibrated": cal}

@@ -18,9 +18,11 @@ import sys
 import threading
 from contextlib import contextmanager
 
+import dask.config
 from distributed import WorkerPlugin
 
 from pipeline.campaign import slurm
+from pipeline.campaign.workers import WORKER_CONFIG
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +122,9 @@ def connect(ex, folder=None):
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
-                               processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
+        with dask.config.set(WORKER_CONFIG):   # glibc's adaptive mmap threshold (pipeline.campaign.workers)
+            cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
+                                   processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
     finally:
         if main:
             signal.signal(signal.SIGINT, previous)

@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pipeline.campaign.workers import config_export
+
 log = logging.getLogger(__name__)
 
 #: The file, in the results folder, that lists the run's SLURM jobs while it runs.
@@ -150,6 +152,7 @@ class SlurmJobs:
             local_directory=ex.local_directory, log_directory=None if self.log_dir is None else str(self.log_dir),
             interface=ex.interface, death_timeout=float(ex.death_timeout),
             scheduler_options={"dashboard_address": ":0"},
+            job_script_prologue=[config_export()],   # the workers' dask config (pipeline.campaign.workers)
         )
         self.cluster = SLURMCluster(**kwargs)
         self.keeper = None

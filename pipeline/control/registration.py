@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 
 from pipeline.optics.dm import DeformableMirror, DMGeometry, waffle
 from pipeline.optics.pupil import erode, pupil_coordinates
-from pipeline.reconstruct.linear import push_pull_chunk
+from pipeline.reconstruct.linear import interaction_chunk
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 #: Registered quantities, in the order of :meth:`Registration.vector`.
@@ -213,7 +213,7 @@ def zonal_matrix_chunk(sensor, dm: DeformableMirror, i: int, n_chunks: int, push
     Chunk 0 also carries the sensor's reference image (a flat wavefront).
     """
     n = dm.n_commands
-    return push_pull_chunk(sensor, lambda sel: dm.phase(np.eye(n)[sel]), n, i, n_chunks, float(push_pull))
+    return interaction_chunk(sensor, lambda sel: dm.phase(np.eye(n)[sel]), n, i, n_chunks, float(push_pull))
 
 
 __all__ = ["PARAMETERS", "Registration", "register", "measure_registration", "zonal_matrix_chunk",

@@ -3,7 +3,8 @@
 Between its FFTs a GS iteration multiplies by the focal mask (twice) and
 replaces amplitudes (detector, pupil, and the apex for f-GS); a measurement
 multiplies by the mask and takes ``|E|**2`` (the modulated pyramid adds it up
-over its modulation points). In NumPy each amplitude replacement
+over its modulation points; its derivative at a flat wavefront adds
+``2 Re(conj(E0) dE)``). In NumPy each amplitude replacement
 ``x <- a x / |x|`` is four passes over the arrays (abs, maximum, divide,
 multiply) and a temporary, and ``|E|**2`` three; here each is one loop that
 reads its inputs once and writes in place. The mask products are not here:
@@ -57,6 +58,11 @@ class NumpyKernels:
         """``out <- out + |e|**2``, added as ``(out + re * re) + im * im``."""
         out += e.real * e.real
         out += e.imag * e.imag
+
+    @staticmethod
+    def add_cross(out, a, e):
+        """``out <- out + 2 Re(conj(a) e)`` (real ``out``; ``a`` one frame or as many as ``e``)."""
+        out += 2 * (a.real * e.real + a.imag * e.imag)
 
     @staticmethod
     def project(x, amplitude, work):
@@ -115,6 +121,11 @@ class NumbaKernels:
     def add_intensity(out, e):
         """``out <- out + |e|**2``."""
         _compiled()._intensity(_frames(out), _frames(e), True)
+
+    @staticmethod
+    def add_cross(out, a, e):
+        """``out <- out + 2 Re(conj(a) e)``."""
+        _compiled()._add_cross(_frames(out), _frames(a), _frames(e))
 
     @staticmethod
     def project(x, amplitude, work=None):

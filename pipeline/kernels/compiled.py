@@ -26,6 +26,17 @@ def _intensity(out, e, add):
 
 
 @_jit
+def _add_cross(out, a, e):
+    # out += 2 Re(conj(a) e); one frame of a serves every frame of e (a flat wavefront's field).
+    for b in range(e.shape[0]):
+        ab, eb, ob = a[b if a.shape[0] > 1 else 0], e[b], out[b]
+        for i in range(e.shape[1]):
+            for j in range(e.shape[2]):
+                t = ab[i, j].real * eb[i, j].real + ab[i, j].imag * eb[i, j].imag
+                ob[i, j] += t + t
+
+
+@_jit
 def _fixup(xb, ab, sb, tiny):
     # The rare pixels _project and _project_on_support left: |x|² in float64, and 0 where |x| == 0.
     for i in range(xb.shape[0]):

@@ -16,7 +16,7 @@ import numpy as np
 from pipeline.kernels import kernels
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil
-from pipeline.optics.sensor import FourierFilterModel, intensity  # noqa: F401 (re-exported)
+from pipeline.optics.sensor import FourierFilterModel, check_square, intensity  # noqa: F401 (re-exported)
 
 
 #: The pyramid's FFT model is the generic Fourier-filtering model with the pyramid's mask.
@@ -56,6 +56,7 @@ class ModulatedPyramid:
         # Cache the shifted masks only while small (a few hundred MB at most).
         size = self.n_points * model.n_fft**2 * model.dtype.itemsize
         self._masks = [self._mask(a) for a in self.angles] if size <= 4e8 else None
+        self._flat = None
 
     def _mask(self, angle: float) -> np.ndarray:
         # Rounded so that quarter turns give exact zeros (a ridge then runs through pixel centres).
@@ -96,6 +97,40 @@ class ModulatedPyramid:
             k.add_intensity(out[b], m.fft.inverse(buf, out=buf))
         out /= self.n_points
         return out.reshape(focal.shape)
+
+    def image_derivative(self, direction: np.ndarray) -> np.ndarray:
+        """``d image(eps * direction) / d eps`` at a flat wavefront, shape (..., n_fft, n_fft) [per rad].
+
+        The mean over the points of ``2 Re(conj(E0_k) dE_k)`` (see
+        :meth:`FourierFilterModel.image_derivative`): one inverse FFT per point
+        and direction where a push-pull takes two. The points' flat fields are
+        kept while the masks are; otherwise each is made again per direction.
+        """
+        m = self.model
+        direction = check_square(direction, m.n_pupil)
+        box = np.zeros(direction.shape, m.dtype)
+        np.multiply(direction, m.pupil, out=box.imag, dtype=m.real_dtype, casting="same_kind")
+        flat = m.focal_of(box).reshape((-1, m.n_fft, m.n_fft))
+        out = np.zeros(flat.shape, dtype=m.real_dtype)
+        buf = np.empty(flat.shape[1:], dtype=m.dtype)
+        k = kernels()
+        for point in range(self.n_points):
+            mask, e0 = self._flat_field(point)
+            for b in range(flat.shape[0]):
+                np.multiply(flat[b], mask, out=buf)
+                k.add_cross(out[b], e0, m.fft.inverse(buf, out=buf))
+        out /= self.n_points
+        return out.reshape(box.shape[:-2] + (m.n_fft, m.n_fft))
+
+    def _flat_field(self, point: int) -> tuple[np.ndarray, np.ndarray]:
+        """(mask, flat wavefront's detector field) of modulation point ``point``."""
+        if self._masks is None:
+            mask = self._mask(self.angles[point])
+            return mask, self.model.fft.inverse(self.model.flat_focal_field() * mask)
+        if self._flat is None:
+            f0 = self.model.flat_focal_field()
+            self._flat = [self.model.fft.inverse(f0 * mk) for mk in self._masks]
+        return self._masks[point], self._flat[point]
 
 
 def default_modulation_points(radius: float, q: float) -> int:
@@ -147,6 +182,10 @@ class BinnedSensor:
     def image(self, phase: np.ndarray) -> np.ndarray:
         """Binned detector intensity, shape (..., n_det, n_det), from a fine-grid phase."""
         return bin_image(self.sensor.image(phase), self.factor)
+
+    def image_derivative(self, direction: np.ndarray) -> np.ndarray:
+        """The fine sensor's :meth:`~FourierFilterModel.image_derivative`, binned [per rad]."""
+        return bin_image(self.sensor.image_derivative(direction), self.factor)
 
 
 def seal_like_models(n_pupil: int = 106, q: float = 4.0, oversample: int = 4, separation: float = 1.2,

@@ -177,6 +177,7 @@ class FourierFilterModel:
         self.apex_offset = apex_offset
         self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
         self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
+        self._flat_focal = self._flat = None
 
     # -- planes ---------------------------------------------------------------
     def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
@@ -194,6 +195,13 @@ class FourierFilterModel:
         np.cos(phase, out=box.real, dtype=rd)
         np.sin(phase, out=box.imag, dtype=rd)
         box *= self.pupil.astype(rd)
+        return self.focal_of(box)
+
+    def focal_of(self, box: np.ndarray) -> np.ndarray:
+        """Focal field (FFT order, orthonormal) of a pupil-plane field ``box`` (..., n_pupil, n_pupil), zero padded.
+
+        ``box`` is overwritten only where the transform can work in place.
+        """
         n, lead = self.n_fft, box.shape[:-2]
         # Only the pupil's rows are non-zero: the pruned transform does (n + p) / 2n of the work.
         return self.fft.forward_padded(box, n, out=np.empty(lead + (n, n), self.dtype),
@@ -221,6 +229,43 @@ class FourierFilterModel:
     def image(self, phase: np.ndarray) -> np.ndarray:
         """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""
         return intensity(self.detector_field(phase), self.real_dtype)
+
+    def image_derivative(self, direction: np.ndarray) -> np.ndarray:
+        """``d image(eps * direction) / d eps`` at ``eps = 0`` (a flat wavefront), shape (..., n_fft, n_fft) [per rad].
+
+        ``2 Re(conj(E0) dE)`` with ``E0`` the flat wavefront's detector field and
+        ``dE = IFFT(m FFT(i A direction))``: the limit that a push-pull
+        ``(image(a Z) - image(-a Z)) / 2a`` approaches as ``a**2`` (6.5e-5 of the
+        column at a = 0.01 rad, complex128), at one propagation per direction
+        instead of two and without the push-pull's cancellation in float32.
+        """
+        direction = check_square(direction, self.n_pupil)
+        e0 = self.flat_detector_field()
+        box = np.zeros(direction.shape, self.dtype)
+        np.multiply(direction, self.pupil, out=box.imag, dtype=self.real_dtype, casting="same_kind")
+        f = self.focal_of(box)
+        f *= self.mask_field
+        de = self.fft.inverse(f, out=f)
+        out = np.zeros(de.shape, self.real_dtype)
+        kernels().add_cross(out, e0, de)
+        return out
+
+    def flat_focal_field(self) -> np.ndarray:
+        """:meth:`focal_field` of a flat wavefront (kept, read-only: every derivative starts from it)."""
+        if self._flat_focal is None:
+            f = self.focal_field(np.zeros((self.n_pupil, self.n_pupil)))
+            f.flags.writeable = False
+            self._flat_focal = f
+        return self._flat_focal
+
+    def flat_detector_field(self) -> np.ndarray:
+        """:meth:`detector_field` of a flat wavefront (kept, read-only)."""
+        if self._flat is None:
+            f = self.flat_focal_field() * self.mask_field
+            f = self.fft.inverse(f, out=f)
+            f.flags.writeable = False
+            self._flat = f
+        return self._flat
 
     def psf(self, phase: np.ndarray) -> np.ndarray:
         """PSF at the apex on the model's focal grid, centred (zero frequency at n_fft//2)."""

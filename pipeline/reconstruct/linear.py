@@ -1,7 +1,10 @@
-"""Linear (matrix) reconstruction: push–pull interaction matrix over a modal basis.
+"""Linear (matrix) reconstruction: an interaction matrix over a modal basis and its pseudo-inverse.
 
 Signal: the full frame ``s = I / sum(I) - I0 / sum(I0)``. The interaction
-matrix column of mode ``k`` is ``(s(+a Z_k) - s(-a Z_k)) / (2 a)``; the
+matrix column of mode ``k`` is the push-pull ``(s(+a Z_k) - s(-a Z_k)) / (2 a)``
+(what a bench measures), or, on a model that has ``image_derivative``, its
+limit ``a -> 0``, ``ds/dc_k`` at a flat wavefront (``method="derivative"``:
+one propagation per mode instead of two; the two differ as ``a**2``). The
 command matrix is its pseudo-inverse, with no mode filtered (the paper's
 choice: the over-sampled pupils keep it well conditioned).
 
@@ -44,20 +47,65 @@ def push_pull_columns(sensor, modes: np.ndarray, amplitude: float, batch: int = 
     return np.concatenate(cols).T
 
 
-def push_pull_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplitude: float, reference=None) -> dict:
-    """Chunk ``i`` of ``n_chunks`` of a push-pull interaction matrix: the columns of a share of the modes.
+def derivative_columns(sensor, modes: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Interaction-matrix columns ``ds/dc`` at ``c = 0`` of modes (K, n, n) -> (H*W, K).
+
+    With ``I' = sensor.image_derivative(Z)`` and the sensor's own flat image
+    ``reference`` (``I0``): ``ds = I' / sum(I0) - I0 sum(I') / sum(I0)**2``,
+    the derivative of the signal's normalisation included.
+    """
+    modes = np.asarray(modes)
+    ref = np.asarray(reference, dtype=np.float64)
+    total = ref.sum()
+    cols = np.empty((modes.shape[0], ref.size))
+    for k in range(modes.shape[0]):
+        d = np.asarray(sensor.image_derivative(modes[k]), dtype=np.float64)
+        cols[k] = (d / total - ref * (d.sum() / total**2)).reshape(-1)
+    return cols.T
+
+
+#: How an interaction matrix is made: ``push_pull`` (images at +-a, as a bench measures) or
+#: ``derivative`` (its small-signal limit, on a model with ``image_derivative``).
+IM_METHODS = ("derivative", "push_pull")
+
+
+def interaction_columns(sensor, modes: np.ndarray, amplitude: float, method: str = "push_pull",
+                        reference: np.ndarray | None = None) -> np.ndarray:
+    """Columns (H*W, K) of modes (K, n, n) by ``method`` (:data:`IM_METHODS`).
+
+    ``reference``: the sensor's own flat image for ``derivative`` (made here when not given).
+    """
+    if method == "push_pull":
+        return push_pull_columns(sensor, modes, amplitude)
+    if method != "derivative":
+        raise ValueError(f"method: unknown interaction-matrix method {method!r}; choose from {IM_METHODS}")
+    if not hasattr(sensor, "image_derivative"):
+        raise ValueError(f"method: a {type(sensor).__name__} has no image_derivative (measured frames): "
+                         "use push_pull")
+    if reference is None:
+        reference = sensor.image(np.zeros(np.shape(modes)[1:]))
+    return derivative_columns(sensor, modes, reference)
+
+
+def interaction_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplitude: float, reference=None,
+                      method: str = "push_pull") -> dict:
+    """Chunk ``i`` of ``n_chunks`` of an interaction matrix: the columns of a share of the modes.
 
     Parameters
     ----------
     sensor
-        Anything with ``image(phase)``.
+        Anything with ``image(phase)`` (and ``image_derivative`` for ``method="derivative"``).
     modes : ndarray (K, n, n), or callable(indices) -> ndarray
         The modes [rad per unit], or a function making those of the chunk's indices only
         (e.g. a DM's influence functions, too many to hold at once).
     n_modes : int
         ``K``.
+    amplitude : float
+        Push-pull amplitude [rad] (unused by ``derivative``).
     reference : ndarray, optional
         Chunk 0 carries the reference image: ``sensor.image(0)`` unless given (a bench's measured one).
+    method : str
+        :data:`IM_METHODS`.
 
     Returns
     -------
@@ -67,9 +115,10 @@ def push_pull_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplitud
     """
     sel = np.array_split(np.arange(int(n_modes)), int(n_chunks))[i]
     maps = modes(sel) if callable(modes) else np.asarray(modes)[sel]
-    out = {"columns": push_pull_columns(sensor, maps, amplitude)}
+    own = sensor.image(np.zeros(maps.shape[1:])) if method == "derivative" or reference is None else None
+    out = {"columns": interaction_columns(sensor, maps, amplitude, method, reference=own)}
     if i == 0:
-        out["reference"] = sensor.image(np.zeros(maps.shape[1:])) if reference is None else reference
+        out["reference"] = own if reference is None else reference
     return out
 
 
@@ -110,7 +159,7 @@ def tall_pinv(d: np.ndarray, dtype=None, block: int = 8192) -> np.ndarray:
 
 
 class LinearReconstructor:
-    """Push–pull interaction matrix and its pseudo-inverse.
+    """An interaction matrix (push-pull, or its derivative limit) and its pseudo-inverse.
 
     Parameters
     ----------
@@ -124,6 +173,8 @@ class LinearReconstructor:
         Push–pull amplitude, radians rms per mode (small: the linear regime).
     batch : int
         Modes propagated per call (see :func:`push_pull_columns`).
+    method : str
+        :data:`IM_METHODS`: ``derivative`` needs a sensor with ``image_derivative``.
 
     Attributes
     ----------
@@ -135,7 +186,8 @@ class LinearReconstructor:
         The flat-wavefront image.
     """
 
-    def __init__(self, sensor, modes: np.ndarray, amplitude: float = 0.01, batch: int = 1):
+    def __init__(self, sensor, modes: np.ndarray, amplitude: float = 0.01, batch: int = 1,
+                 method: str = "push_pull"):
         modes = np.asarray(modes)
         if modes.ndim != 3:
             raise ValueError(f"modes: expected shape (K, n, n), got {modes.shape}")
@@ -145,7 +197,8 @@ class LinearReconstructor:
             raise ValueError(f"batch: must be an integer >= 1, got {batch}")
         self.reference = np.asarray(sensor.image(np.zeros(modes.shape[1:])), dtype=np.float64)
         self.shape = self.reference.shape
-        self.interaction_matrix = push_pull_columns(sensor, modes, amplitude, batch)
+        self.interaction_matrix = (push_pull_columns(sensor, modes, amplitude, batch) if method == "push_pull" else
+                                   interaction_columns(sensor, modes, amplitude, method, self.reference))
         self.command_matrix = tall_pinv(self.interaction_matrix)
 
     @classmethod

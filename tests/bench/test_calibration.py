@@ -53,6 +53,17 @@ def test_calibration_recovers_the_geometry(benches, bench):
     assert cal.diameter != pytest.approx(P, abs=0.05)           # measured, not the nominal value
 
 
+def test_the_fits_threads_change_no_number(benches):
+    """The coarse search and the Jacobian's columns on two threads: the same fit, bit for bit."""
+    _, rec, _, cal, one = benches[("hcipy", "normal")]
+    two = fit(cal, rec, max_nfev=60, threads=2)
+    np.testing.assert_array_equal(two.calibration.geometry.vector(), one.calibration.geometry.vector())
+    assert (two.n_evaluations, two.reference_after, two.kept) == (one.n_evaluations, one.reference_after, one.kept)
+    np.testing.assert_array_equal(two.pupil_after, one.pupil_after)
+    with pytest.raises(ValueError, match=r"^threads\b"):
+        fit(cal, rec, threads=0)
+
+
 @pytest.mark.parametrize("bench", BENCHES, ids=lambda b: "-".join(b))
 def test_fit_lowers_the_reference_residual_and_finds_the_psf(benches, bench):
     _, _, truth, cal, res = benches[bench]

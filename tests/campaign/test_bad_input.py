@@ -36,6 +36,7 @@ CONFIG_CASES = [
     ("unknown-dtype", ["system.dtype=float16"], "system.dtype"),
     ("unknown-unwrap", ["system.unwrap=magic"], "system.unwrap"),
     ("unknown-pupil-edge", ["system.pupil_edge=soft"], "system.pupil_edge"),
+    ("unknown-im-method", ["system.im_method=secant"], "system.im_method"),
     ("unsorted-dynamic-range-levels", ["study=dynamic_range", "study.levels=[0.5,0.1]"], "study.levels"),
     ("q-below-nyquist", ["system.q=1.5"], "system.q"),
     ("zero-photons", ["study=photon_noise", "study.photons=[0,100]"], "study.photons"),

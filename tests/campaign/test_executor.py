@@ -70,3 +70,32 @@ def test_peak_rss_counts_this_process_since_its_reset():
     del big
     reset_own_peak_rss()
     assert _own_peak_rss_mib() < grown - 32, "the reset did not restart the peak"
+
+
+def test_local_workers_start_without_dasks_malloc_trim_threshold(monkeypatch):
+    """The nanny's MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold (every MB array a fresh mapping):
+    a local cluster's workers start without it."""
+    from pipeline.campaign.executor import close, connect
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    client, cluster = connect(_ex(n_workers=1))
+    try:
+        seen = client.run(lambda: __import__("os").environ.get("MALLOC_TRIM_THRESHOLD_"))
+        threads = client.run(lambda: __import__("os").environ.get("OMP_NUM_THREADS"))
+    finally:
+        close(client, cluster)
+    assert list(seen.values()) == [None]
+    assert list(threads.values()) == ["1"]      # the nanny's other variables are kept
+
+
+def test_a_batch_jobs_export_line_unsets_the_variable_in_its_workers_dask(tmp_path):
+    """What a Slurm job script runs before its worker: dask then has no MALLOC_TRIM_THRESHOLD_ to set."""
+    import subprocess
+
+    from pipeline.campaign.workers import config_export
+
+    script = tmp_path / "job.sh"
+    script.write_text(f"{config_export()}\n{sys.executable} -c 'import dask, distributed; "
+                      f"print(dask.config.get(\"distributed.nanny.pre-spawn-environ\"))'\n")
+    out = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=True).stdout
+    assert "'MALLOC_TRIM_THRESHOLD_': None" in out and "'OMP_NUM_THREADS': 1" in out

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.optics.mask import FocalMask
+from pipeline.optics.mask import FacetedPyramid, FocalMask, ZernikeDot
 from pipeline.optics.pupil import bin_image, circular_pupil, pupil_coordinates
 from pipeline.optics.pwfs import (BinnedSensor, ModulatedPyramid, PyramidModel, default_modulation_points,
                                   seal_like_models)
+from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.linear import LinearReconstructor
 from tests.optics.hcipy_reference import HcipyPyramid, matching_mask
 
@@ -65,6 +66,48 @@ def test_modulated_and_binned_images_hold_pupil_energy(dtype):
     assert im.shape == (model.n_det, model.n_det)
     assert im.sum(dtype=np.float64) == pytest.approx(sim.pupil_energy, rel=1e-6)
     assert sim.pupil_energy == pytest.approx(np.sum(circular_pupil(32) ** 2))
+
+
+# -- the derivative at a flat wavefront (interaction matrices) ------------------------------
+
+def _sensors_with_a_derivative():
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=(16, 16)) * circular_pupil(16)
+    out = [(name, FourierFilterModel(circular_pupil(16, obstruction=0.2), mask, 4, dtype=np.complex128), z)
+           for name, mask in (("pyramid", FocalMask.pyramid(1.2)), ("pyramid3", FacetedPyramid.three_sided(1.2)),
+                              ("zernike", ZernikeDot(np.pi / 2, 1.06)))]
+    mod = ModulatedPyramid(_model(p=16, dtype=np.complex128), radius=2.0)
+    out.append(("modulated", mod, z))
+    made = ModulatedPyramid(_model(p=16, dtype=np.complex128), radius=2.0)
+    made._masks = None   # masks too large to keep: each point's mask and flat field are made per call
+    out.append(("modulated-uncached", made, z))
+    _, sim = seal_like_models(8, oversample=2, dtype=np.complex128)
+    out.append(("binned", sim, rng.normal(size=(16, 16))))
+    return out
+
+
+@pytest.mark.parametrize("name, sensor, z", _sensors_with_a_derivative(), ids=lambda v: v if isinstance(v, str) else "")
+def test_image_derivative_is_the_limit_of_central_differences(name, sensor, z):
+    """``image_derivative(Z)`` against ``(I(aZ) - I(-aZ)) / 2a``: the gap falls as a**2, and the
+    derivative moves no light (a phase keeps the energy: its sum is 0 to rounding)."""
+    d = sensor.image_derivative(z)
+    scale = np.abs(d).max()
+    gaps = [np.abs((sensor.image(a * z) - sensor.image(-a * z)) / (2 * a) - d).max() / scale for a in (1e-2, 1e-3)]
+    assert gaps[0] < 1e-2, name
+    assert 50 < gaps[0] / gaps[1] < 200, name
+    assert abs(d.sum()) < 1e-12 * np.abs(d).sum(), name
+
+
+def test_image_derivative_of_frames_and_float32():
+    m = _model(dtype=np.complex64)
+    z = np.random.default_rng(6).normal(size=(2, 32, 32)).astype(np.float32)
+    d = m.image_derivative(z)
+    assert d.shape == (2, m.n_det, m.n_det) and d.dtype == np.float32
+    ref = _model(dtype=np.complex128).image_derivative(z.astype(float))
+    assert np.abs(d - ref).max() <= 1e-5 * np.abs(ref).max()
+    np.testing.assert_array_equal(d[1], m.image_derivative(z[1]))
+    with pytest.raises(ValueError, match=r"^phase\b"):
+        m.image_derivative(np.zeros((31, 31)))
 
 
 def test_backpropagation_inverts_propagation():

@@ -48,6 +48,22 @@ def test_fused_steps_equal_numpy_to_rounding(cd, rd):
         getattr(K.NumbaKernels, step)(got, e)
         getattr(K.NumpyKernels, step)(ref, e)
         assert np.abs(got - ref).max() <= tol * np.abs(ref).max(), step
+    e0 = _field((n, n), cd, 11)          # one frame serving both frames of e, as a flat field does
+    for a in (e0, _field((2, n, n), cd, 12)):
+        got, ref = np.ones((2, n, n), rd), np.ones((2, n, n), rd)
+        K.NumbaKernels.add_cross(got, a, e)
+        K.NumpyKernels.add_cross(ref, a, e)
+        assert np.abs(got - ref).max() <= tol * np.abs(ref).max(), "add_cross"
+
+
+@pytest.mark.parametrize("impl", K.available())
+def test_add_cross_is_twice_the_real_part_of_the_product(impl):
+    """``out + 2 Re(conj(a) e)``, against NumPy's complex product in float64."""
+    n = 24
+    a, e = _field((n, n), np.complex128, 20), _field((3, n, n), np.complex128, 21)
+    out = np.full((3, n, n), 0.5)
+    K.kernels(impl).add_cross(out, a, e)
+    np.testing.assert_allclose(out, 0.5 + 2 * (np.conj(a) * e).real, rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize("impl", K.available())

@@ -1,4 +1,4 @@
-"""Tests for pipeline.reconstruct.linear: push-pull interaction matrix and its pseudo-inverse.
+"""Tests for pipeline.reconstruct.linear: interaction matrices (push-pull and derivative) and their pseudo-inverse.
 
 No inverse crime in the physics test: the interaction matrix is measured on
 the measuring simulator (the 4x-finer binned sensor, as a bench measures its
@@ -13,7 +13,8 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import PyramidModel
-from pipeline.reconstruct.linear import LinearReconstructor, normalised_signal
+from pipeline.reconstruct.linear import (LinearReconstructor, interaction_chunk, interaction_columns, normalised_signal,
+                                         push_pull_columns)
 from pipeline.reconstruct.metrics import relative_error
 
 
@@ -54,6 +55,41 @@ def test_interaction_matrix_is_the_derivative(small):
     d = (normalised_signal(model.image(h * basis.modes[k]), ref)
          - normalised_signal(model.image(-h * basis.modes[k]), ref)) / (2 * h)
     np.testing.assert_allclose(lin.interaction_matrix[:, k], d.ravel(), rtol=1e-4, atol=1e-9)
+
+
+def test_derivative_matrix_is_the_limit_of_the_push_pull(small):
+    """``method="derivative"`` against push-pulls of shrinking amplitude: the gap falls as a**2 (complex128)."""
+    model, basis, lin = small
+    d = LinearReconstructor(model, basis.modes, method="derivative").interaction_matrix
+    scale = np.abs(d).max()
+    gaps = [np.abs(push_pull_columns(model, basis.modes, a) - d).max() / scale for a in (1e-2, 1e-3)]
+    assert gaps[0] < 1e-3
+    assert 50 < gaps[0] / gaps[1] < 200       # a**2: 100 for a tenfold smaller step
+    np.testing.assert_allclose(lin.interaction_matrix, d, rtol=0, atol=3e-6 * scale)   # lin: a = 1e-3
+
+
+def test_derivative_chunks_are_the_whole_derivative_matrix(small):
+    model, basis, _ = small
+    whole = interaction_columns(model, basis.modes, 0.01, "derivative")
+    parts = [interaction_chunk(model, basis.modes, 10, i, 3, 0.01, method="derivative") for i in range(3)]
+    np.testing.assert_array_equal(np.concatenate([p["columns"] for p in parts], axis=1), whole)
+    np.testing.assert_array_equal(parts[0]["reference"], model.image(np.zeros((16, 16))))
+    assert "reference" not in parts[1]
+
+
+def test_a_measured_sensor_has_no_derivative_matrix(small):
+    model, basis, _ = small
+
+    class Measured:   # frames only, as a bench or a noisy sensor gives them
+        def image(self, phase):
+            return model.image(phase)
+
+    with pytest.raises(ValueError, match=r"^method: a Measured has no image_derivative"):
+        interaction_columns(Measured(), basis.modes, 0.01, "derivative")
+    with pytest.raises(ValueError, match=r"^method: unknown"):
+        interaction_columns(model, basis.modes, 0.01, "secant")
+    np.testing.assert_array_equal(interaction_columns(Measured(), basis.modes[:2], 1e-3, "push_pull"),
+                                  push_pull_columns(model, basis.modes[:2], 1e-3))
 
 
 def test_recovers_single_modes_in_the_linear_regime(small):
