@@ -31,7 +31,7 @@ from typing import Callable
 import numpy as np
 from omegaconf import open_dict
 
-from pipeline.campaign.store import config_hash
+from pipeline.campaign.stamps import config_hash
 from pipeline.fft import available_backends, fastest, time_backends
 
 log = logging.getLogger(__name__)

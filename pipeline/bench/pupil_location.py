@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, signal
+from scipy import ndimage
 from scipy.optimize import least_squares
 
 #: Rays along which the pupil edge is located.
@@ -78,7 +78,9 @@ def _disk(diameter: float) -> np.ndarray:
 
 def _centre_guess(lit: np.ndarray, diameter: float) -> tuple:
     """(x, y) where a disk of ``diameter`` covers the most lit pixels (centroid of the near-maxima)."""
-    cover = signal.fftconvolve(lit.astype(float), _disk(diameter), mode="same")
+    from scipy.signal import fftconvolve   # scipy.signal takes ~0.4 s to import: only this needs it
+
+    cover = fftconvolve(lit.astype(float), _disk(diameter), mode="same")
     top = cover >= cover.max() - max(1.0, 0.005 * cover.max())
     ys, xs = np.nonzero(top)
     w = cover[ys, xs]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from pipeline.campaign.store import config_hash
+from pipeline.campaign.stamps import config_hash
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ import os
 import socket
 from pathlib import Path
 
-from pipeline.campaign.store import now
+from pipeline.campaign.stamps import now
 
 log = logging.getLogger(__name__)
 

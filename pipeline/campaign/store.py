@@ -14,8 +14,6 @@ would hide the new attrs from such readers).
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 import json
 import os
 import platform
@@ -30,6 +28,8 @@ import numpy as np
 import xarray as xr
 import zarr
 
+from pipeline.campaign.stamps import config_hash, now  # noqa: F401 (the store's API, used by the engine)
+
 CONSOLIDATED = False
 DONE = "done"
 _ZARR3 = int(zarr.__version__.split(".")[0]) >= 3
@@ -43,11 +43,6 @@ def open_group(path: Path, mode: str = "r"):
     """
     kw = {"use_consolidated": False} if _ZARR3 else {}
     return zarr.open_group(str(path), mode=mode, **kw)
-
-
-def config_hash(payload) -> str:
-    """Stable short hash of a JSON-able payload (sorted keys)."""
-    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def _fill(dtype) -> object:
@@ -342,5 +337,3 @@ def machine() -> dict:
     return {"host": platform.node(), "cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(terse=True)}
 
 
-def now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from matplotlib.ticker import LogFormatter
 
 from pipeline.figures.common import masked, plt, save
 
@@ -31,6 +30,8 @@ def _log_image(ax, img, title, extent, vmin=1e-5):
 
 
 def _log_axis(ax):
+    from matplotlib.ticker import LogFormatter   # with pyplot, on first use (pipeline.figures.common)
+
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
     ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))

@@ -2,12 +2,34 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+
+
+def _imported_on_use(name: str):
+    """Module ``name``, executed on its first attribute access (the standard library's LazyLoader).
+
+    pyplot takes ~0.3 s to import; the study declarations that import the figure
+    modules run in every CLI call and every worker, which never draw.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.find_spec(name)
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    parent, _, child = name.rpartition(".")
+    setattr(sys.modules[parent], child, module)
+    return module
+
+
+plt = _imported_on_use("matplotlib.pyplot")
 
 
 def save(fig, folder: Path, stem: str) -> list[Path]:

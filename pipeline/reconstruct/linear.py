@@ -115,10 +115,13 @@ def interaction_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplit
     """
     sel = np.array_split(np.arange(int(n_modes)), int(n_chunks))[i]
     maps = modes(sel) if callable(modes) else np.asarray(modes)[sel]
-    own = sensor.image(np.zeros(maps.shape[1:])) if method == "derivative" or reference is None else None
+    flat = np.zeros(maps.shape[1:])
+    # A push-pull's chunk 0 takes its reference after its columns, as it always did: a noisy
+    # sensor's draws follow the frames' order.
+    own = sensor.image(flat) if method == "derivative" else None
     out = {"columns": interaction_columns(sensor, maps, amplitude, method, reference=own)}
     if i == 0:
-        out["reference"] = own if reference is None else reference
+        out["reference"] = reference if reference is not None else own if own is not None else sensor.image(flat)
     return out
 
 
