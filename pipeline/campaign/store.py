@@ -335,5 +335,3 @@ def machine() -> dict:
     except OSError:
         pass
     return {"host": platform.node(), "cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(terse=True)}
-
-
