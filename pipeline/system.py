@@ -53,7 +53,7 @@ def validate_system(system) -> None:
         ("fft_size", system.fft_size in FFT_SIZE_POLICIES, f"must be one of {FFT_SIZE_POLICIES}"),
         ("fft_backend", system.fft_backend in BACKENDS, f"must be one of {BACKENDS}"),
         ("unwrap", system.unwrap in UNWRAP_METHODS, f"must be one of {UNWRAP_METHODS}"),
-        ("im_method", system.get("im_method", "push_pull") in IM_METHODS, f"must be one of {IM_METHODS}"),
+        ("im_method", im_method(system) in IM_METHODS, f"must be one of {IM_METHODS}"),
         ("linear_im_on", system.linear_im_on in ("simulator", "model"), "must be 'simulator' or 'model'"),
         ("pupil_edge", system.get("pupil_edge", "binary") in ("binary", "grey"), "must be 'binary' or 'grey'"),
         ("error_erosion_px", system.error_erosion_px >= 0, "must be >= 0"),

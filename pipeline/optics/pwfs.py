@@ -16,7 +16,7 @@ import numpy as np
 from pipeline.kernels import kernels
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import bin_image, circular_pupil
-from pipeline.optics.sensor import FourierFilterModel, check_square, intensity  # noqa: F401 (re-exported)
+from pipeline.optics.sensor import FourierFilterModel, intensity  # noqa: F401 (re-exported)
 
 
 #: The pyramid's FFT model is the generic Fourier-filtering model with the pyramid's mask.
@@ -107,10 +107,8 @@ class ModulatedPyramid:
         kept while the masks are; otherwise each is made again per direction.
         """
         m = self.model
-        direction = check_square(direction, m.n_pupil)
-        box = np.zeros(direction.shape, m.dtype)
-        np.multiply(direction, m.pupil, out=box.imag, dtype=m.real_dtype, casting="same_kind")
-        flat = m.focal_of(box).reshape((-1, m.n_fft, m.n_fft))
+        df = m.focal_derivative(direction)
+        flat = df.reshape((-1, m.n_fft, m.n_fft))
         out = np.zeros(flat.shape, dtype=m.real_dtype)
         buf = np.empty(flat.shape[1:], dtype=m.dtype)
         k = kernels()
@@ -120,7 +118,7 @@ class ModulatedPyramid:
                 np.multiply(flat[b], mask, out=buf)
                 k.add_cross(out[b], e0, m.fft.inverse(buf, out=buf))
         out /= self.n_points
-        return out.reshape(box.shape[:-2] + (m.n_fft, m.n_fft))
+        return out.reshape(df.shape)
 
     def _flat_field(self, point: int) -> tuple[np.ndarray, np.ndarray]:
         """(mask, flat wavefront's detector field) of modulation point ``point``."""

@@ -239,16 +239,20 @@ class FourierFilterModel:
         column at a = 0.01 rad, complex128), at one propagation per direction
         instead of two and without the push-pull's cancellation in float32.
         """
-        direction = check_square(direction, self.n_pupil)
         e0 = self.flat_detector_field()
-        box = np.zeros(direction.shape, self.dtype)
-        np.multiply(direction, self.pupil, out=box.imag, dtype=self.real_dtype, casting="same_kind")
-        f = self.focal_of(box)
+        f = self.focal_derivative(direction)
         f *= self.mask_field
         de = self.fft.inverse(f, out=f)
         out = np.zeros(de.shape, self.real_dtype)
         kernels().add_cross(out, e0, de)
         return out
+
+    def focal_derivative(self, direction: np.ndarray) -> np.ndarray:
+        """``d focal_field(eps * direction) / d eps`` at a flat wavefront: the focal field of ``i A direction``."""
+        direction = check_square(direction, self.n_pupil)
+        box = np.zeros(direction.shape, self.dtype)
+        np.multiply(direction, self.pupil, out=box.imag, dtype=self.real_dtype, casting="same_kind")
+        return self.focal_of(box)
 
     def flat_focal_field(self) -> np.ndarray:
         """:meth:`focal_field` of a flat wavefront (kept, read-only: every derivative starts from it)."""

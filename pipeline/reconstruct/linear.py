@@ -70,13 +70,14 @@ IM_METHODS = ("derivative", "push_pull")
 
 
 def interaction_columns(sensor, modes: np.ndarray, amplitude: float, method: str = "push_pull",
-                        reference: np.ndarray | None = None) -> np.ndarray:
+                        reference: np.ndarray | None = None, batch: int = 1) -> np.ndarray:
     """Columns (H*W, K) of modes (K, n, n) by ``method`` (:data:`IM_METHODS`).
 
-    ``reference``: the sensor's own flat image for ``derivative`` (made here when not given).
+    ``reference``: the sensor's own flat image for ``derivative`` (made here when not given);
+    ``batch``: see :func:`push_pull_columns`.
     """
     if method == "push_pull":
-        return push_pull_columns(sensor, modes, amplitude)
+        return push_pull_columns(sensor, modes, amplitude, batch)
     if method != "derivative":
         raise ValueError(f"method: unknown interaction-matrix method {method!r}; choose from {IM_METHODS}")
     if not hasattr(sensor, "image_derivative"):
@@ -200,8 +201,7 @@ class LinearReconstructor:
             raise ValueError(f"batch: must be an integer >= 1, got {batch}")
         self.reference = np.asarray(sensor.image(np.zeros(modes.shape[1:])), dtype=np.float64)
         self.shape = self.reference.shape
-        self.interaction_matrix = (push_pull_columns(sensor, modes, amplitude, batch) if method == "push_pull" else
-                                   interaction_columns(sensor, modes, amplitude, method, self.reference))
+        self.interaction_matrix = interaction_columns(sensor, modes, amplitude, method, self.reference, batch)
         self.command_matrix = tall_pinv(self.interaction_matrix)
 
     @classmethod
