@@ -1,12 +1,17 @@
-"""Shared fixtures for the numerical-core tests.
+"""Shared fixtures: a small system for the numerical-core tests, one smoke campaign for the studies' tests.
 
-Only one heavy object is shared: a small SEAL-like system (32-px pupil,
+Two heavy objects are shared. A small SEAL-like system (32-px pupil,
 q = 4, separation 1.2, measurements simulated 4x finer and binned) with a
 100-mode Zernike basis on both grids and a linear reconstructor whose
 interaction matrix is measured on the simulator (as a bench measures its
-own). Building it costs about 2 s, once per session.
+own); building it costs about 2 s, once per session. And ``study=all
+scale=smoke`` run once through the CLI (:func:`smoke_campaign`, about a
+minute on 2 cores): the tests that only read a study's smoke store, summary
+or figures read it there, and a test that writes (``figures_only``, a
+report, a damaged copy) works on a copy (:func:`smoke_copy`).
 """
 
+import shutil
 from types import SimpleNamespace
 
 import numpy as np
@@ -36,6 +41,37 @@ def seal32():
     linear = LinearReconstructor(sim, fine.modes)
     return SimpleNamespace(model=model, sim=sim, coarse=coarse, fine=fine, linear=linear,
                            pupil=model.pupil, P=P_SMALL, oversample=OVERSAMPLE)
+
+
+@pytest.fixture(scope="session")
+def smoke_campaign(tmp_path_factory):
+    """``python -m pipeline study=all scale=smoke``, once per test run, on one LocalCluster of 2 workers.
+
+    Returns its results folder: ``<root>/<study>/`` holds each study's
+    ``data.zarr``, ``summary.json``, ``figures/`` and ``config.yaml``, and
+    ``<root>/report.html`` the report. Read it only: write on a
+    :func:`smoke_copy`.
+    """
+    from tests.campaign.conftest import run_cli
+
+    root = tmp_path_factory.mktemp("smoke-all")
+    res = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={root}", timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert not res.stderr.strip() and "Traceback" not in res.stdout, res.stderr[-3000:]   # a clean shutdown
+    return SimpleNamespace(root=root, stdout=res.stdout)
+
+
+@pytest.fixture
+def smoke_copy(smoke_campaign, tmp_path):
+    """``smoke_copy(study)``: a copy of that study's folder of :func:`smoke_campaign`, under ``tmp_path``
+    (``smoke_copy()``: the whole results folder)."""
+    def _copy(study=None):
+        src = smoke_campaign.root if study is None else smoke_campaign.root / study
+        dst = tmp_path / "smoke" / (study or "all")
+        shutil.copytree(src, dst)
+        return dst
+
+    return _copy
 
 
 @pytest.fixture(scope="session")

@@ -411,6 +411,7 @@ def _compute(study, cfg, path, todo, layout, client):
         futures = client.compute(tasks)
         region_of = {f.key: r for f, r in zip(futures, todo)}
         bar = _Progress(len(todo), bool(cfg.progress), study.name, float(cfg.get("progress_interval", 30.0)))
+        opened = {}   # the store's arrays, opened once for every batch of this run
         try:
             for fut in as_completed(futures):
                 values = fut.result()
@@ -420,7 +421,7 @@ def _compute(study, cfg, path, todo, layout, client):
                 if unknown:
                     raise CampaignError(f"study {study.name}: compute returned undeclared variables "
                                         f"{sorted(unknown)}")
-                store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname)
+                store.write_region(path, region, values, dims_of[gname], layout[gname].case_dims, gname, opened)
                 fut.release()   # stored: the worker may drop the batch's result
                 bar.step()
         finally:
@@ -429,8 +430,9 @@ def _compute(study, cfg, path, todo, layout, client):
 
 def finish(study, path: Path, out: Path, cfg: DictConfig, write_config: bool = True) -> bool:
     """Summary, figures and config.yaml from the stored data alone; True when every case is computed."""
-    # Summaries and figures need the data whole; it is small.
-    ds = (store.open_dataset(path) if study.groups is None else store.open_tree(path)).load()
+    # Summaries and figures need the data whole; it is small: read here, not in tasks sent to the workers
+    # (dask's default scheduler while a client is open), which cost seconds for a store of kilobytes.
+    ds = (store.open_dataset(path) if study.groups is None else store.open_tree(path)).load(scheduler="synchronous")
     nodes = [ds] if study.groups is None else [n.dataset for n in ds.subtree if store.DONE in n.dataset]
     done = np.concatenate([np.ravel(n[store.DONE].values) for n in nodes])
     if not done.all():

@@ -95,14 +95,30 @@ def _group(path: Path, name: str, mode: str):
     return root[name] if name else root
 
 
-def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dims, group: str = "") -> None:
-    """Write a batch's arrays into their region (of child ``group``), then mark its cases done."""
-    group = _group(path, group, "r+")
+def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dims, group: str = "",
+                 opened: dict | None = None) -> None:
+    """Write a batch's arrays into their region (of child ``group``), then mark its cases done.
+
+    ``opened``: a dict the caller keeps for one run, in which the arrays opened
+    here are kept for its next batches (opening an array reads its metadata:
+    about 3 ms, as much as writing a small chunk).
+    """
+    arrays = {} if opened is None else opened.setdefault((str(path), group), {})
+    if not arrays:
+        node = _group(path, group, "r+")
+        arrays.update({"": node})
+    node = arrays[""]
+
+    def array(name):
+        if name not in arrays:
+            arrays[name] = node[name]
+        return arrays[name]
+
     for name, value in values.items():
         dims = dims_of[name]
         key = tuple(region.get(d, slice(None)) for d in dims)
-        group[name][key] = np.asarray(value)
-    group[DONE][tuple(region[d] for d in case_dims)] = 1
+        array(name)[key] = np.asarray(value)
+    array(DONE)[tuple(region[d] for d in case_dims)] = 1
 
 
 @dataclass(frozen=True)

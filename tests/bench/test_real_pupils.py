@@ -50,7 +50,7 @@ SHORTFALL = {("hcipy", "obstruction_vanes")}
 
 def _replay(path):
     rec = read_recording(path)
-    arrays = calibrate_and_fit(rec, 4 * P, max_nfev=40)
+    arrays = calibrate_and_fit(rec, 4 * P, max_nfev=40, threads=2)   # bit for bit the serial fit (test_calibration)
     rp = BenchReplay(kept_model(arrays, rec, 4 * P), rec.pupil_px, SPEC["n_modes"])
     z = rec.set("z19")
     _, u = rp.reconstruct(z.frames, record_at=[50])

@@ -1,9 +1,13 @@
 """Bad input through the CLI, as a new user types it: one line naming the key or file, exit 2, no files left.
 
-The config cases run concurrently in one fixture (each is a separate
-``python -m pipeline``); each is then its own test. Store and lock cases
-damage a copy of one real smoke store. Recording defects are tested at
-the reader in ``tests/bench/test_recording.py`` (plus one through the CLI).
+The config cases run concurrently in one fixture, each a separate process
+running ``pipeline/__main__.py`` forked from one that imported the package
+(:func:`tests.cli_fork.run_cli_forked`: a refusal then costs what the
+refusal does, not an interpreter's start); each is then its own test, and a
+few are also run through a real ``python -m pipeline`` and must print the
+same. Store and lock cases damage a copy of one real smoke store. Recording
+defects are tested at the reader in ``tests/bench/test_recording.py`` (plus
+one through the CLI).
 """
 
 import os
@@ -20,6 +24,7 @@ import pytest
 
 from pipeline.campaign import store
 from tests.campaign.conftest import reproducible_arrays, run_cli
+from tests.cli_fork import run_cli_forked
 
 SMOKE = ("scale=smoke", "progress=false")
 
@@ -103,11 +108,15 @@ def config_outcomes(tmp_path_factory):
         name, case, _ = item
         out = root / name / "results"
         t0 = time.monotonic()
-        res = run_cli(*_args(case, out))
+        res = run_cli_forked(*_args(case, out))
         return name, (res, out, time.monotonic() - t0)
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         return dict(pool.map(one, CONFIG_CASES))
+
+
+#: Refused at composition, by the config's validation, and at the recording.
+REAL_COMMAND = ("unparsable-override", "closed-loop-leak-one", "recording-that-does-not-exist")
 
 
 def _one_line(res, needle):
@@ -125,6 +134,18 @@ def test_bad_config_is_refused_in_one_line_leaving_nothing(config_outcomes, name
     assert not out.exists() and not out.parent.exists() or not any(out.parent.iterdir()), \
         f"left {sorted(p.name for p in out.parent.rglob('*'))}"
     assert seconds < 30, f"{seconds:.0f} s to refuse"
+
+
+def test_a_forked_refusal_prints_what_the_real_command_prints(config_outcomes, tmp_path):
+    """The fork path (:mod:`tests.cli_fork`) against ``python -m pipeline`` in a new interpreter: the same
+    status and stderr. (stdout may differ by a library's log line at import, e.g. numexpr's thread count,
+    which the fork's server printed before the run's logging was set up.)"""
+    cases = {c[0]: c[1] for c in CONFIG_CASES}
+    for name in REAL_COMMAND:
+        out = tmp_path / name / "results"
+        real, forked = run_cli(*_args(cases[name], out)), config_outcomes[name][0]
+        assert (real.returncode, real.stderr) == (forked.returncode, forked.stderr), name
+        assert "Traceback" not in real.stdout + forked.stdout and not out.exists(), name
 
 
 # -- stores ------------------------------------------------------------------------------------
@@ -150,7 +171,7 @@ def _listing(folder: Path) -> dict:
 
 def _refused_untouched(out, needle, *extra):
     before = _listing(out)
-    res = run_cli("study=convergence", *SMOKE, f"results_dir={out}", *extra)
+    res = run_cli_forked("study=convergence", *SMOKE, f"results_dir={out}", *extra)
     _one_line(res, needle)
     assert _listing(out) == before, "a refused run changed results_dir"
     return res

@@ -1,6 +1,7 @@
 """The campaign engine end to end on the smoke-scale convergence study (real LocalCluster, real zarr)."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ import zarr
 
 from pipeline.campaign import engine, store
 from tests.campaign.conftest import run_cli, run_counting_writes
+from tests.cli_fork import run_cli_forked
 from studies import run as run_study
 
 SMOKE = ("study=convergence", "scale=smoke", "progress=false")
@@ -22,13 +24,10 @@ def _arrays(path):
 
 
 @pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
-    """One uninterrupted smoke run through the CLI, 2 workers."""
-    out = tmp_path_factory.mktemp("ref")
-    res = run_cli(*SMOKE, f"results_dir={out}", "executor.n_workers=2")
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert not res.stderr.strip() and "Traceback" not in res.stdout, res.stderr[-2000:]   # a clean shutdown
-    return out
+def reference_run(smoke_campaign):
+    """One uninterrupted smoke run through the CLI, 2 workers: the convergence study of the shared
+    ``study=all`` smoke campaign (read only; a test that writes takes a copy)."""
+    return smoke_campaign.root / "convergence"
 
 
 def test_cli_end_to_end_store_contract(reference_run):
@@ -99,16 +98,19 @@ def test_finished_store_opens_plainly_without_warnings(reference_run):
         assert int(ds["done"].sum()) == ds["done"].size and ds.attrs["end_time"]
 
 
-def test_figures_only_recomputes_summary(reference_run, tmp_path):
-    before = (reference_run / "summary.json").read_text()
-    (reference_run / "summary.json").unlink()
-    res = run_cli(*SMOKE, f"results_dir={reference_run}", "figures_only=true")
+def test_figures_only_recomputes_summary(reference_run, smoke_copy):
+    out = smoke_copy("convergence")
+    before = (out / "summary.json").read_text()
+    (out / "summary.json").unlink()
+    shutil.rmtree(out / "figures")
+    res = run_cli(*SMOKE, f"results_dir={out}", "figures_only=true")
     assert res.returncode == 0, res.stderr[-2000:]
-    assert (reference_run / "summary.json").read_text() == before
+    assert (out / "summary.json").read_text() == before
+    assert {p.name for p in (out / "figures").iterdir()} == {p.name for p in (reference_run / "figures").iterdir()}
 
 
 def test_figures_only_without_store_fails_in_one_line(tmp_path):
-    res = run_cli(*SMOKE, f"results_dir={tmp_path / 'nothing'}", "figures_only=true")
+    res = run_cli_forked(*SMOKE, f"results_dir={tmp_path / 'nothing'}", "figures_only=true")
     assert res.returncode != 0
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "figures_only" in lines[0] and "data.zarr" in lines[0], res.stderr
@@ -118,14 +120,15 @@ def test_figures_only_without_store_fails_in_one_line(tmp_path):
                                               ("study.n_screens=many", "n_screens"), ("system.dtype=float16", "dtype")])
 def test_bad_config_fails_before_work(tmp_path, override, needle):
     out = tmp_path / "bad"
-    res = run_cli(*SMOKE, f"results_dir={out}", override)
+    res = run_cli_forked(*SMOKE, f"results_dir={out}", override)
     assert res.returncode != 0
     assert needle in res.stderr
     assert not (out / "data.zarr").exists()
 
 
-def test_store_of_another_config_is_refused(reference_run, tmp_path, make_cfg):
-    cfg = make_cfg(*SMOKE, f"results_dir={reference_run}", "seed=12345")
+def test_store_of_another_config_is_refused(smoke_copy, make_cfg):
+    out = smoke_copy("convergence")
+    cfg = make_cfg(*SMOKE, f"results_dir={out}", "seed=12345")
     with pytest.raises(engine.CampaignError, match="different configuration"):
         run_study(cfg)
 
@@ -179,31 +182,38 @@ def test_batches_cover_cases_once():
 
 
 @pytest.mark.slow
-def test_study_all_runs_every_study_on_one_cluster(tmp_path):
-    """``study=all``: one folder per study, each store complete, on one shared LocalCluster; then
-    ``figures_only`` redraws them all without starting a cluster."""
+def test_study_all_runs_every_study_on_one_cluster(smoke_campaign, smoke_copy):
+    """``study=all`` (the shared smoke campaign): one folder per study, each store complete, on one shared
+    LocalCluster; then ``figures_only`` redraws them all without starting a cluster."""
     from studies import REGISTRY
 
-    res = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", timeout=900)
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert res.stdout.count("study ") >= len(REGISTRY)
+    root = smoke_campaign.root
+    assert smoke_campaign.stdout.count("study ") >= len(REGISTRY)
     for name in REGISTRY:
-        attrs = store.read_attrs(tmp_path / name / "data.zarr")
+        attrs = store.read_attrs(root / name / "data.zarr")
         assert attrs["study"] == name and attrs.get("end_time"), name
-        assert (tmp_path / name / "summary.json").exists(), name
+        assert (root / name / "summary.json").exists(), name
     # The workers were shared: each study's peak-RSS record names the same two worker processes.
-    workers = {name: tuple(json.loads(store.read_attrs(tmp_path / name / "data.zarr")["peak_rss_mib"])["workers"])
+    workers = {name: tuple(json.loads(store.read_attrs(root / name / "data.zarr")["peak_rss_mib"])["workers"])
                for name in REGISTRY}
     assert len(set(workers.values())) == 1 and len(next(iter(workers.values()))) == 2, workers
     # ... and it ends with the report: one section per study, each study's figures in it.
-    report = (tmp_path / "report.html").read_text(encoding="utf-8")
+    report = (root / "report.html").read_text(encoding="utf-8")
     for name in REGISTRY:
         assert f'<h2 id="{name}">' in report, name
-        for fig in (tmp_path / name / "figures").glob("*.png"):
+        for fig in (root / name / "figures").glob("*.png"):
             assert fig.name in report, fig
-    assert (tmp_path / "report.md").exists()
-    again = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={tmp_path}", "figures_only=true")
+    assert (root / "report.md").exists()
+    copy = smoke_copy()
+    for name in REGISTRY:
+        shutil.rmtree(copy / name / "figures")
+    (copy / "report.html").unlink()
+    again = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={copy}", "figures_only=true")
     assert again.returncode == 0, again.stderr[-2000:]
+    for name in REGISTRY:
+        drawn = {p.name for p in (copy / name / "figures").iterdir()}
+        assert drawn == {p.name for p in (root / name / "figures").iterdir()}, name
+    assert (copy / "report.html").exists()
 
 
 def test_progress_bar_on_a_terminal_and_log_records_elsewhere(monkeypatch, caplog):

@@ -92,12 +92,12 @@ def test_sigkill_at_random_moments_then_rerun(long_reference, tmp_path):
           outcomes)
 
 
-def test_crash_inside_a_batch_write_leaves_it_not_done(tmp_path, make_cfg, monkeypatch):
-    """An exception between a batch's arrays (a full disk, say) marks nothing of it done."""
+def test_crash_inside_a_batch_write_leaves_it_not_done(smoke_campaign, tmp_path, make_cfg, monkeypatch):
+    """An exception between a batch's arrays (a full disk, say) marks nothing of it done; the rerun gives
+    the numbers of the uninterrupted run (the shared smoke campaign's, on 2 workers: the same config)."""
     args = ("study=convergence", "scale=smoke", "progress=false", "executor.n_workers=1",
             f"cache_dir={tmp_path / 'cache'}")
-    ref = tmp_path / "ref"
-    run_study(make_cfg(*args, f"results_dir={ref}"))
+    ref = smoke_campaign.root / "convergence"
     crashed = tmp_path / "crashed"
     cfg = make_cfg(*args, f"results_dir={crashed}")
 

@@ -1,6 +1,7 @@
 """Bench replay through the campaign engine at smoke scale: the DataTree contract, summary, figures, resume."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -15,12 +16,10 @@ SMOKE = ("study=bench_replay", "scale=smoke", "progress=false")
 
 
 @pytest.fixture(scope="module")
-def default_run(tmp_path_factory):
-    """No study.recording: a recording is synthesised into the results folder and replayed."""
-    out = tmp_path_factory.mktemp("bench_replay")
-    res = run_cli(*SMOKE, f"results_dir={out}")
-    assert res.returncode == 0, res.stderr[-3000:]
-    return out
+def default_run(smoke_campaign):
+    """No study.recording: a recording is synthesised into the results folder and replayed (the bench replay
+    of the shared smoke campaign, read only)."""
+    return smoke_campaign.root / "bench_replay"
 
 
 def test_store_is_a_datatree_with_the_contract(default_run):
@@ -58,21 +57,24 @@ def test_physics_at_smoke_scale(default_run):
     assert set(s["calibration"]["face_tilts"]) == {"+x+y", "-x+y", "-x-y", "+x-y"}
 
 
-def test_figures_and_summary_from_the_store(default_run):
-    for stem in ("bench_reference", "bench_pupil", "bench_linearity", "bench_turbulence_dr0_4",
-                 "bench_turbulence_dr0_4_iterations", "bench_turbulence_dr0_4_linear_vs_gs"):
+def test_figures_and_summary_from_the_store(default_run, smoke_copy):
+    stems = ("bench_reference", "bench_pupil", "bench_linearity", "bench_turbulence_dr0_4",
+             "bench_turbulence_dr0_4_iterations", "bench_turbulence_dr0_4_linear_vs_gs")
+    for stem in stems:
         for ext in ("png", "pdf"):
             assert (default_run / "figures" / f"{stem}.{ext}").stat().st_size > 1000, stem
-    before = (default_run / "summary.json").read_text()
-    (default_run / "summary.json").unlink()
-    res = run_cli(*SMOKE, f"results_dir={default_run}", "figures_only=true")
+    out = smoke_copy("bench_replay")
+    before = (out / "summary.json").read_text()
+    (out / "summary.json").unlink()
+    shutil.rmtree(out / "figures")
+    res = run_cli(*SMOKE, f"results_dir={out}", "figures_only=true")
     assert res.returncode == 0, res.stderr[-2000:]
-    assert (default_run / "summary.json").read_text() == before
+    assert (out / "summary.json").read_text() == before
+    for stem in stems:
+        assert (out / "figures" / f"{stem}.png").stat().st_size > 1000, stem
 
 
 def test_resume_recomputes_only_what_is_missing(default_run, tmp_path, make_cfg):
-    import shutil
-
     out = tmp_path / "copy"
     shutil.copytree(default_run, out)
     cfg = make_cfg(*SMOKE, f"results_dir={out}", f"cache_dir={tmp_path / 'cache'}", "executor.n_workers=1")
@@ -86,18 +88,23 @@ def test_resume_recomputes_only_what_is_missing(default_run, tmp_path, make_cfg)
     np.testing.assert_array_equal(group["turbulence_dr0_4"]["phase_gs"][...], before)
 
 
-def test_a_given_recording_is_replayed(tiny_recording, tmp_path):   # noqa: F811
-    res = run_cli(*SMOKE, f"study.recording={tiny_recording}", f"results_dir={tmp_path}")
+@pytest.fixture(scope="module")
+def given_run(tiny_recording, tmp_path_factory):   # noqa: F811
+    """A given recording replayed with a fit stopped at its first evaluation (``study.fit_max_nfev=1``)."""
+    out = tmp_path_factory.mktemp("given")
+    res = run_cli(*SMOKE, f"study.recording={tiny_recording}", "study.fit_max_nfev=1", f"results_dir={out}")
     assert res.returncode == 0, res.stderr[-2000:]
-    assert not (tmp_path / "recording").exists()
-    s = json.loads((tmp_path / "summary.json").read_text())
+    return out
+
+
+def test_a_given_recording_is_replayed(given_run):
+    assert not (given_run / "recording").exists()
+    s = json.loads((given_run / "summary.json").read_text())
     assert set(s["sets"]) == {"z19", "turbulence_dr0_4", "turbulence_dr0_16"}
 
 
 def test_another_recording_is_refused_on_an_existing_store(default_run, tiny_recording, tmp_path):  # noqa: F811
     """The store is tied to the recording's content, not only to the config."""
-    import shutil
-
     out = tmp_path / "copy"
     shutil.copytree(default_run, out)
     rec = out / "recording"
@@ -139,9 +146,8 @@ def test_a_recording_that_is_not_one_pupil_per_frame_is_refused_before_anything_
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_a_fit_stopped_at_its_limit_is_flagged_and_never_kept_when_worse(tiny_recording, tmp_path):  # noqa: F811
-    res = run_cli(*SMOKE, f"study.recording={tiny_recording}", "study.fit_max_nfev=1", f"results_dir={tmp_path}")
-    assert res.returncode == 0, res.stderr[-2000:]
+def test_a_fit_stopped_at_its_limit_is_flagged_and_never_kept_when_worse(given_run):
+    tmp_path = given_run
     c = xr.open_zarr(str(tmp_path / "data.zarr"), group="calibration", consolidated=store.CONSOLIDATED).load()
     assert int(c["fit_limit_reached"]) == 1 and int(c["fit_evaluations"]) == 1
     residuals = [float(c[f"reference_residual_{k}"]) for k in ("nominal", "before", "fitted")]

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import xarray as xr
 
-from pipeline.campaign import engine, store
+from pipeline.campaign import store
 from tests.campaign.conftest import run_cli
-from studies import run as run_study
+from tests.cli_fork import run_cli_forked
 
 
 def _run(out, *overrides):
@@ -17,8 +17,11 @@ def _run(out, *overrides):
     return ds, json.loads((out / "summary.json").read_text())
 
 
-def test_closed_loop_contract_and_physics(tmp_path, make_cfg):
-    ds, s = _run(tmp_path)
+def test_closed_loop_contract_and_physics(smoke_campaign, redraw):
+    """On the closed-loop study of the shared smoke campaign (``study=all scale=smoke``)."""
+    out = smoke_campaign.root / "closed_loop"
+    ds = xr.open_zarr(str(out / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    s = json.loads((out / "summary.json").read_text())
     assert list(ds["controller"].values) == ["linear", "gs", "gs_warm"]
     assert ds["residual_rms"].dims == ("screen", "controller", "step")
     assert ds["strehl"].dims == ("screen", "controller", "step")
@@ -52,10 +55,7 @@ def test_closed_loop_contract_and_physics(tmp_path, make_cfg):
                 "seconds_per_step"} <= set(v)
     assert isinstance(s["linear_diverges"], bool)
     assert c["gs"]["residual_rms_3"] < c["gs"]["residual_rms_0"] / 2
-    before = (tmp_path / "summary.json").read_text()
-    run_study(make_cfg("study=closed_loop", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
-    assert (tmp_path / "summary.json").read_text() == before
-    assert (tmp_path / "figures" / "closed_loop_psfs.png").exists()
+    assert (redraw("closed_loop") / "figures" / "closed_loop_psfs.png").exists()
 
 
 def test_injected_registration_error_is_stored_and_the_loop_runs(tmp_path):
@@ -70,16 +70,20 @@ def test_injected_registration_error_is_stored_and_the_loop_runs(tmp_path):
 
 
 def test_bad_closed_loop_config_is_one_line_naming_the_key(tmp_path):
-    res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'x'}", "study.controllers=[gs,foo]")
+    res = run_cli_forked("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'x'}",
+                         "study.controllers=[gs,foo]")
     assert res.returncode == 2
     assert res.stderr.strip().splitlines()[-1].startswith("error: study.controllers:")
     assert not (tmp_path / "x" / "data.zarr").exists()
-    res = run_cli("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'y'}", "study.report_step=99")
+    res = run_cli_forked("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'y'}", "study.report_step=99")
     assert res.returncode == 2 and "study.report_step" in res.stderr
 
 
-def test_stroke_clips_the_stored_commands_and_a_noisy_matrix_changes_the_linear_loop(tmp_path):
-    clean, _ = _run(tmp_path / "clean", "study.controllers=[linear,gs]")
+def test_stroke_clips_the_stored_commands_and_a_noisy_matrix_changes_the_linear_loop(smoke_campaign, tmp_path):
+    # The unlimited, noise-free loops: those of the shared smoke campaign (a controller's numbers do not
+    # depend on which others run beside it: its case seeds and the shared screens are the same).
+    clean = xr.open_zarr(str(smoke_campaign.root / "closed_loop" / "data.zarr"),
+                         consolidated=store.CONSOLIDATED).sel(controller=["linear", "gs"]).load()
     ds, s = _run(tmp_path / "stroke", "study.controllers=[linear,gs]", "study.dm.stroke=0.3",
                  "study.im_photons=1e5", "study.im_frames=2")
     cmd = ds["commands"]

@@ -7,9 +7,9 @@ import pytest
 import xarray as xr
 
 from pipeline.campaign import store
-from studies import run as run_study
 from studies.closed_loop_dynamic import STUDY
 from tests.campaign.conftest import run_cli
+from tests.cli_fork import run_cli_forked
 
 CASE = ("controller", "iterations_per_frame", "d_over_r0")
 
@@ -22,13 +22,15 @@ def _run(out, *overrides):
 
 
 @pytest.fixture(scope="module")
-def smoke(tmp_path_factory):
-    out = tmp_path_factory.mktemp("dyn")
-    return out, *_run(out)
+def smoke(smoke_campaign):
+    """The study of the shared smoke campaign (read only): its folder, store and summary."""
+    out = smoke_campaign.root / "closed_loop_dynamic"
+    ds = xr.open_zarr(str(out / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+    return out, ds, json.loads((out / "summary.json").read_text())
 
 
-def test_dataset_and_summary_contract(smoke, make_cfg):
-    out, ds, s = smoke
+def test_dataset_and_summary_contract(smoke, redraw):
+    _, ds, s = smoke
     assert ds["residual_rms"].dims == CASE + ("step",) and ds["strehl"].dims == CASE + ("step",)
     assert list(ds["controller"].values) == ["linear", "gs"]
     assert list(ds["iterations_per_frame"].values) == [1, 5] and list(ds["d_over_r0"].values) == [4.0, 8.0]
@@ -43,9 +45,7 @@ def test_dataset_and_summary_contract(smoke, make_cfg):
     assert set(s["fewest_iterations_per_frame"]) == {"4", "8"}
     assert set(s["sustainable_frame_rate_hz"]) == {"linear", "gs_1", "gs_5"}
     assert s["delay_frames"] == 1 and s["frame_rate_hz"] == 1000.0 and s["wind_speed_m_s"] == 10.0
-    before = (out / "summary.json").read_text()
-    run_study(make_cfg("study=closed_loop_dynamic", "scale=smoke", f"results_dir={out}", "figures_only=true"))
-    assert (out / "summary.json").read_text() == before
+    out = redraw("closed_loop_dynamic")
     for f in ("residual", "strehl", "psfs"):
         assert (out / "figures" / f"closed_loop_dynamic_{f}.png").exists()
 
@@ -94,7 +94,8 @@ def test_delay_and_wind_change_the_loop(smoke, tmp_path):
 
 
 def test_bad_config_on_the_command_line_is_one_line_and_writes_nothing(tmp_path):
-    res = run_cli("study=closed_loop_dynamic", "scale=smoke", f"results_dir={tmp_path / 'x'}", "study.loop.delay=3")
+    res = run_cli_forked("study=closed_loop_dynamic", "scale=smoke", f"results_dir={tmp_path / 'x'}",
+                         "study.loop.delay=3")
     assert res.returncode == 2, res.stderr[-500:]
     assert res.stderr.strip().splitlines()[-1].startswith("error: study.loop.delay:")
     assert not (tmp_path / "x").exists() or not any((tmp_path / "x").iterdir())

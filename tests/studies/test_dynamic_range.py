@@ -5,31 +5,28 @@ import json
 import numpy as np
 import xarray as xr
 
-from pipeline.campaign import engine, store
-from tests.campaign.conftest import run_cli
+from pipeline.campaign import store
 from studies import run as run_study
 
 
-def test_dynamic_range_smoke(tmp_path, make_cfg):
-    res = run_cli("study=dynamic_range", "scale=smoke", f"results_dir={tmp_path}", "progress=false")
-    assert res.returncode == 0, res.stderr[-2000:]
-    ds = xr.open_zarr(str(tmp_path / "data.zarr"), consolidated=store.CONSOLIDATED).load()
+def test_dynamic_range_smoke(smoke_campaign, redraw):
+    """On the dynamic-range study of the shared smoke campaign (``study=all scale=smoke``)."""
+    out = smoke_campaign.root / "dynamic_range"
+    ds = xr.open_zarr(str(out / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     assert ds["error"].dims == ("input_rms", "screen", "reconstructor")
     assert ds["output_rms"].dims == ("input_rms", "screen", "reconstructor")
     assert list(ds["reconstructor"].values) == ["linear", "modulated", "gs_unwrap_25", "gs_unwrap_200"]
     np.testing.assert_allclose(ds["input_rms"].values, [0.5, 1.0, 1.5])
     e = ds["error"].values
     assert np.all(np.isfinite(e)) and np.all(e >= 0)
-    s = json.loads((tmp_path / "summary.json").read_text())
+    s = json.loads((out / "summary.json").read_text())
     for key in ("range", "range_ratio_gs25_vs_linear", "range_ratio_gs200_vs_linear", "gs_matches_modulated_up_to"):
         assert key in s, key
     assert s["paper"] == {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}}
     # GS + unwrapping keeps the error below the nPWFS linear reconstructor's at every amplitude.
     mean = ds["error"].mean("screen")
     assert np.all(mean.sel(reconstructor="gs_unwrap_200").values < mean.sel(reconstructor="linear").values)
-    before = (tmp_path / "summary.json").read_text()
-    run_study(make_cfg("study=dynamic_range", "scale=smoke", f"results_dir={tmp_path}", "figures_only=true"))
-    assert (tmp_path / "summary.json").read_text() == before
+    assert (redraw("dynamic_range") / "figures" / "dynamic_range.png").exists()
 
 
 def test_range_and_match_definitions():

@@ -65,8 +65,8 @@ def test_the_plan_is_recorded_not_hashed_and_kept_on_resume(make_cfg, tmp_path):
 
 @pytest.mark.parametrize("backend", ["fftw", "mkl"])
 def test_an_unknown_backend_is_refused_in_one_line(backend, tmp_path):
-    from tests.campaign.conftest import run_cli
+    from tests.cli_fork import run_cli_forked
 
-    res = run_cli(*SMOKE, f"results_dir={tmp_path / 'r'}", f"system.fft_backend={backend}")
+    res = run_cli_forked(*SMOKE, f"results_dir={tmp_path / 'r'}", f"system.fft_backend={backend}")
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "system.fft_backend" in res.stderr, res.stderr
     assert not (tmp_path / "r").exists()

@@ -6,19 +6,14 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.campaign import engine, store
+from pipeline.campaign import store
 from pipeline.reconstruct.metrics import linear_range
-from studies import run as run_study
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    from tests.campaign.conftest import run_cli
-
-    out = tmp_path_factory.mktemp("linearity")
-    res = run_cli("study=linearity", "scale=smoke", f"results_dir={out}", "progress=false")
-    assert res.returncode == 0, res.stderr[-2000:]
-    return out
+def run(smoke_campaign):
+    """The linearity study of the shared smoke campaign (read only)."""
+    return smoke_campaign.root / "linearity"
 
 
 def test_dataset_contract(run):
@@ -43,12 +38,10 @@ def test_summary_contract_and_physics(run):
     assert r["1"] <= r["20"]
 
 
-def test_figures_only_recomputes_the_same_summary(run, make_cfg):
-    before = (run / "summary.json").read_text()
-    run_study(make_cfg("study=linearity", "scale=smoke", f"results_dir={run}", "figures_only=true"))
-    assert (run / "summary.json").read_text() == before
-    assert (run / "figures" / "linearity_curves.png").exists()
-    assert (run / "figures" / "linearity_iterations.pdf").exists()
+def test_figures_only_recomputes_the_same_summary(redraw):
+    out = redraw("linearity")
+    assert (out / "figures" / "linearity_curves.png").exists()
+    assert (out / "figures" / "linearity_iterations.pdf").exists()
 
 
 def test_linear_range_definition():

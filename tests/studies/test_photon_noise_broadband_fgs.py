@@ -6,26 +6,19 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.campaign import engine, store
-from tests.campaign.conftest import run_cli
-from studies import run as run_study
+from pipeline.campaign import store
+from tests.cli_fork import run_cli_forked
 
 
-def _run(study, out):
-    res = run_cli(f"study={study}", "scale=smoke", f"results_dir={out}", "progress=false")
-    assert res.returncode == 0, res.stderr[-2000:]
+def _run(smoke, study):
+    """The study's store and summary in the shared smoke campaign (``study=all scale=smoke``)."""
+    out = smoke.root / study
     ds = xr.open_zarr(str(out / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     return ds, json.loads((out / "summary.json").read_text())
 
 
-def _figures_only_same_summary(make_cfg, study, out):
-    before = (out / "summary.json").read_text()
-    run_study(make_cfg(f"study={study}", "scale=smoke", f"results_dir={out}", "figures_only=true"))
-    assert (out / "summary.json").read_text() == before
-
-
-def test_photon_noise(tmp_path, make_cfg):
-    ds, s = _run("photon_noise", tmp_path)
+def test_photon_noise(smoke_campaign, redraw):
+    ds, s = _run(smoke_campaign, "photon_noise")
     assert ds["noise_variance"].dims == ("case", "photons", "reconstructor", "mode")
     assert ds["noise_error"].dims == ("case", "photons", "reconstructor")
     assert ds["bias_error"].dims == ("case", "reconstructor")
@@ -38,32 +31,32 @@ def test_photon_noise(tmp_path, make_cfg):
     assert float(ds["bias_error"].sel(case="flat", reconstructor="linear")) < 1e-6
     assert float(ds["bias_error"].sel(case="turbulent", reconstructor="linear")) > 0.01
     assert set(s["ordering"]["flat"]) == {"high_flux", "low_flux"} and "paper" in s
-    _figures_only_same_summary(make_cfg, "photon_noise", tmp_path)
+    redraw("photon_noise")
 
 
-def test_broadband(tmp_path, make_cfg):
-    ds, s = _run("broadband", tmp_path)
+def test_broadband(smoke_campaign, redraw):
+    ds, s = _run(smoke_campaign, "broadband")
     assert ds["measured"].dims == ("band", "n_iter", "amplitude")
     assert ds["error"].dims == ("band", "screen", "iteration")
     assert list(ds["band"].values) == ["mono", "broad"]
     assert np.all(np.isfinite(ds["measured"].values)) and np.all(np.isfinite(ds["error"].values))
     assert s["z19_max_abs_diff_25"] is not None and s["z19_max_abs_diff_25"] < 0.2   # a small effect
     assert set(s["plateau_error"]) == {"mono", "broad"} and "paper" in s
-    _figures_only_same_summary(make_cfg, "broadband", tmp_path)
+    redraw("broadband")
 
 
-def test_fgs(tmp_path, make_cfg):
-    ds, s = _run("fgs", tmp_path)
+def test_fgs(smoke_campaign, redraw):
+    ds, s = _run(smoke_campaign, "fgs")
     assert ds["error"].dims == ("D_over_r0", "screen", "method", "iteration")
     assert list(ds["method"].values) == ["gs", "fgs"]
     assert ds["phase"].dims == ("D_over_r0", "method", "iteration", "y", "x")
     # f-GS after one iteration beats GS after one iteration (paper: ~3x).
     assert s["first_iteration_ratio"]["32"] > 1.2
-    _figures_only_same_summary(make_cfg, "fgs", tmp_path)
+    redraw("fgs")
 
 
 @pytest.mark.parametrize("study", ["photon_noise", "broadband", "fgs", "linearity", "dynamic_range"])
 def test_unknown_key_is_refused(tmp_path, study):
-    res = run_cli(f"study={study}", "scale=smoke", f"results_dir={tmp_path}", "study.nonesuch=1")
+    res = run_cli_forked(f"study={study}", "scale=smoke", f"results_dir={tmp_path}", "study.nonesuch=1")
     assert res.returncode != 0 and "nonesuch" in res.stderr
     assert not (tmp_path / "data.zarr").exists()

@@ -8,18 +8,13 @@ import xarray as xr
 
 from pipeline.campaign import store
 from pipeline.figures.common import threshold_range
-from studies import run as run_study
 from studies.sensors import _mean_by_level, report_table
 
 
 @pytest.fixture(scope="module")
-def sensors_run(tmp_path_factory):
-    from tests.campaign.conftest import run_cli
-
-    out = tmp_path_factory.mktemp("sensors") / "results"
-    res = run_cli("study=sensors", "scale=smoke", f"results_dir={out}", "progress=false")
-    assert res.returncode == 0, res.stderr[-2000:]
-    return out
+def sensors_run(smoke_campaign):
+    """The sensors study of the shared smoke campaign (read only)."""
+    return smoke_campaign.root / "sensors"
 
 
 def test_dataset_contract(sensors_run):
@@ -57,10 +52,10 @@ def test_summary_and_report_table(sensors_run):
     assert len(table["rows"]) == 3 + 3 + 4 and "No verdicts" in table["note"]
 
 
-def test_report_has_a_beyond_the_paper_section_without_verdicts(sensors_run):
+def test_report_has_a_beyond_the_paper_section_without_verdicts(smoke_copy):
     from pipeline.report.render import build
 
-    html, md = build(sensors_run.parent)
+    html, md = build(smoke_copy("sensors").parent)      # a results folder with this study alone
     text = md.read_text()
     assert "## sensors — beyond the paper" in text
     assert "Beyond the paper: GS across the Fourier-filtering family" in text and "No verdicts" in text
@@ -68,11 +63,9 @@ def test_report_has_a_beyond_the_paper_section_without_verdicts(sensors_run):
     assert "| zernike | analytic |" in section and "✘" not in section and "✔" not in section
 
 
-def test_figures_only_rebuilds_the_same_summary(sensors_run, make_cfg):
-    before = (sensors_run / "summary.json").read_text()
-    run_study(make_cfg("study=sensors", "scale=smoke", f"results_dir={sensors_run}", "figures_only=true"))
-    assert (sensors_run / "summary.json").read_text() == before
-    assert {p.name for p in (sensors_run / "figures").glob("*.png")} >= {
+def test_figures_only_rebuilds_the_same_summary(redraw):
+    out = redraw("sensors")
+    assert {p.name for p in (out / "figures").glob("*.png")} >= {
         "sensors_range.png", "sensors_error.png", "sensors_z19.png"}
 
 
