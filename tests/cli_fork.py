@@ -3,9 +3,9 @@
 A refused run (bad config, bad store, bad recording) costs its interpreter's
 start and imports, about 2 s of CPU, and little else; the suite has some
 eighty of them. Here one server process (``python -m tests.cli_fork``,
-started on first use) imports :mod:`pipeline.cli` once, and each run is a
-fresh process forked from it (the campaign engine imported too) that executes ``pipeline/__main__.py`` as
-``python -m pipeline`` would: the same ``sys.argv``, environment and working
+started on first use) imports :mod:`pipeline.cli` and the campaign engine
+once, and each run is a fresh process forked from it that executes
+``pipeline/__main__.py`` as ``python -m pipeline`` would: the same ``sys.argv``, environment and working
 directory, stdin from ``/dev/null``, its own stdout and stderr, the exit
 status of its ``SystemExit`` (1 and the traceback for an exception) and the
 interpreter's exit handlers run before it ends. What it does not repeat is
@@ -142,9 +142,9 @@ class _Server:
             self.events[req["id"]] = event
             self.proc.stdin.write((json.dumps(req) + "\n").encode())
             self.proc.stdin.flush()
-        deadline = timeout
+        deadline = time.monotonic() + timeout   # for the run as a whole, its pid's message included
         while True:
-            if not event.wait(deadline):
+            if not event.wait(max(0.0, deadline - time.monotonic())):
                 pid = self.replies.get(req["id"], {}).get("pid")
                 if pid is not None:
                     os.kill(pid, signal.SIGKILL)

@@ -104,14 +104,12 @@ def write_region(path: Path, region: dict, values: dict, dims_of: dict, case_dim
     about 3 ms, as much as writing a small chunk).
     """
     arrays = {} if opened is None else opened.setdefault((str(path), group), {})
-    if not arrays:
-        node = _group(path, group, "r+")
-        arrays.update({"": node})
-    node = arrays[""]
+    if "" not in arrays:   # the group itself
+        arrays[""] = _group(path, group, "r+")
 
     def array(name):
         if name not in arrays:
-            arrays[name] = node[name]
+            arrays[name] = arrays[""][name]
         return arrays[name]
 
     for name, value in values.items():
