@@ -151,28 +151,47 @@ def _one_line(exc: BaseException, overrides: list[str]) -> str:
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
-def _precheck(argv: list[str]) -> str | None:
-    """Compose the config as Hydra will; the one-line reason it cannot be, or None.
+def _precheck(argv: list[str]) -> tuple[str | None, DictConfig | None]:
+    """Compose the config as Hydra will: the one-line reason it cannot be (or None), and the config.
 
     Hydra's own report of a composition error spans several lines; this one
     names the key. Hydra's flags (``-m``, ``--cfg``, ...) and ``hydra.*``
-    overrides are left to Hydra.
+    overrides are left to Hydra (then no config either).
     """
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
     if any(a.startswith("-") for a in argv) or os.environ.get("HYDRA_FULL_ERROR") == "1":
-        return None
+        return None, None
     overrides = [a for a in argv if not a.split("=", 1)[0].lstrip("+~").startswith("hydra.")]
     GlobalHydra.instance().clear()
     try:
         with initialize_config_module(config_module="conf", version_base="1.3"):
-            compose(config_name="config", overrides=overrides)
+            cfg = compose(config_name="config", overrides=overrides)
     except Exception as exc:   # noqa: BLE001 -- whatever Hydra or OmegaConf raise is the user's input
-        return _one_line(exc, overrides)
+        return _one_line(exc, overrides), None
     finally:
         GlobalHydra.instance().clear()
-    return None
+    return None, cfg
+
+
+def _start_workers_early(cfg: DictConfig | None) -> None:
+    """Start the local workers' forkserver now if the run will fork its workers from one.
+
+    Its imports then overlap the driver's (:func:`pipeline.campaign.workers.start_forkserver`).
+    """
+    if cfg is None or cfg.figures_only:
+        return
+    ex = cfg.executor
+    if ex.get("name") == "local" and ex.get("start_method") == "forkserver":
+        from pipeline.campaign.executor import check
+        from pipeline.campaign.workers import start_forkserver
+
+        try:
+            check(ex)
+        except ValueError:
+            return   # refused with its one line by the run itself
+        start_forkserver()
 
 
 #: ``python -m pipeline <command> key=value ...``: stages that read results, not Hydra runs.
@@ -212,7 +231,8 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] in COMMANDS:
         _command(sys.argv[1], sys.argv[2:])
         return
-    problem = _precheck(sys.argv[1:])
+    problem, cfg = _precheck(sys.argv[1:])
     if problem:
         _fail(problem)
+    _start_workers_early(cfg)
     _main()

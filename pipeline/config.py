@@ -76,6 +76,7 @@ class ExecutorConfig:
     n_workers: int = 2              # local cluster: one single-threaded process per core
     threads_per_worker: int = 1
     memory_limit: str = "auto"      # per local worker: auto (RAM / n_workers) or a size, e.g. 4GiB
+    start_method: str = "forkserver"  # local workers: forked from one process that imported the core once, or spawn
     connect_timeout: float = 10.0   # seconds to reach a scheduler and find a worker before giving up
     # slurm (dask-jobqueue's SLURMCluster, started by the run): `jobs` jobs of `processes` workers each
     jobs: int = 2                   # worker jobs kept running (a lost one is replaced)

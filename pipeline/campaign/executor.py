@@ -22,7 +22,7 @@ import dask.config
 from distributed import WorkerPlugin
 
 from pipeline.campaign import slurm
-from pipeline.campaign.workers import WORKER_CONFIG
+from pipeline.campaign.workers import START_METHODS, WORKER_CONFIG, start_method, use_start_method
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +46,8 @@ def check(ex) -> None:
         for key in ("n_workers", "threads_per_worker"):
             if int(ex[key]) < 1:
                 raise ValueError(f"executor.{key}: must be >= 1, got {ex[key]}")
+        if ex.start_method not in START_METHODS:
+            raise ValueError(f"executor.start_method: {ex.start_method!r} is not one of {', '.join(START_METHODS)}")
         limit = ex.memory_limit
         if limit is not None and str(limit) != "auto":
             try:
@@ -117,6 +119,7 @@ def connect(ex, folder=None):
             pass
         return client, None
     _warn_beyond_allocation(ex)
+    use_start_method(start_method(ex.start_method))   # forkserver: the workers' imports once (pipeline.campaign.workers)
     # Ctrl-C reaches the terminal's whole process group: the driver stops the cluster, so its
     # workers ignore SIGINT (inherited at their start; the plugin covers workers restarted later).
     main = threading.current_thread() is threading.main_thread()

@@ -13,8 +13,8 @@ def config_hash(payload) -> str:
 
 
 def now() -> str:
-    """UTC time, ISO 8601 to the second."""
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    """UTC time, ISO 8601 to the millisecond (a sweep's job on a warm machine can take under a second)."""
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
 __all__ = ["config_hash", "now"]

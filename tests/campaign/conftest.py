@@ -147,13 +147,15 @@ def rewritten_done_chunks(path, before: dict, done_before) -> tuple[int, int]:
 
 
 def children(pid: int) -> list[int]:
-    """The live child processes of ``pid`` (Linux /proc)."""
+    """The live descendants of ``pid`` (Linux /proc): its children and theirs, e.g. workers forked by a forkserver."""
     out = []
     for task in Path(f"/proc/{pid}/task").glob("*"):
         try:
-            out += [int(c) for c in (task / "children").read_text().split()]
+            kids = [int(c) for c in (task / "children").read_text().split()]
         except OSError:
-            pass
+            continue
+        for c in kids:
+            out += [c, *children(c)]
     return out
 
 

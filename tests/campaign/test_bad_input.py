@@ -63,6 +63,7 @@ CONFIG_CASES = [
     ("n-screens-zero-dynamic-range", ["study=dynamic_range", "study.n_screens=0"], "study.n_screens"),
     ("n-workers-zero", ["executor.n_workers=0"], "executor.n_workers"),
     ("threads-zero", ["executor.threads_per_worker=0"], "executor.threads_per_worker"),
+    ("start-method", ["executor.start_method=fork"], "executor.start_method"),
     ("memory-limit-garbled", ["executor.memory_limit=lots"], "executor.memory_limit"),
     ("unknown-executor", ["executor.name=pbs"], "executor.name"),
     ("slurm-jobs-zero", ["executor=slurm", "executor.jobs=0"], "executor.jobs"),

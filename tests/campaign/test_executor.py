@@ -1,6 +1,7 @@
 """Executor checks made from the config alone, and the peak-memory measurement."""
 
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ def test_scheduler_addresses_are_accepted(address):
                                      (dict(name="distributed", address="tcp://node-3"), "executor.address"),
                                      (dict(n_workers=0), "executor.n_workers"),
                                      (dict(memory_limit="4 gigs"), "executor.memory_limit"),
+                                     (dict(start_method="fork"), "executor.start_method"),
                                      (dict(connect_timeout=0), "executor.connect_timeout")])
 def test_impossible_executors_name_their_key(kw, key):
     with pytest.raises(ValueError, match=rf"^{key}:"):
@@ -72,20 +74,89 @@ def test_peak_rss_counts_this_process_since_its_reset():
     assert _own_peak_rss_mib() < grown - 32, "the reset did not restart the peak"
 
 
-def test_local_workers_start_without_dasks_malloc_trim_threshold(monkeypatch):
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/environ is Linux's")
+@pytest.mark.parametrize("method", ["forkserver", "spawn"])
+def test_local_workers_start_without_dasks_malloc_trim_threshold(monkeypatch, method):
     """The nanny's MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold (every MB array a fresh mapping):
-    a local cluster's workers start without it."""
+    a local cluster's workers start without it, forked or spawned. A forked worker's malloc is its
+    forkserver's, so the environment that counts is the one its process image was started with."""
     from pipeline.campaign.executor import close, connect
 
+    def _exec_environ():
+        """The environment the worker's process image was started with (what glibc read)."""
+        with open("/proc/self/environ", "rb") as f:
+            return dict(kv.decode().split("=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
+
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
-    client, cluster = connect(_ex(n_workers=1))
+    client, cluster = connect(_ex(n_workers=1, start_method=method))
     try:
         seen = client.run(lambda: __import__("os").environ.get("MALLOC_TRIM_THRESHOLD_"))
-        threads = client.run(lambda: __import__("os").environ.get("OMP_NUM_THREADS"))
+        at_exec = client.run(lambda: _exec_environ().get("MALLOC_TRIM_THRESHOLD_"))
+        threads = client.run(lambda: _exec_environ().get("OMP_NUM_THREADS"))
     finally:
         close(client, cluster)
-    assert list(seen.values()) == [None]
-    assert list(threads.values()) == ["1"]      # the nanny's other variables are kept
+    assert list(seen.values()) == [None] and list(at_exec.values()) == [None]
+    assert list(threads.values()) == ["1"]      # the nanny's other variables are kept, from the start
+
+
+def test_forked_workers_have_the_core_imported_before_their_first_task():
+    """executor.start_method=forkserver: workers fork from a server that imported PRELOAD; spawned ones have not."""
+    from pipeline.campaign.executor import close, connect
+    from pipeline.campaign.workers import PRELOAD
+
+    seen = {}
+    for method in ("forkserver", "spawn"):
+        client, cluster = connect(_ex(n_workers=1, start_method=method))
+        try:
+            seen[method] = list(client.run(lambda: sorted(m for m in PRELOAD if m in sys.modules)).values())
+        finally:
+            close(client, cluster)
+    assert seen == {"forkserver": [sorted(PRELOAD)], "spawn": [[]]}
+
+
+_START_ENV = """
+import json, sys
+from omegaconf import OmegaConf
+from pipeline.campaign.executor import close, connect
+from pipeline.campaign.workers import start_forkserver
+from pipeline.config import ExecutorConfig
+
+def exec_environ():
+    with open("/proc/self/environ", "rb") as f:
+        return dict(kv.decode().split("=", 1) for kv in f.read().split(b"\\0") if b"=" in kv)
+
+method = sys.argv[1]
+if method == "forkserver":
+    start_forkserver()   # as the command line does, before the driver's imports and its cluster
+ex = OmegaConf.merge(OmegaConf.structured(ExecutorConfig), {"n_workers": 1, "start_method": method})
+client, cluster = connect(ex)
+try:
+    env = list(client.run(exec_environ).values())[0]
+finally:
+    close(client, cluster)
+print(json.dumps(env))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/environ is Linux's")
+def test_a_forkserver_started_early_gives_workers_a_spawned_workers_start_environment(tmp_path):
+    """The command line starts the forkserver before the nanny poisons its own environment: the server
+    must start with what the nanny gives a spawned worker (thread pools, hash seed, no malloc trim)."""
+    import json
+    import subprocess
+
+    env = {k: v for k, v in __import__("os").environ.items()
+           if k not in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                        "PYTHONHASHSEED")}
+    seen = {}
+    for method in ("spawn", "forkserver"):
+        res = subprocess.run([sys.executable, "-c", _START_ENV, method], capture_output=True, text=True, env=env,
+                             cwd=Path(__file__).resolve().parents[2], timeout=120)
+        assert res.returncode == 0, res.stderr[-2000:]
+        seen[method] = json.loads(res.stdout.strip().splitlines()[-1])
+    keys = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "PYTHONHASHSEED")
+    assert [seen["spawn"].get(k) for k in keys] == [None, "1", "1", "1", "6640"]
+    assert [seen["forkserver"].get(k) for k in keys] == [seen["spawn"].get(k) for k in keys]
 
 
 def test_a_batch_jobs_export_line_unsets_the_variable_in_its_workers_dask(tmp_path):
