@@ -139,7 +139,7 @@ print(json.dumps(env))
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/environ is Linux's")
-def test_a_forkserver_started_early_gives_workers_a_spawned_workers_start_environment(tmp_path):
+def test_a_forkserver_started_early_gives_workers_a_spawned_workers_start_environment():
     """The command line starts the forkserver before the nanny poisons its own environment: the server
     must start with what the nanny gives a spawned worker (thread pools, hash seed, no malloc trim)."""
     import json
