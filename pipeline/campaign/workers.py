@@ -14,9 +14,10 @@ Local workers start from a forkserver (``executor.start_method=forkserver``,
 the default where the platform has it): one fresh interpreter, started with
 the environment the nanny gives its workers, imports :data:`PRELOAD` once and
 forks every worker from there. A spawned worker imports the same modules on
-its first task, each worker on its own: HCIpy alone brings matplotlib, astropy
-and scipy.signal, ~4 CPU-seconds a worker on a 2-core AMD EPYC with the rest.
-The forkserver only imports (no thread pool, no computation) before it forks.
+its first task, each worker on its own (HCIpy alone brings matplotlib, astropy
+and scipy.signal): 4.7-5.4 s for two workers side by side on a 2-core AMD
+EPYC. The forkserver only imports before it forks (no computation; numpy's
+BLAS single-threaded by the nanny's variables, as in a spawned worker).
 """
 
 from __future__ import annotations
