@@ -25,6 +25,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import shlex
+import signal
+import threading
 
 #: ``dask.config.set`` mapping of our workers (``None`` unsets a variable the nanny would set).
 WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
@@ -98,9 +100,15 @@ def start_forkserver() -> None:
     env = _spawn_environ()
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
+    # Its workers ignore SIGINT from birth, as spawned ones do (executor.connect): a Ctrl-C reaches the
+    # whole process group, and the driver stops the cluster.
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
         forkserver.ensure_running()
     finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
@@ -114,8 +122,6 @@ def start_forkserver() -> None:
 
 
 def _end(pid: int) -> None:
-    import signal
-
     try:
         os.kill(pid, signal.SIGTERM)
         os.waitpid(pid, 0)

@@ -128,20 +128,28 @@ def exec_environ():
 method = sys.argv[1]
 if method == "forkserver":
     start_forkserver()   # as the command line does, before the driver's imports and its cluster
+    # a process forked from the server before any plugin could change it: how it meets a Ctrl-C
+    import multiprocessing, signal
+    with multiprocessing.get_context("forkserver").Pool(1) as pool:
+        handler = pool.apply(signal.getsignal, (signal.SIGINT,))
+    sigint = "ignored" if handler == signal.SIG_IGN else repr(handler)
+else:
+    sigint = "ignored"   # spawned while connect ignores it (executor.connect)
 ex = OmegaConf.merge(OmegaConf.structured(ExecutorConfig), {"n_workers": 1, "start_method": method})
 client, cluster = connect(ex)
 try:
     env = list(client.run(exec_environ).values())[0]
 finally:
     close(client, cluster)
-print(json.dumps(env))
+print(json.dumps({**env, "SIGINT at birth": sigint}))
 """
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc/self/environ is Linux's")
 def test_a_forkserver_started_early_gives_workers_a_spawned_workers_start_environment():
     """The command line starts the forkserver before the nanny poisons its own environment: the server
-    must start with what the nanny gives a spawned worker (thread pools, hash seed, no malloc trim)."""
+    must start with what the nanny gives a spawned worker (thread pools, hash seed, no malloc trim), and its
+    processes ignore SIGINT from birth, as spawned workers do."""
     import json
     import subprocess
 
@@ -154,8 +162,9 @@ def test_a_forkserver_started_early_gives_workers_a_spawned_workers_start_enviro
                              cwd=Path(__file__).resolve().parents[2], timeout=120)
         assert res.returncode == 0, res.stderr[-2000:]
         seen[method] = json.loads(res.stdout.strip().splitlines()[-1])
-    keys = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "PYTHONHASHSEED")
-    assert [seen["spawn"].get(k) for k in keys] == [None, "1", "1", "1", "6640"]
+    keys = ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "PYTHONHASHSEED",
+            "SIGINT at birth")
+    assert [seen["spawn"].get(k) for k in keys] == [None, "1", "1", "1", "6640", "ignored"]
     assert [seen["forkserver"].get(k) for k in keys] == [seen["spawn"].get(k) for k in keys]
 
 
