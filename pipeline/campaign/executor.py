@@ -22,7 +22,7 @@ import dask.config
 from distributed import WorkerPlugin
 
 from pipeline.campaign import slurm
-from pipeline.campaign.workers import START_METHODS, WORKER_CONFIG, start_method, use_start_method
+from pipeline.campaign.workers import START_METHODS, WORKER_CONFIG, ignoring_sigint, start_method, use_start_method
 
 log = logging.getLogger(__name__)
 
@@ -120,17 +120,10 @@ def connect(ex, folder=None):
         return client, None
     _warn_beyond_allocation(ex)
     use_start_method(start_method(ex.start_method))   # forkserver: the workers' imports once (pipeline.campaign.workers)
-    # Ctrl-C reaches the terminal's whole process group: the driver stops the cluster, so its
-    # workers ignore SIGINT (inherited at their start; the plugin covers workers restarted later).
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-    try:
-        with dask.config.set(WORKER_CONFIG):   # glibc's adaptive mmap threshold (pipeline.campaign.workers)
-            cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
-                                   processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
-    finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
+    # Workers ignore SIGINT, inherited at their start (the plugin covers workers restarted later).
+    with ignoring_sigint(), dask.config.set(WORKER_CONFIG):   # WORKER_CONFIG: glibc's adaptive mmap threshold
+        cluster = LocalCluster(n_workers=int(ex.n_workers), threads_per_worker=int(ex.threads_per_worker),
+                               processes=True, memory_limit=ex.memory_limit, dashboard_address=":0")
     client = Client(cluster)
     client.register_plugin(IgnoreInterrupts(), name="ignore-interrupts")
     return client, cluster

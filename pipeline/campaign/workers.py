@@ -27,6 +27,7 @@ import os
 import shlex
 import signal
 import threading
+from contextlib import contextmanager
 
 #: ``dask.config.set`` mapping of our workers (``None`` unsets a variable the nanny would set).
 WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
@@ -37,6 +38,23 @@ PRELOAD = ("hcipy", "studies", "pipeline.campaign.engine")
 
 #: ``executor.start_method`` values: how local worker processes start.
 START_METHODS = ("forkserver", "spawn")
+
+
+@contextmanager
+def ignoring_sigint():
+    """Within the block, processes started inherit an ignored SIGINT (main thread only: elsewhere a no-op).
+
+    Ctrl-C reaches the terminal's whole process group; the driver stops the
+    cluster, so its workers (spawned, or forked from a forkserver started here)
+    must not stop on their own.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        yield
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
 
 
 def start_method(requested: str) -> str:
@@ -94,21 +112,16 @@ def start_forkserver() -> None:
     import atexit
     from multiprocessing import forkserver
 
-    if "forkserver" not in multiprocessing.get_all_start_methods():
+    if start_method("forkserver") != "forkserver":
         return
     use_start_method("forkserver")
     env = _spawn_environ()
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
-    # Its workers ignore SIGINT from birth, as spawned ones do (executor.connect): a Ctrl-C reaches the
-    # whole process group, and the driver stops the cluster.
-    main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        forkserver.ensure_running()
+        with ignoring_sigint():   # its workers ignore SIGINT from birth, as spawned ones do
+            forkserver.ensure_running()
     finally:
-        if main:
-            signal.signal(signal.SIGINT, previous)
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
@@ -148,5 +161,5 @@ def config_export() -> str:
     return f"export DASK_INTERNAL_INHERIT_CONFIG={shlex.quote(dask.config.serialize(nested))}"
 
 
-__all__ = ["PRELOAD", "START_METHODS", "WORKER_CONFIG", "config_export", "start_forkserver", "start_method",
-           "use_start_method"]
+__all__ = ["PRELOAD", "START_METHODS", "WORKER_CONFIG", "config_export", "ignoring_sigint", "start_forkserver",
+           "start_method", "use_start_method"]
