@@ -16,7 +16,9 @@ import resource
 import signal
 import sys
 import threading
+import traceback
 from contextlib import contextmanager
+from pathlib import Path
 
 import dask.config
 from distributed import WorkerPlugin
@@ -31,6 +33,32 @@ _QUIET = ("distributed", "tornado", "asyncio")
 
 class ExecutorError(RuntimeError):
     """The executor cannot be used or was lost; the message is one line naming the key."""
+
+
+class SyncCancelRace(logging.Filter):
+    """Drops the error ``distributed.utils.sync`` logs when a Ctrl-C reaches it before its coroutine began.
+
+    ``sync`` waits on the main thread and, interrupted, schedules a ``cancel()``
+    on the event loop that reads the coroutine's ``future``; when the interrupt
+    came before the loop had created it, that read raises ``NameError``
+    (distributed 2026.11), which tornado logs as a traceback on stderr, beside
+    the run's own one line. There was nothing started to cancel, and the
+    driver is stopping: only that record is dropped.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if not isinstance(exc, NameError) or exc.__traceback__ is None:
+            return True
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        return not (last.name == "cancel" and Path(last.filename).parts[-2:] == ("distributed", "utils.py"))
+
+
+def drop_sync_cancel_race() -> None:
+    """Install :class:`SyncCancelRace` on tornado's callback-error logger (once per process)."""
+    logger = logging.getLogger("tornado.application")
+    if not any(isinstance(f, SyncCancelRace) for f in logger.filters):
+        logger.addFilter(SyncCancelRace())
 
 
 def check(ex) -> None:
@@ -85,6 +113,7 @@ def connect(ex, folder=None):
     """
     from dask.distributed import Client, LocalCluster
 
+    drop_sync_cancel_race()
     logging.getLogger("distributed").setLevel(logging.WARNING)
     # The client logs its lost connections as tracebacks from its own background tasks; the
     # engine meets the same failure as an exception and reports it in one line.

@@ -179,3 +179,80 @@ def test_a_batch_jobs_export_line_unsets_the_variable_in_its_workers_dask(tmp_pa
                       f"print(dask.config.get(\"distributed.nanny.pre-spawn-environ\"))'\n")
     out = subprocess.run(["bash", str(script)], capture_output=True, text=True, check=True).stdout
     assert "'MALLOC_TRIM_THRESHOLD_': None" in out and "'OMP_NUM_THREADS': 1" in out
+
+
+_SYNC_CANCEL_RACE = """
+import os, signal, sys, threading
+from distributed.utils import LoopRunner, sync
+from pipeline.campaign.executor import drop_sync_cancel_race
+
+if sys.argv[1] == "filtered":
+    drop_sync_cancel_race()
+runner = LoopRunner(asynchronous=False)
+runner.start()
+main, caught = threading.main_thread(), threading.Event()
+
+def waiting():   # the main thread blocked inside sync()'s wait
+    frame = sys._current_frames().get(main.ident)
+    return frame is not None and frame.f_code.co_name == "wait" and frame.f_code.co_filename.endswith("threading.py")
+
+def interrupt_before_the_coroutine_starts():
+    # Runs on the loop before sync()'s coroutine (queued after it): the Ctrl-C finds that coroutine unstarted.
+    while not waiting():
+        threading.Event().wait(0.01)
+    os.kill(os.getpid(), signal.SIGINT)
+    caught.wait(60)   # sync() queues its cancel() behind the coroutine before this returns
+
+async def never_ending():
+    import asyncio
+    await asyncio.sleep(3600)
+
+runner.loop.add_callback(interrupt_before_the_coroutine_starts)
+try:
+    sync(runner.loop, never_ending)
+except KeyboardInterrupt:
+    caught.set()
+threading.Event().wait(0.5)   # let the loop run the coroutine's first step, then cancel()
+print("interrupted", flush=True)
+runner.stop()
+"""
+
+
+def test_a_ctrl_c_before_syncs_coroutine_starts_logs_nothing_with_the_filter():
+    """distributed's ``sync`` interrupted before its coroutine began logs a ``NameError`` traceback from its
+    ``cancel()`` (an upstream race, seen once in the Ctrl-C fault test): ``connect`` installs the filter that
+    drops exactly that record, so an interrupted run says its one line only."""
+    import subprocess
+
+    def run(mode):
+        res = subprocess.run([sys.executable, "-c", _SYNC_CANCEL_RACE, mode], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parents[2], timeout=120)
+        assert res.stdout.strip() == "interrupted", (res.stdout + res.stderr)[-2000:]
+        return res.stderr
+
+    unfiltered = run("unfiltered")
+    if "NameError" not in unfiltered:
+        pytest.skip("this distributed's sync() no longer raises NameError when interrupted early: filter unneeded")
+    assert "in cancel" in unfiltered and "tornado.application" in unfiltered, unfiltered[-2000:]
+    assert run("filtered").strip() == ""
+
+
+def test_the_sync_cancel_filter_keeps_every_other_record():
+    import logging
+
+    from pipeline.campaign.executor import SyncCancelRace, drop_sync_cancel_race
+
+    def record(exc):
+        try:
+            raise exc
+        except Exception:   # noqa: BLE001
+            return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "callback failed", None,
+                                     sys.exc_info())
+
+    keep = SyncCancelRace()
+    assert keep.filter(record(NameError("name 'future' is not defined")))   # raised here, not in distributed
+    assert keep.filter(record(RuntimeError("boom")))
+    assert keep.filter(logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "no exc", None, None))
+    drop_sync_cancel_race()
+    drop_sync_cancel_race()
+    assert sum(isinstance(f, SyncCancelRace) for f in logging.getLogger("tornado.application").filters) == 1
