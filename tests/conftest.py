@@ -9,9 +9,17 @@ scale=smoke`` run once through the CLI (:func:`smoke_campaign`, about a
 minute on 2 cores): the tests that only read a study's smoke store, summary
 or figures read it there, and a test that writes (``figures_only``, a
 report, a damaged copy) works on a copy (:func:`smoke_copy`).
+
+The suite runs on pytest-xdist's workers, a test file to a worker
+(``addopts``); :func:`built_once` makes a session's CLI run once for all of
+them, the first worker to need it running it while the others wait.
 """
 
+import fcntl
+import json
+import os
 import shutil
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -43,6 +51,32 @@ def seal32():
                            pupil=model.pupil, P=P_SMALL, oversample=OVERSAMPLE)
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: a worker per CPU this process may use, at most 4 (the largest test file, the Slurm one,
+    takes about a fifth of the suite: more workers cannot shorten it further)."""
+    return max(1, min(4, len(os.sched_getaffinity(0))))
+
+
+def built_once(tmp_path_factory, name: str, args: tuple, timeout: float):
+    """``python -m pipeline *args`` with ``results_dir`` a folder ``name`` shared by this run's xdist workers,
+    run by the first that asks; returns ``(folder, outcome)``, outcome holding the run's ``returncode``,
+    ``stdout``, ``stderr`` and ``wall`` (s), the same for every worker (each asserts on it).
+    """
+    from tests.campaign.conftest import run_cli
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base   # xdist: <run>/popen-gwN
+    folder, record = shared / name, shared / f"{name}.json"
+    with open(shared / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)   # released when the file closes, by the builder's exit too
+        if not record.exists():
+            t0 = time.monotonic()
+            res = run_cli(*args, f"results_dir={folder}", timeout=timeout)
+            record.write_text(json.dumps(dict(returncode=res.returncode, stdout=res.stdout, stderr=res.stderr,
+                                              wall=time.monotonic() - t0)))
+    return folder, SimpleNamespace(**json.loads(record.read_text()))
+
+
 @pytest.fixture(scope="session")
 def smoke_campaign(tmp_path_factory):
     """``python -m pipeline study=all scale=smoke``, once per test run, on one LocalCluster of 2 workers.
@@ -52,10 +86,7 @@ def smoke_campaign(tmp_path_factory):
     ``<root>/report.html`` the report. Read it only: write on a
     :func:`smoke_copy`.
     """
-    from tests.campaign.conftest import run_cli
-
-    root = tmp_path_factory.mktemp("smoke-all")
-    res = run_cli("study=all", "scale=smoke", "progress=false", f"results_dir={root}", timeout=900)
+    root, res = built_once(tmp_path_factory, "smoke-all", ("study=all", "scale=smoke", "progress=false"), 900)
     assert res.returncode == 0, res.stderr[-3000:]
     assert not res.stderr.strip() and "Traceback" not in res.stdout, res.stderr[-3000:]   # a clean shutdown
     return SimpleNamespace(root=root, stdout=res.stdout)

@@ -172,13 +172,12 @@ def long_reference(tmp_path_factory):
     """One uninterrupted run of :data:`LONG` through the CLI, 2 local workers: data and wall time."""
     from types import SimpleNamespace
 
-    out = tmp_path_factory.mktemp("long-ref")
-    t0 = time.monotonic()
-    res = run_cli(*LONG, f"results_dir={out}", "progress=false", "executor.n_workers=2")
-    wall = time.monotonic() - t0
+    from tests.conftest import built_once
+
+    out, res = built_once(tmp_path_factory, "long-ref", (*LONG, "progress=false", "executor.n_workers=2"), 300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "Traceback" not in res.stdout + res.stderr and not res.stderr.strip(), res.stderr[-2000:]
-    return SimpleNamespace(path=out, arrays=reproducible_arrays(out), wall=wall)
+    return SimpleNamespace(path=out, arrays=reproducible_arrays(out), wall=res.wall)
 
 
 PROGRESS = re.compile(r"(\d+)/(\d+) batches")
@@ -231,7 +230,8 @@ def _slurm_idle() -> bool:
 def slurm():
     """A running one-node Slurm: the one ``SLURM_CONF`` names (``.ci/run`` starts it), else one this fixture
     starts as root with ``.ci/slurm`` (Debian's slurm-wlm installed) and stops at the end; else a skip with
-    the reason."""
+    the reason. Its tests are all in ``test_slurm.py``, a file xdist runs on one worker (``--dist loadfile``):
+    one Slurm, and a queue no other test submits to."""
     if os.environ.get("SLURM_CONF") and _slurm_idle():
         yield os.environ["SLURM_CONF"]
         return
