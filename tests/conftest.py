@@ -54,7 +54,8 @@ def seal32():
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: a worker per CPU this process may use, at most 4 (the largest test file, the Slurm one,
     takes about a fifth of the suite: more workers cannot shorten it further)."""
-    return max(1, min(4, len(os.sched_getaffinity(0))))
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()   # not on macOS
+    return max(1, min(4, cpus or 1))
 
 
 def built_once(tmp_path_factory, name: str, args: tuple, timeout: float):
