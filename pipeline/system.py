@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -33,6 +33,7 @@ from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
+from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
 UNWRAP_METHODS = ("wls", "skimage", "none")
@@ -89,6 +90,15 @@ class System:
     modulated_basis: ZernikeBasis | None = None  # the modes on the modulated sensor's grid
     modulated_linear: LinearReconstructor | None = None
     analytic: ZernikeAnalytic | None = None      # the ZWFS's N'Diaye et al. formula (a zernike mask only)
+    _solvers: dict = field(default_factory=dict, repr=False)
+
+    def solver(self, name: str, options: dict | None = None):
+        """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping and
+        modal basis, with ``options`` over its defaults; built once per (name, options)."""
+        key = (name, json.dumps(options or {}, sort_keys=True))
+        if key not in self._solvers:
+            self._solvers[key] = build_solver(name, self.gs, unwrap=self.unwrap, basis=self.basis, options=options)
+        return self._solvers[key]
 
     def _block_mean(self, phase_fine: np.ndarray, factor: int) -> np.ndarray:
         """Pupil-weighted mean of fine-grid phases over ``factor x factor`` blocks (radians)."""

@@ -10,11 +10,13 @@ from studies.fgs import STUDY as _fgs
 from studies.linearity import STUDY as _linearity
 from studies.photon_noise import STUDY as _photon_noise
 from studies.sensors import STUDY as _sensors
+from studies.solvers import STUDY as _solvers
 from studies.timing import STUDY as _timing
 
 #: Every study, by its ``study=<name>`` on the command line, in the order ``study=all`` runs them.
 REGISTRY = {s.name: s for s in (_convergence, _linearity, _dynamic_range, _photon_noise, _broadband, _fgs,
-                                _closed_loop, _closed_loop_dynamic, _timing, _bench_replay, _sensors)}
+                                _closed_loop, _closed_loop_dynamic, _timing, _bench_replay, _sensors,
+                                _solvers)}
 
 
 def resolve(name: str):

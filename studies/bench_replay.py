@@ -39,6 +39,7 @@ from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, interaction_chunk
 from pipeline.reconstruct.metrics import linear_range
+from pipeline.reconstruct.solvers import check_solver
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
 
@@ -68,6 +69,8 @@ class BenchReplayConfig(StudyConfig):
     recording: Optional[str] = None   # a bench-recording/1 directory; none: synthesise one
     n_iter: int = 200                 # GS iterations of the stored reconstructions
     record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
+    # solvers beyond GS replayed beside it (pipeline.reconstruct.solvers), at record_at iteration-equivalents
+    solvers: List[str] = field(default_factory=list)
     fit: bool = True                  # refine the calibrated model by least squares
     fit_max_nfev: int = 150
     diameter_tolerance: float = DIAMETER_TOLERANCE   # located vs the manifest's pupil.diameter_px, relative
@@ -122,6 +125,10 @@ def _validate_keys(cfg) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
     if s.fit_max_nfev < 1:
         raise ValueError(f"study.fit_max_nfev: must be >= 1, got {s.fit_max_nfev}")
+    for name in s.get("solvers") or ():
+        check_solver(name, "study.solvers")
+    if len(set(s.get("solvers") or ())) != len(s.get("solvers") or ()):
+        raise ValueError("study.solvers: needs distinct solvers")
     if not 0 < s.diameter_tolerance < 1:
         raise ValueError(f"study.diameter_tolerance: must be in (0, 1), got {s.diameter_tolerance}")
 
@@ -235,6 +242,23 @@ def groups(cfg) -> dict:
                 "error_linear_interior": Variable(("frame",), description="eps on the eroded pupil"),
                 "error_gs_iter": Variable(("frame", "iteration"), description="eps of GS + unwrap, full pupil"),
             })
+        for sv in cfg.study.get("solvers") or ():
+            v.update({
+                f"phase_{sv}": Variable(("frame", "y", "x"), units="rad",
+                                        description=f"{sv} within {cfg.study.n_iter} iteration-equivalents"),
+                f"image_residual_{sv}": Variable(("frame",), description=f"fitted model's image of phase_{sv}"),
+                f"cost_{sv}": Variable(("frame", "iteration"), units="iteration-equivalents",
+                                       description=f"what {sv} spent at each budget (iteration: the budget)"),
+            })
+            if ms.truth is not None:
+                v.update({
+                    f"error_{sv}": Variable(("frame",), description=f"eps of phase_{sv}, full pupil"),
+                    f"error_{sv}_interior": Variable(("frame",), description="eps on the eroded pupil"),
+                    f"error_{sv}_iter": Variable(("frame", "iteration"),
+                                                 description=f"eps of {sv} at each budget (iteration-equivalents)"),
+                    f"error_{sv}_iter_interior": Variable(("frame", "iteration"),
+                                                          description="the same on the eroded pupil"),
+                })
         if ms.focal_frames is not None:
             v.update({
                 "phase_fgs": Variable(("frame", "y", "x"), units="rad", description="f-GS + unwrap"),
@@ -344,11 +368,15 @@ def compute(ctx, cfg, region, seeds) -> dict:
     if ms.kind == "zernike":
         return ctx.replay.replay_zernike(ms.frames[region["amplitude"]], ms.noll, int(cfg.study.n_iter), ctx.linear)
     sel = region["frame"]
-    return ctx.replay.replay_screens(
-        ms.frames[sel], _iterations(cfg), int(cfg.study.n_iter), ctx.linear,
-        truth=None if ms.truth is None else ms.truth[sel], interior=ctx.interior,
+    truth = None if ms.truth is None else ms.truth[sel]
+    out = ctx.replay.replay_screens(
+        ms.frames[sel], _iterations(cfg), int(cfg.study.n_iter), ctx.linear, truth=truth, interior=ctx.interior,
         focal_frames=None if ms.focal_frames is None else ms.focal_frames[sel],
         focal_sampling=ctx.recording.focal_sampling)
+    for sv in cfg.study.get("solvers") or ():
+        out.update(ctx.replay.replay_solver(sv, ms.frames[sel], _iterations(cfg), int(cfg.study.n_iter), truth=truth,
+                                            interior=ctx.interior))
+    return out
 
 
 def _face_order(ctx):
@@ -407,7 +435,14 @@ def summary(tree) -> dict:
                   "error_fgs", "error_fgs_interior", "image_residual_fgs"):
             if v in ds:
                 s[v] = _r(np.median(ds[v].values))
-        for v in ("error_gs_iter", "error_fgs_iter"):
+        solvers = [str(v)[len("phase_"):] for v in ds.data_vars if str(v).startswith("phase_")
+                   and f"cost_{str(v)[len('phase_'):]}" in ds]
+        for sv in solvers:
+            for v in (f"error_{sv}", f"error_{sv}_interior", f"image_residual_{sv}"):
+                if v in ds:
+                    s[v] = _r(np.median(ds[v].values))
+        for v in ("error_gs_iter", "error_fgs_iter", *(f"error_{sv}_iter" for sv in solvers),
+                  *(f"error_{sv}_iter_interior" for sv in solvers)):
             if v in ds:
                 s[v] = {str(int(i)): _r(np.median(ds[v].sel(iteration=i).values)) for i in ds["iteration"].values}
         out["sets"][node.name] = s

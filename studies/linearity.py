@@ -22,8 +22,8 @@ from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
-                            validate_reconstructors)
+from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, reconstructors, solver_phase,
+                            system_of, uses_modulated, validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
@@ -110,7 +110,9 @@ def compute(sys, cfg, region, seeds) -> dict:
     by_name = {"linear": lambda: sys.linear.reconstruct(images),
                "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
                "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
-               "gs": lambda: sys.basis.project(wrapped[at]), "gs_unwrap": lambda: sys.basis.project(unwrapped[at])}
+               "gs": lambda: sys.basis.project(wrapped[at]), "gs_unwrap": lambda: sys.basis.project(unwrapped[at]),
+               **{r: (lambda r=r: sys.basis.project(solver_phase(sys, r, images, cfg.study.gs_iterations)))
+                  for r in SOLVER_RECONSTRUCTORS}}
     coeffs = np.stack([by_name[r]() for r in names], axis=1)
     measured, crosstalk = _split(coeffs, k)
     out = {"measured": measured[None], "crosstalk": crosstalk[None]}

@@ -22,8 +22,9 @@ from pipeline.noise import photon_noise
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
-                            validate_reconstructors)
+from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
+from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, reconstructors, solver_phase,
+                            system_of, uses_modulated, validate_reconstructors)
 
 CASES = ("flat", "turbulent")
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
@@ -90,13 +91,17 @@ def _input(sys, cfg, case: str, ss):
     return c
 
 
-def _coefficients(sys, cfg, images, mod_images):
+def _coefficients(sys, cfg, images, mod_images, photons=None):
+    """(..., reconstructor, mode): each reconstructor's modal coefficients of ``images``; ``photons`` the flux a
+    likelihood solver assumes (None: the frames are in photo-electrons, as the photon-noise draws are)."""
     wrapped = sys.gs.reconstruct(images, n_iter=int(cfg.study.gs_iterations))
     by_name = {"linear": lambda: sys.linear.reconstruct(images),
                "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
                "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
                "gs": lambda: sys.basis.project(wrapped),
-               "gs_unwrap": lambda: sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap))}
+               "gs_unwrap": lambda: sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap)),
+               **{r: (lambda r=r: sys.basis.project(solver_phase(sys, r, images, cfg.study.gs_iterations, photons)))
+                  for r in SOLVER_RECONSTRUCTORS}}
     return np.stack([by_name[r]() for r in reconstructors(cfg, RECONSTRUCTORS)], axis=-2)   # (..., rec, mode)
 
 
@@ -115,7 +120,8 @@ def compute(sys, cfg, region, seeds) -> dict:
     noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng) if modulated else None
     coeffs = _coefficients(sys, cfg, noisy, noisy_mod)             # (draw, reconstructor, mode)
     var = coeffs.var(axis=0, ddof=1)
-    bias = _coefficients(sys, cfg, clean[None], None if clean_mod is None else clean_mod[None])[0] - c
+    bias = _coefficients(sys, cfg, clean[None], None if clean_mod is None else clean_mod[None],
+                         NOISELESS_PHOTONS)[0] - c
     return {"noise_variance": var[None, None], "noise_error": np.sqrt(var.sum(-1))[None, None],
             "bias_error": np.sqrt((bias**2).sum(-1))[None]}
 

@@ -28,7 +28,8 @@ from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.metrics import linear_range, relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.system import check_reconstructors, has_reconstructor, validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, system_of, with_mask
+from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
+from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, solver_phase, system_of, with_mask
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
 THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
@@ -65,8 +66,9 @@ def validate(cfg) -> None:
     if not s.reconstructors or len(set(s.reconstructors)) != len(s.reconstructors):
         raise ValueError("study.reconstructors: needs distinct reconstructors")
     for r in s.reconstructors:
-        if r not in RECONSTRUCTORS:
-            raise ValueError(f"study.reconstructors: unknown {r!r}; choose from {list(RECONSTRUCTORS)}")
+        if r not in RECONSTRUCTORS + SOLVER_RECONSTRUCTORS:
+            raise ValueError(f"study.reconstructors: unknown {r!r}; "
+                             f"choose from {list(RECONSTRUCTORS + SOLVER_RECONSTRUCTORS)}")
         if not any(has_reconstructor(k, r) for k in s.masks):
             check_reconstructors(s.masks[0], [r], "study.reconstructors")
     a = [float(v) for v in s.amplitudes]
@@ -136,8 +138,11 @@ def setup(cfg, cache):
     return Systems(cfg, cache)
 
 
-def _reconstruct(sys, kind, names, images, n_iter) -> np.ndarray:
-    """Phases (..., reconstructor, P, P) of ``images`` by each of ``names`` (NaN where ``kind`` has none)."""
+def _reconstruct(sys, kind, names, images, n_iter, photons=NOISELESS_PHOTONS) -> np.ndarray:
+    """Phases (..., reconstructor, P, P) of ``images`` by each of ``names`` (NaN where ``kind`` has none).
+
+    The solvers beyond GS run ``n_iter`` iteration-equivalents; ``photons``: the flux a likelihood solver
+    assumes (None: frames in photo-electrons)."""
     lead = images.shape[:-2]
     out = np.full(lead + (len(names),) + sys.pupil.shape, np.nan)
     wrapped = sys.gs.reconstruct(images, n_iter=n_iter) if {"gs", "gs_unwrap"} & set(names) else None
@@ -150,8 +155,10 @@ def _reconstruct(sys, kind, names, images, n_iter) -> np.ndarray:
             out[..., i, :, :] = sys.analytic.reconstruct(images)
         elif r == "gs":
             out[..., i, :, :] = wrapped
-        else:
+        elif r == "gs_unwrap":
             out[..., i, :, :] = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
+        else:
+            out[..., i, :, :] = solver_phase(sys, r, images, n_iter, photons)
     return out
 
 
@@ -205,7 +212,7 @@ def _noise(sys, kind, names, s, seed) -> np.ndarray:
     out = np.full((len(names), len(s.photons)), np.nan)
     for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
         frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
-        rec = _reconstruct(sys, kind, names, frames, int(s.gs_iterations))   # (draw, rec, P, P)
+        rec = _reconstruct(sys, kind, names, frames, int(s.gs_iterations), None)   # (draw, rec, P, P)
         for i in range(len(names)):
             if np.all(np.isfinite(rec[:, i])):
                 out[i, f] = float(sys.basis.project(rec[:, i]).var(axis=0, ddof=1).sum())

@@ -20,6 +20,7 @@ from pipeline.bench.calibration import Calibration, relative_residual
 from pipeline.optics.focal_camera import psf_on_model_grid
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 
@@ -58,6 +59,7 @@ class BenchReplay:
         self.gain = calibration.gain(self.model)
         self.support = calibration.support
         self.gs = GerchbergSaxton(self.model)
+        self._solvers: dict = {}
         self.weights = self.model.pupil                       # grey pupil: unwrapping and projection weights
         self.diameter = calibration.fitted_diameter
         self.pupil_px = int(pupil_px)
@@ -127,6 +129,38 @@ class BenchReplay:
     def image_residual(self, phase_model_grid: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Relative L2 over the detector of the model's image of ``phase`` against the measured frames."""
         return relative_residual(self.model_frames(phase_model_grid), self.cal.subtract_dark(frames))
+
+    def solver(self, name: str):
+        """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this model's GS, its
+        unwrapping and its calibrated modal basis; built once."""
+        if name not in self._solvers:
+            self._solvers[name] = build_solver(name, self.gs, unwrap=self.unwrap, basis=self.basis)
+        return self._solvers[name]
+
+    def replay_solver(self, name: str, frames: np.ndarray, budgets: list, n_iter: int, truth=None,
+                      interior=None) -> dict:
+        """A set of screen frames by the solver ``name`` at each budget (iteration-equivalents, ascending;
+        ``n_iter`` among them is the reported one): ``phase_<name>``, ``image_residual_<name>``,
+        ``cost_<name>`` and, with ``truth``, ``error_<name>`` (full, interior, per budget).
+
+        The frames' photon count (their dark-subtracted sum) is the flux a likelihood solver assumes.
+        """
+        counts = self.cal.subtract_dark(frames)
+        photons = np.maximum(np.asarray(counts, float).sum(axis=(-2, -1)), 1.0)
+        sol = self.solver(name).solve(self.on_grid(frames), budgets, detector_support=self.support,
+                                      photons=photons)
+        phases = sol.phase * self.inside                                      # (budget, frame, n, n)
+        at = list(budgets).index(int(n_iter))
+        phase_it = np.moveaxis(self.to_truth_grid(phases), 0, 1)             # (frame, budget, P, P)
+        out = {f"phase_{name}": phase_it[:, at], f"image_residual_{name}": self.image_residual(phases[at], frames),
+               f"cost_{name}": sol.cost.T}
+        if truth is not None:
+            disk = self.truth_pupil
+            out.update({f"error_{name}": relative_error(phase_it[:, at], truth, disk),
+                        f"error_{name}_interior": relative_error(phase_it[:, at], truth, interior),
+                        f"error_{name}_iter": relative_error(phase_it, truth[:, None], disk),
+                        f"error_{name}_iter_interior": relative_error(phase_it, truth[:, None], interior)})
+        return out
 
     def sensor(self) -> DetectorSensor:
         return DetectorSensor(self.cal, self.model)

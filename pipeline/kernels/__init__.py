@@ -81,6 +81,54 @@ class NumpyKernels:
         np.copyto(work, 1, where=~support)
         x *= work
 
+    @staticmethod
+    def modulus_reflect(x, lo, hi, y, r):
+        """``y <- x clip(|x|, lo, hi) / |x|`` (0 where ``|x| == 0``) and ``r <- 2 y - x``: RAAR's modulus step.
+
+        ``lo == hi == a`` is GS's projection onto the measured modulus; ``lo < hi``
+        a band around it (a noise tolerance); ``lo = 0, hi = inf`` leaves a pixel free.
+        """
+        m = np.abs(x)
+        t = np.clip(m, lo, hi)
+        np.divide(t, np.maximum(m, np.finfo(m.dtype).tiny), out=t)
+        t[m == 0] = 0
+        np.multiply(x, t, out=y)
+        np.multiply(y, 2, out=r)
+        r -= x
+
+    @staticmethod
+    def relax(x, p, y, beta):
+        """``x <- beta (x + p) + (1 - 2 beta) y``: RAAR's combination step (``beta`` a scalar)."""
+        x += p
+        x *= beta
+        x += (1 - 2 * beta) * y
+
+    @staticmethod
+    def amplitude_residual(e, a, support=None, work=None):
+        """``1/2 sum (|e| - a)**2`` over ``support`` (float64 sum), and ``e <- e (1 - a / |e|)`` there, 0 elsewhere
+        and where ``|e|**2`` is below the smallest normal: the amplitude cost and its residual field."""
+        r2 = e.real * e.real + e.imag * e.imag
+        m = np.sqrt(r2)
+        d = m - a
+        if support is not None:
+            d = d * support
+        cost = 0.5 * float(np.sum(d * d, dtype=np.float64))
+        ok = r2 >= np.finfo(m.dtype).tiny
+        e *= np.divide(d, m, out=np.zeros_like(d), where=ok)
+        return cost
+
+    @staticmethod
+    def poisson_residual(e, ns, k, s, support=None, work=None):
+        """The Poisson deviance of counts ``ns - s`` under ``mu = k |e|**2`` (both shifted by ``s``), summed in
+        float64 over ``support``, and ``e <- 2 k (1 - ns / (mu + s)) e`` there, 0 elsewhere."""
+        mu = np.maximum(k * (e.real.astype(np.float64) ** 2 + e.imag.astype(np.float64) ** 2) + s, 1e-30)
+        on = np.ones(e.shape, bool) if support is None else np.broadcast_to(support, e.shape)
+        q = ns / mu
+        ratio = np.where(on & (ns > 0), q, 1.0)
+        dev = float(np.sum(np.where(on, mu - ns, 0.0))) + float(np.dot(np.broadcast_to(ns, e.shape).ravel(),
+                                                                        np.log(ratio).ravel()))
+        e *= np.where(on, 2 * k * (1.0 - q), 0.0).astype(e.real.dtype)
+        return dev
 
 def _frames(a):
     """``a`` as a (B, H, W) view (never a copy: the kernels write in place)."""
@@ -136,6 +184,39 @@ class NumbaKernels:
     def project_on_support(x, amplitude, support, work=None):
         """In place: ``x <- amplitude * x / |x|`` where ``support``, ``x`` unchanged elsewhere."""
         _compiled()._project_on_support(_frames(x), _frames(amplitude), _frames(support), *_constants(x))
+
+    @staticmethod
+    def modulus_reflect(x, lo, hi, y, r):
+        """``y <- x clip(|x|, lo, hi) / |x|``, ``r <- 2 y - x`` in one pass."""
+        _compiled()._modulus_reflect(_frames(x), _frames(lo), _frames(hi), _frames(y), _frames(r))
+
+    @staticmethod
+    def relax(x, p, y, beta):
+        """``x <- beta (x + p) + (1 - 2 beta) y`` in one pass."""
+        rd = x.real.dtype.type
+        _compiled()._relax(_frames(x), _frames(p), _frames(y), rd(beta), rd(1 - 2 * beta))
+
+    @staticmethod
+    def amplitude_residual(e, a, support=None, work=None):
+        """The amplitude cost and its residual field in one pass (see :class:`NumpyKernels`); ``work`` a real
+        buffer of ``e``'s shape and precision (allocated if not given)."""
+        tiny = _constants(e)[0]
+        work = np.empty(e.shape, e.real.dtype) if work is None else work
+        if support is None:
+            _compiled()._amplitude_residual(_frames(e), _frames(a), _frames(work), tiny)
+        else:
+            _compiled()._amplitude_residual_on_support(_frames(e), _frames(a), _frames(support), _frames(work), tiny)
+        return 0.5 * float(np.sum(work, dtype=np.float64))
+
+    @staticmethod
+    def poisson_residual(e, ns, k, s, support=None, work=None):
+        """The Poisson deviance and its residual field in one pass (see :class:`NumpyKernels`); ``work`` a pair
+        of float64 buffers of ``e``'s shape (allocated if not given)."""
+        sup = np.ones((1, 1, 1), np.bool_) if support is None else _frames(support)
+        excess, ratio = (np.empty(e.shape), np.empty(e.shape)) if work is None else work
+        _compiled()._poisson_residual(_frames(e), _frames(ns), float(k), float(s), sup, _frames(excess), _frames(ratio))
+        np.log(ratio, out=ratio)
+        return float(np.sum(excess)) + float(np.dot(np.broadcast_to(ns, ratio.shape).ravel(), ratio.ravel()))
 
 
 def available() -> tuple[str, ...]:

@@ -247,6 +247,25 @@ class FourierFilterModel:
         kernels().add_cross(out, e0, de)
         return out
 
+    def image_vjp(self, phase: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """``d/dphi sum(weights * image(phase))`` [per rad], shape (..., n_pupil, n_pupil): the image's adjoint step.
+
+        The vector-Jacobian product a gradient method needs: for a cost
+        ``C(I)`` pass ``weights = dC/dI``. With ``psi = A exp(i phi)`` and
+        ``E = D psi`` (``D = IFFT m FFT``, unitary), ``dI = 2 Re(conj(E) D(i psi dphi))``, so the
+        product is ``Im(conj(psi) D^H(2 weights E))`` on the pupil: one propagation and one
+        back-propagation. Zero outside the pupil.
+        """
+        phase = check_square(phase, self.n_pupil)
+        weights = check_square(weights, self.n_fft, "weights")
+        psi = self.pupil_field(phase)
+        e = self.propagate(psi)
+        e *= (2 * weights).astype(self.real_dtype)
+        b = self.backpropagate(e)
+        o, p = self.offset, self.n_pupil
+        psi, b = psi[..., o:o + p, o:o + p], b[..., o:o + p, o:o + p]
+        return (psi.real * b.imag - psi.imag * b.real).astype(self.real_dtype)
+
     def focal_derivative(self, direction: np.ndarray) -> np.ndarray:
         """``d focal_field(eps * direction) / d eps`` at a flat wavefront: the focal field of ``i A direction``."""
         direction = check_square(direction, self.n_pupil)

@@ -184,8 +184,10 @@ class GerchbergSaxton:
             fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
             s = np.ascontiguousarray(np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)))
             # Scale the measured amplitude so the focal plane holds the pupil's energy.
-            scale = np.sqrt(self.energy / np.maximum((fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True),
-                                                     np.finfo(float).tiny))
+            focal_energy = (fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True)
+            if np.any(focal_energy <= 0):
+                raise ValueError("focal_amplitude: a frame has no light on focal_support")
+            scale = np.sqrt(self.energy / focal_energy)
             focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s))
 
         amp_d = xp.asarray(amp_d)

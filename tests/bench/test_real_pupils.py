@@ -54,7 +54,8 @@ def _replay(path):
     rp = BenchReplay(kept_model(arrays, rec, 4 * P), rec.pupil_px, SPEC["n_modes"])
     z = rec.set("z19")
     _, u = rp.reconstruct(z.frames, record_at=[50])
-    out = {"arrays": arrays, "z19": linear_range(z.amplitudes, rp.project(u[0])[:, z.noll - 2])}
+    out = {"arrays": arrays, "z19": linear_range(z.amplitudes, rp.project(u[0])[:, z.noll - 2]), "replay": rp,
+           "recording": rec}
     for d in (4, 8):
         s = rec.set(f"turbulence_dr0_{d}")
         _, u = rp.reconstruct(s.frames, record_at=[100])
@@ -100,3 +101,20 @@ def test_the_kept_model_is_the_best_of_the_three(replays, case):
     kept = MODELS[int(a["model_kept"])]
     assert a["residual_after"] == residuals[kept] == min(residuals.values())
     assert a["residual_after"] < a["residual_nominal"]          # calibration does better than doing nothing
+
+
+@pytest.mark.parametrize("case", sorted(SHORTFALL), ids=lambda c: "-".join(c))
+def test_the_modal_solver_replays_the_shortfall_case_as_well_as_the_clear_pupil(replays, case):
+    """Where GS stagnates (the vaned, obstructed pupil), the Poisson MAP over modal coefficients (``ml``, a
+    continuous phase: no wrapped pixels to stall on) at the same 100 iteration-equivalents replays the
+    screens within 1.3x of GS's error on the clear pupil. Measured (seed 21): ml 0.087 / 0.064 at D/r0 = 4 / 8
+    against GS 0.374 / 0.612 on this pupil and 0.164 / 0.374 on the clear one."""
+    _, r = replays[case]
+    _, clear = replays[(case[0], "clear")]
+    rp, rec = r["replay"], r["recording"]
+    for d in (4, 8):
+        s = rec.set(f"turbulence_dr0_{d}")
+        out = rp.replay_solver("ml", s.frames, [100], 100, truth=s.truth, interior=rp.truth_pupil)
+        e = float(np.median(out["error_ml"]))
+        assert e <= 1.3 * clear[d], (d, e, clear[d])
+        assert e < r[d], (d, e, r[d])                   # and better than GS on this pupil

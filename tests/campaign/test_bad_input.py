@@ -93,6 +93,12 @@ CONFIG_CASES = [
     ("sensors-zero-amplitude", ["study=sensors", "study.amplitudes=[-1,0,1]"], "study.amplitudes"),
     ("recording-that-does-not-exist", ["study=bench_replay", "study.recording=/nonexistent/rec"],
      "/nonexistent/rec"),
+    ("solvers-unknown-solver", ["study=solvers", "study.solvers=[gs,hio]"],
+     "study.solvers: unknown solver 'hio'"),
+    ("solvers-budget-zero", ["study=solvers", "study.budgets=[0,5]"], "study.budgets: "),
+    ("solvers-negative-regulariser", ["study=solvers", "+study.options.ml.regularisation=-1"],
+     "study.options.ml.regularisation: "),
+    ("solvers-unknown-option", ["study=solvers", "+study.options.raar.step=2"], "study.options.raar.step: unknown"),
 ]
 
 

@@ -265,3 +265,18 @@ def test_detector_support_keeps_the_model_off_a_small_detector(crime):
     e_support = relative_error(with_support, phase, model.pupil)
     e_zero = relative_error(zero_outside, phase, model.pupil)
     assert e_support < 0.02 and e_zero > 3 * e_support, (e_support, e_zero)
+
+
+def test_an_empty_focal_frame_is_refused(crime):
+    """f-GS with a PSF frame that has no light where the camera measures: refused, naming the input (it used to
+    pass through a tiny floor and scale a zero amplitude)."""
+    model, gs, phase = crime
+    n = model.n_fft
+    with pytest.raises(ValueError, match=r"^focal_amplitude: a frame has no light"):
+        gs.reconstruct(model.image(phase), n_iter=2, focal_amplitude=np.zeros((n, n)))
+    support = np.zeros((n, n), bool)
+    support[:4, :4] = True                       # a camera corner where the centred PSF has nothing
+    psf = np.zeros((n, n))
+    psf[n // 2, n // 2] = 1.0
+    with pytest.raises(ValueError, match=r"^focal_amplitude: a frame has no light"):
+        gs.reconstruct(model.image(phase), n_iter=2, focal_amplitude=psf, focal_support=support)

@@ -149,3 +149,46 @@ def test_choice_of_implementation(monkeypatch):
     if "numba" not in K.available():
         with pytest.raises(ValueError, match="numba"):
             K.kernels("numba")
+
+
+@needs_numba
+@pytest.mark.parametrize("cd, rd", DTYPES)
+def test_solver_steps_equal_numpy_to_rounding(cd, rd):
+    """The solvers' steps (RAAR's reflection and relaxation, the amplitude and Poisson residuals), numba
+    against NumPy: fields within a few ulps of their scale, costs to 1e-6 relative (float64 sums)."""
+    n = 40
+    rng = np.random.default_rng(5)
+    x = _field((n, n), cd, 2)
+    a = rng.uniform(0, 2, (n, n)).astype(rd)
+    s = rng.random((n, n)) > 0.3
+    x[3, 4] = 0                                     # |x| = 0: no direction, 0 out
+    tol = 4 * _eps(cd)
+    lo, hi = np.maximum(a - 0.3, 0).astype(rd), (a + 0.3).astype(rd)
+    hi[~s] = np.inf
+    lo[~s] = 0
+    out = [[np.empty_like(x), np.empty_like(x)] for _ in range(2)]
+    K.NumbaKernels.modulus_reflect(x, lo, hi, *out[0])
+    K.NumpyKernels.modulus_reflect(x, lo, hi, *out[1])
+    for got, ref in zip(*out):
+        assert np.abs(got - ref).max() <= tol * np.abs(ref).max()
+    m, on = np.abs(out[1][0]), s & (np.abs(x) > 0)
+    assert np.all(m[on] >= lo[on] * (1 - 4 * tol)) and np.all(m[on] <= hi[on] * (1 + 4 * tol))
+    assert m[3, 4] == 0
+    np.testing.assert_allclose(out[1][1], 2 * out[1][0] - x, atol=tol * 4 * np.abs(x).max())
+    p, y = _field((n, n), cd, 3), _field((n, n), cd, 4)
+    got, ref = x.copy(), x.copy()
+    K.NumbaKernels.relax(got, p, y, 0.9)
+    K.NumpyKernels.relax(ref, p, y, 0.9)
+    assert np.abs(got - ref).max() <= tol * 4 * np.abs(ref).max()
+    for support in (None, s):
+        got, ref = x.copy(), x.copy()
+        c1 = K.NumbaKernels.amplitude_residual(got, a, support)
+        c2 = K.NumpyKernels.amplitude_residual(ref, a, support)
+        assert abs(c1 - c2) <= 1e-6 * abs(c2)
+        assert np.abs(got - ref).max() <= tol * 4 * np.abs(ref).max()
+        counts = rng.poisson(5, (n, n)).astype(float)
+        got, ref = x.copy(), x.copy()
+        d1 = K.NumbaKernels.poisson_residual(got, counts + 1.0, 3.0, 1.0, support)
+        d2 = K.NumpyKernels.poisson_residual(ref, counts + 1.0, 3.0, 1.0, support)
+        assert abs(d1 - d2) <= 1e-12 * abs(d2)
+        assert np.abs(got - ref).max() <= tol * 4 * np.abs(ref).max()

@@ -1,0 +1,50 @@
+"""Phase-retrieval solvers behind one interface, by name: the paper's GS and three beyond it.
+
+``SOLVERS[name](gs, unwrap=..., basis=..., **options)`` builds one over a
+:class:`~pipeline.reconstruct.gs.GerchbergSaxton` on the reconstruction model;
+``solver.solve(images, budgets)`` returns the pupil phase at each budget and
+the cost spent, in iteration-equivalents (4 FFTs of the model's length = 1
+GS iteration), so solvers are compared at equal cost, never at equal
+iteration counts. Every solver works with every mask (they see the sensor
+only through its model).
+
+========  ==========================================  =========================  ==========
+name      method                                       variable                   unwrapped
+========  ==========================================  =========================  ==========
+gs        the paper's GS                               wrapped pupil phase        yes
+gs_qn     GS, then L-BFGS on the amplitude cost        pupil-pixel phase          yes
+raar      RAAR (Luke 2005), pupil amplitude + modulus  detector field             yes
+ml        Poisson MAP, Kolmogorov prior, L-BFGS        modal coefficients         no
+========  ==========================================  =========================  ==========
+"""
+
+from __future__ import annotations
+
+from pipeline.reconstruct.solvers.base import FFTS_PER_EQUIVALENT, Solution, check_budgets
+from pipeline.reconstruct.solvers.gs import GS
+from pipeline.reconstruct.solvers.gs_qn import GSQuasiNewton
+from pipeline.reconstruct.solvers.ml import PoissonML
+from pipeline.reconstruct.solvers.raar import RAAR
+from pipeline.reconstruct.solvers.solver import Solver
+
+#: The flux [photons per frame] a solver whose cost is a likelihood (``ml``) or whose modulus step allows for
+#: noise (``raar``) assumes for a noiseless frame: high enough that neither changes its answer measurably.
+NOISELESS_PHOTONS = 1.0e10
+
+#: name -> solver class (the factory, as :data:`pipeline.optics.mask.MASKS` is for masks).
+SOLVERS = {cls.name: cls for cls in (GS, GSQuasiNewton, RAAR, PoissonML)}
+
+
+def check_solver(name: str, key: str = "solver") -> None:
+    """Refuse an unknown solver name in one line naming ``key``."""
+    if name not in SOLVERS:
+        raise ValueError(f"{key}: unknown solver {name!r}; choose from {sorted(SOLVERS)}")
+
+
+def build_solver(name: str, gs, unwrap: str = "wls", basis=None, options: dict | None = None) -> Solver:
+    """The solver ``name`` over ``gs`` (see :class:`Solver`); ``options`` override its defaults."""
+    check_solver(name)
+    return SOLVERS[name](gs, unwrap=unwrap, basis=basis, **dict(options or {}))
+
+
+__all__ = ["FFTS_PER_EQUIVALENT", "NOISELESS_PHOTONS", "SOLVERS", "Solution", "Solver", "build_solver", "check_budgets", "check_solver"]

@@ -1,0 +1,227 @@
+"""What every solver shares: budgets in iteration-equivalents, the pruned propagation pair, the data costs.
+
+Cost unit. One GS iteration is four FFTs of the model's length (the paper's
+count); an **iteration-equivalent** is four such FFTs, whatever a solver does
+with them. One evaluation of a data cost and its gradient is one forward
+propagation (two FFTs) and one back-propagation (two FFTs): one equivalent,
+on the same pruned transforms as GS (:meth:`pipeline.fft.FFT2.forward_padded`,
+:meth:`~pipeline.fft.FFT2.inverse_cropped`).
+
+Gradients. A detector field ``E = D psi`` with ``psi = A exp(i phi)`` on the
+pupil box and ``D`` the unitary IFFT * m * FFT. For a real cost ``C(|E|**2)``
+with ``g = dC/dI`` per detector pixel,
+
+    dC/dphi = Im(conj(psi) * D^H(2 g E))
+
+on the pupil pixels. The data costs below write ``2 g E`` over ``E`` in place
+(the "residual field"), so a cost and its gradient is: forward, residual,
+backward, one product on the pupil.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.kernels import kernels as _kernels
+
+#: FFTs of the model's length in one iteration-equivalent (one GS iteration).
+FFTS_PER_EQUIVALENT = 4
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A solver's result at each requested budget.
+
+    Attributes
+    ----------
+    phase : ndarray, float32, shape (n_budgets, ..., P, P)
+        Pupil phase [rad], zero outside the pupil; continuous (unwrapped where
+        the solver's variable is a wrapped phase), piston free is not implied.
+    cost : ndarray, float64, shape (n_budgets, ...)
+        Iteration-equivalents actually spent per frame (a solver that stops
+        early spends less than its budget).
+    budgets : tuple of int
+        The budgets, increasing, in iteration-equivalents.
+    """
+
+    phase: np.ndarray
+    cost: np.ndarray
+    budgets: tuple
+
+
+def check_budgets(budgets) -> list[int]:
+    """Budgets as sorted distinct integers >= 1 (iteration-equivalents); a ``ValueError`` naming ``budget`` else."""
+    if np.ndim(budgets) == 0:
+        budgets = [budgets]
+    out = []
+    for b in budgets:
+        if isinstance(b, bool) or not np.isfinite(float(b)) or int(b) != float(b) or int(b) < 1:
+            raise ValueError(f"budget: iteration-equivalents must be integers >= 1, got {b!r}")
+        out.append(int(b))
+    if not out:
+        raise ValueError("budget: needs at least one budget")
+    return sorted(set(out))
+
+
+def detector_amplitude(images: np.ndarray, energy: float, dtype, support=None) -> np.ndarray:
+    """sqrt of frames clipped at 0, scaled so the frame holds ``energy`` (as GS does); on ``support`` as given."""
+    i = np.clip(np.asarray(images, dtype=np.float64), 0, None)
+    if support is not None:
+        i = i * support
+        if np.any(i.sum(axis=(-2, -1)) <= 0):
+            raise ValueError("images: a frame has no positive pixel on detector_support")
+        return np.sqrt(i).astype(dtype)
+    total = i.sum(axis=(-2, -1), keepdims=True)
+    if np.any(total <= 0):
+        raise ValueError("images: a frame has no positive pixel")
+    return np.sqrt(i * (energy / total)).astype(dtype)
+
+
+class Propagation:
+    """``D`` and ``D^H`` of one frame between the pupil box (P, P) and the detector (N, N), pruned as GS's.
+
+    Parameters
+    ----------
+    model : pipeline.optics.sensor.Sensor
+        Its mask, sizes and precision.
+    fft : pipeline.fft.FFT2
+        The transforms (GS's plan).
+    """
+
+    def __init__(self, model, fft):
+        self.n, self.p = model.n_fft, model.n_pupil
+        self.fft = fft
+        xp = fft.xp
+        self.mask = xp.asarray(model.mask_field)
+        self.mask_conj = xp.asarray(np.conj(model.mask_field))
+        self.rows = xp.zeros((self.p, self.n), model.dtype)
+        self.det = xp.empty((self.n, self.n), model.dtype)
+
+    def forward(self, box):
+        """Detector field of the pupil-box field ``box`` (P, P), in the instance's detector buffer (2 FFTs)."""
+        x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
+        x *= self.mask
+        return self.fft.inverse(x, out=x)
+
+    def backward(self, det):
+        """The pupil box (P, P) of ``D^H det`` (2 FFTs; ``det`` is overwritten): a view of a work buffer."""
+        x = self.fft.forward(det, out=det)
+        x *= self.mask_conj
+        return self.fft.inverse_cropped(x, self.p, out=self.rows)
+
+
+class AmplitudeCost:
+    """``C = 1/2 sum (|E| - a)**2`` over the measured pixels (the amplitude cost of phase retrieval).
+
+    Its residual field is ``E - a E / |E|``: the field minus its GS detector
+    projection, zero where ``|E| = 0`` or off the support.
+
+    Parameters
+    ----------
+    amplitude : ndarray, shape (N, N)
+        Measured detector amplitude ``a`` (model units: sum of ``a**2`` is the pupil energy).
+    support : ndarray of bool, shape (N, N), optional
+        Measured pixels; elsewhere the cost is zero.
+    kernels : optional
+        The elementwise implementation (:func:`pipeline.kernels.kernels`); default ``auto``'s.
+    """
+
+    def __init__(self, amplitude, support=None, kernels=None):
+        self.a = np.asarray(amplitude)
+        self.support = None if support is None else np.asarray(support, bool)
+        self.k = _kernels() if kernels is None else kernels
+        self._work = np.empty(self.a.shape, self.a.dtype)
+
+    def residual(self, e) -> float:
+        """``C`` at the field ``e``; ``e`` becomes its residual field ``2 (dC/dI) e`` (in place)."""
+        return self.k.amplitude_residual(e, self.a, self.support, self._work)
+
+
+class PoissonCost:
+    """Poisson negative log-likelihood of photon counts, as a deviance (0 at a perfect fit).
+
+    The model counts are ``mu = k |E|**2`` with ``k = photons / energy``; read
+    noise of ``sigma`` e- rms enters as the shifted-Poisson approximation
+    (counts and model both shifted by ``sigma**2``)::
+
+        C = sum  mu + s - (n + s) + (n + s) log((n + s) / (mu + s)),   s = sigma**2
+
+    Parameters
+    ----------
+    counts : ndarray, shape (N, N)
+        Measured counts ``n`` (photo-electrons; negative values allowed with read noise).
+    scale : float
+        ``k``: counts per unit of model intensity (photons / pupil energy).
+    read_noise : float
+        e- rms per pixel.
+    support : ndarray of bool, optional
+        Measured pixels.
+    kernels : optional
+        The elementwise implementation; default ``auto``'s.
+    """
+
+    def __init__(self, counts, scale: float, read_noise: float = 0.0, support=None, kernels=None):
+        s = float(read_noise) ** 2
+        self.k = float(scale)
+        # A pixel's shifted count must stay >= 0 for the log: without read noise counts are >= 0.
+        self.ns = np.maximum(np.asarray(counts, dtype=np.float64) + s, 0.0)
+        self.s = s
+        self.support = None if support is None else np.asarray(support, bool)
+        self.kernels = _kernels() if kernels is None else kernels
+        self._work = (np.empty(self.ns.shape), np.empty(self.ns.shape))
+
+    def residual(self, e) -> float:
+        """``C`` at the field ``e``; ``e`` becomes its residual field ``2 (dC/dI) e`` (in place)."""
+        return self.kernels.poisson_residual(e, self.ns, self.k, self.s, self.support, self._work)
+
+
+class PupilPhaseObjective:
+    """A data cost and its gradient over the phase of the pupil pixels (one iteration-equivalent a call).
+
+    Parameters
+    ----------
+    propagation : Propagation
+    amplitude : ndarray, shape (P, P)
+        Pupil amplitude ``A``; the variable is the phase where ``A > 0``.
+    cost : AmplitudeCost or PoissonCost
+        Reset per frame through :attr:`cost`.
+    """
+
+    def __init__(self, propagation: Propagation, amplitude: np.ndarray, cost=None):
+        self.prop = propagation
+        self.inside = np.asarray(amplitude) > 0
+        self.a_in = np.asarray(amplitude)[self.inside]
+        self.box = np.zeros(self.inside.shape, propagation.det.dtype)
+        self.cost = cost
+        self.evaluations = 0
+
+    def field(self, phi_in: np.ndarray) -> np.ndarray:
+        """The pupil box ``A exp(i phi)`` for phases of the pupil pixels (written into a kept buffer)."""
+        rd = self.a_in.dtype
+        ph = np.asarray(phi_in).astype(rd, copy=False)
+        self.box[self.inside] = self.a_in * (np.cos(ph) + 1j * np.sin(ph))
+        return self.box
+
+    def __call__(self, phi_in: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(C, dC/dphi)`` at the pupil-pixel phases ``phi_in`` [rad] (float64 gradient, per rad)."""
+        box = self.field(phi_in)
+        psi = box[self.inside].copy()
+        e = self.prop.forward(box)
+        c = self.cost.residual(e)
+        b = self.prop.backward(e)[self.inside]
+        self.evaluations += 1
+        grad = psi.real.astype(np.float64) * b.imag - psi.imag.astype(np.float64) * b.real
+        return c, grad
+
+
+def pupil_phase(box: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Wrapped phase of a pupil-box field with the global phase removed (mean weighted phasor made real), 0 outside."""
+    mean = np.sum(box * weight, axis=(-2, -1), keepdims=True)
+    rot = np.conj(mean) / np.maximum(np.abs(mean), np.finfo(weight.dtype).tiny)
+    return np.angle(box * rot) * (weight > 0)
+
+
+__all__ = ["AmplitudeCost", "FFTS_PER_EQUIVALENT", "PoissonCost", "Propagation", "PupilPhaseObjective", "Solution",
+           "check_budgets", "detector_amplitude", "pupil_phase"]

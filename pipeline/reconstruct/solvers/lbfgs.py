@@ -1,0 +1,156 @@
+"""L-BFGS within a budget of cost evaluations, recording the best point at each budget of one run.
+
+Limited-memory BFGS (Nocedal 1980; Liu & Nocedal 1989): the two-loop
+recursion over the last ``memory`` steps and gradient changes, the initial
+inverse Hessian scaled by ``s.y / y.y``, and a backtracking line search on
+the Armijo condition (steps halved, or cut by the minimiser of the quadratic
+through ``f(0)``, ``f'(0)`` and ``f(alpha)``). A pair with ``s.y <= 0`` is not
+kept (it would spoil positive definiteness); a failed line search restarts
+from steepest descent once, then stops.
+
+Written for this use rather than taken from scipy's L-BFGS-B: every
+evaluation is counted against the budget (a line search's too), and the
+recursion costs ``4 memory n`` multiply-adds (scipy's bounded version spent
+2 ms a call at n = 8800, half a GS iteration, measured here). The point
+recorded at budget ``k`` is exactly what a run stopped after ``k``
+evaluations returns, so one run serves every budget.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Callable
+
+import numpy as np
+
+#: Armijo's sufficient-decrease constant.
+C1 = 1e-4
+#: Most step cuts in one line search.
+MAX_CUTS = 12
+#: Converged: an accepted step lowered the cost by less than this fraction of it.
+FTOL = 1e-12
+
+
+class _Counted:
+    """The objective, counting evaluations, keeping the best point and recording it at the budgets."""
+
+    def __init__(self, objective, budgets):
+        self.objective, self.budgets, self.last = objective, set(budgets), max(budgets)
+        self.n, self.f_best, self.x_best, self.records = 0, np.inf, None, {}
+
+    @property
+    def spent(self) -> bool:
+        return self.n >= self.last
+
+    def __call__(self, x):
+        f, g = self.objective(x)
+        self.n += 1
+        if np.isfinite(f) and f < self.f_best:
+            self.f_best, self.x_best = f, x.copy()
+        if self.n in self.budgets:
+            self.records[self.n] = self.x_best.copy()
+        return f, np.asarray(g, dtype=np.float64)
+
+
+def _direction(g, pairs):
+    """``-H g`` by the two-loop recursion over ``pairs`` of ``(s, y, 1 / y.s)``."""
+    q = g.copy()
+    alphas = []
+    for s, y, rho in reversed(pairs):
+        a = rho * float(s @ q)
+        q -= a * y
+        alphas.append(a)
+    if pairs:
+        s, y, rho = pairs[-1]
+        q *= float(s @ y) / float(y @ y)
+    for (s, y, rho), a in zip(pairs, reversed(alphas)):
+        q += (a - rho * float(y @ q)) * s
+    return -q
+
+
+def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 10,
+                    first_step: float = 0.1) -> tuple[list, list]:
+    """Minimise ``objective`` (``x -> (f, grad)``) by L-BFGS from ``x0``, at most ``max(budgets)`` evaluations.
+
+    Parameters
+    ----------
+    objective : callable
+        ``x (float64, (n,)) -> (float, ndarray (n,))``; one call is one evaluation.
+    x0 : ndarray, shape (n,)
+        Start; its own evaluation is the first one.
+    budgets : sequence of int
+        Increasing evaluation counts at which to record the best point so far (>= 1).
+    memory : int
+        Correction pairs kept (L-BFGS's ``m``).
+    first_step : float
+        Largest change of any variable on the first (steepest-descent) step, in the variable's unit
+        (0.1 rad for a phase).
+
+    Returns
+    -------
+    points : list of ndarray
+        The best point after each budget.
+    spent : list of int
+        Evaluations spent at each budget: the budget, or fewer where the method stopped first
+        (a zero gradient, a step that lowered the cost by less than :data:`FTOL` of it, or a line search that
+        found no decrease twice), in which case the point is the final best.
+    """
+    budgets = sorted(int(b) for b in budgets)
+    fun = _Counted(objective, budgets)
+    x = np.asarray(x0, dtype=np.float64).copy()
+    f, g = fun(x)
+    pairs: deque = deque(maxlen=int(memory))
+    failed = False
+    while not fun.spent:
+        gnorm = float(np.max(np.abs(g))) if g.size else 0.0
+        if gnorm == 0 or not np.isfinite(gnorm):
+            break
+        if pairs:
+            p = _direction(g, list(pairs))
+            alpha = 1.0
+        else:
+            p, alpha = -g, first_step / gnorm
+        slope = float(g @ p)
+        if slope >= 0:                       # not a descent direction: restart from steepest descent
+            pairs.clear()
+            p, alpha, slope = -g, first_step / gnorm, -float(g @ g)
+        accepted = False
+        for _ in range(MAX_CUTS):
+            if fun.spent:
+                break
+            x_new = x + alpha * p
+            f_new, g_new = fun(x_new)
+            if np.isfinite(f_new) and f_new <= f + C1 * alpha * slope:
+                accepted = True
+                break
+            # The minimiser of the quadratic through f(0), f'(0), f(alpha), kept within [0.1, 0.5] alpha.
+            denom = 2 * (f_new - f - slope * alpha)
+            cut = -slope * alpha / denom if np.isfinite(f_new) and denom > 0 else 0.5 * alpha
+            alpha = float(np.clip(cut, 0.1 * alpha, 0.5 * alpha))
+        if not accepted:
+            if failed or fun.spent:
+                break
+            failed = True
+            pairs.clear()
+            continue
+        failed = False
+        converged = f - f_new <= FTOL * abs(f)
+        s, yv = x_new - x, g_new - g
+        sy = float(s @ yv)
+        if sy > 1e-12 * float(yv @ yv):
+            pairs.append((s, yv, 1.0 / sy))
+        x, f, g = x_new, f_new, g_new
+        if converged:
+            break
+    points, spent = [], []
+    for b in budgets:
+        if b in fun.records:
+            points.append(fun.records[b])
+            spent.append(b)
+        else:
+            points.append(fun.x_best.copy())
+            spent.append(fun.n)
+    return points, spent
+
+
+__all__ = ["minimize_within"]

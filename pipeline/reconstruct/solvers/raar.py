@@ -1,0 +1,121 @@
+"""``raar``: relaxed averaged alternating reflections (Luke 2005, Inverse Problems 21, 37).
+
+Two constraint sets on the detector field ``x`` (N, N):
+
+- ``M``: the measured modulus, ``P_M(x) = a x / |x|`` on the measured pixels
+  (GS's step-4 projection; unmeasured pixels are left free);
+- ``S``: fields a pupil of amplitude ``A`` makes, ``P_S(x) = D P_A(D^H x)``
+  with ``P_A(psi) = A psi / |psi|`` on the pupil box (GS's steps 2-3; ``D`` is
+  unitary, so this is the projection onto ``S``).
+
+RAAR iterates ``x <- beta/2 (R_S R_M + I) x + (1 - beta) P_M x`` with
+``R = 2 P - I``, i.e. ``x <- beta (x + P_S(2 P_M x - x)) + (1 - 2 beta) P_M x``:
+one ``P_S`` (four FFTs: one iteration-equivalent) per iteration. ``beta = 1``
+is Douglas–Rachford (HIO's form without support); ``beta -> 0`` tends to GS.
+The relaxation lets the iterate leave the stagnation points of the plain
+alternating projection (GS) while staying attracted to consistent fields.
+
+Noise. With photon noise the two sets do not intersect and the reflections
+carry the noise around: at 1e4 photons RAAR drifts off (measured: bias 1.2
+rad on a 0.75 rad screen, 48-px pupil). Two guards, both on by default:
+
+- ``tolerance``: ``P_M`` moves ``|x|`` only into the band ``a +- t``, with ``t``
+  ``tolerance`` standard deviations of the measured amplitude (the square root
+  of a Poisson count has a standard deviation of 1/2 count**0.5); ``0`` is the
+  exact projection. It needs the frame's photon count (``photons``, or images
+  in photo-electrons);
+- ``polish``: the last ``min(polish, budget // 5)`` equivalents are GS
+  iterations from ``P_M(x)`` (error reduction settles where RAAR keeps moving).
+
+Variable: the detector field; the estimate is the pupil phase of
+``D^H P_M(x)`` (a back-propagation: half an equivalent) or of GS's polish,
+unwrapped. The first iterate is GS's: ``a`` times the flat wavefront's
+detector phase (or the warm start). Budget ``b`` is ``b - g`` RAAR
+iterations then ``g`` GS iterations (cost ``b``), or without a polish ``b - 1``
+iterations and the readout (``b - 1/2``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.reconstruct.solvers.base import Propagation, detector_amplitude, pupil_phase
+from pipeline.reconstruct.solvers.solver import Solver
+
+
+class RAAR(Solver):
+    """RAAR with the pupil amplitude and the detector modulus as its constraints."""
+
+    name = "raar"
+    variable = "detector field (estimate: its pupil phase, wrapped)"
+    unwraps = True
+    defaults = {"beta": 0.9, "tolerance": 2.0, "polish": 5}
+
+    def _check_options(self):
+        o = self.options
+        if not 0 < o["beta"] <= 1:
+            self._refuse("beta", "the relaxation must be in (0, 1]")
+        if not o["tolerance"] >= 0:
+            self._refuse("tolerance", "the modulus band must be >= 0 standard deviations")
+        if int(o["polish"]) != o["polish"] or o["polish"] < 0:
+            self._refuse("polish", "GS iterations after RAAR must be an integer >= 0")
+
+    def polish(self, budget: int) -> int:
+        """GS iterations that end a run of ``budget`` equivalents."""
+        return min(int(self.options["polish"]), budget // 5)
+
+    def _solve(self, frames, budgets, support, starts, flux):
+        m, gs = self.model, self.gs
+        n, p = m.n_fft, m.n_pupil
+        k, rd = gs.kernels, m.real_dtype
+        beta = float(self.options["beta"])
+        prop = Propagation(m, gs.fft)
+        a_pupil = np.asarray(gs.pupil_amplitude)
+        amp = detector_amplitude(frames, gs.energy, rd, support)
+        sup = None if support is None else np.asarray(support, bool)
+        polish = [self.polish(b) for b in budgets]
+        runs = [b - g if g else b for b, g in zip(budgets, polish)]     # RAAR's own budget, readout included
+        order = np.argsort(runs, kind="stable")
+        work_p = np.empty((p, p), rd)
+        y = np.empty((n, n), m.dtype)
+        out = np.zeros((len(budgets), frames.shape[0], p, p), np.float32)
+        flat = np.asarray(gs._flat_phasor)
+        for f in range(frames.shape[0]):
+            lo, hi = self._band(amp[f], sup, frames[f], None if flux is None else flux[f])
+            phasor = flat if starts is None else np.exp(1j * starts[f]).astype(m.dtype)
+            x = (amp[f] * phasor).astype(m.dtype)
+            if sup is not None:   # off the support the model's own field, as GS starts
+                x = np.where(sup, x, np.abs(np.asarray(gs._flat_field)) * phasor).astype(m.dtype)
+            done = 1
+            for i in order:
+                for _ in range(runs[i] - done):
+                    r = prop.det
+                    k.modulus_reflect(x, lo, hi, y, r)          # y = P_M x, r = R_M x
+                    box = prop.backward(r)                      # P_S(R_M x) = D P_A D^H (R_M x)
+                    k.project(box, a_pupil, work_p)
+                    k.relax(x, prop.forward(box), y, beta)
+                done = max(done, runs[i])
+                r = prop.det
+                k.modulus_reflect(x, lo, hi, y, r)
+                if polish[i]:
+                    out[i, f] = gs.reconstruct(frames[f], n_iter=polish[i], detector_support=support,
+                                               start=np.angle(y))
+                else:
+                    r[...] = y
+                    out[i, f] = pupil_phase(prop.backward(r), a_pupil)
+        spent = np.asarray(budgets, float) - np.where(np.asarray(polish) > 0, 0.0, 0.5)
+        return self.unwrap(out), np.broadcast_to(spent[:, None], out.shape[:2])
+
+    def _band(self, amp, sup, frame, photons):
+        """``(lo, hi)``: the modulus band ``P_M`` projects into (the measured amplitude +- the tolerance)."""
+        t = float(self.options["tolerance"])
+        if t > 0:
+            n_ph = float(np.sum(frame if sup is None else frame * sup)) if photons is None else float(photons)
+            t *= 0.5 * np.sqrt(self.gs.energy / n_ph)    # a Poisson count's square root: std 1/2, in model units
+        lo, hi = np.maximum(amp - t, 0).astype(amp.dtype), (amp + t).astype(amp.dtype)
+        if sup is not None:
+            lo[~sup], hi[~sup] = 0, np.inf
+        return lo, hi
+
+
+__all__ = ["RAAR"]

@@ -1,0 +1,364 @@
+"""Solvers study (beyond the paper): phase-retrieval solvers compared at equal cost on the same sensor model.
+
+The paper's conclusion names two drawbacks of its GS: the iterations it needs
+and the noise it propagates. This study puts GS beside the solvers of
+:mod:`pipeline.reconstruct.solvers` (``gs_qn``, ``raar``, ``ml``) at budgets
+counted in iteration-equivalents (4 FFTs of the model = one GS iteration):
+von Kármán screens at several rms, measured by each mask's 4x finer binned
+simulator, reconstructed at every budget from one run per solver; and the
+noise each propagates on a screen at ``noise_rms`` at several fluxes, beside
+the linear reconstructor's. No paper claim is judged: the summary gives numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Dict, List
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from pipeline.atmosphere import pupil_rms
+from pipeline.campaign.study import Study, Variable
+from pipeline.config import StudyConfig
+from pipeline.figures import solvers as figures
+from pipeline.figures.common import threshold_range
+from pipeline.noise import photon_noise
+from pipeline.optics.mask import MASKS
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
+from pipeline.system import validate_system
+from studies.common import FFT_HOOKS, interaction_matrices, system_of, with_mask
+
+THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
+STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver's, STAGNATION)
+
+
+@dataclass
+class SolversConfig(StudyConfig):
+    name: str = "solvers"
+    masks: List[str] = field(default_factory=lambda: ["pyramid", "pyramid3", "zernike"])
+    solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml"])
+    budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # iteration-equivalents
+    amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # rad rms
+    n_screens: int = 20             # per amplitude
+    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    project_screens: bool = True    # on the modal basis (the linear reconstructor's space)
+    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])   # per frame, noise part
+    noise_draws: int = 20           # photon-noise realisations per flux
+    noise_rms: float = 0.75         # rad rms of the noise part's screen (the paper's turbulent case)
+    noise_budget: int = 25          # iteration-equivalents of the noise part (the paper's 25 GS iterations)
+    noiseless_photons: float = 1.0e10   # the flux a likelihood solver assumes for noiseless frames
+    options: Dict[str, Any] = field(default_factory=dict)   # per solver: {gs_qn: {handoff: 20}, raar: {beta: 0.9}}
+    batch_size: int = 2
+
+
+def validate(cfg) -> None:
+    validate_system(cfg.system)
+    s = cfg.study
+    if not s.masks or len(set(s.masks)) != len(s.masks):
+        raise ValueError("study.masks: needs distinct mask kinds")
+    for kind in s.masks:
+        if kind not in MASKS:
+            raise ValueError(f"study.masks: unknown mask {kind!r}; choose from {sorted(MASKS)}")
+        validate_system(mask_system(cfg, kind))
+    if not s.solvers or len(set(s.solvers)) != len(s.solvers):
+        raise ValueError("study.solvers: needs distinct solvers")
+    for name in s.solvers:
+        check_solver(name, "study.solvers")
+    for name in s.options:
+        check_solver(name, "study.options")
+        if not isinstance(s.options[name], (dict,)) and not OmegaConf.is_dict(s.options[name]):
+            raise ValueError(f"study.options.{name}: expected a mapping of option: value")
+    try:
+        budgets = check_budgets(list(s.budgets))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"study.budgets: {str(exc).removeprefix('budget: ')}") from None
+    if [int(b) for b in s.budgets] != budgets:
+        raise ValueError(f"study.budgets: needs distinct increasing iteration-equivalents, got {list(s.budgets)}")
+    a = [float(v) for v in s.amplitudes]
+    if not a or min(a) <= 0 or len(set(a)) != len(a) or a != sorted(a):
+        raise ValueError("study.amplitudes: needs distinct increasing amplitudes > 0 (rad rms)")
+    if s.n_screens < 1:
+        raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    if len(s.photons) < 1 or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
+        raise ValueError("study.photons: needs distinct increasing fluxes > 0 (photons per frame)")
+    if s.noise_draws < 2:
+        raise ValueError(f"study.noise_draws: must be >= 2 (a variance), got {s.noise_draws}")
+    if not s.noise_rms >= 0:
+        raise ValueError(f"study.noise_rms: must be >= 0 (rad rms), got {s.noise_rms}")
+    if int(s.noise_budget) != s.noise_budget or s.noise_budget < 1:
+        raise ValueError(f"study.noise_budget: must be an integer >= 1, got {s.noise_budget}")
+    if not s.noiseless_photons > 0:
+        raise ValueError(f"study.noiseless_photons: must be > 0, got {s.noiseless_photons}")
+    # Options are checked by building each solver on a tiny model (a wrong name or value, in one line).
+    _check_options(cfg)
+
+
+def _check_options(cfg) -> None:
+    from pipeline.optics.mask import FocalMask
+    from pipeline.optics.pupil import circular_pupil
+    from pipeline.optics.sensor import FourierFilterModel
+    from pipeline.basis.zernike import ZernikeBasis
+    from pipeline.reconstruct.gs import GerchbergSaxton
+
+    model = FourierFilterModel(circular_pupil(8), FocalMask.pyramid(1.2), 4, fft_backend="scipy")
+    gs, basis = GerchbergSaxton(model), ZernikeBasis(3, 8, pupil=model.pupil)
+    for name in cfg.study.solvers:
+        try:
+            SOLVERS[name](gs, basis=basis, **solver_options(cfg, name))
+        except ValueError as exc:
+            raise ValueError(f"study.options.{str(exc).removeprefix('solver.')}") from None
+
+
+def solver_options(cfg, name: str) -> dict:
+    """``study.options.<name>`` as a plain dict (empty: the solver's defaults)."""
+    o = cfg.study.options.get(name) if cfg.study.get("options") else None
+    return {} if o is None else dict(OmegaConf.to_container(o) if OmegaConf.is_config(o) else o)
+
+
+def mask_system(cfg, kind: str):
+    """``cfg.system`` with ``system.mask.kind = kind``."""
+    return with_mask(cfg.system, {"kind": kind})
+
+
+def _mask_cfg(cfg, kind: str):
+    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    c.system = mask_system(cfg, kind)
+    return c
+
+
+def coords(cfg) -> dict:
+    s = cfg.study
+    return {"mask": np.asarray(list(s.masks)), "solver": np.asarray(list(s.solvers)),
+            "budget": np.asarray(check_budgets(list(s.budgets)), np.int64),
+            "amplitude": np.round(np.asarray(list(s.amplitudes), float), 6),
+            "screen": np.arange(int(s.n_screens)), "photons": np.asarray(list(s.photons), float)}
+
+
+def variables(cfg) -> dict:
+    d = ("mask", "solver", "budget", "amplitude", "screen")
+    return {
+        "error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil"),
+        "error_interior": Variable(d, units="1", description="eps on the pupil eroded by error_erosion_px"),
+        "image_residual": Variable(d, units="1", description="||I(phi_rec)/sum - I/sum|| / ||I/sum||: the model "
+                                   "image of the reconstruction against the measured image (L2, flux-normalised)"),
+        "cost": Variable(d, units="iteration-equivalents", description="cost actually spent (4 FFTs of the "
+                         "model's length = 1); below the budget where a solver stopped first"),
+        "seconds": Variable(("mask", "solver", "amplitude", "screen"), units="s",
+                            description="wall time per frame of the one run that gave every budget "
+                                        "(not reproducible: the machine's)", reproducible=False),
+        "noise_variance": Variable(("mask", "solver", "photons"), units="rad2",
+                                   description="variance over photon-noise draws of each modal coefficient of the "
+                                   "reconstructed phase (screen of noise_rms, noise_budget), summed over the modes"),
+        "bias": Variable(("mask", "solver", "photons"), units="rad",
+                         description="rms over the modes of (mean over draws - true coefficient)"),
+        "noise_variance_linear": Variable(("mask", "photons"), units="rad2",
+                                          description="noise_variance of the linear reconstructor"),
+        "bias_linear": Variable(("mask", "photons"), units="rad", description="bias of the linear reconstructor"),
+    }
+
+
+class Systems:
+    """The study's systems, one per mask, built on first use in the worker, and their solvers."""
+
+    def __init__(self, cfg, cache):
+        self.cfg, self.cache, self._built = cfg, cache, {}
+
+    def __getitem__(self, kind: str):
+        if kind not in self._built:
+            self._built[kind] = system_of(_mask_cfg(self.cfg, kind), self.cache)
+        return self._built[kind]
+
+
+def setup(cfg, cache):
+    return Systems(cfg, cache)
+
+
+def _solve(sys, cfg, name, images, budgets, photons=None):
+    sv = sys.solver(name, solver_options(cfg, name))
+    return sv.solve(images, budgets, photons=photons)
+
+
+def _image_residual(model, phase, images):
+    """(n_budgets, screens): flux-normalised L2 residual of the model's image of ``phase`` against ``images``."""
+    sim = model.image(phase.reshape((-1,) + phase.shape[-2:])).astype(np.float64).reshape(
+        phase.shape[:-2] + images.shape[-2:])
+    sim /= sim.sum(axis=(-2, -1), keepdims=True)
+    meas = images / images.sum(axis=(-2, -1), keepdims=True)
+    return np.linalg.norm(sim - meas, axis=(-2, -1)) / np.linalg.norm(meas, axis=(-2, -1))
+
+
+def compute(ctx, cfg, region, seeds) -> dict:
+    s = cfg.study
+    kind = str(s.masks[region["mask"].start])
+    sys = ctx[kind]
+    j = region["amplitude"].start
+    a = float(coords(cfg)["amplitude"][j])
+    budgets = check_budgets(list(s.budgets))
+    screen_seeds = list(seeds.shared["screen"].reshape(-1))
+    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens))
+    scale = a / pupil_rms(truth, sys.pupil)
+    fine = fine * scale[:, None, None].astype(fine.dtype)
+    truth = truth * scale[:, None, None]
+    images = sys.simulator.image(fine).astype(np.float64)
+    del fine
+    n_s, n_b, n_scr = len(s.solvers), len(budgets), truth.shape[0]
+    out = {v: np.empty((n_s, n_b, n_scr)) for v in ("error", "error_interior", "image_residual", "cost")}
+    seconds = np.empty((n_s, n_scr))
+    for i, name in enumerate(s.solvers):
+        t0 = time.perf_counter()
+        sol = _solve(sys, cfg, name, images, budgets, photons=float(s.noiseless_photons))
+        seconds[i] = (time.perf_counter() - t0) / n_scr
+        out["error"][i] = relative_error(sol.phase, truth[None], sys.pupil)
+        out["error_interior"][i] = relative_error(sol.phase, truth[None], sys.interior)
+        out["image_residual"][i] = _image_residual(sys.model, sol.phase, images)
+        out["cost"][i] = sol.cost
+    res = {k: v[None, :, :, None, :] for k, v in out.items()}
+    res["seconds"] = seconds[None, :, None, :]
+    if region["screen"].start == 0 and j == 0:
+        res.update(_noise(sys, cfg, seeds.shared["noise"].flat[0]))
+    return res
+
+
+def _child(seed: np.random.SeedSequence, i: int) -> np.random.SeedSequence:
+    """Child ``i`` of ``seed``, whatever was spawned from it before (``spawn`` is stateful)."""
+    return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + (i,))
+
+
+def _noise(sys, cfg, seed) -> dict:
+    """The noise part of one mask: variance and bias of the modal coefficients over photon-noise draws."""
+    s = cfg.study
+    n_fine = sys.simulator.n_pupil
+    if s.noise_rms > 0:
+        fine, truth = sys.screens(float(s.d_over_r0), [_child(seed, 0)], bool(s.project_screens))
+        k = float(s.noise_rms) / float(pupil_rms(truth, sys.pupil)[0])
+        fine, truth = fine[0] * np.float32(k), truth[0] * k
+    else:
+        fine, truth = np.zeros((n_fine, n_fine), np.float32), np.zeros(sys.pupil.shape)
+    c_true = sys.basis.project(truth)
+    clean = sys.simulator.image(fine)
+    rngs = [np.random.default_rng(_child(seed, 1 + f)) for f in range(len(s.photons))]
+    var = np.full((len(s.solvers), len(s.photons)), np.nan)
+    bias = np.full_like(var, np.nan)
+    var_lin = np.full(len(s.photons), np.nan)
+    bias_lin = np.full_like(var_lin, np.nan)
+
+    def stats(c):
+        return float(c.var(axis=0, ddof=1).sum()), float(np.sqrt(np.mean((c.mean(axis=0) - c_true) ** 2)))
+
+    for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
+        frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
+        var_lin[f], bias_lin[f] = stats(sys.linear.reconstruct(frames))
+        for i, name in enumerate(s.solvers):
+            sol = _solve(sys, cfg, name, frames, [int(s.noise_budget)])     # frames in photo-electrons
+            var[i, f], bias[i, f] = stats(sys.basis.project(sol.phase[0]))
+    return {"noise_variance": var[None], "bias": bias[None], "noise_variance_linear": var_lin[None],
+            "bias_linear": bias_lin[None]}
+
+
+# -- summary ------------------------------------------------------------------------------------
+
+def summary(ds) -> dict:
+    budgets = [int(b) for b in ds["budget"].values]
+    amps = ds["amplitude"].values
+    photons = [float(p) for p in ds["photons"].values]
+    out = {k: {} for k in ("median_error_interior", "range_interior", "stagnation_fraction", "budget_to_match_gs",
+                           "noise_variance", "noise_ratio_to_linear", "bias", "mean_cost", "seconds_per_frame")}
+    for kind in ds["mask"].values.tolist():
+        d = ds.sel(mask=kind)
+        e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
+        best = e.sel(budget=budgets[-1]).min("solver")                 # per (amplitude, screen)
+        gs_ref = (float(e.sel(solver="gs", budget=budgets[-1]).median()) if "gs" in d["solver"].values else None)
+        for v in out:
+            out[v][kind] = {}
+        for name in d["solver"].values.tolist():
+            es = e.sel(solver=name)
+            out["median_error_interior"][kind][name] = {
+                str(b): {f"{a:g}": round(float(es.sel(budget=b, amplitude=a).median()), 4) for a in amps}
+                for b in budgets}
+            out["range_interior"][kind][name] = {
+                str(b): threshold_range(amps, es.sel(budget=b).mean("screen").values, THRESHOLD) for b in budgets}
+            last = es.sel(budget=budgets[-1])
+            stuck = (last > 2 * best) & (last > STAGNATION)
+            out["stagnation_fraction"][kind][name] = round(float(stuck.mean()), 4)
+            match = None
+            if gs_ref is not None:
+                for b in budgets:
+                    if float(es.sel(budget=b).median()) <= gs_ref:
+                        match = b
+                        break
+            out["budget_to_match_gs"][kind][name] = match
+            nv = d["noise_variance"].sel(solver=name).values
+            lin = d["noise_variance_linear"].values
+            out["noise_variance"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, nv)}
+            out["noise_ratio_to_linear"][kind][name] = {
+                f"{p:g}": (round(float(v / l), 3) if l > 0 else None) for p, v, l in zip(photons, nv, lin)}
+            out["bias"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in
+                                      zip(photons, d["bias"].sel(solver=name).values)}
+            out["mean_cost"][kind][name] = {str(b): round(float(d["cost"].sel(solver=name, budget=b).mean()), 2)
+                                            for b in budgets}
+            out["seconds_per_frame"][kind][name] = round(float(d["seconds"].sel(solver=name).median()), 4)
+        out["noise_variance"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in
+                                                 zip(photons, d["noise_variance_linear"].values)}
+        out["bias"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["bias_linear"].values)}
+    out["definitions"] = {
+        "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration",
+        "median_error_interior": "median eps over screens on the eroded pupil, per budget and amplitude (rad rms)",
+        "range_interior": f"largest amplitude (rad rms) up to which the mean interior eps over screens stays <= "
+                          f"{THRESHOLD}, per budget",
+        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the largest budget "
+                               f"exceeds twice the best solver's on that case and {STAGNATION}",
+        "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at the "
+                              "largest budget (null: never)",
+        "noise_variance": "rad^2 at each flux (photons per frame), summed over the modes; linear: the linear "
+                          "reconstructor's",
+        "noise_ratio_to_linear": "noise_variance over the linear reconstructor's at the same flux",
+        "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
+        "seconds_per_frame": "median wall time of one frame's run to every budget (this machine)",
+    }
+    out["paper"] = PAPER
+    return out
+
+
+#: The paper has no solver beyond GS; its conclusion names what the others address.
+PAPER = {"claims": "none: the paper's conclusion names GS's cost and noise propagation as its drawbacks and "
+                   "points to noise-robust phase retrieval"}
+
+
+def report_table(summary: dict) -> dict:
+    """The report's table: per mask and solver, median interior eps at each budget, range, stagnation, noise."""
+    first_mask = next(iter(summary["median_error_interior"].values()), {})
+    first = next(iter(first_mask.values()), {})
+    budgets = list(first)
+    fluxes = sorted({f for m in summary["noise_ratio_to_linear"].values() for r in m.values() for f in r}, key=float)
+    header = (["mask", "solver"] + [f"median ε (interior) at {b}" for b in budgets]
+              + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS"]
+              + [f"noise / linear at {f} photons" for f in fluxes])
+    rows = []
+    for kind, by in summary["median_error_interior"].items():
+        for name, per_b in by.items():
+            med = [np.median(list(per_b[b].values())) for b in budgets]
+            ratio = summary["noise_ratio_to_linear"][kind][name]
+            match = summary["budget_to_match_gs"][kind][name]
+            rows.append([kind, name] + [f"{m:.3g}" for m in med]
+                        + [f"{summary['range_interior'][kind][name][budgets[-1]]:g}",
+                           f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match)]
+                        + ["—" if ratio.get(f) is None else f"{ratio[f]:.3g}×" for f in fluxes])
+    note = ("No verdicts: the paper has no solver beyond its GS. Budgets are iteration-equivalents (4 FFTs of the "
+            "model's length = one GS iteration), so a row compares solvers at equal cost. The median ε is over "
+            "every amplitude and screen; 'budget to match GS' is the first budget whose median reaches GS's at the "
+            "largest budget; the noise ratio is the modal noise variance over the linear reconstructor's at the "
+            "same flux (screen of study.noise_rms, study.noise_budget equivalents). See docs/solvers.md.")
+    return {"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows}
+
+
+def _shared(cfg) -> list:
+    return [spec for kind in cfg.study.masks for spec in interaction_matrices(_mask_cfg(cfg, kind))]
+
+
+STUDY = Study(name="solvers", schema=SolversConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),
+              batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
+              figures=figures.make, validate=validate, shared=_shared,
+              draws={"screen": ("screen",), "noise": ()}, **FFT_HOOKS, paper=PAPER, claims=(), report=report_table)
