@@ -70,7 +70,7 @@ class BenchReplayConfig(StudyConfig):
     n_iter: int = 200                 # GS iterations of the stored reconstructions
     record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
     # solvers beyond GS replayed beside it (pipeline.reconstruct.solvers), at record_at iteration-equivalents
-    solvers: List[str] = field(default_factory=list)
+    solvers: List[str] = field(default_factory=lambda: ["raar", "ml"])
     fit: bool = True                  # refine the calibrated model by least squares
     fit_max_nfev: int = 150
     diameter_tolerance: float = DIAMETER_TOLERANCE   # located vs the manifest's pupil.diameter_px, relative
@@ -435,8 +435,8 @@ def summary(tree) -> dict:
                   "error_fgs", "error_fgs_interior", "image_residual_fgs"):
             if v in ds:
                 s[v] = _r(np.median(ds[v].values))
-        solvers = [str(v)[len("phase_"):] for v in ds.data_vars if str(v).startswith("phase_")
-                   and f"cost_{str(v)[len('phase_'):]}" in ds]
+        solvers = sorted(str(v)[len("phase_"):] for v in ds.data_vars if str(v).startswith("phase_")
+                         and f"cost_{str(v)[len('phase_'):]}" in ds)
         for sv in solvers:
             for v in (f"error_{sv}", f"error_{sv}_interior", f"image_residual_{sv}"):
                 if v in ds:
@@ -512,8 +512,34 @@ CLAIMS = (
 )
 
 
+def solvers_table(summary: dict) -> dict | None:
+    """The report's table beyond the paper: per screen set, GS and each replayed solver's median error at each of
+    ``study.record_at`` (iteration-equivalents); None without solvers."""
+    rows, budgets = [], None
+    for name, s in summary.get("sets", {}).items():
+        if s.get("kind") != "phase" or "error_gs_iter" not in s:
+            continue
+        solvers = [k[len("error_"):-len("_iter")] for k in s
+                   if k.startswith("error_") and k.endswith("_iter") and k not in ("error_gs_iter", "error_fgs_iter")]
+        if not solvers:
+            continue
+        budgets = list(s["error_gs_iter"])
+        for sv in ["gs", *solvers]:
+            e = s[f"error_{sv}_iter"]
+            rows.append([name, sv] + ["—" if e.get(b) is None else f"{e[b]:.3g}" for b in budgets])
+    if not rows:
+        return None
+    note = ("The paper's claims above are judged on GS alone. Beside it, the solvers of docs/solvers.md "
+            "(study.solvers) on the same frames through the same fitted model, at equal cost: the columns are "
+            "budgets in iteration-equivalents (GS iterations for GS). Median eps over the set's frames, full pupil. "
+            "The paper's '200 and 2000 iterations give highly similar results' reads, for each solver, as its two "
+            "last columns.")
+    return {"title": "Beyond the paper: solvers on the bench", "note": note,
+            "header": ["set", "solver"] + [f"ε at {b}" for b in budgets], "rows": rows}
+
+
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
               variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint,
               **study_hooks(fft_lengths),
-              paper=PAPER, claims=CLAIMS)
+              paper=PAPER, claims=CLAIMS, report=solvers_table)

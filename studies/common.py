@@ -13,7 +13,8 @@ from omegaconf import OmegaConf
 from pipeline.campaign.study import SharedArrays
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, SOLVERS
 from studies.fft_plan import study_hooks
-from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
+from pipeline.optics.mask import MASKS
+from pipeline.system import (MATRIX_CHUNKS, validate_system, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
                              check_reconstructors, has_reconstructor, matrix_chunk, matrix_kinds, matrix_payload,
                              plain_config)
 
@@ -91,6 +92,47 @@ def with_mask(system, mask: dict):
     return out
 
 
+def validate_masks(cfg) -> None:
+    """Refuse ``study.masks`` (a study of several masks) with no, repeated or unknown kinds, or an impossible
+    system for one of them."""
+    masks = cfg.study.masks
+    if not masks or len(set(masks)) != len(masks):
+        raise ValueError("study.masks: needs distinct mask kinds")
+    for kind in masks:
+        if kind not in MASKS:
+            raise ValueError(f"study.masks: unknown mask {kind!r}; choose from {sorted(MASKS)}")
+        validate_system(mask_system(cfg, kind))
+
+
+def mask_system(cfg, kind: str):
+    """``cfg.system`` with ``system.mask.kind = kind`` (the mask's parameters as configured)."""
+    return with_mask(cfg.system, {"kind": kind})
+
+
+def mask_cfg(cfg, kind: str):
+    """``cfg`` with its system's mask kind ``kind``."""
+    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    c.system = mask_system(cfg, kind)
+    return c
+
+
+class MaskSystems:
+    """A study's systems, one per mask kind (``systems[kind]``), built on first use in the worker."""
+
+    def __init__(self, cfg, cache):
+        self.cfg, self.cache, self._built = cfg, cache, {}
+
+    def __getitem__(self, kind: str):
+        if kind not in self._built:
+            self._built[kind] = system_of(mask_cfg(self.cfg, kind), self.cache)
+        return self._built[kind]
+
+
+def mask_matrices(cfg) -> list:
+    """The interaction matrices of every mask of ``study.masks`` (``Study.shared``)."""
+    return [spec for kind in cfg.study.masks for spec in interaction_matrices(mask_cfg(cfg, kind))]
+
+
 def _chunk(cfg, i, cache, kind, n_chunks, modulated, mask):
     # The engine hands every chunk the study's config: a study of several masks (sensors) names the
     # chunk's own mask, which then replaces the config's.
@@ -123,4 +165,5 @@ def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False
 
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
            "linear_matrix_kind", "reconstructors", "uses_modulated", "validate_reconstructors", "with_mask",
-           "SOLVER_RECONSTRUCTORS", "solver_phase"]
+           "SOLVER_RECONSTRUCTORS", "solver_phase", "validate_masks", "mask_system", "mask_cfg", "MaskSystems",
+           "mask_matrices"]

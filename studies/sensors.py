@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from typing import List
 
 import numpy as np
-from omegaconf import OmegaConf
 
 from pipeline.atmosphere import pupil_rms
 from pipeline.campaign.study import Study, Variable
@@ -24,12 +23,12 @@ from pipeline.config import StudyConfig
 from pipeline.figures import sensors as figures
 from pipeline.noise import photon_noise
 from pipeline.figures.common import threshold_range
-from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.metrics import linear_range, relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.system import check_reconstructors, has_reconstructor, validate_system
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
-from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, solver_phase, system_of, with_mask
+from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, solver_phase,
+                            validate_masks)
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
 THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
@@ -57,12 +56,7 @@ class SensorsConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    if not s.masks or len(set(s.masks)) != len(s.masks):
-        raise ValueError("study.masks: needs distinct mask kinds")
-    for kind in s.masks:
-        if kind not in MASKS:
-            raise ValueError(f"study.masks: unknown mask {kind!r}; choose from {sorted(MASKS)}")
-        validate_system(mask_system(cfg, kind))
+    validate_masks(cfg)
     if not s.reconstructors or len(set(s.reconstructors)) != len(s.reconstructors):
         raise ValueError("study.reconstructors: needs distinct reconstructors")
     for r in s.reconstructors:
@@ -87,15 +81,6 @@ def validate(cfg) -> None:
                          f"got {cfg.system.n_modes}")
 
 
-def mask_system(cfg, kind: str):
-    """``cfg.system`` with ``system.mask.kind = kind`` (the mask's parameters as configured)."""
-    return with_mask(cfg.system, {"kind": kind})
-
-
-def _mask_cfg(cfg, kind: str):
-    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    c.system = mask_system(cfg, kind)
-    return c
 
 
 def coords(cfg) -> dict:
@@ -122,20 +107,9 @@ def variables(cfg) -> dict:
     }
 
 
-class Systems:
-    """The study's systems, one per mask, built on first use in the worker."""
-
-    def __init__(self, cfg, cache):
-        self.cfg, self.cache, self._built = cfg, cache, {}
-
-    def __getitem__(self, kind: str):
-        if kind not in self._built:
-            self._built[kind] = system_of(_mask_cfg(self.cfg, kind), self.cache)
-        return self._built[kind]
-
 
 def setup(cfg, cache):
-    return Systems(cfg, cache)
+    return MaskSystems(cfg, cache)
 
 
 def _reconstruct(sys, kind, names, images, n_iter, photons=NOISELESS_PHOTONS) -> np.ndarray:
@@ -298,11 +272,8 @@ def report_table(summary: dict) -> dict:
             "rows": rows}
 
 
-def _shared(cfg) -> list:
-    return [spec for kind in cfg.study.masks for spec in interaction_matrices(_mask_cfg(cfg, kind))]
-
 
 STUDY = Study(name="sensors", schema=SensorsConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=_shared, draws={"screen": ("screen",)},
+              figures=figures.make, validate=validate, shared=mask_matrices, draws={"screen": ("screen",)},
               **FFT_HOOKS, paper=PAPER, claims=(), report=report_table)

@@ -25,11 +25,10 @@ from pipeline.config import StudyConfig
 from pipeline.figures import solvers as figures
 from pipeline.figures.common import threshold_range
 from pipeline.noise import photon_noise
-from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, interaction_matrices, system_of, with_mask
+from studies.common import FFT_HOOKS, MaskSystems, mask_matrices, validate_masks
 
 THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
 STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver's, STAGNATION)
@@ -57,12 +56,7 @@ class SolversConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    if not s.masks or len(set(s.masks)) != len(s.masks):
-        raise ValueError("study.masks: needs distinct mask kinds")
-    for kind in s.masks:
-        if kind not in MASKS:
-            raise ValueError(f"study.masks: unknown mask {kind!r}; choose from {sorted(MASKS)}")
-        validate_system(mask_system(cfg, kind))
+    validate_masks(cfg)
     if not s.solvers or len(set(s.solvers)) != len(s.solvers):
         raise ValueError("study.solvers: needs distinct solvers")
     for name in s.solvers:
@@ -118,15 +112,6 @@ def solver_options(cfg, name: str) -> dict:
     return {} if o is None else dict(OmegaConf.to_container(o) if OmegaConf.is_config(o) else o)
 
 
-def mask_system(cfg, kind: str):
-    """``cfg.system`` with ``system.mask.kind = kind``."""
-    return with_mask(cfg.system, {"kind": kind})
-
-
-def _mask_cfg(cfg, kind: str):
-    c = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    c.system = mask_system(cfg, kind)
-    return c
 
 
 def coords(cfg) -> dict:
@@ -160,20 +145,9 @@ def variables(cfg) -> dict:
     }
 
 
-class Systems:
-    """The study's systems, one per mask, built on first use in the worker, and their solvers."""
-
-    def __init__(self, cfg, cache):
-        self.cfg, self.cache, self._built = cfg, cache, {}
-
-    def __getitem__(self, kind: str):
-        if kind not in self._built:
-            self._built[kind] = system_of(_mask_cfg(self.cfg, kind), self.cache)
-        return self._built[kind]
-
 
 def setup(cfg, cache):
-    return Systems(cfg, cache)
+    return MaskSystems(cfg, cache)
 
 
 def _solve(sys, cfg, name, images, budgets, photons=None):
@@ -354,11 +328,8 @@ def report_table(summary: dict) -> dict:
     return {"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows}
 
 
-def _shared(cfg) -> list:
-    return [spec for kind in cfg.study.masks for spec in interaction_matrices(_mask_cfg(cfg, kind))]
-
 
 STUDY = Study(name="solvers", schema=SolversConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=_shared,
+              figures=figures.make, validate=validate, shared=mask_matrices,
               draws={"screen": ("screen",), "noise": ()}, **FFT_HOOKS, paper=PAPER, claims=(), report=report_table)

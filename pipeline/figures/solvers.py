@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from pipeline.figures.common import plt, save, threshold_range
 
 LABELS = {"gs": "GS (the paper's)", "gs_qn": "GS + L-BFGS", "raar": "RAAR", "ml": "Poisson MAP (modal)",

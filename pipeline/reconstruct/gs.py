@@ -27,9 +27,18 @@ from pipeline.kernels import NumpyKernels, kernels as _kernels
 from pipeline.optics.sensor import Sensor, check_square
 
 
-def _amplitudes(images: np.ndarray, energy: float, dtype) -> np.ndarray:
-    """sqrt of frames clipped at 0 and scaled to ``energy`` (noise can make pixels < 0)."""
-    i = np.clip(images.astype(np.float64), 0, None)
+def detector_amplitudes(images: np.ndarray, energy: float, dtype, support: np.ndarray | None = None) -> np.ndarray:
+    """The amplitude GS imposes on the detector: sqrt of frames clipped at 0 (noise can make pixels < 0).
+
+    Without ``support`` each frame is scaled to ``energy``; with one (bool, the measured pixels) the frames
+    are taken on the model's intensity scale as they are, and zero off the support.
+    """
+    if support is not None:
+        amp = np.sqrt(np.clip(images, 0, None) * support).astype(dtype)
+        if np.any((amp**2).sum(axis=(-2, -1)) <= 0):
+            raise ValueError("images: a frame has no positive pixel on detector_support")
+        return amp
+    i = np.clip(np.asarray(images).astype(np.float64), 0, None)
     total = i.sum(axis=(-2, -1), keepdims=True)
     if np.any(total <= 0):
         raise ValueError("images: a frame has no positive pixel")
@@ -160,15 +169,13 @@ class GerchbergSaxton:
         cd, rd = m.dtype, m.real_dtype
         xp, fft, k = self.xp, self.fft, self.kernels
         if detector_support is None:
-            amp_d = _amplitudes(imgs, self.energy, rd)
+            amp_d = detector_amplitudes(imgs, self.energy, rd)
             detector = None
         else:
             ds = np.asarray(detector_support, bool)
             if ds.shape != (n, n):
                 raise ValueError(f"detector_support: expected shape ({n}, {n}), got {ds.shape}")
-            amp_d = np.sqrt(np.clip(imgs, 0, None) * ds).astype(rd)
-            if np.any((amp_d**2).sum(axis=(-2, -1)) <= 0):
-                raise ValueError("images: a frame has no positive pixel on detector_support")
+            amp_d = detector_amplitudes(imgs, self.energy, rd, ds)
             detector = xp.asarray(ds)
 
         focal = None
@@ -279,4 +286,4 @@ class GerchbergSaxton:
         return xp.angle(field_box * rot) * self._inside
 
 
-__all__ = ["GerchbergSaxton"]
+__all__ = ["GerchbergSaxton", "detector_amplitudes"]

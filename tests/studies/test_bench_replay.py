@@ -45,6 +45,25 @@ def test_store_is_a_datatree_with_the_contract(default_run):
     assert tree.attrs["study"] == "bench_replay" and tree.attrs["config_hash"]
 
 
+def test_the_solvers_replay_beside_gs(default_run):
+    """study.solvers (default raar, ml): each solver's phase, errors per budget (study.record_at) and costs sit
+    beside GS's, on the same frames; no solver spends more than its budget; the report shows them in a table."""
+    from studies.bench_replay import solvers_table
+
+    p = xr.open_zarr(str(default_run / "data.zarr"), group="turbulence_dr0_4", consolidated=store.CONSOLIDATED).load()
+    for sv in ("raar", "ml"):
+        assert p[f"phase_{sv}"].dims == p["phase_gs"].dims
+        assert p[f"error_{sv}_iter"].dims == ("frame", "iteration")
+        assert np.all(np.isfinite(p[f"error_{sv}"].values))
+        assert bool((p[f"cost_{sv}"] <= p["iteration"]).all())
+        # at the largest budget each solver fits the measured frames better than its single-iteration start
+        e = p[f"error_{sv}_iter"].median("frame")
+        assert float(e.isel(iteration=-1)) < float(e.isel(iteration=0))
+    s = json.loads((default_run / "summary.json").read_text())
+    t = solvers_table(s)
+    assert [r[1] for r in t["rows"] if r[0] == "turbulence_dr0_4"] == ["gs", "ml", "raar"]
+
+
 def test_physics_at_smoke_scale(default_run):
     s = json.loads((default_run / "summary.json").read_text())
     t4 = s["sets"]["turbulence_dr0_4"]

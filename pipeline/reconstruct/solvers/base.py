@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.kernels import kernels as _kernels
+from pipeline.reconstruct.gs import detector_amplitudes
 
 #: FFTs of the model's length in one iteration-equivalent (one GS iteration).
 FFTS_PER_EQUIVALENT = 4
@@ -66,17 +67,8 @@ def check_budgets(budgets) -> list[int]:
 
 
 def detector_amplitude(images: np.ndarray, energy: float, dtype, support=None) -> np.ndarray:
-    """sqrt of frames clipped at 0, scaled so the frame holds ``energy`` (as GS does); on ``support`` as given."""
-    i = np.clip(np.asarray(images, dtype=np.float64), 0, None)
-    if support is not None:
-        i = i * support
-        if np.any(i.sum(axis=(-2, -1)) <= 0):
-            raise ValueError("images: a frame has no positive pixel on detector_support")
-        return np.sqrt(i).astype(dtype)
-    total = i.sum(axis=(-2, -1), keepdims=True)
-    if np.any(total <= 0):
-        raise ValueError("images: a frame has no positive pixel")
-    return np.sqrt(i * (energy / total)).astype(dtype)
+    """GS's detector amplitude of ``images`` (:func:`pipeline.reconstruct.gs.detector_amplitudes`)."""
+    return detector_amplitudes(images, energy, dtype, None if support is None else np.asarray(support, bool))
 
 
 class Propagation:

@@ -33,6 +33,17 @@ def handoffs(budgets, handoff: int, fraction: float) -> dict:
     return out
 
 
+def check_handoff(solver: Solver) -> None:
+    """Refuse a solver's impossible ``handoff``, ``handoff_fraction`` or ``memory`` (the GS hand-off and L-BFGS)."""
+    o = solver.options
+    if int(o["handoff"]) != o["handoff"] or o["handoff"] < 1:
+        solver._refuse("handoff", "GS iterations before L-BFGS must be an integer >= 1")
+    if not 0 < o["handoff_fraction"] <= 1:
+        solver._refuse("handoff_fraction", "must be in (0, 1]")
+    if int(o["memory"]) != o["memory"] or o["memory"] < 1:
+        solver._refuse("memory", "must be an integer >= 1")
+
+
 class GSQuasiNewton(Solver):
     """GS for the hand-off, then L-BFGS on the detector amplitude cost over the pupil-pixel phase."""
 
@@ -42,13 +53,7 @@ class GSQuasiNewton(Solver):
     defaults = {"handoff": 20, "handoff_fraction": 0.8, "memory": 10}
 
     def _check_options(self):
-        o = self.options
-        if int(o["handoff"]) != o["handoff"] or o["handoff"] < 1:
-            self._refuse("handoff", "GS iterations before L-BFGS must be an integer >= 1")
-        if not 0 < o["handoff_fraction"] <= 1:
-            self._refuse("handoff_fraction", "must be in (0, 1]")
-        if int(o["memory"]) != o["memory"] or o["memory"] < 1:
-            self._refuse("memory", "must be an integer >= 1")
+        check_handoff(self)
 
     def _solve(self, frames, budgets, support, starts, flux):
         o = self.options
@@ -83,4 +88,4 @@ class GSQuasiNewton(Solver):
         return self.unwrap(np.angle(np.exp(1j * out)) * inside), cost
 
 
-__all__ = ["GSQuasiNewton", "handoffs"]
+__all__ = ["GSQuasiNewton", "check_handoff", "handoffs"]

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reconstruct.solvers.base import PoissonCost, Propagation, PupilPhaseObjective
-from pipeline.reconstruct.solvers.gs_qn import handoffs
+from pipeline.reconstruct.solvers.gs_qn import check_handoff, handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.solver import Solver
 
@@ -80,12 +80,7 @@ class PoissonML(Solver):
             raise ValueError("solver.ml: needs the modal basis (basis=...)")
         if self.basis.n_px != self.model.n_pupil:
             raise ValueError(f"solver.ml: the basis has {self.basis.n_px} px across, the model {self.model.n_pupil}")
-        if int(o["handoff"]) != o["handoff"] or o["handoff"] < 1:
-            self._refuse("handoff", "GS iterations before L-BFGS must be an integer >= 1")
-        if not 0 < o["handoff_fraction"] <= 1:
-            self._refuse("handoff_fraction", "must be in (0, 1]")
-        if int(o["memory"]) != o["memory"] or o["memory"] < 1:
-            self._refuse("memory", "must be an integer >= 1")
+        check_handoff(self)
         if not o["regularisation"] >= 0:
             self._refuse("regularisation", "the prior's weight must be >= 0")
         if not o["prior_rms"] > 0:
