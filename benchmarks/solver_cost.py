@@ -23,7 +23,7 @@ import numpy as np
 
 from pipeline.atmosphere import pupil_rms, von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.fft import fft_length, resolve_backend
+from pipeline.fft import fft_length
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import BinnedSensor
@@ -52,7 +52,7 @@ def main() -> None:
     image = sim.image(fine_basis.synthesize(c.astype(np.float32)))
     gs = GerchbergSaxton(model, pupil_amplitude=circular_pupil(p, oversample=o))
     solvers = {name: build_solver(name, gs, basis=basis) for name in SOLVERS}
-    print(f"pupil {p} px, FFT {n}² on {resolve_backend('auto', n)}, complex64, one thread; budgets {a.low} and "
+    print(f"pupil {p} px, FFT {n}² on {model.fft.backend}, complex64, one thread; budgets {a.low} and "
           f"{a.high}; {a.repeats} rounds")
     samples = {name: {a.low: [], a.high: []} for name in solvers}
     spent = {}
