@@ -195,7 +195,7 @@ def _start_workers_early(cfg: DictConfig | None) -> None:
 
 
 #: ``python -m pipeline <command> key=value ...``: stages that read results, not Hydra runs.
-COMMANDS = {"report": ("results_dir", "readme"), "collect": ("results_dir",)}
+COMMANDS = {"report": ("results_dir", "readme", "publish"), "collect": ("results_dir",)}
 
 
 def _command(name: str, argv: list[str]) -> None:
@@ -209,19 +209,23 @@ def _command(name: str, argv: list[str]) -> None:
         args[key] = value
     if not args.get("results_dir"):
         _fail(f"results_dir: {name} needs results_dir=PATH")
+    # Imported before logging is configured: a library's INFO line at import (numexpr's thread count, through
+    # pandas) is then not printed beside the command's own lines, whatever environment the command inherits.
+    if name == "collect":
+        from pipeline.report.sweep import collect
+    else:
+        from pipeline.report.render import build, publish
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     root = Path(args["results_dir"])
     try:
         if name == "collect":
-            from pipeline.report.sweep import collect
-
             out = collect(root)
             log.info("collected %s", out)
         else:
-            from pipeline.report.render import build
-
             html_path, md_path = build(root, Path(args["readme"]) if args.get("readme") else None)
             log.info("report: %s (open it in a browser: it is one self-contained file) and %s", html_path, md_path)
+            if args.get("publish"):
+                log.info("published: %s (report.md and its PNG figures)", publish(root, Path(args["publish"])))
     except (ValueError, OSError) as exc:
         _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
 

@@ -170,3 +170,29 @@ def test_an_unreadable_sweep_is_named_in_the_report_not_fatal(tmp_path):
     assert f"{bad}: cannot be read" in md
     with pytest.raises(ValueError, match="holds no study results"):
         render.build(tmp_path / "x" / "multirun" / "sweep.zarr")
+
+
+def test_publish_copies_the_markdown_and_the_figures_it_shows(sweep, tmp_path):
+    """``report ... publish=DIR``: DIR holds report.md and exactly the PNG figures it links to (no store, no PDF,
+    no HTML), at the same relative paths, so every link resolves; a second publish replaces the first whole; a
+    missing figure is refused in one line and leaves DIR as it was."""
+    import re
+
+    job = sorted(p.parent for p in sweep.glob("*/data.zarr"))[0]
+    shutil.copytree(job, tmp_path / "res" / "fgs")
+    dest = tmp_path / "docs" / "reproduction"
+    res = run_cli("report", f"results_dir={tmp_path / 'res'}", f"publish={dest}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    md = (dest / "report.md").read_text(encoding="utf-8")
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert links and all((dest / link).is_file() for link in links)
+    published = {str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file()}
+    assert published == {"report.md", *links}
+    assert all(p.endswith(".png") for p in published - {"report.md"})
+    (dest / "stale.txt").write_text("x")
+    assert run_cli("report", f"results_dir={tmp_path / 'res'}", f"publish={dest}").returncode == 0
+    assert not (dest / "stale.txt").exists()
+    (tmp_path / "res" / links[0]).unlink()
+    with pytest.raises(ValueError, match="^publish: figure"):
+        render.publish(tmp_path / "res", dest)
+    assert (dest / links[0]).is_file()          # the published copy is untouched
