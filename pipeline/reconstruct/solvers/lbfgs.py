@@ -69,7 +69,7 @@ def _direction(g, pairs):
 
 
 def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 10,
-                    first_step: float = 0.1) -> tuple[list, list]:
+                    first_step: float = 0.1, known: tuple | None = None) -> tuple[list, list]:
     """Minimise ``objective`` (``x -> (f, grad)``) by L-BFGS from ``x0``, at most ``max(budgets)`` evaluations.
 
     Parameters
@@ -85,6 +85,9 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
     first_step : float
         Largest change of any variable on the first (steepest-descent) step, in the variable's unit
         (0.1 rad for a phase).
+    known : (float, ndarray), optional
+        ``objective(x0)`` already evaluated (and counted) by the caller: not evaluated again, and the
+        budgets count only the evaluations after it.
 
     Returns
     -------
@@ -98,7 +101,11 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
     budgets = sorted(int(b) for b in budgets)
     fun = _Counted(objective, budgets)
     x = np.asarray(x0, dtype=np.float64).copy()
-    f, g = fun(x)
+    if known is None:
+        f, g = fun(x)
+    else:
+        f, g = float(known[0]), np.asarray(known[1], dtype=np.float64)
+        fun.f_best, fun.x_best = f, x.copy()
     pairs: deque = deque(maxlen=int(memory))
     failed = False
     while not fun.spent:

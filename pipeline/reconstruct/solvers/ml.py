@@ -19,10 +19,10 @@ prior's relative weight falls as 1/flux: it matters where the data are
 poor (low flux, high orders) and fades at high flux. ``regularisation = 0``
 is plain maximum likelihood.
 
-Start: ``h`` GS iterations (as ``gs_qn``'s hand-off), unwrapped and
-projected on the modes; then L-BFGS within the rest of the budget. One cost
-and gradient is one forward and one back-propagation (one equivalent) and
-two products with the (n_modes, pupil pixels) mode matrix.
+Start: GS's estimate after ``h`` iterations (as ``gs_qn``'s hand-off) or after one, unwrapped
+and projected on the modes, whichever has the lower cost (two evaluations); then L-BFGS within
+the rest of the budget. One cost and gradient is one forward and one back-propagation (one
+equivalent) and two products with the (n_modes, pupil pixels) mode matrix.
 """
 
 from __future__ import annotations
@@ -93,7 +93,9 @@ class PoissonML(Solver):
         m, gs = self.model, self.gs
         groups = handoffs(budgets, o["handoff"], o["handoff_fraction"])
         hs = sorted(groups)
-        starts_c = self.basis.project(self.unwrap(self.gs_phases(frames, hs, support, starts)))  # (len(hs), B, K)
+        # GS's estimates at 1 and at each hand-off, from one run: the candidate starts.
+        at = sorted(set(hs) | {1})
+        starts_c = self.basis.project(self.unwrap(self.gs_phases(frames, at, support, starts)))  # (len(at), B, K)
         prop = Propagation(m, gs.fft)
         pixel = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude))
         z = np.ascontiguousarray(self.basis.modes[:, pixel.inside].astype(m.real_dtype))
@@ -110,18 +112,31 @@ class PoissonML(Solver):
         for f in range(frames.shape[0]):
             counts = frames[f] * (photons[f] / sums[f])
             pixel.cost = PoissonCost(counts, photons[f] / gs.energy, o["read_noise"], support)
-            for j, h in enumerate(hs):
+            for h in hs:
                 evals = [b - h for b in groups[h]]
-                c0 = starts_c[j, f].astype(np.float64)
-                positive = [e for e in evals if e > 0]
+                c0 = starts_c[at.index(h), f].astype(np.float64)
+                known, extra = None, 0
+                if h > 1 and evals[-1] >= 2:
+                    # Start from the lower cost of GS after h iterations and after one (two evaluations): on
+                    # noisy frames GS's later iterates carry the noise into wrapped, then unwrapped, low orders
+                    # (measured at 1e4 photons, 106 px: bias 0.29 rad from GS-20, 0.003 from GS-1); on large
+                    # phases its first one is far off.
+                    r0, r1 = objective(c0), objective(starts_c[0, f].astype(np.float64))
+                    (c0, known), extra = ((starts_c[0, f].astype(np.float64), r1) if r1[0] < r0[0] else (c0, r0)), 2
+                rest = [e - extra for e in evals]
+                positive = [r for r in rest if r > 0]
                 got = {}
                 if positive:
-                    pts, sp = minimize_within(objective, c0, positive, int(o["memory"]))
+                    pts, sp = minimize_within(objective, c0, positive, int(o["memory"]), known=known)
                     got = dict(zip(positive, zip(pts, sp)))
-                for b, e in zip(groups[h], evals):
-                    c, s = got.get(e, (c0, 0))
-                    out_c[where[b], f] = c
-                    cost[where[b], f] = h + s
+                for bud, e, r in zip(groups[h], evals, rest):
+                    if r < 0:             # too small a budget for the choice of start: GS's estimate
+                        c, s_ = starts_c[at.index(h), f], 0
+                    else:
+                        c, s_ = got.get(r, (c0, 0))
+                        s_ += extra
+                    out_c[where[bud], f] = c
+                    cost[where[bud], f] = h + s_
         phase = self.basis.synthesize(out_c) * (m.pupil > 0)
         return phase.astype(np.float32), cost
 
