@@ -11,12 +11,12 @@ from functools import partial
 from omegaconf import OmegaConf
 
 from pipeline.campaign.study import SharedArrays
+from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, SOLVERS
 from studies.fft_plan import study_hooks
-from pipeline.optics.mask import MASKS
-from pipeline.system import (MATRIX_CHUNKS, validate_system, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
+from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
                              check_reconstructors, has_reconstructor, matrix_chunk, matrix_kinds, matrix_payload,
-                             plain_config)
+                             plain_config, validate_system)
 
 
 #: The solvers beyond the paper's GS that every study with ``study.reconstructors`` accepts by name, run at the

@@ -47,4 +47,5 @@ def build_solver(name: str, gs, unwrap: str = "wls", basis=None, options: dict |
     return SOLVERS[name](gs, unwrap=unwrap, basis=basis, **dict(options or {}))
 
 
-__all__ = ["FFTS_PER_EQUIVALENT", "NOISELESS_PHOTONS", "SOLVERS", "Solution", "Solver", "build_solver", "check_budgets", "check_solver"]
+__all__ = ["FFTS_PER_EQUIVALENT", "NOISELESS_PHOTONS", "SOLVERS", "Solution", "Solver", "build_solver",
+           "check_budgets", "check_solver"]
