@@ -187,7 +187,6 @@ class PupilPhaseObjective:
         self.a_in = np.asarray(amplitude)[self.inside]
         self.box = np.zeros(self.inside.shape, propagation.det.dtype)
         self.cost = cost
-        self.evaluations = 0
 
     def field(self, phi_in: np.ndarray) -> np.ndarray:
         """The pupil box ``A exp(i phi)`` for phases of the pupil pixels (written into a kept buffer)."""
@@ -203,17 +202,9 @@ class PupilPhaseObjective:
         e = self.prop.forward(box)
         c = self.cost.residual(e)
         b = self.prop.backward(e)[self.inside]
-        self.evaluations += 1
         grad = psi.real.astype(np.float64) * b.imag - psi.imag.astype(np.float64) * b.real
         return c, grad
 
 
-def pupil_phase(box: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Wrapped phase of a pupil-box field with the global phase removed (mean weighted phasor made real), 0 outside."""
-    mean = np.sum(box * weight, axis=(-2, -1), keepdims=True)
-    rot = np.conj(mean) / np.maximum(np.abs(mean), np.finfo(weight.dtype).tiny)
-    return np.angle(box * rot) * (weight > 0)
-
-
 __all__ = ["AmplitudeCost", "FFTS_PER_EQUIVALENT", "PoissonCost", "Propagation", "PupilPhaseObjective", "Solution",
-           "check_budgets", "detector_amplitude", "pupil_phase"]
+           "check_budgets", "detector_amplitude"]

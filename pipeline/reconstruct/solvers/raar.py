@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.reconstruct.solvers.base import Propagation, detector_amplitude, pupil_phase
+from pipeline.reconstruct.solvers.base import Propagation, detector_amplitude
 from pipeline.reconstruct.solvers.solver import Solver
 
 
@@ -102,7 +102,7 @@ class RAAR(Solver):
                                                start=np.angle(y))
                 else:
                     r[...] = y
-                    out[i, f] = pupil_phase(prop.backward(r), a_pupil)
+                    out[i, f] = gs._phase(prop.backward(r))     # GS's readout: global phase removed
         spent = np.asarray(budgets, float) - np.where(np.asarray(polish) > 0, 0.0, 0.5)
         return self.unwrap(out), np.broadcast_to(spent[:, None], out.shape[:2])
 
