@@ -1,5 +1,9 @@
 """Command line: ``python -m pipeline study=<name> scale=<smoke|quick|paper> ...`` (Hydra).
 
+``--help`` (``-h``) prints :func:`help_text`: the studies, scales, systems, executors and the commands
+(:data:`COMMANDS`: ``report``, ``collect``, ``keys``), read from the code and ``conf/``; ``--hydra-help`` is
+Hydra's own.
+
 Bad input ends the run with one line on stderr naming the key or file and
 exit status 2 (the full traceback with ``HYDRA_FULL_ERROR=1``): unknown
 keys, options and wrong types at composition, before any work starts, then
@@ -194,12 +198,89 @@ def _start_workers_early(cfg: DictConfig | None) -> None:
         start_forkserver()
 
 
-#: ``python -m pipeline <command> key=value ...``: stages that read results, not Hydra runs.
-COMMANDS = {"report": ("results_dir", "readme", "publish"), "collect": ("results_dir",)}
+#: ``python -m pipeline <command> key=value ...``: stages that read results (or the schemas), not Hydra runs.
+COMMANDS = {"report": ("results_dir", "readme", "publish", "compare"), "collect": ("results_dir",), "keys": ("out",)}
+#: The key a command cannot do without.
+REQUIRED = {"report": "results_dir", "collect": "results_dir"}
+#: What ``--help`` shows as each command key's value, and what each command does.
+_VALUES = {"results_dir": "PATH", "readme": "README.md", "publish": "DIR", "compare": "PATH2", "out": "PATH"}
+_WHAT = {
+    "report": "report.html (one self-contained file) and report.md from what is stored under PATH (any depth); "
+              "readme= also rewrites the README's claims table, publish= copies report.md and its figures into DIR, "
+              "compare= shows each claim's verdict beside its verdict in PATH2 (e.g. paper scale beside quick)",
+    "collect": "a multirun's jobs (PATH: its multirun folder) combined into PATH/sweep.zarr, one dimension per "
+               "swept key",
+    "keys": "the key reference (docs/keys.md: every key with its type, default, unit and per-scale values) on "
+            "stdout, or written to PATH",
+}
+
+
+def _usage(name: str) -> str:
+    """``report results_dir=PATH [readme=README.md] [publish=DIR]``: a command and its keys, from :data:`COMMANDS`."""
+    args = [f"{k}={_VALUES.get(k, 'VALUE')}" if REQUIRED.get(name) == k else f"[{k}={_VALUES.get(k, 'VALUE')}]"
+            for k in COMMANDS[name]]
+    return " ".join([name] + args)
+
+
+def help_text() -> str:
+    """What ``--help`` (``-h``) prints: the usage, then the studies, scales, systems, executors, experiments,
+    run-wide keys and commands, read from :data:`studies.REGISTRY`, the schemas and the options in ``conf/``."""
+    import textwrap
+
+    from pipeline.config import Config, ScaleConfig
+    from pipeline.keyref import default_options, descriptions, options, study_summary
+
+    picked = default_options()
+
+    def entries(items: dict, width: int = 24) -> list[str]:
+        out = []
+        for name, text in items.items():
+            lines = textwrap.wrap(text, 116 - width, break_long_words=False, break_on_hyphens=False) or [""]
+            out.append(f"  {name:<{width - 2}}{lines[0]}".rstrip())
+            out += [" " * width + line for line in lines[1:]]
+        return out
+
+    def section(title: str, group: str) -> list[str]:
+        default = f"; default {picked[group]}" if group in picked else ""
+        return ["", f"{title} ({group}=NAME{default}):"]
+
+    def first(items: dict, name) -> dict:   # the default option first
+        return {k: items[k] for k in sorted(items, key=lambda k: k != name)}
+
+    prog = "python -m pipeline"
+    lines = [f"usage: {prog} study=NAME [scale=NAME] [system=NAME] [executor=NAME] [key=value ...]",
+             f"       {prog} -m study=NAME key=A,B [key=value ...]    (a sweep: one job per combination)"]
+    lines += [f"       {prog} {_usage(name)}" for name in COMMANDS]
+    lines += ["", "Gerchberg-Saxton reconstruction of non-modulated pyramid wavefront sensor signals: each study a",
+              "campaign run as a dask graph into a resumable zarr store, with its figures and summary."]
+    lines += section("studies", "study")
+    lines += entries({**{name: study_summary(study) for name, study in REGISTRY.items()},
+                      "all": "every study in turn, one folder each under results_dir, on one cluster"})
+    lines += section("scales", "scale")
+    lines[-1] += " " + ", ".join(options("scale"))
+    lines += textwrap.wrap(ScaleConfig.__doc__.strip() + " Per-study sizes: conf/study_scale/<study>_<scale>.yaml "
+                           "(docs/keys.md shows them).", 114, initial_indent="  ", subsequent_indent="  ")
+    lines += section("systems", "system") + entries(first(options("system"), picked.get("system")))
+    lines += section("executors", "executor") + entries(first(options("executor"), picked.get("executor")))
+    lines += ["", "experiments (+experiment=NAME, with -m; docs/fidelity-experiments.md):"]
+    lines += textwrap.wrap(", ".join(options("experiment")), 114, initial_indent="  ", subsequent_indent="  ")
+    lines += ["", "run-wide keys (key=value):"]
+    desc = descriptions(Config)
+    lines += entries({k: v for k, v in desc.items() if k not in ("study", "system", "executor", "scale")})
+    lines += ["", "commands:"]
+    for name in COMMANDS:
+        lines += [f"  {prog} {_usage(name)}"]
+        lines += textwrap.wrap(_WHAT.get(name, ""), 110, initial_indent="      ", subsequent_indent="      ")
+    lines += ["", "Hydra: --cfg job prints the composed config; --hydra-help is Hydra's own help; "
+              "HYDRA_FULL_ERROR=1 shows tracebacks.",
+              f"Every key, with its type, default, unit and per-scale values: docs/keys.md ({prog} keys).",
+              "The command line in full: docs/command-line.md."]
+    return "\n".join(lines) + "\n"
 
 
 def _command(name: str, argv: list[str]) -> None:
-    """``report`` (report.html + report.md from a results folder) or ``collect`` (a multirun into sweep.zarr)."""
+    """``report`` (report.html + report.md from a results folder), ``collect`` (a multirun into sweep.zarr)
+    or ``keys`` (the key reference)."""
     allowed = COMMANDS[name]
     args = {}
     for a in argv:
@@ -207,8 +288,16 @@ def _command(name: str, argv: list[str]) -> None:
         if not eq or key not in allowed:
             _fail(f"{key or a}: {name} takes {' '.join(k + '=...' for k in allowed)} only, got {a!r}")
         args[key] = value
-    if not args.get("results_dir"):
-        _fail(f"results_dir: {name} needs results_dir=PATH")
+    if name == "keys":
+        from pipeline.keyref import write
+
+        try:
+            write(Path(args["out"]) if args.get("out") else None)
+        except OSError as exc:
+            _fail(f"out: {exc}")
+        return
+    if REQUIRED.get(name) and not args.get(REQUIRED[name]):
+        _fail(f"{REQUIRED[name]}: {name} needs {REQUIRED[name]}={_VALUES.get(REQUIRED[name], 'VALUE')}")
     # Imported before logging is configured: a library's INFO line at import (numexpr's thread count, through
     # pandas) is then not printed beside the command's own lines, whatever environment the command inherits.
     if name == "collect":
@@ -222,7 +311,8 @@ def _command(name: str, argv: list[str]) -> None:
             out = collect(root)
             log.info("collected %s", out)
         else:
-            html_path, md_path = build(root, Path(args["readme"]) if args.get("readme") else None)
+            html_path, md_path = build(root, Path(args["readme"]) if args.get("readme") else None,
+                                       Path(args["compare"]) if args.get("compare") else None)
             log.info("report: %s (open it in a browser: it is one self-contained file) and %s", html_path, md_path)
             if args.get("publish"):
                 log.info("published: %s (report.md and its PNG figures)", publish(root, Path(args["publish"])))
@@ -232,6 +322,9 @@ def _command(name: str, argv: list[str]) -> None:
 
 def main() -> None:
     """Console-script entry point (``gs-npwfs``)."""
+    if any(a in ("-h", "--help") for a in sys.argv[1:]):   # Hydra's own help lists its schemas as options
+        sys.stdout.write(help_text())
+        return
     if len(sys.argv) > 1 and sys.argv[1] in COMMANDS:
         _command(sys.argv[1], sys.argv[2:])
         return

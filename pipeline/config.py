@@ -38,21 +38,23 @@ class SystemConfig:
     Lengths are in pupil diameters, angles in lambda/D, phases in radians.
     """
 
-    name: str = "seal"
+    name: str = "seal"             # the system's label (system=<name> sets it; hashed with the other keys)
     pupil_px: int = 106            # pixels across the pupil on the detector
     q: float = 4.0                 # focal sampling, pixels per lambda/D (Shannon 2)
-    oversample: int = 4            # measurement simulator: oversample x finer, binned
-    n_modes: int = 500             # Zernike modes (Noll 2 ...)
+    oversample: int = 4            # measurement simulator: oversample x finer pupil grid, binned to pupil_px
+    n_modes: int = 500             # Zernike modes of the modal basis (Noll 2 .. n_modes + 1)
     mask: MaskConfig = field(default_factory=MaskConfig)
     obstruction: float = 0.0       # central obstruction, fraction of the diameter
-    wavelength: float = 635e-9     # metres
+    wavelength: float = 635e-9     # the reference wavelength, metres
     l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
     dtype: str = "complex64"       # complex64 | complex128
     fft_backend: str = "auto"      # auto (fastest measured per length) | scipy | ducc0 | mkl_fft | cupy (GS on a GPU)
     # auto's choice per FFT length ({432: ducc0, ...}): filled by the run from timings on this machine
-    # (cached in cache_dir); an entry given here is kept. It changes no number beyond rounding and is not hashed.
+    # (cached in cache_dir); an entry given here (+system.fft_plan={432:mkl_fft}) is kept. It changes no number
+    # beyond rounding and is not hashed.
     fft_plan: Dict[int, str] = field(default_factory=dict)
-    fft_size: str = "fast"         # fast: next 2-3-5 length >= q * pupil_px (432 for SEAL, q = 4.075); exact: q * pupil_px
+    # fast: the next 2-3-5 length >= q * pupil_px (432 for SEAL, q = 4.075); exact: q * pupil_px
+    fft_size: str = "fast"
     unwrap: str = "wls"            # wls | skimage | none
     # GS's pupil amplitude: grey (each pixel's area fraction inside the disk, as the oversample x finer
     # simulator's binning integrates the edge; fidelity experiment e) | binary (pixel centres inside the disk)
@@ -62,7 +64,7 @@ class SystemConfig:
     im_method: str = "derivative"
     push_pull: float = 0.01        # interaction-matrix push-pull amplitude, rad rms (im_method=push_pull)
     linear_im_on: str = "simulator"  # simulator (as a bench measures its own) | model
-    error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this
+    error_erosion_px: int = 4      # the 'interior' error is reported on the pupil eroded by this, px
     modulation_radius: float = 3.0  # modulated PWFS comparison point, lambda/D
     modulated_oversample: int = 1  # the modulated PWFS is simulated this much finer than the model
 
@@ -71,10 +73,10 @@ class SystemConfig:
 class ExecutorConfig:
     """Where the dask graph runs."""
 
-    name: str = "local"
+    name: str = "local"             # local | distributed | slurm (executor=<name> sets it)
     address: Optional[str] = None   # tcp://HOST:PORT of an existing scheduler (distributed)
     n_workers: int = 2              # local cluster: one single-threaded process per core
-    threads_per_worker: int = 1
+    threads_per_worker: int = 1     # threads of each local worker process
     memory_limit: str = "auto"      # per local worker: auto (RAM / n_workers) or a size, e.g. 4GiB
     start_method: str = "forkserver"  # local workers: forked from one process that imported the core once, or spawn
     connect_timeout: float = 10.0   # seconds to reach a scheduler and find a worker before giving up
@@ -91,21 +93,21 @@ class ExecutorConfig:
     local_directory: Optional[str] = None   # workers' scratch (spill), e.g. $TMPDIR (expanded in the job)
     log_directory: Optional[str] = None     # the jobs' stdout/stderr; null: <results_dir>/slurm-logs
     interface: Optional[str] = None  # network interface of scheduler and workers, e.g. ib0; null: the default
-    death_timeout: float = 60.0     # a worker job that starts after its driver died waits this long for it
+    death_timeout: float = 60.0     # seconds a worker job that starts after its driver died waits for it
 
 
 @dataclass
 class ScaleConfig:
-    """Campaign size: smoke (CI, seconds), quick (minutes), paper (the paper's statistics)."""
+    """Campaign size: smoke (CI, seconds), quick (minutes), paper (the paper's statistics, hours)."""
 
-    name: str = MISSING
+    name: str = MISSING             # smoke | quick | paper (scale=<name> sets it)
 
 
 @dataclass
 class StudyConfig:
     """Fields every study has; studies extend it."""
 
-    name: str = MISSING
+    name: str = MISSING             # the study (study=<name> sets it)
     batch_size: int = 4             # cases per dask task
 
 
@@ -113,17 +115,20 @@ class StudyConfig:
 class Config:
     """The whole run."""
 
-    study: Any = MISSING
+    study: Any = MISSING              # the study's keys: study=<name> picks its schema (studies/<name>.py)
     system: SystemConfig = field(default_factory=SystemConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     scale: ScaleConfig = field(default_factory=ScaleConfig)
+    # the run's folder: its store, figures and summary.json (-m: each job's under results_dir/multirun/)
     results_dir: str = "results/${study.name}/${scale.name}"
-    seed: int = 0
-    figures_only: bool = False
-    progress: bool = True
+    seed: int = 0                     # root of every random draw (each case's and shared draw's SeedSequence)
+    figures_only: bool = False        # redraw the figures and summary.json from the existing store only
+    progress: bool = True             # a progress bar on a terminal, log records off one; false: neither
     progress_interval: float = 30.0   # s between progress log records off a terminal (0: every batch)
     repair: bool = False              # recompute the cases a damaged store lost, instead of refusing it
-    cache_dir: Optional[str] = None   # heavy objects (interaction matrices); default results_dir/../.cache
+    # heavy objects reused across runs (interaction matrices, bench calibrations, FFT timings); null:
+    # results_dir/.cache (study=all: one .cache beside its study folders)
+    cache_dir: Optional[str] = None
 
 
 _registered = False

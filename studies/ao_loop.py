@@ -59,8 +59,9 @@ class RegistrationConfig:
     amplitude: float = 0.5            # push-pull command, rad
     iterations: int = 25              # GS iterations per registration frame
     erosion_px: int = 3               # the fit ignores this many edge pixels of the reconstructions
-    error_shift: List[float] = field(default_factory=lambda: [0.0, 0.0])   # pitches
-    error_rotation: float = 0.0       # degrees
+    # offset added to the registered grid (x, y), pitches
+    error_shift: List[float] = field(default_factory=lambda: [0.0, 0.0])
+    error_rotation: float = 0.0       # rotation added to the registered grid, degrees
     error_scale: float = 1.0          # registered pitch multiplied by this
 
 

@@ -53,14 +53,15 @@ class SyntheticConfig:
 
     simulator: str = "ours"            # ours | hcipy
     orientation: str = "normal"        # normal | mirrored
-    detector_px: int = 240
-    n_screens: int = 3
-    focal_screens: int = 2
-    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])
-    focal_camera_set: float = 32.0
+    detector_px: int = 240             # square detector window, px
+    n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
+    focal_screens: int = 2             # screens of the set with PSF-camera frames
+    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # one turbulence set each
+    focal_camera_set: float = 32.0     # D/r0 of the set that also has PSF-camera frames (0: none)
+    # Z19 coefficients of the linearity set, rad rms
     z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
     pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, missing segments, vanes, obstruction, ...
-    photons: float = 1e9
+    photons: float = 1e9               # photo-electrons per frame
 
 
 @dataclass
@@ -72,7 +73,7 @@ class BenchReplayConfig(StudyConfig):
     # solvers beyond GS replayed beside it (pipeline.reconstruct.solvers), at record_at iteration-equivalents
     solvers: List[str] = field(default_factory=lambda: ["raar", "ml"])
     fit: bool = True                  # refine the calibrated model by least squares
-    fit_max_nfev: int = 150
+    fit_max_nfev: int = 150           # the least-squares fit's limit of model evaluations
     diameter_tolerance: float = DIAMETER_TOLERANCE   # located vs the manifest's pupil.diameter_px, relative
     batch_size: int = 2
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)

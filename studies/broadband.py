@@ -32,16 +32,17 @@ PARTS = ("z19", "convergence")
 @dataclass
 class BroadbandConfig(StudyConfig):
     name: str = "broadband"
-    wavelength_min: float = 550e-9
-    wavelength_max: float = 800e-9
-    n_wavelengths: int = 50
-    wavelength_0: float = 675e-9       # the reconstruction model's wavelength
-    noll: int = 19
-    amplitude_max: float = 2.0         # rad rms at wavelength_0
-    n_amplitudes: int = 21
-    n_iter: List[int] = field(default_factory=lambda: [1, 25, 200])
-    d_over_r0: float = 4.0
-    n_screens: int = 4
+    wavelength_min: float = 550e-9     # shortest wavelength of the flat spectrum, metres
+    wavelength_max: float = 800e-9     # longest wavelength of the flat spectrum, metres
+    n_wavelengths: int = 50            # wavelength samples of the spectrum
+    wavelength_0: float = 675e-9       # the reconstruction model's wavelength, metres
+    noll: int = 19                     # Noll index of the linearity part's mode
+    amplitude_max: float = 2.0         # largest linearity amplitude, rad rms at wavelength_0
+    n_amplitudes: int = 21             # linearity amplitudes, from -amplitude_max to +amplitude_max
+    n_iter: List[int] = field(default_factory=lambda: [1, 25, 200])   # GS iterations of the linearity part
+    d_over_r0: float = 4.0             # D/r0 of the convergence part's screens
+    n_screens: int = 4                 # screens of the convergence part
+    # GS iterations at which the convergence part's errors are recorded
     record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 50, 100, 200, 500, 1000])
     chunk: int = 4                      # measurements simulated together (memory)
     batch_size: int = 1

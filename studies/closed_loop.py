@@ -59,23 +59,24 @@ WARM_STARTS = ("predicted", "detector")
 @dataclass
 class ClosedLoopConfig(StudyConfig):
     name: str = "closed_loop"
-    d_over_r0: float = 32.0
-    n_screens: int = 2
-    n_steps: int = 50
-    report_step: int = 12             # the paper's 12 steps
-    gain: float = 0.5
-    controllers: List[str] = field(default_factory=lambda: ["linear", "gs", "gs_warm"])
-    gs_iterations: int = 25
-    gs_warm_schedule: List[int] = field(default_factory=lambda: [25, 10])
-    warm_start: str = "predicted"     # predicted | detector
-    fgs_iterations: int = 25
+    d_over_r0: float = 32.0           # D/r0 of the static screen
+    n_screens: int = 2                # screens, each closed on by every controller
+    n_steps: int = 50                 # loop steps, frames
+    report_step: int = 12             # the step the summary reports (the paper's 12 steps)
+    gain: float = 0.5                 # integrator gain
+    controllers: List[str] = field(default_factory=lambda: ["linear", "gs", "gs_warm"])   # of linear, gs, gs_warm, fgs
+    gs_iterations: int = 25           # GS iterations per frame of the gs controller
+    gs_warm_schedule: List[int] = field(default_factory=lambda: [25, 10])   # gs_warm: GS iterations at frame k
+    #                                                                         (the last entry repeats)
+    warm_start: str = "predicted"     # gs_warm's warm start: predicted | detector
+    fgs_iterations: int = 25          # f-GS iterations per frame of the fgs controller
     target_rms: float = 0.5           # rad: GS iterations spent to reach this residual are summarised
     push_pull: float = 0.05           # actuator push-pull of the linear interaction matrix, rad
     linear_im_on: str = "simulator"   # simulator (as on a bench) | model (registered DM, reconstruction model)
     im_photons: Optional[float] = None   # photons per interaction-matrix frame; None: a noise-free matrix
     im_frames: int = 1                # frames averaged per push and per pull (and for the reference)
     camera_sampling: float = 2.3      # focal camera, times Nyquist (SEAL: 2.3)
-    camera_px: int = 128
+    camera_px: int = 128              # focal camera, pixels across
     photons: Optional[float] = None   # photons per loop frame (Poisson); None: noise-free, as the paper's high SNR
     dm: DMConfig = field(default_factory=DMConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)

@@ -57,19 +57,24 @@ TIMING_REPEATS = 5
 class LoopConfig:
     """The loop's clock and the wind."""
 
-    frame_rate: float = 1000.0        # Hz
-    wind_speed: float = 10.0          # m/s
+    frame_rate: float = 1000.0        # loop frame rate, Hz
+    wind_speed: float = 10.0          # the layer's frozen-flow speed, m/s
     wind_direction: float = 0.0       # degrees, from +x towards +y
     delay: int = 1                    # frames from a measurement to its correction on the DM (1 or 2)
 
 
 @dataclass
 class TelescopeConfig:
+    """The telescope the turbulence is scaled to."""
+
     diameter: float = 8.0             # m: with r0 = D / (D/r0) and the wind, sets the temporal error
 
 
 @dataclass
 class GSLoopConfig:
+    """The gs controller: GS iterations per frame, bootstrap and warm start."""
+
+    # GS iterations per frame after the bootstrap, one loop each
     iterations_per_frame: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25])
     bootstrap_iterations: int = 25    # per frame while the loop closes on the full turbulence
     bootstrap_steps: int = 10         # frames at bootstrap_iterations (the static loop's ~10 steps to converge)
@@ -79,21 +84,21 @@ class GSLoopConfig:
 @dataclass
 class ClosedLoopDynamicConfig(StudyConfig):
     name: str = "closed_loop_dynamic"
-    d_over_r0: List[float] = field(default_factory=lambda: [16.0, 32.0])
-    n_steps: int = 200
+    d_over_r0: List[float] = field(default_factory=lambda: [16.0, 32.0])   # D/r0 of the moving layer
+    n_steps: int = 200                # loop steps, frames
     settle_steps: int = 50            # frames left out of the long exposure (bootstrap and settling)
-    gain: float = 0.5
-    controllers: List[str] = field(default_factory=lambda: ["linear", "gs"])
+    gain: float = 0.5                 # integrator gain
+    controllers: List[str] = field(default_factory=lambda: ["linear", "gs"])   # linear | gs
     gs: GSLoopConfig = field(default_factory=GSLoopConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     telescope: TelescopeConfig = field(default_factory=TelescopeConfig)
-    push_pull: float = 0.05
-    linear_im_on: str = "simulator"
-    im_photons: Optional[float] = None
-    im_frames: int = 1
-    camera_sampling: float = 2.3
-    camera_px: int = 128
-    photons: Optional[float] = None
+    push_pull: float = 0.05           # actuator push-pull of the linear interaction matrix, rad
+    linear_im_on: str = "simulator"   # simulator (as on a bench) | model (registered DM, reconstruction model)
+    im_photons: Optional[float] = None   # photons per interaction-matrix frame; None: a noise-free matrix
+    im_frames: int = 1                # frames averaged per push and per pull (and for the reference)
+    camera_sampling: float = 2.3      # focal camera, times Nyquist (SEAL: 2.3)
+    camera_px: int = 128              # focal camera, pixels across
+    photons: Optional[float] = None   # photons per loop frame (Poisson); None: noise-free
     dm: DMConfig = field(default_factory=DMConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)

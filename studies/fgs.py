@@ -30,11 +30,12 @@ METHODS = ("gs", "fgs")
 @dataclass
 class FgsConfig(StudyConfig):
     name: str = "fgs"
-    d_over_r0: List[float] = field(default_factory=lambda: [32.0])
-    n_screens: int = 2
+    d_over_r0: List[float] = field(default_factory=lambda: [32.0])   # D/r0 of the screens
+    n_screens: int = 2                # von Karman screens per D/r0
+    # GS and f-GS iterations at which errors are recorded (one run each)
     record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 100, 200, 1000])
-    camera_sampling: float = 2.3      # Shannon factor of the PSF camera (SEAL: 2.3)
-    project_screens: bool = True
+    camera_sampling: float = 2.3      # PSF camera sampling, times Nyquist (SEAL: 2.3)
+    project_screens: bool = True      # project the screens on the modal basis first (no aliasing)
     batch_size: int = 1
 
 

@@ -32,12 +32,13 @@ RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
 @dataclass
 class LinearityConfig(StudyConfig):
     name: str = "linearity"
-    modes: List[int] = field(default_factory=lambda: [6, 19, 150, 490])   # Noll indices
-    amplitude_max: float = 3.0        # rad rms
-    n_amplitudes: int = 41            # from -max to +max
-    gs_iterations: int = 25
-    iteration_mode: int = 19          # recorded at every n_iter too
-    n_iter: List[int] = field(default_factory=lambda: [1, 2, 25, 200])   # 2: "two suffice at small phase"
+    modes: List[int] = field(default_factory=lambda: [6, 19, 150, 490])   # the modes injected, Noll indices
+    amplitude_max: float = 3.0        # largest amplitude, rad rms
+    n_amplitudes: int = 41            # amplitudes from -amplitude_max to +amplitude_max
+    gs_iterations: int = 25           # GS iterations of the gs and gs_unwrap reconstructions
+    iteration_mode: int = 19          # Noll index of the mode also recorded at every n_iter
+    # GS iterations at which iteration_mode is recorded (2: "two suffice at small phase")
+    n_iter: List[int] = field(default_factory=lambda: [1, 2, 25, 200])
     # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs, gs_unwrap)
     reconstructors: Optional[List[str]] = None
     batch_size: int = 6

@@ -37,14 +37,16 @@ STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver
 @dataclass
 class SolversConfig(StudyConfig):
     name: str = "solvers"
+    # the masks compared (mask kinds)
     masks: List[str] = field(default_factory=lambda: ["pyramid", "pyramid3", "zernike"])
+    # the solvers compared, of pipeline.reconstruct.solvers' SOLVERS
     solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml"])
-    budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # iteration-equivalents
-    amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # rad rms
-    n_screens: int = 20             # per amplitude
+    budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # costs, iteration-equivalents
+    amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # screens, rad rms
+    n_screens: int = 20             # screens per amplitude
     d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
-    project_screens: bool = True    # on the modal basis (the linear reconstructor's space)
-    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])   # per frame, noise part
+    project_screens: bool = True    # project them on the modal basis (the linear reconstructor's space)
+    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])   # photons per frame, noise part
     noise_draws: int = 20           # photon-noise realisations per flux
     noise_rms: float = 0.75         # rad rms of the noise part's screen (the paper's turbulent case)
     noise_budget: int = 25          # iteration-equivalents of the noise part (the paper's 25 GS iterations)

@@ -46,14 +46,14 @@ PAPER = {"fft_ms": {"424": {"numpy": 7.1}, "448": {"numpy": 3.2}, "212": {"fftw"
 @dataclass
 class TimingConfig(StudyConfig):
     name: str = "timing"
-    sizes: List[int] = field(default_factory=lambda: [212, 424, 448, 432])
+    sizes: List[int] = field(default_factory=lambda: [212, 424, 448, 432])   # FFT lengths timed
     fft_repeats: int = 30          # interleaved rounds of FFT timing
     fft_calls: int = 5             # transforms per sample (amortises the timer)
     gs_repeats: int = 5            # interleaved rounds of GS timing
     gs_iterations: int = 20        # iterations per GS sample
-    batches: List[int] = field(default_factory=lambda: [1, 8])
-    throughput_seconds: float = 4.0  # per throughput measurement
-    pupil_px: int = 106            # GS timing system (SEAL: 106 px, q = 4)
+    batches: List[int] = field(default_factory=lambda: [1, 8])   # GS batch sizes timed (measurements per call)
+    throughput_seconds: float = 4.0  # seconds per throughput measurement
+    pupil_px: int = 106            # pixels across the pupil of the timed GS model (SEAL: 106)
     batch_size: int = 1
 
 
@@ -248,7 +248,7 @@ def summary(ds) -> dict:
             str(b): {str(k): _num(by.sel(policy=policy, backend=b, kernels=k)) for k in ds["kernels"].values}
             for b in ds["backend"].values if np.isfinite(by.sel(policy=policy, backend=b)).any()}
         for impl, policy in zip(IMPLS[1:], POLICIES)}
-    out["gpu_check"] = "not run: no GPU has been lent to this project's sessions (benchmarks/gpu_check.py)"
+    out["gpu_check"] = "not run: this study times the CPU; the GPU check is benchmarks/gpu_check.py (CuPy)"
     out["policy"] = {"pipeline": f"fft_size=fast (n_fft={n_of['pipeline']}), complex64, "
                                  f"pruned pupil-plane FFTs, {kern} kernels for the elementwise steps, "
                                  f"{lib['pipeline']} (the campaign's plan at n_fft={n_of['pipeline']})",

@@ -317,6 +317,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
         with ResultsLock(out):
             if path.exists():
                 todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
+            started = store.now()
             own = None
             if todo and client is None:
                 own, cluster = executor.connect(cfg.executor, out)   # before the store: a bad executor makes none
@@ -330,10 +331,17 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
                 fresh = []                                          # from here on the folder is the store's
                 with _RunLog(out):
                     if todo:
+                        # Each run that computes is one entry of ``runs``, its end added when it finishes: the
+                        # report sums their times (an interrupted run's, never ended, is counted as such), and
+                        # a resume with nothing left to do leaves every time as it was.
+                        runs = store.runs(path)
+                        run = {"start": started, "batches": len(todo), "git_describe": store.git_describe()}
+                        store.update_attrs(path, runs=json.dumps(runs + [run]))
                         _compute(study, cfg, path, todo, layout, client)
+                        run["end"] = store.now()
                         store.update_attrs(path, peak_rss_mib=json.dumps(executor.peak_rss(client)),
+                                           runs=json.dumps(runs + [run]), end_time=run["end"],
                                            **executor.provenance(cluster))
-                    store.update_attrs(path, end_time=store.now())
                     complete = finish(study, path, out, cfg)
                     if complete:
                         store.consolidate(path)                     # the last write: plain readers open it

@@ -290,6 +290,15 @@ def update_attrs(path: Path, **attrs) -> None:
     open_group(path, "r+").attrs.update(attrs)
 
 
+def runs(path: Path) -> list[dict]:
+    """The store's record of the runs that computed into it: ``[{"start", "end", "batches", "git_describe"}]``.
+
+    ``end`` is absent for a run that was interrupted; a store made before this record has ``[]``.
+    """
+    value = open_group(path).attrs.get("runs")
+    return json.loads(value) if value else []
+
+
 def consolidate(path: Path) -> None:
     """Write ``.zmetadata`` (every group's and array's metadata in one file) for plain readers."""
     zarr.consolidate_metadata(str(path), zarr_format=2)

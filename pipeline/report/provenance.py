@@ -34,6 +34,12 @@ def _wall(start: str | None, end: str | None) -> float | None:
         return None
 
 
+def _run_seconds(runs: list) -> tuple[float | None, int]:
+    """(seconds summed over the runs that ended, the number of runs interrupted) of a store's ``runs``."""
+    ended = [_wall(r.get("start"), r.get("end")) for r in runs if r.get("end")]
+    return (sum(w for w in ended if w is not None) if ended else None), sum(1 for r in runs if not r.get("end"))
+
+
 def _done(group) -> tuple[int, int]:
     """(computed, total) cases of a store's ``done`` marks, over every group that has them."""
     n = total = 0
@@ -50,7 +56,9 @@ def read(folder: Path) -> dict:
 
     Returns a dict of plain values: ``git_describe``, ``config_hash``,
     ``package_version``, ``versions`` (dict), ``python``, ``machine`` (dict),
-    ``start_time``, ``end_time``, ``wall_s``, ``scale``, ``fft_backend``,
+    ``start_time``, ``end_time``, ``wall_s`` (the seconds of the runs that
+    computed into the store, summed; for a store without a ``runs`` record,
+    end − start), ``runs`` (that record), ``interrupted_runs``, ``scale``, ``fft_backend``,
     ``fft_plan``, ``peak_rss_mib``, ``cases_done`` and ``cases_total``; a
     store that cannot be read gives ``{"error": reason}``.
     """
@@ -61,6 +69,8 @@ def read(folder: Path) -> dict:
         done, total = _done(group)
     except Exception as exc:   # noqa: BLE001 -- the report says so and goes on
         return {"error": f"{path}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"}
+    runs = _json(attrs.get("runs"), [])
+    run_s, interrupted = _run_seconds(runs)
     return {
         "git_describe": attrs.get("git_describe", "not recorded"),
         "config_hash": attrs.get("config_hash", "not recorded"),
@@ -70,7 +80,9 @@ def read(folder: Path) -> dict:
         "machine": _json(attrs.get("machine"), {}),
         "start_time": attrs.get("start_time"),
         "end_time": attrs.get("end_time"),
-        "wall_s": _wall(attrs.get("start_time"), attrs.get("end_time")),
+        "wall_s": run_s if runs else _wall(attrs.get("start_time"), attrs.get("end_time")),
+        "runs": runs,
+        "interrupted_runs": interrupted,
         "scale": attrs.get("scale", "not recorded"),
         "fft_backend": attrs.get("fft_backend"),
         "fft_plan": _json(attrs.get("fft_plan"), {}),

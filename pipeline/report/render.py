@@ -129,6 +129,18 @@ def _fmt_wall(s) -> str:
     return "not recorded" if s is None else f"{s:.0f} s ({s / 60:.1f} min)"
 
 
+def _runs_note(prov: dict) -> str:
+    """How the wall time was made up: the runs that computed into the store (a resumed store has several)."""
+    runs = prov.get("runs") or []
+    if not runs:
+        return " (start to end)"
+    codes = sorted({r.get("git_describe", "?") for r in runs})
+    note = f" over {len(runs)} run{'s' if len(runs) > 1 else ''} (code {', '.join(codes)})"
+    if prov.get("interrupted_runs"):
+        note += f"; {prov['interrupted_runs']} interrupted, its time not counted"
+    return note
+
+
 def _prov_items(prov: dict, reductions: list[str]) -> list[tuple[str, str]]:
     if "error" in prov:
         return [("store", prov["error"])]
@@ -141,7 +153,7 @@ def _prov_items(prov: dict, reductions: list[str]) -> list[tuple[str, str]]:
         ("versions", versions or "not recorded"),
         ("machine", ", ".join(f"{k} {v}" for k, v in m.items()) if m else "not recorded"),
         ("started / ended", f"{prov['start_time']} / {prov['end_time']}"),
-        ("wall time", _fmt_wall(prov["wall_s"])),
+        ("wall time", _fmt_wall(prov["wall_s"]) + _runs_note(prov)),
         ("scale", str(prov["scale"])),
         ("cases", f"{prov['cases_done']} of {prov['cases_total']} computed"),
         ("FFT", f"{prov['fft_backend'] or 'n/a'}" + (f"; plan {', '.join(f'{n}: {b}' for n, b in plan.items())}"
@@ -153,10 +165,43 @@ def _prov_items(prov: dict, reductions: list[str]) -> list[tuple[str, str]]:
     return items
 
 
+def _comparison(rows: list, other: Path) -> dict:
+    """The claims' verdicts here beside those of the results folder ``other`` (e.g. paper scale vs quick).
+
+    A :func:`table_md` table: one row per claim judged in either folder, its verdict and value here and
+    there ("— not run" where a folder has no such study), and whether the verdict changed.
+    """
+    other = Path(other)
+    if not other.is_dir():
+        raise ValueError(f"compare: {other} is not a folder")
+    studies, _ = discover(other)
+    if not studies:
+        raise ValueError(f"compare: {other} holds no study results (summary.json)")
+    there = {}
+    for name, folder in studies.items():
+        summary, _err = _load_summary(folder)
+        there.update({(r.study, r.claim): r for r in C.judge(_claims(name), summary)})
+    out = []
+    for r in rows:
+        o = there.get((r.study, r.claim))
+        o_verdict, o_ours = (o.verdict, o.ours) if o is not None else ("—", "not run")
+        if r.verdict == o_verdict == "—":
+            continue   # judged in neither folder
+        changed = "" if o_verdict == r.verdict else f"{o_verdict} → {r.verdict}"
+        out.append([r.study, r.claim, f"{r.verdict} {r.ours}", f"{o_verdict} {o_ours}", changed])
+    n = sum(1 for row in out if row[4])
+    return {"title": f"Verdicts here and in {other}",
+            "note": f"{n} of {len(out)} verdicts differ between this results folder and `{other}` "
+                    "(its summaries judged by the same claims).",
+            "header": ["study", "claim", "here", f"in {other.name if other.name not in ('', '.') else other}",
+                       "changed (there → here)"],
+            "rows": out}
+
+
 class _Doc:
     """The report built once, written as HTML and Markdown."""
 
-    def __init__(self, root: Path):
+    def __init__(self, root: Path, compare: Path | None = None):
         self.root = root
         self.studies, self.sweeps = discover(root)
         self.rows: list[C.Row] = []
@@ -181,6 +226,7 @@ class _Doc:
                 self.sweep_sections.append(self._sweep(p))
             except Exception as exc:   # noqa: BLE001 -- one unreadable sweep is reported, not fatal
                 self.sweep_errors.append(f"{p}: cannot be read ({type(exc).__name__}: {str(exc)[:200]})")
+        self.comparison = _comparison(self.rows, compare) if compare is not None else None
 
     def _sweep(self, path: Path) -> dict:
         ds = open_sweep(path)
@@ -281,6 +327,8 @@ def to_html(doc: _Doc) -> str:
              "reconstruction model.</p>"]
     if doc.rows:
         parts += ["<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
+    if doc.comparison is not None:
+        parts.append(_table_html(doc.comparison))
     for name, folder, rows, items, figs, err in doc.sections:
         parts.append(f'<h2 id="{_e(name)}">{_e(_heading(name))}</h2>')
         if folder is None:
@@ -352,6 +400,8 @@ def to_markdown(doc: _Doc, here: Path) -> str:
            "(or only at this reduced scale), ✘ not reproduced, — not run.", ""]
     if doc.rows:
         out += ["## Claims", "", claims_table_md(doc.rows), ""]
+    if doc.comparison is not None:
+        out += table_md(doc.comparison)
     for name, folder, rows, items, figs, err in doc.sections:
         out += [f"## {_heading(name)}", "", "— not run in this results folder." if folder is None else f"`{folder}`",
                 ""]
@@ -420,6 +470,9 @@ def update_readme(readme: Path, doc: _Doc) -> None:
 #: The largest published report, its Markdown and the figures it shows, in bytes: it is kept in the repository.
 PUBLISH_LIMIT = 10 * 2**20
 
+#: The one hand-written file of a published report's folder (what the generated report cannot say): kept.
+PUBLISHED_NOTES = "notes.md"
+
 _FIGURE_LINK = re.compile(r"!\[[^\]]*\]\(([^)]+)\)")
 
 
@@ -427,7 +480,8 @@ def publish(root: Path, dest: Path) -> Path:
     """Copy ``root/report.md`` and the PNG figures it shows into ``dest`` (replaced whole): no store, no PDF.
 
     The figures keep their paths relative to ``root`` (``<study>/figures/<name>.png``), so the Markdown's links
-    hold unchanged. Written into a temporary folder and renamed: a failure leaves ``dest`` as it was.
+    hold unchanged. ``dest/notes.md`` (:data:`PUBLISHED_NOTES`), written by hand beside the generated report,
+    is kept. Written into a temporary folder and renamed: a failure leaves ``dest`` as it was.
 
     Raises
     ------
@@ -444,7 +498,9 @@ def publish(root: Path, dest: Path) -> Path:
     for link in links:
         if os.path.isabs(link) or ".." in Path(link).parts or not (root / link).is_file():
             raise ValueError(f"publish: figure {link!r} of {md_path} is not a file inside {root}")
+    notes = dest / PUBLISHED_NOTES
     size = len(text.encode("utf-8")) + sum((root / link).stat().st_size for link in links)
+    size += notes.stat().st_size if notes.is_file() else 0
     if size > PUBLISH_LIMIT:
         raise ValueError(f"publish: {size / 2**20:.1f} MiB of report and figures, over the "
                          f"{PUBLISH_LIMIT / 2**20:.0f} MiB a published report may take")
@@ -456,22 +512,26 @@ def publish(root: Path, dest: Path) -> Path:
         (tmp / link).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(root / link, tmp / link)
     (tmp / "report.md").write_text(text, encoding="utf-8")
+    if notes.is_file():
+        shutil.copyfile(notes, tmp / PUBLISHED_NOTES)
     if dest.exists():
         shutil.rmtree(dest)
     tmp.rename(dest)
     return dest
 
 
-def build(root: Path, readme: Path | None = None) -> tuple[Path, Path]:
+def build(root: Path, readme: Path | None = None, compare: Path | None = None) -> tuple[Path, Path]:
     """Write ``root/report.html`` and ``root/report.md``; returns their paths.
 
-    Both are written under temporary names and renamed, so a failure leaves
-    no half-written report.
+    ``readme``: a README whose claims block is rewritten from this report. ``compare``: another results
+    folder (e.g. ``results/all/quick`` beside ``results/all/paper``) whose verdicts the report shows
+    beside its own. Both files are written under temporary names and renamed, so a failure leaves no
+    half-written report.
     """
     root = Path(root)
     if not root.is_dir():
         raise ValueError(f"results_dir: {root} is not a folder")
-    doc = _Doc(root)
+    doc = _Doc(root, compare)
     if not doc.studies and not doc.sweeps:
         raise ValueError(f"results_dir: {root} holds no study results (summary.json) and no sweep.zarr")
     html_path, md_path = root / "report.html", root / "report.md"

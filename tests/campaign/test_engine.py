@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from datetime import datetime
 
 import numpy as np
 import pytest
@@ -85,6 +86,19 @@ def test_resume_gives_identical_arrays(reference_run, tmp_path, make_cfg):
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     # The resumed run consolidated again at its end: plain readers see the store as it is now.
     assert xr.open_zarr(str(out / "data.zarr")).attrs.get("marker") == "changed after consolidation"
+    # Each run that computed is recorded, with its batches: the report's wall time is their sum.
+    group = zarr.open_group(str(out / "data.zarr"), mode="r")
+    runs = json.loads(group.attrs["runs"])
+    assert len(runs) == 2 and runs[1]["batches"] == len(computed) and all(r["end"] >= r["start"] for r in runs)
+    assert group.attrs["end_time"] == runs[-1]["end"]
+    # A rerun with nothing left to compute changes no time (it used to re-stamp end_time).
+    assert run_counting_writes(cfg) == []
+    attrs = zarr.open_group(str(out / "data.zarr"), mode="r").attrs
+    assert json.loads(attrs["runs"]) == runs and attrs["end_time"] == runs[-1]["end"]
+    from pipeline.report import provenance
+    prov = provenance.read(out)
+    spans = [(datetime.fromisoformat(r["end"]) - datetime.fromisoformat(r["start"])).total_seconds() for r in runs]
+    assert prov["wall_s"] == pytest.approx(sum(spans)) and prov["interrupted_runs"] == 0
 
 
 def test_finished_store_opens_plainly_without_warnings(reference_run):

@@ -190,9 +190,30 @@ def test_publish_copies_the_markdown_and_the_figures_it_shows(sweep, tmp_path):
     assert published == {"report.md", *links}
     assert all(p.endswith(".png") for p in published - {"report.md"})
     (dest / "stale.txt").write_text("x")
+    (dest / "notes.md").write_text("written by hand")
     assert run_cli("report", f"results_dir={tmp_path / 'res'}", f"publish={dest}").returncode == 0
     assert not (dest / "stale.txt").exists()
+    assert (dest / "notes.md").read_text() == "written by hand"     # the one hand-written page is kept
     (tmp_path / "res" / links[0]).unlink()
     with pytest.raises(ValueError, match="^publish: figure"):
         render.publish(tmp_path / "res", dest)
     assert (dest / links[0]).is_file()          # the published copy is untouched
+
+
+def test_compare_shows_each_verdict_beside_the_other_folders(sweep, tmp_path):
+    """``compare=DIR``: one row per claim judged in either folder, the verdict here and in DIR; a claim DIR
+    cannot judge counts as changed; compared with a copy of itself, nothing changed."""
+    jobs = sorted(p.parent for p in sweep.glob("*/data.zarr"))
+    shutil.copytree(jobs[0], tmp_path / "res" / "fgs")
+    shutil.copytree(jobs[0], tmp_path / "same" / "fgs")
+    shutil.copytree(jobs[0], tmp_path / "other" / "fgs")
+    (tmp_path / "other" / "fgs" / "summary.json").write_text("{}")      # nothing there to judge
+    n_claims = len(render._claims("fgs"))
+    render.build(tmp_path / "res", compare=tmp_path / "same")
+    md = (tmp_path / "res" / "report.md").read_text(encoding="utf-8")
+    assert f"0 of {n_claims} verdicts differ" in md
+    render.build(tmp_path / "res", compare=tmp_path / "other")
+    md = (tmp_path / "res" / "report.md").read_text(encoding="utf-8")
+    assert f"{n_claims} of {n_claims} verdicts differ" in md
+    with pytest.raises(ValueError, match="^compare: .* is not a folder"):
+        render.build(tmp_path / "res", compare=tmp_path / "nowhere")

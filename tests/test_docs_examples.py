@@ -1,0 +1,39 @@
+"""The first example of docs/python-api.md runs as written, so that the page cannot rot.
+
+The example (a smoke-scale study run from Python, then its store opened with xarray) is taken from the page
+itself, written to a file in a temporary folder and run there in a fresh interpreter, as a reader would run it.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "python-api.md"
+
+pytestmark = pytest.mark.slow
+
+
+def first_python_block(text: str) -> str:
+    """The first fenced ```python block of a Markdown page."""
+    m = re.search(r"^```python\n(.*?)^```", text, re.S | re.M)
+    assert m, f"{PAGE}: no ```python block"
+    return m.group(1)
+
+
+def test_first_example_runs(tmp_path):
+    code = first_python_block(PAGE.read_text(encoding="utf-8"))
+    assert "studies.run(" in code and "open_zarr(" in code, "the first example runs a study and opens its store"
+    script = tmp_path / "example.py"
+    script.write_text(code, encoding="utf-8")
+    env = {**os.environ, "TMPDIR": str(tmp_path)}          # the example's tempfile.mkdtemp() lands here
+    res = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "D_over_r0" in res.stdout, res.stdout[-2000:]     # the printed variable, indexed by D/r0
+    assert list(tmp_path.glob("*/convergence/data.zarr")), "the store was written where the example said"
