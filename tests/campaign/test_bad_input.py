@@ -10,6 +10,7 @@ defects are tested at the reader in ``tests/bench/test_recording.py`` (plus
 one through the CLI).
 """
 
+import json
 import os
 import shutil
 import socket
@@ -229,10 +230,13 @@ def test_repair_recomputes_exactly_what_was_lost(sound_store, store_copy, damage
     ref, got = reproducible_arrays(sound_store), reproducible_arrays(store_copy)
     for k in ref:
         np.testing.assert_array_equal(got[k], ref[k], err_msg=k)
-    kept = store.read_attrs(z)
-    for key, value in store.read_attrs(sound_store / "data.zarr").items():
-        if key not in ("end_time", "peak_rss_mib"):
+    kept, sound = store.read_attrs(z), store.read_attrs(sound_store / "data.zarr")
+    for key, value in sound.items():
+        if key not in ("end_time", "peak_rss_mib", "runs"):
             assert kept.get(key) == value, f"repair lost the store's attribute {key}"
+    # The repair is one more run of the store, recorded after the sound store's own.
+    runs, before = json.loads(kept["runs"]), json.loads(sound["runs"])
+    assert runs[:-1] == before and runs[-1]["batches"] == again and kept["end_time"] == runs[-1]["end"]
 
 
 def test_store_of_another_configuration_is_refused(store_copy):
