@@ -48,12 +48,6 @@ UNITS = ("pixels per lambda/D", "fraction of the diameter", "telescope diameters
          "iteration-equivalents", "times Nyquist", "rad / rad", "rad rms", "lambda/D", "pitches", "degrees",
          "metres", "seconds", "pixels", "frames", "m/s", "rad", "Hz", "px", "m", "s")
 
-#: Descriptions of the fields that have no comment in modules these schemas only import (the bench's
-#: :class:`~pipeline.bench.synthesize.PupilSpec`): (class name, field) -> description, used while the source
-#: has none (``tests/test_keyref.py`` checks that each entry is still needed).
-FALLBACK = {("PupilSpec", "vane_width_px"): "width of each spider vane, px",
-            ("PupilSpec", "rim_px"): "width of the bright rim, px"}
-
 _UNIT_RE = re.compile(r"(?:^|, |\()(" + "|".join(re.escape(u) for u in UNITS) + r")(?![\w/])")
 
 
@@ -178,8 +172,6 @@ def descriptions(cls) -> dict[str, str]:
     for f in dataclasses.fields(cls):
         if not out.get(f.name) and dataclasses.is_dataclass(hints.get(f.name)):
             out[f.name] = _docstring(hints[f.name])
-        if not out.get(f.name):
-            out[f.name] = FALLBACK.get((cls.__name__, f.name), "")
     return {f.name: out.get(f.name, "") for f in dataclasses.fields(cls)}
 
 

@@ -45,15 +45,6 @@ def test_every_field_of_every_schema_has_a_description():
                          + ", ".join(missing))
 
 
-def test_each_fallback_description_is_still_needed():
-    classes = {cls.__name__: cls for schema in _schemas() for cls, _, _ in keyref.schema_fields(schema)}
-    for (name, field), _ in keyref.FALLBACK.items():
-        assert name in classes, f"keyref.FALLBACK: no schema uses {name}"
-        assert field in {f.name for f in dataclasses.fields(classes[name])}, f"keyref.FALLBACK: {name}.{field}"
-        assert not keyref.own_comments(classes[name]).get(field), \
-            f"{name}.{field} has a comment now: remove its entry from keyref.FALLBACK"
-
-
 @pytest.mark.parametrize("comment, description, unit", [
     ("    x: int = 1   # pupil-image centre distance, pupil diameters; pyramid3: ...",
      "pupil-image centre distance, pupil diameters; pyramid3: ...", "pupil diameters"),

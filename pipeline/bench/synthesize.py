@@ -63,13 +63,13 @@ class PupilSpec:
     gap_px: float = 0.5                  # segment gap width
     missing_segments: int = 0            # segments removed (drawn by the seed; never the central one)
     vanes: int = 0                       # spider vanes, evenly spaced, from the centre out (2: one bar)
-    vane_width_px: float = 1.5
+    vane_width_px: float = 1.5           # width of each spider vane, px
     vane_angle_deg: float = 20.0         # direction of the first vane, from +x towards +y
     obstruction: float = 0.0             # central obstruction's diameter / D
     gradient: float = 0.0                # illumination: intensity 1 -+ gradient from one edge to the other
     gradient_angle_deg: float = 30.0     # direction in which the illumination grows
     rim: float = 0.0                     # bright rim: intensity x (1 + rim) on the outer rim_px
-    rim_px: float = 2.0
+    rim_px: float = 2.0                  # width of the bright rim, px
 
     def check(self):
         if self.segments_across < 0 or self.missing_segments < 0 or self.vanes < 0:
