@@ -228,7 +228,7 @@ def help_text() -> str:
     import textwrap
 
     from pipeline.config import Config, ScaleConfig
-    from pipeline.keyref import default_options, descriptions, options, study_summary
+    from pipeline.report.keys import default_options, descriptions, options, study_summary
 
     picked = default_options()
 
@@ -289,7 +289,7 @@ def _command(name: str, argv: list[str]) -> None:
             _fail(f"{key or a}: {name} takes {' '.join(k + '=...' for k in allowed)} only, got {a!r}")
         args[key] = value
     if name == "keys":
-        from pipeline.keyref import write
+        from pipeline.report.keys import write
 
         try:
             write(Path(args["out"]) if args.get("out") else None)

@@ -1,4 +1,4 @@
-"""The key reference: ``docs/keys.md`` is what :mod:`pipeline.keyref` writes now, every field of every schema
+"""The key reference: ``docs/keys.md`` is what :mod:`pipeline.report.keys` writes now, every field of every schema
 has a description, and the reference lists exactly the keys Hydra composes, with the values it composes."""
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from hydra import compose, initialize_config_module
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
-from pipeline import keyref
+from pipeline.report import keys as keyref
 from pipeline.config import Config, SystemConfig, register
 from studies import REGISTRY
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "keys.md"
 SCALES = ("smoke", "quick", "paper")
 
@@ -103,7 +103,7 @@ def test_the_reference_lists_the_keys_hydra_composes(composed, name):
     _, cfg = composed[name]
     listed = keyref.keys_of(REGISTRY[name])
     assert len(listed) == len(set(listed))
-    assert set(listed) == _leaves(cfg), f"regenerate docs/keys.md ({keyref.REGENERATE}) and check pipeline/keyref.py"
+    assert set(listed) == _leaves(cfg), f"regenerate docs/keys.md ({keyref.REGENERATE}) and check pipeline/report/keys.py"
 
 
 @pytest.mark.parametrize("name", list(REGISTRY))
@@ -124,7 +124,7 @@ def test_a_field_added_without_regenerating_fails_the_check(tmp_path):
     anchor = "    pupil_px: int = 106"
     assert anchor in text
     cfg.write_text(text.replace(anchor, "    planted_px: int = 3\n" + anchor, 1))
-    probe = ("import json; from pipeline import keyref; from pipeline.config import Config; "
+    probe = ("import json; from pipeline.report import keys as keyref; from pipeline.config import Config; "
              "doc = keyref.document(); "
              "print(json.dumps({'doc': doc, 'where': keyref.__file__, "
              "'missing': [f for c, f, d in keyref.schema_fields(Config) if not d]}))")
