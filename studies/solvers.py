@@ -325,8 +325,8 @@ def report_table(summary: dict) -> dict:
     note = ("No verdicts: the paper has no solver beyond its GS. Budgets are iteration-equivalents (4 FFTs of the "
             "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
             "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
-            "median over every case reaches GS's at the largest budget; the noise ratio is the modal noise variance over the linear reconstructor's at the "
-            "same flux (screen of study.noise_rms, study.noise_budget equivalents). See docs/solvers.md.")
+            "median over every case reaches GS's at the largest budget; the noise ratio is the modal noise variance "
+            "over the linear reconstructor's at the same flux (screen of study.noise_rms, study.noise_budget equivalents). See docs/solvers.md.")
     return {"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows}
 
 

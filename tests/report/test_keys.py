@@ -103,7 +103,8 @@ def test_the_reference_lists_the_keys_hydra_composes(composed, name):
     _, cfg = composed[name]
     listed = keyref.keys_of(REGISTRY[name])
     assert len(listed) == len(set(listed))
-    assert set(listed) == _leaves(cfg), f"regenerate docs/keys.md ({keyref.REGENERATE}) and check pipeline/report/keys.py"
+    assert set(listed) == _leaves(cfg), \
+        f"regenerate docs/keys.md ({keyref.REGENERATE}) and check pipeline/report/keys.py"
 
 
 @pytest.mark.parametrize("name", list(REGISTRY))
