@@ -10,6 +10,8 @@
    target on an H100/H200: within 1 ms), median of 20 calls after a warm-up,
    synchronised on the device.
 3. Throughput: measurement-iterations per second at batch 64.
+4. The ``raar`` solver (the one of ``pipeline.reconstruct.solvers`` written for GS's array module) within 25
+   iteration-equivalents over GS on the GPU against the CPU: the same 1e-4 bar, and its ms per frame.
 
 It prints one JSON object (also written to ``--out``) and exits 0 when the
 correctness check passes, 1 when it fails, 2 when no GPU or CuPy is here.
@@ -82,6 +84,14 @@ def main() -> int:
     t_gpu1 = _median_seconds(lambda: gpu.reconstruct(images[:1], n_iter=10), sync)
     t_cpu1 = _median_seconds(lambda: cpu.reconstruct(images[:1], n_iter=10), lambda: None, repeats=5)
     t_gpu64 = _median_seconds(lambda: gpu.reconstruct(images, n_iter=10), sync, repeats=5)
+
+    # 4. raar on GS's GPU plan (unwrapping off: compare the wrapped estimates, as for GS)
+    from pipeline.reconstruct.solvers import build_solver
+    raar_gpu, raar_cpu = build_solver("raar", gpu, unwrap="none"), build_solver("raar", cpu, unwrap="none")
+    ra = raar_cpu.solve(images[:2], 25, photons=1e10).phase[0]
+    rb = raar_gpu.solve(images[:2], 25, photons=1e10).phase[0]
+    rel_raar = float(np.sqrt(np.mean(np.abs((np.exp(1j * ra) - np.exp(1j * rb))[..., inside]) ** 2)))
+    t_raar = _median_seconds(lambda: raar_gpu.solve(images[:1], 25, photons=1e10), sync, repeats=5)
     out = {
         "device": cupy.cuda.runtime.getDeviceProperties(0)["name"].decode(),
         "cupy": cupy.__version__, "n_fft": n, "cpu_backend": cpu_backend,
@@ -90,12 +100,14 @@ def main() -> int:
         "gpu_speedup_batch1": t_cpu1 / t_gpu1,
         "within_1_ms": 1e3 * t_gpu1 <= 1.0,
         "throughput_batch64_iter_per_s": 64 * 10 / t_gpu64,
+        "raar_relative_difference_25_equivalents": rel_raar, "raar_agrees_to_1e-4": rel_raar <= 1e-4,
+        "raar_ms_25_equivalents_batch1_gpu": 1e3 * t_raar,
     }
     text = json.dumps(out, indent=1)
     print(text)
     with open(args.out, "w") as f:
         f.write(text + "\n")
-    return 0 if out["agrees_to_1e-4"] else 1
+    return 0 if out["agrees_to_1e-4"] and out["raar_agrees_to_1e-4"] else 1
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
+from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
@@ -276,23 +277,15 @@ def build_system(system, matrices: Callable | None = None, with_linear: bool = T
     return sys
 
 
-#: Reconstructors only some masks have (every other one works with every mask): ``{name: mask kinds}``.
-#: ``modulated`` is the modulated pyramid (4- or 3-sided); ``analytic`` the ZWFS's N'Diaye et al. formula.
-MASK_ONLY = {"modulated": ("pyramid", "pyramid3"), "analytic": ("zernike",)}
-
-
 def has_reconstructor(kind: str, name: str) -> bool:
-    """Whether the ``kind`` mask has the reconstructor ``name``: any not in :data:`MASK_ONLY` (``linear``,
-    ``gs``, ``gs_unwrap_25``, ...) works with every mask."""
-    return kind in MASK_ONLY.get(name, (kind,))
+    """Whether the ``kind`` mask has the reconstructor ``name`` (:data:`pipeline.reconstruct.registry.RECONSTRUCTORS`,
+    plain or with a budget: ``gs_unwrap_25``)."""
+    return RECONSTRUCTORS[parse(name)[0]].supports(kind)
 
 
 def check_reconstructors(kind: str, names, key: str = "study.reconstructors") -> None:
     """Refuse, naming ``key``, a reconstructor the ``kind`` mask has not (``analytic`` with a pyramid, ...)."""
-    for name in names:
-        if not has_reconstructor(kind, name):
-            raise ValueError(f"{key}: the {name!r} reconstructor needs a {' or '.join(MASK_ONLY[name])} mask, "
-                             f"not system.mask.kind={kind!r}")
+    check_names(names, kind, key, with_budget=None)
 
 
 def analytic_reconstructor(sys: System) -> ZernikeAnalytic:

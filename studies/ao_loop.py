@@ -21,13 +21,14 @@ from omegaconf import OmegaConf
 
 from pipeline.atmosphere import remove_piston
 from pipeline.campaign.study import SharedArrays, Variable
-from pipeline.control.loop import CommandProjector, GSController, Integrator, LinearController
+from pipeline.control.loop import CommandProjector, GSController, Integrator, LinearController, SolverController
 from pipeline.control.registration import (PARAMETERS, geometry_vector, measure_registration, position_errors,
                                            zonal_matrix_chunk)
 from pipeline.noise import NoisySensor
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.reconstruct.linear import LinearReconstructor
+from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
 from pipeline.system import MATRIX_CHUNKS, build_system, combine_matrix_chunks, plain_config
 
 #: SEAL's BMC Kilo-DM: about 1.5 um of surface stroke, 3 um of wavefront, i.e. +-1.5 um = +-14.8 rad at 635 nm.
@@ -256,6 +257,14 @@ def linear_controller(ctx) -> LinearController:
 def gs_controller(ctx, schedule, warm=False, **kw) -> GSController:
     sys = ctx.sys
     return GSController(sys.gs, ctx.projector, sys.unwrap, schedule=tuple(schedule), warm=warm, **kw)
+
+
+def solver_controller(ctx, cfg, name, schedule, warm=False) -> SolverController:
+    """The solver ``name`` (``gs_qn``, ``raar``, ``ml``) as a controller, at ``schedule`` iteration-equivalents
+    per frame; it assumes the loop frames' flux (``study.photons``, or a noise-free frame's)."""
+    photons = NOISELESS_PHOTONS if cfg.study.photons is None else float(cfg.study.photons)
+    return SolverController(ctx.sys.solver(name), ctx.projector, schedule=tuple(schedule), warm=warm,
+                            photons=photons)
 
 
 def rms(phase, pupil) -> float:

@@ -39,7 +39,7 @@ from pipeline.figures import bench_replay as figures
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, interaction_chunk
 from pipeline.reconstruct.metrics import linear_range
-from pipeline.reconstruct.solvers import check_solver
+from pipeline.reconstruct.registry import SOLVER_NAMES, check_names
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
 
@@ -126,10 +126,8 @@ def _validate_keys(cfg) -> None:
         raise ValueError("study.record_at: needs iterations >= 1")
     if s.fit_max_nfev < 1:
         raise ValueError(f"study.fit_max_nfev: must be >= 1, got {s.fit_max_nfev}")
-    for name in s.get("solvers") or ():
-        check_solver(name, "study.solvers")
-    if len(set(s.get("solvers") or ())) != len(s.get("solvers") or ()):
-        raise ValueError("study.solvers: needs distinct solvers")
+    if s.get("solvers"):   # GS itself is replayed always: the solvers beside it
+        check_names(s.solvers, None, "study.solvers", allowed=SOLVER_NAMES)
     if not 0 < s.diameter_tolerance < 1:
         raise ValueError(f"study.diameter_tolerance: must be in (0, 1), got {s.diameter_tolerance}")
 

@@ -16,6 +16,10 @@ Controllers, integrator gain ``gain``:
 - ``gs_warm``: the same with the iteration schedule ``gs_warm_schedule`` and a
   warm start (``warm_start``).
 - ``fgs``: f-GS with the focal camera's image, ``fgs_iterations``.
+- ``gs_qn``, ``raar``, ``ml`` (the solvers beyond GS, :mod:`pipeline.reconstruct.solvers`): the solver
+  within ``gs_iterations`` iteration-equivalents per frame (the cost of ``gs``'s frame), projected as ``gs``;
+  ``gs_qn_warm``, ``raar_warm``, ``ml_warm``: with ``gs_warm``'s schedule and its ``predicted`` warm start.
+  In no default list.
 
 The integrator (``gain``, ``controller.leak``, ``controller.clip_integrator``)
 drives a DM whose driver clips commands to ``dm.stroke`` (rad of wavefront,
@@ -31,7 +35,6 @@ over the fine pupil, piston removed.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import List, Optional
 
@@ -50,9 +53,12 @@ from pipeline.report import claims as C
 from pipeline.system import camera_amplitude, pupil_axis, validate_system
 import studies.ao_loop as L
 from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
-from studies.common import FFT_HOOKS
+from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS
 
-CONTROLLERS = ("linear", "gs", "gs_warm", "fgs")
+#: The solvers beyond GS as controllers: each alone (gs's budget per frame) and warm (gs_warm's schedule).
+WARM_SOLVER_CONTROLLERS = tuple(f"{name}_warm" for name in SOLVER_RECONSTRUCTORS)
+SOLVER_CONTROLLERS = SOLVER_RECONSTRUCTORS + WARM_SOLVER_CONTROLLERS
+CONTROLLERS = ("linear", "gs", "gs_warm", "fgs") + SOLVER_CONTROLLERS
 WARM_STARTS = ("predicted", "detector")
 
 
@@ -64,11 +70,12 @@ class ClosedLoopConfig(StudyConfig):
     n_steps: int = 50                 # loop steps, frames
     report_step: int = 12             # the step the summary reports (the paper's 12 steps)
     gain: float = 0.5                 # integrator gain
-    controllers: List[str] = field(default_factory=lambda: ["linear", "gs", "gs_warm"])   # of linear, gs, gs_warm, fgs
-    gs_iterations: int = 25           # GS iterations per frame of the gs controller
+    # of linear, gs, gs_warm, fgs, and the solvers gs_qn, raar, ml (each also <solver>_warm)
+    controllers: List[str] = field(default_factory=lambda: ["linear", "gs", "gs_warm"])
+    gs_iterations: int = 25           # GS iterations per frame of the gs controller (a solver's: equivalents)
     gs_warm_schedule: List[int] = field(default_factory=lambda: [25, 10])   # gs_warm: GS iterations at frame k
     #                                                                         (the last entry repeats)
-    warm_start: str = "predicted"     # gs_warm's warm start: predicted | detector
+    warm_start: str = "predicted"     # gs_warm's warm start: predicted | detector (<solver>_warm: predicted)
     fgs_iterations: int = 25          # f-GS iterations per frame of the fgs controller
     target_rms: float = 0.5           # rad: GS iterations spent to reach this residual are summarised
     push_pull: float = 0.05           # actuator push-pull of the linear interaction matrix, rad
@@ -100,6 +107,8 @@ def validate(cfg) -> None:
         ("warm_start", s.warm_start in WARM_STARTS, f"must be one of {WARM_STARTS}"),
         ("fgs_iterations", s.fgs_iterations >= 1, "must be >= 1"),
         ("target_rms", s.target_rms > 0, "must be > 0"),
+        ("warm_start", s.warm_start == "predicted" or not set(s.controllers) & set(WARM_SOLVER_CONTROLLERS),
+         "a solver's warm controller (<solver>_warm) starts only from the predicted residual"),
     ] + L.loop_checks(s))
 
 
@@ -122,7 +131,8 @@ def variables(cfg) -> dict:
         "strehl": V(("screen", "controller", "step"), units="1",
                     description="focal-camera peak over the unaberrated peak"),
         "gs_iterations": V(("controller", "step"), dtype=np.int32, units="1",
-                           description="GS iterations spent on each step's reconstruction"),
+                           description="GS iterations spent on each step's reconstruction (a solver: "
+                                       "iteration-equivalents, rounded up)"),
         "step_seconds": V(("screen", "controller"), units="s",
                           description="mean wall time of a step: measure, reconstruct, project, update "
                                       "(a timing: the one variable a rerun does not reproduce)",
@@ -159,6 +169,10 @@ def _controller(ctx, cfg, name):
         return L.gs_controller(ctx, (int(s.gs_iterations),))
     if name == "gs_warm":
         return L.gs_controller(ctx, s.gs_warm_schedule, warm=str(s.warm_start))
+    if name in SOLVER_RECONSTRUCTORS:
+        return L.solver_controller(ctx, cfg, name, (int(s.gs_iterations),))
+    if name in WARM_SOLVER_CONTROLLERS:
+        return L.solver_controller(ctx, cfg, name.removesuffix("_warm"), s.gs_warm_schedule, warm=str(s.warm_start))
     return L.gs_controller(ctx, (int(s.fgs_iterations),), focal_support=ctx.focal_support, kind="fgs")
 
 

@@ -14,7 +14,10 @@ calibration serves the other). Controllers:
 - ``gs``: GS + unwrap, warm-started from the prediction of the previous frame
   (``gs.warm_start``, the ``predicted`` start the static loop showed stable),
   ``gs.bootstrap_iterations`` for the first ``gs.bootstrap_steps`` frames, then
-  each of ``gs.iterations_per_frame``.
+  each of ``gs.iterations_per_frame``;
+- ``gs_qn``, ``raar``, ``ml`` (the solvers beyond GS, :mod:`pipeline.reconstruct.solvers`): the same
+  schedule and warm start in iteration-equivalents (4 FFTs = one GS iteration): at equal
+  ``iterations_per_frame`` a frame costs what GS's does. In no default list.
 
 The long-exposure Strehl is the peak of the focal camera's image averaged
 over the frames after ``settle_steps``, over the unaberrated peak. The cost
@@ -43,9 +46,9 @@ from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.system import pupil_axis, validate_system
 import studies.ao_loop as L
 from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
-from studies.common import FFT_HOOKS
+from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS
 
-CONTROLLERS = ("linear", "gs")
+CONTROLLERS = ("linear", "gs") + SOLVER_RECONSTRUCTORS
 WARM_STARTS = ("predicted", "detector", "none")
 #: Within this factor of the reference (most iterations) residual, fewer iterations per frame "keep up".
 KEEP_UP = 1.1
@@ -78,7 +81,7 @@ class GSLoopConfig:
     iterations_per_frame: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25])
     bootstrap_iterations: int = 25    # per frame while the loop closes on the full turbulence
     bootstrap_steps: int = 10         # frames at bootstrap_iterations (the static loop's ~10 steps to converge)
-    warm_start: str = "predicted"     # predicted | detector | none
+    warm_start: str = "predicted"     # predicted | detector (gs only) | none
 
 
 @dataclass
@@ -88,7 +91,8 @@ class ClosedLoopDynamicConfig(StudyConfig):
     n_steps: int = 200                # loop steps, frames
     settle_steps: int = 50            # frames left out of the long exposure (bootstrap and settling)
     gain: float = 0.5                 # integrator gain
-    controllers: List[str] = field(default_factory=lambda: ["linear", "gs"])   # linear | gs
+    # linear | gs | the solvers gs_qn, raar, ml (gs's schedule, in iteration-equivalents per frame)
+    controllers: List[str] = field(default_factory=lambda: ["linear", "gs"])
     gs: GSLoopConfig = field(default_factory=GSLoopConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     telescope: TelescopeConfig = field(default_factory=TelescopeConfig)
@@ -128,6 +132,9 @@ def validate(cfg) -> None:
         ("gs.bootstrap_iterations", s.gs.bootstrap_iterations >= 1, "must be >= 1"),
         ("gs.bootstrap_steps", 0 <= s.gs.bootstrap_steps <= s.n_steps, "must be in [0, n_steps]"),
         ("gs.warm_start", s.gs.warm_start in WARM_STARTS, f"must be one of {WARM_STARTS}"),
+        ("gs.warm_start", s.gs.warm_start != "detector" or not set(s.controllers) & set(SOLVER_RECONSTRUCTORS),
+         f"'detector' is GS's alone: the solvers' controllers ({', '.join(SOLVER_RECONSTRUCTORS)}) start from "
+         "'predicted' or 'none'"),
         ("loop.frame_rate", s.loop.frame_rate > 0, "must be > 0 (Hz)"),
         ("loop.wind_speed", s.loop.wind_speed >= 0, "must be >= 0 (m/s)"),
         ("loop.delay", s.loop.delay in (1, 2), "must be 1 or 2 (frames)"),
@@ -165,7 +172,8 @@ def variables(cfg) -> dict:
         "saturated_actuators": V(_CASE + ("step",), dtype=np.int32, units="1",
                                  description="actuators at the stroke's limit at each frame"),
         "gs_iterations": V(_CASE + ("step",), dtype=np.int32, units="1",
-                           description="GS iterations spent on each frame's measurement (0 before the first)"),
+                           description="GS iterations spent on each frame's measurement (a solver: "
+                                       "iteration-equivalents, rounded up; 0 before the first)"),
         "long_exposure_strehl": V(_CASE, units="1",
                                   description="peak of the focal-camera image averaged over the frames after "
                                               "settle_steps, over the unaberrated peak"),
@@ -179,7 +187,8 @@ def variables(cfg) -> dict:
                                                 "by a rerun",
                                     reproducible=False),
         "gs_seconds": V(("controller", "iterations_per_frame"), units="s",
-                        description="of reconstruction_seconds, the GS iterations alone (NaN: linear)",
+                        description="of reconstruction_seconds, the GS iterations alone (a solver's: its "
+                                    "solve, its unwrapping included; NaN: linear)",
                         reproducible=False),
         "fitting_rms": V(("d_over_r0", "step"), units="rad",
                          description="residual of the true DM's least-squares fit of each frame's screen"),
@@ -200,6 +209,8 @@ def _controller(ctx, cfg, name, n):
     if name == "linear":
         return L.linear_controller(ctx)
     warm = cfg.study.gs.warm_start
+    if name in SOLVER_RECONSTRUCTORS:
+        return L.solver_controller(ctx, cfg, name, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
     return L.gs_controller(ctx, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
 
 
@@ -242,7 +253,8 @@ def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
 
 
 def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple[float, float]:
-    """(one frame's reconstruction into commands, its GS iterations alone), fastest of a few timings, s.
+    """(one frame's reconstruction into commands, its GS iterations (a solver: its solve) alone), fastest of a
+    few timings, s.
 
     ``image`` is a closed-loop frame: the unwrapping's conjugate gradients converge faster on a residual
     than on the open-loop screen.
@@ -252,6 +264,10 @@ def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple
         t0 = time.perf_counter()
         if controller.kind == "linear":
             controller.measure(image)
+        elif controller.kind in SOLVER_RECONSTRUCTORS:   # the solver's own unwrapping inside its part
+            phase, _ = controller.reconstruct(image, int(n))
+            best_gs = min(best_gs, time.perf_counter() - t0)
+            ctx.projector(phase)
         else:
             wrapped = sys.gs.reconstruct(image, n_iter=int(n))
             best_gs = min(best_gs, time.perf_counter() - t0)
@@ -327,7 +343,7 @@ def summary(ds) -> dict:
     for c in ds["controller"].values:
         for k in (ipf[:1] if str(c) == "linear" else ipf):
             t = float(ds["reconstruction_seconds"].sel(controller=c, iterations_per_frame=k))
-            key = "linear" if str(c) == "linear" else f"gs_{k}"
+            key = "linear" if str(c) == "linear" else f"{c}_{k}"
             out["reconstruction_seconds"][key] = _r(t, 6)
             if key != "linear":
                 out["gs_seconds"][key] = _r(ds["gs_seconds"].sel(controller=c, iterations_per_frame=k), 6)
@@ -347,15 +363,14 @@ def summary(ds) -> dict:
                        "saturated_max": int(ds["saturated_actuators"].sel(**sel).max()),
                        "fitting_rms": _r(fit),
                        "reconstruction_seconds": out["reconstruction_seconds"][
-                           "linear" if str(c) == "linear" else f"gs_{k}"]}
+                           "linear" if str(c) == "linear" else f"{c}_{k}"]}
                 out["rows"].append(row)
-        gs_rows = {row["iterations_per_frame"]: row for row in out["rows"]
-                   if row["controller"] == "gs" and row["d_over_r0"] == float(d)}
-        if gs_rows:
-            ref = gs_rows[max(gs_rows)]["residual_rms"]
-            ok = [k for k, row in sorted(gs_rows.items())
-                  if ref is not None and row["residual_rms"] is not None and row["residual_rms"] <= KEEP_UP * ref]
-            out["fewest_iterations_per_frame"][f"{float(d):g}"] = ok[0] if ok else None
+        for c in ds["controller"].values:
+            fewest = _fewest(out["rows"], str(c), float(d))
+            if str(c) == "gs" and fewest is not _NOT_RUN:
+                out["fewest_iterations_per_frame"][f"{float(d):g}"] = fewest
+            elif str(c) in SOLVER_RECONSTRUCTORS:
+                out.setdefault("fewest_per_frame_by_solver", {}).setdefault(str(c), {})[f"{float(d):g}"] = fewest
     out["paper"] = PAPER
     out["definitions"] = {
         "rows": f"per (controller, iterations per frame, D/r0), over the frames after settle_steps ({settle}): the "
@@ -366,10 +381,13 @@ def summary(ds) -> dict:
                 "and the reconstruction's time per frame",
         "fewest_iterations_per_frame": f"per D/r0, the fewest GS iterations per frame whose mean residual is within "
                                        f"{KEEP_UP} x that of the most iterations per frame run (null: none)",
+        "fewest_per_frame_by_solver": "the same for each solver beyond GS, in iteration-equivalents per frame, "
+                                      "against its own most per frame (only where one ran)",
         "reconstruction_seconds": "one frame's reconstruction (GS + unwrap + projection; linear: the command "
                                   "matrix) of the loop's last frame, fastest of several timings on the machine "
                                   "that ran the study",
-        "gs_seconds": "of reconstruction_seconds, the GS iterations alone (the rest: unwrapping and projection)",
+        "gs_seconds": "of reconstruction_seconds, the GS iterations alone (the rest: unwrapping and projection; a "
+                      "solver's: its solve, unwrapping included)",
         "sustainable_frame_rate_hz": "1 / reconstruction_seconds: the frame rate the reconstruction alone allows",
         "shift_per_frame_px": "the screen's motion per frame in pixels of the reconstruction's pupil grid",
     }
@@ -380,6 +398,21 @@ def summary(ds) -> dict:
 PAPER = {"iterations": "the number of GS iterations could be reduced once in the residual phases regime",
          "cost": "a few iterations within a millisecond (FFTW, 212 px; cuFFT an order of magnitude further) would "
                  "open the path to closed-loop operation"}
+
+
+_NOT_RUN = object()
+
+
+def _fewest(rows, controller: str, d: float):
+    """The fewest per frame whose mean residual is within KEEP_UP x the most per frame's (None: none;
+    _NOT_RUN: the controller has no row at this D/r0)."""
+    by_k = {r["iterations_per_frame"]: r for r in rows if r["controller"] == controller and r["d_over_r0"] == d}
+    if not by_k or None in by_k:
+        return _NOT_RUN
+    ref = by_k[max(by_k)]["residual_rms"]
+    ok = [k for k, row in sorted(by_k.items())
+          if ref is not None and row["residual_rms"] is not None and row["residual_rms"] <= KEEP_UP * ref]
+    return ok[0] if ok else None
 
 
 def report_table(summary: dict) -> dict:

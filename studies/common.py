@@ -12,16 +12,17 @@ from omegaconf import OmegaConf
 
 from pipeline.campaign.study import SharedArrays
 from pipeline.optics.mask import MASKS
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, SOLVERS
+from pipeline.reconstruct.registry import SOLVER_NAMES, check_names, parse
 from studies.fft_plan import study_hooks
 from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks, fft_lengths, linear_matrix_kind,
-                             check_reconstructors, has_reconstructor, matrix_chunk, matrix_kinds, matrix_payload,
+                             has_reconstructor, matrix_chunk, matrix_kinds, matrix_payload,
                              plain_config, validate_system)
 
 
-#: The solvers beyond the paper's GS that every study with ``study.reconstructors`` accepts by name, run at the
-#: study's GS budget in iteration-equivalents; in no default list (the paper's sets are unchanged).
-SOLVER_RECONSTRUCTORS = tuple(name for name in SOLVERS if name != "gs")
+#: The solvers beyond the paper's GS (:data:`pipeline.reconstruct.registry.SOLVER_NAMES`): every study with
+#: ``study.reconstructors`` accepts them by name, run at the study's GS budget in iteration-equivalents; in no
+#: default list (the paper's sets are unchanged).
+SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
 
 def validate_screen_study(s) -> None:
@@ -52,29 +53,15 @@ def uses_modulated(cfg, names) -> bool:
     return "modulated" in reconstructors(cfg, names)
 
 
-def validate_reconstructors(cfg, names, extra=SOLVER_RECONSTRUCTORS) -> None:
-    """Refuse, naming ``study.reconstructors``, an unknown one or one the mask has not.
-
-    ``extra``: names accepted beside ``names`` though in no default list (the solvers beyond GS).
-    """
+def validate_reconstructors(cfg, names, with_budget: bool = False) -> None:
+    """Refuse, naming ``study.reconstructors``, a repeated or unknown one (of the study's ``names`` and the
+    solvers beyond GS) or one the mask has not; ``with_budget``: budgeted names carry their budget
+    (``gs_unwrap_25``, ``raar_200``)."""
     chosen = cfg.study.get("reconstructors")
     if chosen is None:
         return
-    if not chosen or len(set(chosen)) != len(chosen):
-        raise ValueError("study.reconstructors: needs distinct reconstructors (or null: all the mask has)")
-    for r in chosen:
-        if r not in names and r not in extra:
-            raise ValueError(f"study.reconstructors: unknown {r!r}; choose from {list(names) + list(extra)}")
-    check_reconstructors(cfg.system.mask.kind, chosen, "study.reconstructors")
-
-
-def solver_phase(sys, name: str, images, budget: int, photons=NOISELESS_PHOTONS):
-    """The pupil phase (..., P, P) [rad] the solver ``name`` (:data:`~pipeline.reconstruct.solvers.SOLVERS`)
-    reconstructs from ``images`` within ``budget`` iteration-equivalents.
-
-    ``photons``: the flux a likelihood solver assumes (noiseless frames: a high one); ``None`` for frames in
-    photo-electrons (photon-noise draws)."""
-    return sys.solver(name).solve(images, int(budget), photons=photons).phase[0]
+    bases = dict.fromkeys([parse(n)[0] for n in names] + list(SOLVER_RECONSTRUCTORS))
+    check_names(chosen, cfg.system.mask.kind, "study.reconstructors", allowed=bases, with_budget=with_budget)
 
 
 def _system_lengths(cfg) -> dict:
@@ -165,5 +152,5 @@ def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False
 
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
            "linear_matrix_kind", "reconstructors", "uses_modulated", "validate_reconstructors", "with_mask",
-           "SOLVER_RECONSTRUCTORS", "solver_phase", "validate_masks", "mask_system", "mask_cfg", "MaskSystems",
+           "SOLVER_RECONSTRUCTORS", "validate_masks", "mask_system", "mask_cfg", "MaskSystems",
            "mask_matrices"]

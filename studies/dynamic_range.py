@@ -18,11 +18,11 @@ from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import dynamic_range as figures
 from pipeline.reconstruct.metrics import relative_error
-from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.reconstruct.registry import reconstruct
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, reconstructors, solver_phase,
-                            system_of, uses_modulated, validate_reconstructors)
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs_unwrap_25", "gs_unwrap_200")
@@ -44,25 +44,6 @@ class DynamicRangeConfig(StudyConfig):
     batch_size: int = 4
 
 
-def solver_budget(name: str):
-    """``(solver, budget)`` of a ``<solver>_<budget>`` reconstructor (``raar_25``: RAAR within 25
-    iteration-equivalents), a solver beyond GS (:data:`studies.common.SOLVER_RECONSTRUCTORS`); else None."""
-    head, _, tail = name.rpartition("_")
-    if head in SOLVER_RECONSTRUCTORS and tail.isdigit() and int(tail) >= 1:
-        return head, int(tail)
-    return None
-
-
-class _SolverNames:
-    """``in``: whether a name is a ``<solver>_<budget>`` reconstructor (listed in refusals as the pattern)."""
-
-    def __contains__(self, name) -> bool:
-        return solver_budget(str(name)) is not None
-
-    def __iter__(self):
-        return iter([f"{s}_<budget>" for s in SOLVER_RECONSTRUCTORS])
-
-
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
@@ -73,7 +54,7 @@ def validate(cfg) -> None:
         raise ValueError("study.levels: needs distinct increasing input rms values > 0")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
-    validate_reconstructors(cfg, RECONSTRUCTORS, _SolverNames())
+    validate_reconstructors(cfg, RECONSTRUCTORS, with_budget=True)
 
 
 def levels(cfg) -> np.ndarray:
@@ -116,17 +97,8 @@ def compute(sys, cfg, region, seeds) -> dict:
             mod_phase = sys.modulated_phase(fine)
         mod_images = sys.modulated.image(mod_phase)
     del fine
-    record = sorted(int(r.rsplit("_", 1)[1]) for r in names if r.startswith("gs_unwrap_"))   # GS's order
-    solved = {r: solver_budget(r) for r in names if solver_budget(r) is not None}
-    if record:
-        unwrapped = dict(zip(record, unwrap_phase(sys.gs.reconstruct(images, record_at=record), sys.pupil,
-                                                  sys.unwrap)))
-    by_name = {"linear": lambda: sys.basis.synthesize(sys.linear.reconstruct(images)),
-               "modulated": lambda: sys.basis.synthesize(sys.modulated_linear.reconstruct(mod_images)),
-               "analytic": lambda: sys.analytic.reconstruct(images),
-               **{f"gs_unwrap_{n}": (lambda n=n: unwrapped[n]) for n in record},
-               **{r: (lambda sv=sv, b=b: solver_phase(sys, sv, images, b)) for r, (sv, b) in solved.items()}}
-    rec = np.stack([by_name[r]() for r in names], axis=1)          # (screen, reconstructor, P, P)
+    res = reconstruct(sys, names, images, modulated_images=mod_images if "modulated" in names else None)
+    rec = np.stack([res[r].pupil(sys.basis) for r in names], axis=1)          # (screen, reconstructor, P, P)
     t = truth[:, None]
     return {"error": relative_error(rec, t, sys.pupil)[None],
             "error_interior": relative_error(rec, t, sys.interior)[None],

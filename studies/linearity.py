@@ -19,11 +19,11 @@ from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import linearity as figures
 from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
-from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.reconstruct.registry import reconstruct
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, reconstructors, solver_phase,
-                            system_of, uses_modulated, validate_reconstructors)
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
@@ -105,20 +105,19 @@ def compute(sys, cfg, region, seeds) -> dict:
     is_iter_mode = noll == int(cfg.study.iteration_mode)
     if is_iter_mode:
         record = sorted(set(record) | set(int(i) for i in cfg.study.n_iter))
-    wrapped = sys.gs.reconstruct(images, record_at=record)
-    unwrapped = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
-    at = record.index(int(cfg.study.gs_iterations))
-    by_name = {"linear": lambda: sys.linear.reconstruct(images),
-               "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
-               "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
-               "gs": lambda: sys.basis.project(wrapped[at]), "gs_unwrap": lambda: sys.basis.project(unwrapped[at]),
-               **{r: (lambda r=r: sys.basis.project(solver_phase(sys, r, images, cfg.study.gs_iterations)))
-                  for r in SOLVER_RECONSTRUCTORS}}
-    coeffs = np.stack([by_name[r]() for r in names], axis=1)
+    gs_at = int(cfg.study.gs_iterations)
+    # GS at every recorded iteration count from one run (the iteration mode's curve, measured_iter, is GS +
+    # unwrap's); the other budgeted reconstructors at gs_iterations
+    gs_names = [n for n in ("gs", "gs_unwrap") if n in names or (n == "gs_unwrap" and is_iter_mode)]
+    res = reconstruct(sys, gs_names, images, budgets=record)
+    res.update(reconstruct(sys, [n for n in names if n not in gs_names], images, budgets=gs_at,
+                           modulated_images=mod_images if "modulated" in names else None))
+    coeffs = np.stack([res[r].modal(sys.basis, gs_at) for r in names], axis=1)
     measured, crosstalk = _split(coeffs, k)
     out = {"measured": measured[None], "crosstalk": crosstalk[None]}
     if is_iter_mode:
         want = coords(cfg)["n_iter"]
+        unwrapped = res["gs_unwrap"].phase
         proj = sys.basis.project(unwrapped[[record.index(int(i)) for i in want]])[..., k]   # (n_iter, amplitude)
         out["measured_iter"] = proj.T
     return out

@@ -19,12 +19,12 @@ from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
 from pipeline.noise import photon_noise
-from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.report import claims as C
 from pipeline.system import validate_system
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
-from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, interaction_matrices, reconstructors, solver_phase,
-                            system_of, uses_modulated, validate_reconstructors)
+from pipeline.reconstruct.registry import reconstruct
+from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+                            validate_reconstructors)
 
 CASES = ("flat", "turbulent")
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
@@ -95,15 +95,10 @@ def _input(sys, cfg, case: str, ss):
 def _coefficients(sys, cfg, images, mod_images, photons=None):
     """(..., reconstructor, mode): each reconstructor's modal coefficients of ``images``; ``photons`` the flux a
     likelihood solver assumes (None: the frames are in photo-electrons, as the photon-noise draws are)."""
-    wrapped = sys.gs.reconstruct(images, n_iter=int(cfg.study.gs_iterations))
-    by_name = {"linear": lambda: sys.linear.reconstruct(images),
-               "modulated": lambda: sys.modulated_linear.reconstruct(mod_images),
-               "analytic": lambda: sys.basis.project(sys.analytic.reconstruct(images)),
-               "gs": lambda: sys.basis.project(wrapped),
-               "gs_unwrap": lambda: sys.basis.project(unwrap_phase(wrapped, sys.pupil, sys.unwrap)),
-               **{r: (lambda r=r: sys.basis.project(solver_phase(sys, r, images, cfg.study.gs_iterations, photons)))
-                  for r in SOLVER_RECONSTRUCTORS}}
-    return np.stack([by_name[r]() for r in reconstructors(cfg, RECONSTRUCTORS)], axis=-2)   # (..., rec, mode)
+    names = reconstructors(cfg, RECONSTRUCTORS)
+    res = reconstruct(sys, names, images, budgets=int(cfg.study.gs_iterations), photons=photons,
+                      modulated_images=mod_images)
+    return np.stack([res[r].modal(sys.basis) for r in names], axis=-2)   # (..., rec, mode)
 
 
 def compute(sys, cfg, region, seeds) -> dict:

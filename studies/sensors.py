@@ -24,11 +24,10 @@ from pipeline.figures import sensors as figures
 from pipeline.noise import photon_noise
 from pipeline.figures.common import threshold_range
 from pipeline.reconstruct.metrics import linear_range, relative_error
-from pipeline.reconstruct.unwrap import unwrap_phase
-from pipeline.system import check_reconstructors, has_reconstructor, validate_system
+from pipeline.reconstruct.registry import check_names, reconstruct
+from pipeline.system import has_reconstructor, validate_system
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
-from studies.common import (FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, solver_phase,
-                            validate_masks)
+from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, validate_masks
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
 THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
@@ -58,14 +57,11 @@ def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
     validate_masks(cfg)
-    if not s.reconstructors or len(set(s.reconstructors)) != len(s.reconstructors):
-        raise ValueError("study.reconstructors: needs distinct reconstructors")
+    # each on the masks that have it: refused only where none of study.masks has it
+    check_names(s.reconstructors, None, "study.reconstructors", allowed=RECONSTRUCTORS + SOLVER_RECONSTRUCTORS)
     for r in s.reconstructors:
-        if r not in RECONSTRUCTORS + SOLVER_RECONSTRUCTORS:
-            raise ValueError(f"study.reconstructors: unknown {r!r}; "
-                             f"choose from {list(RECONSTRUCTORS + SOLVER_RECONSTRUCTORS)}")
         if not any(has_reconstructor(k, r) for k in s.masks):
-            check_reconstructors(s.masks[0], [r], "study.reconstructors")
+            check_names([r], s.masks[0], "study.reconstructors")
     a = [float(v) for v in s.amplitudes]
     if not a or 0.0 in a or len(set(a)) != len(a) or a != sorted(a):
         raise ValueError("study.amplitudes: needs distinct increasing non-zero amplitudes (rad rms)")
@@ -120,20 +116,11 @@ def _reconstruct(sys, kind, names, images, n_iter, photons=NOISELESS_PHOTONS) ->
     assumes (None: frames in photo-electrons)."""
     lead = images.shape[:-2]
     out = np.full(lead + (len(names),) + sys.pupil.shape, np.nan)
-    wrapped = sys.gs.reconstruct(images, n_iter=n_iter) if {"gs", "gs_unwrap"} & set(names) else None
+    has = [r for r in names if has_reconstructor(kind, r)]
+    res = reconstruct(sys, has, images, budgets=n_iter, photons=photons)
     for i, r in enumerate(names):
-        if not has_reconstructor(kind, r):
-            continue
-        if r == "linear":
-            out[..., i, :, :] = sys.basis.synthesize(sys.linear.reconstruct(images))
-        elif r == "analytic":
-            out[..., i, :, :] = sys.analytic.reconstruct(images)
-        elif r == "gs":
-            out[..., i, :, :] = wrapped
-        elif r == "gs_unwrap":
-            out[..., i, :, :] = unwrap_phase(wrapped, sys.pupil, sys.unwrap)
-        else:
-            out[..., i, :, :] = solver_phase(sys, r, images, n_iter, photons)
+        if r in res:
+            out[..., i, :, :] = res[r].pupil(sys.basis)
     return out
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from pipeline.optics.dm import DeformableMirror
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
+from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, Solver
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 
@@ -142,6 +143,87 @@ class GSController:
         return self.projector(phase), n_iter
 
 
+@dataclass
+class SolverController:
+    """A phase-retrieval solver's reconstruction of the residual phase, projected on the DM.
+
+    The solvers beyond GS (:data:`pipeline.reconstruct.solvers.SOLVERS`: ``gs_qn``, ``raar``, ``ml``) as
+    controllers: each frame is reconstructed within a budget of iteration-equivalents (4 FFTs of the
+    model's length = one GS iteration), so a loop of ``raar`` at 5 per frame costs what GS at 5 iterations
+    per frame does. The solver's phase is continuous already (unwrapped where its variable is wrapped).
+
+    Attributes
+    ----------
+    solver : pipeline.reconstruct.solvers.Solver
+        Built over the system's GS (its model, pupil amplitude, FFT plan, unwrapping).
+    projector : CommandProjector
+    schedule : sequence of int
+        Budget, in iteration-equivalents, at the k-th measurement since :meth:`reset` (the last entry
+        repeats), as :attr:`GSController.schedule`.
+    warm : {False, "predicted"}
+        ``"predicted"``: each reconstruction after the first starts from the model's detector phase of the
+        residual the loop expects now (the previous estimate plus the correction applied since), GS's
+        ``predicted`` start; the solvers that hand off from GS pass it on. A solver's last detector phase
+        is not kept, so GS's ``"detector"`` start has no counterpart here.
+    photons : float, optional
+        Photons per frame the solver assumes (``ml``'s likelihood, ``raar``'s modulus band); default a
+        noise-free frame's (:data:`~pipeline.reconstruct.solvers.NOISELESS_PHOTONS`); ``None``: each frame's
+        sum (frames in photo-electrons).
+    """
+
+    solver: Solver
+    projector: CommandProjector
+    schedule: tuple = (25,)
+    warm: bool | str = False
+    photons: float | None = NOISELESS_PHOTONS
+    _start: np.ndarray | None = field(default=None, repr=False)
+    _estimate: np.ndarray | None = field(default=None, repr=False)
+    _k: int = field(default=0, repr=False)
+
+    def __post_init__(self):
+        if not isinstance(self.solver, Solver):
+            raise ValueError(f"solver: expected a pipeline.reconstruct.solvers.Solver, got "
+                             f"{type(self.solver).__name__}")
+        self.schedule = tuple(int(v) for v in self.schedule)
+        if not self.schedule or min(self.schedule) < 1:
+            raise ValueError(f"schedule: needs budgets >= 1 iteration-equivalent, got {self.schedule}")
+        if self.warm not in (False, "predicted"):
+            raise ValueError(f"warm: a {self.solver.name} controller takes False or 'predicted', got {self.warm!r}")
+        if self.photons is not None and not self.photons > 0:
+            raise ValueError(f"photons: must be > 0 (or None: each frame's sum), got {self.photons!r}")
+
+    @property
+    def kind(self) -> str:
+        return self.solver.name
+
+    def reset(self) -> None:
+        self._start, self._estimate, self._k = None, None, 0
+
+    def applied(self, commands: np.ndarray) -> None:
+        """The loop applied ``commands`` (a change of DM commands) after the last measurement."""
+        if self.warm == "predicted" and self._estimate is not None:
+            model = self.solver.model
+            expected = self._estimate + self.projector.dm.phase(commands) * model.pupil
+            self._start = np.angle(model.detector_field(expected)).astype(model.real_dtype)
+
+    def reconstruct(self, image: np.ndarray, budget: int, start: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """(pupil phase (P, P) float32 [rad], iteration-equivalents spent, rounded up) of one frame; no state."""
+        sol = self.solver.solve(image, int(budget), start=start, photons=self.photons)
+        return sol.phase[0], int(math.ceil(float(sol.cost[0])))
+
+    def measure(self, image: np.ndarray, focal_amplitude: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """(commands, iteration-equivalents spent) for one detector frame."""
+        if focal_amplitude is not None:
+            raise ValueError(f"focal_amplitude: the {self.kind} controller has no focal-plane constraint (f-GS is "
+                             "GSController's)")
+        budget = self.schedule[min(self._k, len(self.schedule) - 1)]
+        phase, spent = self.reconstruct(image, budget, self._start if self.warm else None)
+        self._k += 1
+        if self.warm == "predicted":
+            self._estimate = phase.astype(np.float64)
+        return self.projector(phase), spent
+
+
 @dataclass(frozen=True)
 class Integrator:
     """A (leaky) integrator and the DM driver's clipping.
@@ -215,7 +297,8 @@ def run_loop(disturbance, dm: DeformableMirror, sensor, controller, n_steps: int
     sensor
         ``image(phase)`` of the residual, the frames the controller sees.
     controller
-        ``reset()`` and ``measure(image[, focal_amplitude]) -> (commands, iterations)``; if it has
+        ``reset()`` and ``measure(image[, focal_amplitude]) -> (commands, iterations)`` (GS iterations, or a
+        solver's iteration-equivalents); if it has
         ``applied(delta_commands)``, it is told each change of the mirror's commands before the
         next measurement (a warm start's prediction).
     n_steps : int
@@ -277,4 +360,4 @@ def run_loop(disturbance, dm: DeformableMirror, sensor, controller, n_steps: int
     return out
 
 
-__all__ = ["CommandProjector", "LinearController", "GSController", "Integrator", "run_loop"]
+__all__ = ["CommandProjector", "LinearController", "GSController", "SolverController", "Integrator", "run_loop"]

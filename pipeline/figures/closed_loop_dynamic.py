@@ -19,14 +19,15 @@ def _settle(ds) -> int:
 
 
 def _curves(ds):
-    """(label, controller, iterations per frame) of each distinct loop: linear once, GS per iterations per frame."""
+    """(label, controller, iterations per frame) of each distinct loop: linear once, GS (and each solver beyond it,
+    in iteration-equivalents) per iterations per frame."""
     ipf = [int(v) for v in ds["iterations_per_frame"].values]
     out = []
     for c in ds["controller"].values:
         if str(c) == "linear":
             out.append(("linear (zonal)", c, ipf[0]))
         else:
-            out += [(f"GS, {k} it./frame", c, k) for k in ipf]
+            out += [(f"GS, {k} it./frame" if str(c) == "gs" else f"{c}, {k} eq./frame", c, k) for k in ipf]
     return out
 
 
@@ -57,15 +58,18 @@ def long_strehl(ds, folder: Path) -> list[Path]:
     ipf = ds["iterations_per_frame"].values
     for i, dv in enumerate(ds["d_over_r0"].values):
         sr = ds["long_exposure_strehl"].sel(d_over_r0=dv)
-        if "gs" in ds["controller"].values:
-            ax.plot(ipf, sr.sel(controller="gs").values, "-o", color=f"C{i}", label=f"GS, D/r0 = {dv:g}")
+        solvers = [str(c) for c in ds["controller"].values if str(c) != "linear"]
+        for c, style in zip(solvers, ("-o", "-s", "-^", "-v", "-D")):
+            ax.plot(ipf, sr.sel(controller=c).values, style, color=f"C{i}",
+                    label=f"{'GS' if c == 'gs' else c}, D/r0 = {dv:g}")
         if "linear" in ds["controller"].values:
             ax.axhline(float(sr.sel(controller="linear").isel(iterations_per_frame=0)), color=f"C{i}", ls="--",
                        lw=1, label=f"linear, D/r0 = {dv:g}")
     ax.set_xscale("log")
     ax.set_xticks(ipf)
     ax.set_xticklabels([str(int(v)) for v in ipf])
-    ax.set_xlabel("GS iterations per frame")
+    beyond = set(map(str, ds["controller"].values)) - {"linear", "gs"}
+    ax.set_xlabel("GS iterations (a solver: iteration-equivalents) per frame" if beyond else "GS iterations per frame")
     ax.set_ylabel("long-exposure Strehl")
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)

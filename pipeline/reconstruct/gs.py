@@ -12,10 +12,12 @@ The estimate of iteration ``k`` is the pupil phase of its step 2, so one
 iteration already gives a phase. f-GS replaces the focal amplitude at the
 apex by the square root of a measured PSF in steps 2 and 3.
 
-Amplitude projections are ``x * A / |x|`` (no ``angle``/``exp``), in place on
+Steps 2-4 are the constraints and the propagation of
+:mod:`pipeline.reconstruct.projectors` (the solvers beyond GS reuse them):
+amplitude projections ``x * A / |x|`` (no ``angle``/``exp``), in place on
 preallocated buffers, through the kernels of :mod:`pipeline.kernels`
 (fused numba loops where installed, NumPy otherwise; the two agree to the
-rounding of the field's precision).
+rounding of the field's precision), and pruned transforms.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from pipeline.fft import FFT2
 from pipeline.kernels import NumpyKernels, kernels as _kernels
 from pipeline.optics.sensor import Sensor, check_square
+from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
 
 
 def detector_amplitudes(images: np.ndarray, energy: float, dtype, support: np.ndarray | None = None) -> np.ndarray:
@@ -66,7 +69,7 @@ class GerchbergSaxton:
         on the GPU always CuPy's ufuncs.
     """
 
-    def __init__(self, model: PyramidModel, pupil_amplitude: np.ndarray | None = None,
+    def __init__(self, model: Sensor, pupil_amplitude: np.ndarray | None = None,
                  backend: str | None = None, threads: int | None = None, kernels: str = "auto"):
         if not isinstance(model, Sensor):
             raise ValueError(f"model: expected a sensor model (pipeline.optics.sensor.Sensor), "
@@ -190,7 +193,10 @@ class GerchbergSaxton:
                 raise ValueError(f"focal_support: expected shape (..., {n}, {n}), got {support.shape}")
             fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
             s = np.ascontiguousarray(np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)))
-            # Scale the measured amplitude so the focal plane holds the pupil's energy.
+            # Scale the measured amplitude so the focal plane holds the pupil's energy. With a camera over part
+            # of the plane this puts all of it on the support: neither keeping the estimate's energy there nor a
+            # least-squares scale per projection does better at every D/r0 (docs/solvers.md, f-GS with a
+            # partial camera).
             focal_energy = (fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True)
             if np.any(focal_energy <= 0):
                 raise ValueError("focal_amplitude: a frame has no light on focal_support")
@@ -198,8 +204,11 @@ class GerchbergSaxton:
             focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s))
 
         amp_d = xp.asarray(amp_d)
-        rows = xp.zeros((b, p, n), cd)                         # pruned-FFT work buffers
-        work = xp.empty((b, n, n), rd)
+        focal_c = (None if focal is None
+                   else AmplitudeConstraint(focal[0], k, support=focal[1], shape=(b, n, n), xp=xp))
+        prop = Propagation(m, fft, frames=b, focal=focal_c)
+        pupil_c = AmplitudeConstraint(self.pupil_amplitude, k, shape=(b, p, p), xp=xp)       # step 3
+        detector_c = AmplitudeConstraint(amp_d, k, support=detector, xp=xp)                 # step 4
         phasor, field = self._flat_phasor, self._flat_field
         if start is not None:
             st = check_square(start, n, "start")
@@ -208,12 +217,12 @@ class GerchbergSaxton:
             st = np.broadcast_to(st, images.shape).reshape((-1, n, n))
             phasor = xp.asarray(np.exp(1j * st).astype(cd))
             field = xp.abs(self._flat_field) * phasor
+        det = prop.det
         if detector is None:
-            det = xp.multiply(amp_d, phasor, dtype=cd)   # step 1, first iteration
+            xp.multiply(amp_d, phasor, out=det)        # step 1, first iteration
         else:  # measured amplitude on the support, the model's field elsewhere
-            det = xp.multiply(xp.ones_like(amp_d), field, dtype=cd)
-            k.project_on_support(det, amp_d, detector, work)
-        work_p = xp.empty((b, p, p), rd)
+            xp.multiply(xp.ones_like(amp_d), field, out=det)
+            detector_c.project(det)
         out = np.empty((len(record), b, p, p), rd)
         last = record[-1]
         k_rec = 0
@@ -221,29 +230,15 @@ class GerchbergSaxton:
         for it in range(1, last + 1):
             if return_start and it == last:
                 det_start = xp.angle(det)
-            x = fft.forward(det, out=det)                     # step 2: back-propagation
-            x *= self._mask_conj
-            if focal is not None:
-                k.project_on_support(x, *focal, work)
-            # Only the pupil's box of the pupil plane is needed: a pruned inverse FFT.
-            yb = fft.inverse_cropped(x, p, out=rows)
+            yb = prop.backward(det)                            # step 2 (only the pupil's box is computed)
             if it == record[k_rec]:
                 ph = self._phase(yb)
                 out[k_rec] = ph if xp is np else xp.asnumpy(ph)
                 k_rec += 1
                 if it == last:
                     break
-            k.project(yb, self.pupil_amplitude, work_p)              # step 3: pupil amplitude
-            x = fft.forward_padded(yb, n, out=det, rows=rows)  # step 3: propagation (pruned)
-            if focal is not None:
-                k.project_on_support(x, *focal, work)
-            x *= self._mask
-            d = fft.inverse(x, out=x)                          # step 4: detector amplitude
-            if detector is None:
-                k.project(d, amp_d, work)
-            else:
-                k.project_on_support(d, amp_d, detector, work)
-            det = d
+            pupil_c.project(yb)                                # step 3: pupil amplitude, then propagation
+            det = detector_c.project(prop.forward(yb))         # step 4: detector amplitude
         out = out[0].reshape(lead + (p, p)) if n_iter is not None else out.reshape((len(record),) + lead + (p, p))
         if not return_start:
             return out

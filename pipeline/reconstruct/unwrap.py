@@ -15,6 +15,8 @@ by conjugate gradient preconditioned with the unweighted Neumann Laplacian,
 which a type-2 DCT inverts exactly.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 import scipy.fft
 from scipy import ndimage
@@ -29,7 +31,23 @@ REGION_LEVEL = 0.3
 REGION_REACH_PX = 8.0
 
 
-def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
+class UnwrapInfo(NamedTuple):
+    """How a ``"wls"`` unwrapping ended, per problem (``unwrap_phase(..., return_info=True)``).
+
+    Attributes
+    ----------
+    converged : ndarray of bool, shape (...)
+        The relative residual reached ``tol`` (always True for ``"skimage"`` and ``"none"``).
+    residual : ndarray of float64, shape (...)
+        Relative residual of the normal equations of the returned iterate, ``||b - A phi|| / ||b||``
+        (0 where ``b = 0``; NaN for the methods that solve no equations).
+    """
+
+    converged: np.ndarray
+    residual: np.ndarray
+
+
+def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return_info=False):
     """Unwrap a (batch of) wrapped phase map(s) over a pupil.
 
     Parameters
@@ -55,13 +73,18 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
     max_iter : int, optional
         ``"wls"`` only: maximum number of conjugate-gradient iterations
         (>= 1).  If the tolerance is not reached, the iterate with the
-        smallest residual is returned without raising.
+        smallest residual is returned without raising; ``return_info``
+        says which problems did not converge.
+    return_info : bool, optional
+        Also return an :class:`UnwrapInfo` (convergence and residual per
+        problem).
 
     Returns
     -------
     numpy.ndarray of float64, shape (..., P, P)
         Unwrapped phase, radians, with the piston (mean over the pupil
-        weighted by ``pupil``) removed and 0 where ``pupil == 0``.
+        weighted by ``pupil``) removed and 0 where ``pupil == 0``. With
+        ``return_info``, a pair of it and an :class:`UnwrapInfo`.
 
     Raises
     ------
@@ -101,16 +124,22 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500):
 
     psi = _wrap(psi)
     inside = w > 0
+    lead = psi.shape[:-2]
+    info = UnwrapInfo(np.ones(lead, bool), np.full(lead, np.nan))
     if not inside.any():
-        return np.zeros(psi.shape, dtype=np.float64)
+        phi = np.zeros(psi.shape, dtype=np.float64)
+        return (phi, info) if return_info else phi
 
     if method == "none":
         phi = psi
     elif method == "skimage":
         phi = _join_regions(_unwrap_skimage(psi, inside), psi, w)
     else:
-        phi = _join_regions(_unwrap_wls(psi, w, inside, tol, int(max_iter)), psi, w)
-    return _remove_piston(phi, w, inside)
+        solved, residual = _unwrap_wls(psi, w, inside, tol, int(max_iter))
+        phi = _join_regions(solved, psi, w)
+        info = UnwrapInfo(residual <= tol, residual)
+    phi = _remove_piston(phi, w, inside)
+    return (phi, info) if return_info else phi
 
 
 def _check_inputs(wrapped, pupil):
@@ -206,7 +235,7 @@ def _unwrap_skimage(psi, inside):
 
 
 def _unwrap_wls(psi, w, inside, tol, max_iter):
-    """Weighted least-squares unwrap of a batch by preconditioned CG."""
+    """Weighted least-squares unwrap of a batch by preconditioned CG: (phase, relative residual per problem)."""
     # Solve only on the bounding box of the pupil: zero-weight borders carry
     # no information and just slow every DCT down.
     rows = np.flatnonzero(inside.any(axis=1))
@@ -233,11 +262,11 @@ def _unwrap_wls(psi, w, inside, tol, max_iter):
     gy = wy * _wrap(np.diff(sub, axis=-2))
     b = _div_t(gx, gy)
 
-    x = _pcg(b, wx, wy, tol, max_iter)
+    x, residual = _pcg(b, wx, wy, tol, max_iter)
 
     phi = np.zeros(psi.shape, dtype=np.float64)
     phi[..., r0:r1, c0:c1] = x[:, :ny, :nx].reshape(psi.shape[:-2] + (ny, nx))
-    return phi
+    return phi, residual.reshape(psi.shape[:-2])
 
 
 def _div_t(gx, gy):
@@ -271,7 +300,7 @@ def _neumann_inverse_eigs(ny, nx):
 
 
 def _pcg(b, wx, wy, tol, max_iter):
-    """Batched preconditioned CG for ``A x = b``; returns the best iterate.
+    """Batched preconditioned CG for ``A x = b``; returns the best iterate and its relative residual.
 
     Each problem of the batch (leading axis) has its own step lengths and
     stops on its own; converged problems are frozen by zero step lengths.
@@ -318,4 +347,4 @@ def _pcg(b, wx, wy, tol, max_iter):
         beta = np.divide(rz_new, rz, out=zeros.copy(), where=active & (rz > 0))
         p = z + beta[:, None, None] * p
         rz = rz_new
-    return best_x
+    return best_x, np.divide(best_res, bnorm, out=np.zeros_like(bnorm), where=bnorm > 0)

@@ -4,13 +4,16 @@ import numpy as np
 import pytest
 
 from pipeline.atmosphere import FrozenFlowScreen, von_karman_screen
-from pipeline.control.loop import CommandProjector, GSController, Integrator, LinearController, run_loop
+from pipeline.basis.zernike import ZernikeBasis
+from pipeline.control.loop import (CommandProjector, GSController, Integrator, LinearController, SolverController,
+                                   run_loop)
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import seal_like_models
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
 from pipeline.reconstruct.metrics import residual_rms
+from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, build_solver
 
 
 def _dm(n_px, n_across=10, pupil_actuators=8):
@@ -97,6 +100,42 @@ def test_gs_loop_residual_falls_on_a_strong_disturbance(warm):
     assert np.all(np.diff(out["rms"][:4]) < 0)          # falls step after step
     assert out["rms"][-1] < 0.25 * out["rms"][0]
     assert list(out["iterations"]) == [0, 25, 10, 10, 10, 10]
+
+
+@pytest.mark.parametrize("name", ["gs_qn", "raar", "ml"])
+def test_a_solver_closes_the_loop_on_a_strong_disturbance_at_its_budget(name):
+    model, sim, dm_fine, dm_model = _loop_setup()
+    disturbance = dm_fine.phase(1.5 * np.random.default_rng(5).normal(size=dm_fine.n_commands))
+    basis = ZernikeBasis(60, 32, pupil=model.pupil)
+    solver = build_solver(name, GerchbergSaxton(model), basis=basis)
+    ctrl = SolverController(solver, CommandProjector(dm_model, model.pupil), schedule=(25, 10), warm="predicted")
+    out = run_loop(disturbance, dm_fine, sim, ctrl, 5, 0.5, lambda r: {"rms": residual_rms(r, 0, sim.pupil)})
+    assert out["rms"][0] > 1.0
+    # ml's modes (60 Zernikes) cannot represent the actuators' high orders: it stops at its modal floor
+    assert out["rms"][-1] < (0.5 if name == "ml" else 0.25) * out["rms"][0]
+    assert list(out["iterations"]) == [0, 25, 10, 10, 10, 10]   # budgets, iteration-equivalents
+    # the first measurement is the solver's reconstruction at the first budget, projected
+    ctrl.reset()
+    img = sim.image(disturbance)
+    commands, spent = ctrl.measure(img)
+    np.testing.assert_array_equal(commands, ctrl.projector(solver.solve(img, 25, photons=NOISELESS_PHOTONS).phase[0]))
+    assert spent == 25
+
+
+def test_a_solver_controller_refuses_what_it_cannot_do():
+    model, _, _, dm_model = _loop_setup()
+    gs, proj = GerchbergSaxton(model), CommandProjector(dm_model, model.pupil)
+    raar = build_solver("raar", gs)
+    with pytest.raises(ValueError, match="warm"):
+        SolverController(raar, proj, warm="detector")
+    with pytest.raises(ValueError, match="schedule"):
+        SolverController(raar, proj, schedule=(5, 0))
+    with pytest.raises(ValueError, match="photons"):
+        SolverController(raar, proj, photons=0.0)
+    with pytest.raises(ValueError, match="solver"):
+        SolverController(gs, proj)
+    with pytest.raises(ValueError, match="focal_amplitude"):
+        SolverController(raar, proj).measure(model.image(np.zeros((32, 32))), np.ones((128, 128)))
 
 
 # -- the DM's stroke, the leaky integrator, anti-windup, the loop delay --------------------------------

@@ -19,8 +19,8 @@ from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import SOLVERS, build_solver, check_budgets, check_solver
-from pipeline.reconstruct.solvers.base import (AmplitudeCost, PoissonCost, Propagation, PupilPhaseObjective,
-                                               detector_amplitude)
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers.base import AmplitudeCost, PoissonCost, PupilPhaseObjective, detector_amplitude
 from pipeline.reconstruct.solvers.gs_qn import handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.ml import _ModalObjective, kolmogorov_variances, radial_order

@@ -233,6 +233,21 @@ def test_max_iter_reached_returns_best_iterate_without_raising(pupil, phase):
     assert np.max(np.abs(out5 - ref)[pupil > 0]) < err1
 
 
+def test_the_info_flags_an_unwrapping_that_did_not_converge(pupil, phase):
+    wrapped = np.stack([_wrap(phase), _wrap(0.5 * phase)])
+    out, info = unwrap_phase(wrapped, pupil, "wls", return_info=True)
+    np.testing.assert_array_equal(out, unwrap_phase(wrapped, pupil, "wls"))    # the same phase with or without
+    assert info.converged.shape == (2,) and info.converged.all() and np.all(info.residual <= 1e-9)
+    short, info1 = unwrap_phase(wrapped, pupil, "wls", max_iter=1, return_info=True)
+    assert not info1.converged.any() and np.all(info1.residual > 1e-9)
+    # a loose tolerance stops earlier: converged by its own measure, with a larger residual
+    _, loose = unwrap_phase(wrapped, pupil, "wls", tol=1e-2, return_info=True)
+    assert loose.converged.all() and np.all(loose.residual <= 1e-2) and np.all(loose.residual > info.residual)
+    for method in ("skimage", "none"):
+        _, other = unwrap_phase(wrapped, pupil, method, return_info=True)
+        assert other.converged.all() and np.all(np.isnan(other.residual))
+
+
 def test_loose_tolerance_is_less_accurate(pupil, phase):
     ref = _piston_removed(phase, pupil)
     loose = unwrap_phase(_wrap(phase), pupil, "wls", tol=1e-2)

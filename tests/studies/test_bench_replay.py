@@ -176,3 +176,17 @@ def test_a_fit_stopped_at_its_limit_is_flagged_and_never_kept_when_worse(given_r
     assert s["n_modes_supported"] == 30                         # system.n_modes of the smoke system
     log = (tmp_path / "run.log").read_text()
     assert "fit stopped at its evaluation limit (1 evaluations, study.fit_max_nfev)" in log
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("study.solvers=[gs]", "unknown 'gs'"),          # GS is replayed always: not a solver beside it
+    ("study.solvers=[raar,raar]", "needs distinct"),
+    ("study.solvers=[hio]", "unknown 'hio'"),
+])
+def test_a_bad_solver_list_is_refused_naming_the_key(make_cfg, override, needle):
+    from studies.bench_replay import _validate_keys
+
+    cfg = make_cfg("study=bench_replay", "scale=smoke", override)
+    with pytest.raises(ValueError) as err:
+        _validate_keys(cfg)
+    assert str(err.value).startswith("study.solvers: ") and needle in str(err.value)

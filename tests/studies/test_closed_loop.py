@@ -109,3 +109,20 @@ def test_stroke_clips_the_stored_commands_and_a_noisy_matrix_changes_the_linear_
     c = s["controllers"]["gs"]
     assert len(c["saturated_actuators"]) == ds.sizes["step"] and c["saturated_actuators_max"] > 0
     assert "linear_steps_to_divergence" in s and "linear_best_step" in s
+
+
+def test_solvers_close_the_static_loop_as_gs_does(smoke_campaign, tmp_path):
+    """raar at gs's budget per frame and raar_warm at gs_warm's schedule; gs's loop is the shared campaign's."""
+    clean = xr.open_zarr(str(smoke_campaign.root / "closed_loop" / "data.zarr"),
+                         consolidated=store.CONSOLIDATED).sel(controller=["gs"]).load()
+    ds, s = _run(tmp_path, "study.controllers=[gs,raar,raar_warm]")
+    np.testing.assert_array_equal(ds["residual_rms"].sel(controller=["gs"]).values, clean["residual_rms"].values)
+    assert list(ds["gs_iterations"].sel(controller="raar").values) == [0] + [25] * 6
+    assert list(ds["gs_iterations"].sel(controller="raar_warm").values) == [0, 25] + [10] * 5
+    for c in ("raar", "raar_warm"):
+        r = ds["residual_rms"].sel(controller=c)
+        assert np.all(r.isel(step=-1).values < 0.5 * r.sel(step=0).values), c
+        assert s["controllers"][c]["gs_iterations_total"] == int(ds["gs_iterations"].sel(controller=c).sum())
+    res = run_cli_forked("study=closed_loop", "scale=smoke", f"results_dir={tmp_path / 'x'}",
+                         "study.controllers=[raar_warm]", "study.warm_start=detector")
+    assert res.returncode == 2 and res.stderr.strip().splitlines()[-1].startswith("error: study.warm_start:")

@@ -117,3 +117,28 @@ def test_bad_config_is_refused_naming_the_key(make_cfg, override, key):
     with pytest.raises(ValueError) as err:
         STUDY.validate(cfg)
     assert str(err.value).startswith(f"{key}:") and "\n" not in str(err.value)
+
+
+def test_a_solver_runs_as_a_controller_at_gs_budgets(smoke, tmp_path):
+    """raar beside GS at the same schedule, in iteration-equivalents: GS's loop unchanged, raar's stored and
+    summarised under its own name."""
+    _, ds, _ = smoke
+    d2, s2 = _run(tmp_path, "study.controllers=[gs,raar]", "study.gs.iterations_per_frame=[5]")
+    np.testing.assert_array_equal(d2["residual_rms"].sel(controller="gs").values,
+                                  ds["residual_rms"].sel(controller="gs", iterations_per_frame=[5]).values)
+    its = d2["gs_iterations"].sel(controller="raar", iterations_per_frame=5, d_over_r0=4.0)
+    assert list(its.values) == [0, 25, 25, 25] + [5] * 9          # the same bootstrap and budget as GS's
+    r = d2["residual_rms"].sel(controller="raar").isel(step=slice(7, None))
+    assert np.all(r < 0.5 * d2["open_loop_rms"].isel(step=slice(7, None)))
+    assert {"gs_5", "raar_5"} <= set(s2["sustainable_frame_rate_hz"])
+    assert set(s2["fewest_per_frame_by_solver"]["raar"]) == {"4", "8"}
+    assert [row["controller"] for row in s2["rows"]].count("raar") == 2
+
+
+def test_the_detector_warm_start_is_gs_alone(make_cfg):
+    cfg = make_cfg("study=closed_loop_dynamic", "scale=smoke", "study.controllers=[gs,raar]",
+                   "study.gs.warm_start=detector")
+    with pytest.raises(ValueError, match=r"^study\.gs\.warm_start: 'detector' is GS's alone"):
+        STUDY.validate(cfg)
+    cfg = make_cfg("study=closed_loop_dynamic", "scale=smoke", "study.controllers=[ml,linear]")
+    STUDY.validate(cfg)

@@ -1,4 +1,5 @@
-"""What every solver shares: budgets in iteration-equivalents, the pruned propagation pair, the data costs.
+"""What every solver shares: budgets in iteration-equivalents, the data costs and the objective through GS's
+pruned propagation (:class:`pipeline.reconstruct.projectors.Propagation`).
 
 Cost unit. One GS iteration is four FFTs of the model's length (the paper's
 count); an **iteration-equivalent** is four such FFTs, whatever a solver does
@@ -26,6 +27,7 @@ import numpy as np
 
 from pipeline.kernels import kernels as _kernels
 from pipeline.reconstruct.gs import detector_amplitudes
+from pipeline.reconstruct.projectors import Propagation
 
 #: FFTs of the model's length in one iteration-equivalent (one GS iteration).
 FFTS_PER_EQUIVALENT = 4
@@ -69,39 +71,6 @@ def check_budgets(budgets) -> list[int]:
 def detector_amplitude(images: np.ndarray, energy: float, dtype, support=None) -> np.ndarray:
     """GS's detector amplitude of ``images`` (:func:`pipeline.reconstruct.gs.detector_amplitudes`)."""
     return detector_amplitudes(images, energy, dtype, None if support is None else np.asarray(support, bool))
-
-
-class Propagation:
-    """``D`` and ``D^H`` of one frame between the pupil box (P, P) and the detector (N, N), pruned as GS's.
-
-    Parameters
-    ----------
-    model : pipeline.optics.sensor.Sensor
-        Its mask, sizes and precision.
-    fft : pipeline.fft.FFT2
-        The transforms (GS's plan).
-    """
-
-    def __init__(self, model, fft):
-        self.n, self.p = model.n_fft, model.n_pupil
-        self.fft = fft
-        xp = fft.xp
-        self.mask = xp.asarray(model.mask_field)
-        self.mask_conj = xp.asarray(np.conj(model.mask_field))
-        self.rows = xp.zeros((self.p, self.n), model.dtype)
-        self.det = xp.empty((self.n, self.n), model.dtype)
-
-    def forward(self, box):
-        """Detector field of the pupil-box field ``box`` (P, P), in the instance's detector buffer (2 FFTs)."""
-        x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
-        x *= self.mask
-        return self.fft.inverse(x, out=x)
-
-    def backward(self, det):
-        """The pupil box (P, P) of ``D^H det`` (2 FFTs; ``det`` is overwritten): a view of a work buffer."""
-        x = self.fft.forward(det, out=det)
-        x *= self.mask_conj
-        return self.fft.inverse_cropped(x, self.p, out=self.rows)
 
 
 class AmplitudeCost:
@@ -206,5 +175,5 @@ class PupilPhaseObjective:
         return c, grad
 
 
-__all__ = ["AmplitudeCost", "FFTS_PER_EQUIVALENT", "PoissonCost", "Propagation", "PupilPhaseObjective", "Solution",
+__all__ = ["AmplitudeCost", "FFTS_PER_EQUIVALENT", "PoissonCost", "PupilPhaseObjective", "Solution",
            "check_budgets", "detector_amplitude"]

@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.reconstruct.solvers.base import AmplitudeCost, Propagation, PupilPhaseObjective, detector_amplitude
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers.base import AmplitudeCost, PupilPhaseObjective, detector_amplitude
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.solver import Solver
 

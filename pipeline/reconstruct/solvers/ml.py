@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.reconstruct.solvers.base import PoissonCost, Propagation, PupilPhaseObjective
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers.base import PoissonCost, PupilPhaseObjective
 from pipeline.reconstruct.solvers.gs_qn import check_handoff, handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.solver import Solver

@@ -39,7 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.reconstruct.solvers.base import Propagation, detector_amplitude
+from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
+from pipeline.reconstruct.solvers.base import detector_amplitude
 from pipeline.reconstruct.solvers.solver import Solver
 
 
@@ -67,42 +68,41 @@ class RAAR(Solver):
     def _solve(self, frames, budgets, support, starts, flux):
         m, gs = self.model, self.gs
         n, p = m.n_fft, m.n_pupil
-        k, rd = gs.kernels, m.real_dtype
+        k, rd, xp = gs.kernels, m.real_dtype, gs.xp    # on GS's array module: NumPy, or CuPy with GS on the GPU
+        host = (lambda a: a) if xp is np else xp.asnumpy
         beta = float(self.options["beta"])
         prop = Propagation(m, gs.fft)
-        a_pupil = np.asarray(gs.pupil_amplitude)
+        pupil_c = AmplitudeConstraint(gs.pupil_amplitude, k, shape=(p, p), xp=xp)    # GS's step 3
         amp = detector_amplitude(frames, gs.energy, rd, support)
         sup = None if support is None else np.asarray(support, bool)
         polish = [self.polish(b) for b in budgets]
         runs = [b - g if g else b for b, g in zip(budgets, polish)]     # RAAR's own budget, readout included
         order = np.argsort(runs, kind="stable")
-        work_p = np.empty((p, p), rd)
-        y = np.empty((n, n), m.dtype)
+        y = xp.empty((n, n), m.dtype)
         out = np.zeros((len(budgets), frames.shape[0], p, p), np.float32)
-        flat = np.asarray(gs._flat_phasor)
+        flat = gs._flat_phasor
         for f in range(frames.shape[0]):
-            lo, hi = self._band(amp[f], sup, frames[f], None if flux is None else flux[f])
-            phasor = flat if starts is None else np.exp(1j * starts[f]).astype(m.dtype)
-            x = (amp[f] * phasor).astype(m.dtype)
+            lo, hi = (xp.asarray(v) for v in self._band(amp[f], sup, frames[f], None if flux is None else flux[f]))
+            phasor = flat if starts is None else xp.asarray(np.exp(1j * starts[f]).astype(m.dtype))
+            x = (xp.asarray(amp[f]) * phasor).astype(m.dtype)
             if sup is not None:   # off the support the model's own field, as GS starts
-                x = np.where(sup, x, np.abs(np.asarray(gs._flat_field)) * phasor).astype(m.dtype)
+                x = xp.where(xp.asarray(sup), x, xp.abs(gs._flat_field) * phasor).astype(m.dtype)
             done = 1
             for i in order:
                 for _ in range(runs[i] - done):
                     r = prop.det
                     k.modulus_reflect(x, lo, hi, y, r)          # y = P_M x, r = R_M x
                     box = prop.backward(r)                      # P_S(R_M x) = D P_A D^H (R_M x)
-                    k.project(box, a_pupil, work_p)
-                    k.relax(x, prop.forward(box), y, beta)
+                    k.relax(x, prop.forward(pupil_c.project(box)), y, beta)
                 done = max(done, runs[i])
                 r = prop.det
                 k.modulus_reflect(x, lo, hi, y, r)
                 if polish[i]:
                     out[i, f] = gs.reconstruct(frames[f], n_iter=polish[i], detector_support=support,
-                                               start=np.angle(y))
+                                               start=host(xp.angle(y)))
                 else:
                     r[...] = y
-                    out[i, f] = gs._phase(prop.backward(r))     # GS's readout: global phase removed
+                    out[i, f] = host(gs._phase(prop.backward(r)))     # GS's readout: global phase removed
         spent = np.asarray(budgets, float) - np.where(np.asarray(polish) > 0, 0.0, 0.5)
         return self.unwrap(out), np.broadcast_to(spent[:, None], out.shape[:2])
 

@@ -1,0 +1,108 @@
+"""The constraints of phase retrieval through a Fourier-filtering sensor, as projectors, and the propagation
+between the planes they act in.
+
+GS (:mod:`pipeline.reconstruct.gs`) is the alternation of these projections;
+the solvers beyond it (:mod:`pipeline.reconstruct.solvers`) combine the same
+ones differently (RAAR reflects through them, the gradient solvers
+propagate through :class:`Propagation`), so every method runs on the same
+pruned transforms, buffers and elementwise kernels.
+
+- :class:`Propagation`: ``D`` (pupil box -> detector: FFT, mask, IFFT) and
+  ``D^H`` (back), unitary, with an optional focal-plane constraint applied
+  at the mask's plane on the way (f-GS).
+- :class:`AmplitudeConstraint`: ``x <- a x / |x|``, the modulus of a plane
+  imposed, its phase kept, everywhere or on a support (elsewhere ``x`` is
+  left as it is). The pupil amplitude (GS's step 3), the measured detector
+  amplitude (step 4) and f-GS's measured focal amplitude are three of them.
+
+All act in place on arrays of the plan's array module (NumPy or CuPy), in
+the model's precision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class AmplitudeConstraint:
+    """Projection onto the fields of a given modulus: ``x <- a x / |x|`` (0 where ``|x| = 0``), in place.
+
+    Parameters
+    ----------
+    amplitude : array, shape (..., M, M)
+        The modulus imposed (same units as ``|x|``), on the plan's array module, real, the model's precision.
+    kernels
+        The elementwise implementation (:func:`pipeline.kernels.kernels`, or NumPy's on the GPU).
+    support : array of bool, shape (..., M, M), optional
+        Where the modulus is known; elsewhere ``x`` is left unchanged. Default: everywhere.
+    shape : tuple, optional
+        Shape of the fields projected (``amplitude`` broadcasts to it); default ``amplitude``'s.
+    xp : module
+        NumPy or CuPy (the work buffer's module).
+    """
+
+    def __init__(self, amplitude, kernels, support=None, shape=None, xp=np):
+        self.amplitude = amplitude
+        self.support = support
+        self.kernels = kernels
+        self.work = xp.empty(amplitude.shape if shape is None else tuple(shape), amplitude.dtype)
+
+    def project(self, x):
+        """``x`` (..., M, M) projected in place; returns it."""
+        if self.support is None:
+            self.kernels.project(x, self.amplitude, self.work)
+        else:
+            self.kernels.project_on_support(x, self.amplitude, self.support, self.work)
+        return x
+
+
+class Propagation:
+    """``D`` and ``D^H`` between the pupil box (..., P, P) and the detector (..., N, N), pruned.
+
+    The forward transform zero-pads the pupil box (only its rows are
+    transformed, :meth:`pipeline.fft.FFT2.forward_padded`); the inverse keeps
+    only the pupil box (:meth:`~pipeline.fft.FFT2.inverse_cropped`). Each is two
+    FFTs of the model's length: half a GS iteration.
+
+    Parameters
+    ----------
+    model : pipeline.optics.sensor.Sensor
+        Its mask, sizes and precision.
+    fft : pipeline.fft.FFT2
+        The transforms (the reconstruction's plan).
+    frames : int, optional
+        Frames per call: the buffers are (frames, ...) ; default one frame without a leading axis.
+    focal : AmplitudeConstraint, optional
+        Applied to the focal field (centred at index 0, FFT order) on the way in both directions, before
+        the mask forward and after its conjugate backward: f-GS's measured PSF amplitude.
+    """
+
+    def __init__(self, model, fft, frames: int | None = None, focal: AmplitudeConstraint | None = None):
+        self.n, self.p = model.n_fft, model.n_pupil
+        self.fft = fft
+        self.focal = focal
+        xp = fft.xp
+        lead = () if frames is None else (int(frames),)
+        self.mask = xp.asarray(model.mask_field)
+        self.mask_conj = xp.asarray(np.conj(model.mask_field))
+        self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
+        self.det = xp.empty(lead + (self.n, self.n), model.dtype)
+
+    def forward(self, box):
+        """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
+        x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
+        if self.focal is not None:
+            self.focal.project(x)
+        x *= self.mask
+        return self.fft.inverse(x, out=x)
+
+    def backward(self, det):
+        """The pupil box of ``D^H det`` (2 FFTs; ``det`` is overwritten): a view of a work buffer."""
+        x = self.fft.forward(det, out=det)
+        x *= self.mask_conj
+        if self.focal is not None:
+            self.focal.project(x)
+        return self.fft.inverse_cropped(x, self.p, out=self.rows)
+
+
+__all__ = ["AmplitudeConstraint", "Propagation"]
