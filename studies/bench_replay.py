@@ -25,8 +25,9 @@ from typing import List, Optional
 import numpy as np
 from omegaconf import OmegaConf, open_dict
 
-from pipeline.bench.calibration import DIAMETER_TOLERANCE, calibrate, pupil_grid_size
-from pipeline.bench.procedure import MODELS, PROCEDURE_VERSION, calibrate_and_fit, kept_model
+from pipeline.bench.calibration import DIAMETER_TOLERANCE
+from pipeline.bench.procedure import (MODELS, PROCEDURE_VERSION, calibrate_and_fit, calibrate_only, face_labels,
+                                      kept_model, pupil_grid_size)
 from pipeline.bench.recording import QUADRANT_LABELS, read_recording_once
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, PupilSpec, SynthesisMismatch, synthesized
@@ -53,10 +54,12 @@ class SyntheticConfig:
 
     simulator: str = "ours"            # ours | hcipy
     orientation: str = "normal"        # normal | mirrored
-    detector_px: int = 240             # square detector window, px
+    sensor: Optional[str] = None       # pyramid | pyramid3 | zernike; none: system.mask.kind's
+    detector_px: Optional[int] = None  # square detector window, px; none: 240/106 of the pupil (300/106 for pyramid3)
     n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
     focal_screens: int = 2             # screens of the set with PSF-camera frames
     d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # one turbulence set each
+    screen_rms: List[float] = field(default_factory=list)   # also sets of D/r0 = 8 screens at these rms, rad
     focal_camera_set: float = 32.0     # D/r0 of the set that also has PSF-camera frames (0: none)
     # Z19 coefficients of the linearity set, rad rms
     z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
@@ -67,7 +70,7 @@ class SyntheticConfig:
 @dataclass
 class BenchReplayConfig(StudyConfig):
     name: str = "bench_replay"
-    recording: Optional[str] = None   # a bench-recording/1 directory; none: synthesise one
+    recording: Optional[str] = None   # a bench-recording/1 or /2 directory; none: synthesise one
     n_iter: int = 200                 # GS iterations of the stored reconstructions
     record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
     # solvers beyond GS replayed beside it (pipeline.reconstruct.solvers), at record_at iteration-equivalents
@@ -83,11 +86,17 @@ class BenchReplayConfig(StudyConfig):
 
 def _spec(cfg) -> BenchSpec:
     s, sy = cfg.system, cfg.study.synthetic
+    sensor = sy.get("sensor") or s.mask.kind
+    detector = sy.get("detector_px") or int(round(s.pupil_px * (300 if sensor == "pyramid3" else 240) / 106))
+    # The pyramids' separation and the dot's nominal diameter and delay: system.mask's.
+    mask = {"separation": float(s.mask.separation), "dot_diameter": float(s.mask.dot_diameter),
+            "dot_phase": float(s.mask.theta)}
     return BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
-                     wavelength=float(s.wavelength), separation=float(s.mask.separation), simulator=sy.simulator,
-                     orientation=sy.orientation, detector_px=int(sy.detector_px), n_screens=int(sy.n_screens),
+                     wavelength=float(s.wavelength), sensor=sensor, **mask, simulator=sy.simulator,
+                     orientation=sy.orientation, detector_px=int(detector), n_screens=int(sy.n_screens),
                      focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
-                     focal_camera_set=float(sy.focal_camera_set), pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
+                     focal_camera_set=float(sy.focal_camera_set),
+                     screen_rms=[float(v) for v in sy.get("screen_rms") or []], pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
                      photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
 
 
@@ -145,7 +154,7 @@ def validate(cfg) -> None:
     if n < 2 * pupil_grid_size(rec, float(cfg.study.diameter_tolerance)):
         raise ValueError(f"system.q: an FFT grid of {n} px cannot hold the {rec.diameter_px:g}-px pupil twice over")
     # Every refusal of the calibration happens here, before anything is written (about a second).
-    calibrate(rec, n, diameter_tolerance=float(cfg.study.diameter_tolerance))
+    calibrate_only(rec, n, diameter_tolerance=float(cfg.study.diameter_tolerance))
 
 
 def _n_fft(cfg, rec) -> int:
@@ -171,53 +180,69 @@ def groups(cfg) -> dict:
                           lambda: pupil_grid_size(rec, float(cfg.study.diameter_tolerance)))
     cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
     scalar = lambda desc, units="1": Variable((), units=units, description=desc)  # noqa: E731
-    out = {CALIBRATION: Group(
-        coords={"face": np.asarray(QUADRANT_LABELS), "axis": np.asarray(["x", "y"]), "y": cal_axis, "x": cal_axis,
-                "row": np.arange(rows), "col": np.arange(cols)},
-        case_dims=(), batch_dim=None,
-        variables={
-            "pupil": Variable(("y", "x"), units="1", description="kept model's pupil amplitude on its grid "
-                                                                 "(detector pixels from its centre)"),
+    common = {
+        "pupil": Variable(("y", "x"), units="1", description="kept model's pupil amplitude on its grid "
+                                                             "(detector pixels from its centre)"),
+        "pupil_diameter": scalar("fitted pupil diameter", "px"),
+        "pupil_diameter_calibrated": scalar("pupil diameter from the pupil frames", "px"),
+        "reference_residual_nominal": scalar("relative L2 of a nominal model's flat image vs reference"),
+        "reference_residual_before": scalar("relative L2 of the calibrated model's flat image vs reference"),
+        "reference_residual_after": scalar("relative L2 of the kept model's flat image vs reference"),
+        "fit_evaluations": Variable((), dtype=np.int32, description="residual evaluations of the fit"),
+        "reference_residual_fitted": scalar("relative L2 of the least-squares fit's flat image vs reference, "
+                                            "kept or not (NaN without a fit)"),
+        "model_kept": Variable((), dtype=np.int8, description="the model the recording is replayed through, the "
+                               "one of lowest reference residual: " +
+                               ", ".join(f"{k} {m}" for k, m in enumerate(MODELS))),
+        "fit_limit_reached": Variable((), dtype=np.int8, description="1: the fit stopped at study.fit_max_nfev "
+                                      "evaluations, not at a minimum"),
+        "n_modes_supported": Variable((), dtype=np.int32, description="independent Zernike modes the calibrated "
+                                      "pupil carries (of system.n_modes)"),
+        "reference": Variable(("row", "col"), units="count", description="measured reference, dark subtracted"),
+        "reference_model_before": Variable(("row", "col"), units="count", description="calibrated model, flat"),
+        "reference_model_after": Variable(("row", "col"), units="count", description="kept model, flat"),
+    }
+    coords = {"axis": np.asarray(["x", "y"]), "y": cal_axis, "x": cal_axis, "row": np.arange(rows),
+              "col": np.arange(cols)}
+    if rec.sensor == "zernike":
+        variables = {**common,
+            "pupil_variance": Variable(("y", "x"), units="1", description="intensity the pupil's pixels hold "
+                                       "beyond their mean amplitude squared (edges crossing them)"),
+            "pupil_centre": Variable(("axis",), units="px", description="located centre of the clear pupil"),
+            "dot_diameter": scalar("fitted dot diameter", "lambda/D"),
+            "dot_phase": scalar("fitted phase delay of the dot", "rad"),
+            "dot_offset": Variable(("axis",), units="lambda/D", description="fitted dot centre from the PSF"),
+            "dot_diameter_nominal": scalar("the manifest's dot diameter", "lambda/D"),
+            "dot_phase_nominal": scalar("the manifest's dot phase", "rad"),
+        }
+    else:
+        variables = {**common,
             "gap_depth": scalar("fitted depth of the measured gaps (1: as measured, 0: none)"),
             "face_tilts": Variable(("face", "axis"), units="px", description="fitted image displacement per face"),
             "face_tilts_calibrated": Variable(("face", "axis"), units="px", description="from the pupil positions"),
             "pupil_centres": Variable(("face", "axis"), units="px", description="measured pupil-image centres"),
             "face_levels": Variable(("face",), description="pupil-frame interior level per face / their mean"),
             "apex_offset": Variable(("axis",), units="lambda/D", description="fitted PSF position on the apex"),
-            "pupil_diameter": scalar("fitted pupil diameter", "px"),
-            "pupil_diameter_calibrated": scalar("pupil diameter from the pupil frames", "px"),
             "pupil_scale": scalar("fitted magnification of the calibrated pupil"),
-            "reference_residual_nominal": scalar("relative L2 of a nominal model's flat image vs reference"),
-            "reference_residual_before": scalar("relative L2 of the calibrated model's flat image vs reference"),
-            "reference_residual_after": scalar("relative L2 of the kept model's flat image vs reference"),
             "pupil_residual_before": Variable(("face",), description="relative L2 of the model's pupil frames"),
             "pupil_residual_after": Variable(("face",), description="the same after the fit"),
-            "fit_evaluations": Variable((), dtype=np.int32, description="residual evaluations of the fit"),
-            "reference_residual_fitted": scalar("relative L2 of the least-squares fit's flat image vs reference, "
-                                                "kept or not (NaN without a fit)"),
-            "model_kept": Variable((), dtype=np.int8, description="the model the recording is replayed through, the "
-                                   "one of lowest reference residual: " +
-                                   ", ".join(f"{k} {m}" for k, m in enumerate(MODELS))),
-            "fit_limit_reached": Variable((), dtype=np.int8, description="1: the fit stopped at study.fit_max_nfev "
-                                          "evaluations, not at a minimum"),
-            "n_modes_supported": Variable((), dtype=np.int32, description="independent Zernike modes the calibrated "
-                                          "pupil carries (of system.n_modes)"),
-            "reference": Variable(("row", "col"), units="count", description="measured reference, dark subtracted"),
-            "reference_model_before": Variable(("row", "col"), units="count", description="calibrated model, flat"),
-            "reference_model_after": Variable(("row", "col"), units="count", description="kept model, flat"),
-        })}
+        }
+        coords = {"face": np.asarray(face_labels(rec)), **coords}
+    out = {CALIBRATION: Group(coords=coords, case_dims=(), batch_dim=None, variables=variables)}
     its = np.asarray(_iterations(cfg))
     yx = {"y": pupil_axis(p), "x": pupil_axis(p)}
     for ms in rec.sets:
         if ms.kind == "zernike":
-            out[ms.name] = Group(
-                coords={"amplitude": ms.amplitudes}, case_dims=("amplitude",), batch_dim="amplitude",
-                variables={
-                    "measured_gs": Variable(("amplitude",), units="rad", description="GS + unwrap, injected mode"),
-                    "measured_gs_wrapped": Variable(("amplitude",), units="rad", description="GS without unwrapping"),
-                    "measured_linear": Variable(("amplitude",), units="rad", description="linear reconstructor"),
-                    "image_residual": Variable(("amplitude",), description="fitted model's image of GS vs frame"),
-                })
+            zv = {
+                "measured_gs": Variable(("amplitude",), units="rad", description="GS + unwrap, injected mode"),
+                "measured_gs_wrapped": Variable(("amplitude",), units="rad", description="GS without unwrapping"),
+                "measured_linear": Variable(("amplitude",), units="rad", description="linear reconstructor"),
+                "image_residual": Variable(("amplitude",), description="fitted model's image of GS vs frame"),
+            }
+            if rec.sensor == "zernike":
+                zv.update(ANALYTIC_ZERNIKE_SET)
+            out[ms.name] = Group(coords={"amplitude": ms.amplitudes}, case_dims=("amplitude",), batch_dim="amplitude",
+                                 variables=zv)
             continue
         v = {
             "phase_gs": Variable(("frame", "y", "x"), units="rad", description=f"GS + unwrap, {cfg.study.n_iter} it."),
@@ -241,6 +266,10 @@ def groups(cfg) -> dict:
                 "error_linear_interior": Variable(("frame",), description="eps on the eroded pupil"),
                 "error_gs_iter": Variable(("frame", "iteration"), description="eps of GS + unwrap, full pupil"),
             })
+        if rec.sensor == "zernike":
+            v.update(ANALYTIC_PHASE_SET)
+            if ms.truth is not None:
+                v.update(ANALYTIC_ERRORS)
         for sv in cfg.study.get("solvers") or ():
             v.update({
                 f"phase_{sv}": Variable(("frame", "y", "x"), units="rad",
@@ -273,6 +302,23 @@ def groups(cfg) -> dict:
                                      "row": np.arange(rows), "col": np.arange(cols)},
                              case_dims=("frame",), batch_dim="frame", variables=v)
     return out
+
+
+#: A Zernike WFS recording's analytic-formula variables (N'Diaye et al. on the calibrated model).
+ANALYTIC_ZERNIKE_SET = {
+    "measured_analytic": Variable(("amplitude",), units="rad", description="N'Diaye's formula, injected mode"),
+    "clipped_analytic": Variable(("amplitude",), dtype=np.int32, description="pupil pixels beyond the formula's "
+                                 "turning point (root taken there)"),
+}
+ANALYTIC_PHASE_SET = {
+    "phase_analytic": Variable(("frame", "y", "x"), units="rad", description="N'Diaye's formula"),
+    "clipped_analytic": Variable(("frame",), dtype=np.int32, description="pupil pixels beyond the formula's "
+                                 "turning point"),
+}
+ANALYTIC_ERRORS = {
+    "error_analytic": Variable(("frame",), description="eps of phase_analytic, full pupil"),
+    "error_analytic_interior": Variable(("frame",), description="eps on the eroded pupil"),
+}
 
 
 # -- calibration and matrices (built once, before the batches) -------------------------------
@@ -352,17 +398,23 @@ def compute(ctx, cfg, region, seeds) -> dict:
     name = region[GROUP]
     if name == CALIBRATION:
         a = ctx.calibration
-        return {"pupil": a["pupil"], "face_tilts": a["tilts"], "face_tilts_calibrated": a["tilts_calibrated"],
+        common = {"pupil": a["pupil"], "pupil_diameter": a["diameter"] * a.get("scale", 1.0),
+                  "pupil_diameter_calibrated": a["diameter_calibrated"],
+                  "reference_residual_nominal": a["residual_nominal"], "reference_residual_before": a["residual_before"],
+                  "reference_residual_after": a["residual_after"], "reference_residual_fitted": a["residual_fitted"],
+                  "model_kept": a["model_kept"], "fit_limit_reached": a["fit_limit_reached"],
+                  "n_modes_supported": np.int32(ctx.replay.basis.n_supported), "fit_evaluations": a["nfev"],
+                  "reference": ctx.replay.cal.reference, "reference_model_before": a["reference_before"],
+                  "reference_model_after": a["reference_after"]}
+        if ctx.recording.sensor == "zernike":
+            return {**common, "pupil_variance": a["variance"], "pupil_centre": np.asarray(a["centres"])[0],
+                    "dot_diameter": a["dot_diameter"], "dot_phase": a["dot_phase"], "dot_offset": a["dot_offset"],
+                    "dot_diameter_nominal": a["dot_diameter_nominal"], "dot_phase_nominal": a["dot_phase_nominal"]}
+        return {**common, "face_tilts": a["tilts"], "face_tilts_calibrated": a["tilts_calibrated"],
                 "pupil_centres": a["centres"], "face_levels": a["levels"], "apex_offset": a["apex_offset"],
-                "pupil_diameter": a["diameter"] * a["scale"], "pupil_diameter_calibrated": a["diameter_calibrated"],
-                "pupil_scale": a["scale"], "gap_depth": a["gap_depth"], "reference_residual_nominal": a["residual_nominal"],
-                "reference_residual_before": a["residual_before"], "reference_residual_after": a["residual_after"],
-                "reference_residual_fitted": a["residual_fitted"], "model_kept": a["model_kept"],
-                "fit_limit_reached": a["fit_limit_reached"], "n_modes_supported": np.int32(ctx.replay.basis.n_supported),
+                "pupil_scale": a["scale"], "gap_depth": a["gap_depth"],
                 "pupil_residual_before": a["pupil_before"][_face_order(ctx)],
-                "pupil_residual_after": a["pupil_after"][_face_order(ctx)], "fit_evaluations": a["nfev"],
-                "reference": ctx.replay.cal.reference, "reference_model_before": a["reference_before"],
-                "reference_model_after": a["reference_after"]}
+                "pupil_residual_after": a["pupil_after"][_face_order(ctx)]}
     ms = ctx.recording.set(name)
     if ms.kind == "zernike":
         return ctx.replay.replay_zernike(ms.frames[region["amplitude"]], ms.noll, int(cfg.study.n_iter), ctx.linear)
@@ -379,8 +431,11 @@ def compute(ctx, cfg, region, seeds) -> dict:
 
 
 def _face_order(ctx):
-    """Recording order of the pupil frames -> face order (QUADRANT_LABELS)."""
-    return [list(ctx.recording.pupil_quadrants).index(q) for q in QUADRANT_LABELS]
+    """Recording order of the pupil frames -> face order (:func:`~pipeline.bench.procedure.face_labels`)."""
+    rec = ctx.recording
+    if rec.sensor == "pyramid":
+        return [list(rec.pupil_quadrants).index(q) for q in QUADRANT_LABELS]
+    return list(range(len(rec.pupil_directions)))
 
 
 # -- summary ---------------------------------------------------------------------------------
@@ -392,25 +447,37 @@ def _r(v, nd=4):
 
 def summary(tree) -> dict:
     c = tree[CALIBRATION].dataset
-    faces = [str(f) for f in c["face"].values]
-    out = {"calibration": {
+    cal = {
         "reference_residual_nominal": _r(c["reference_residual_nominal"]),
         "reference_residual_before": _r(c["reference_residual_before"]),
         "reference_residual_after": _r(c["reference_residual_after"]),
         "pupil_diameter": _r(c["pupil_diameter"], 3), "pupil_diameter_calibrated": _r(c["pupil_diameter_calibrated"], 3),
-        "pupil_scale": _r(c["pupil_scale"], 5), "gap_depth": _r(c["gap_depth"], 3),
-        "face_tilts": {f: [_r(v, 3) for v in c["face_tilts"].values[i]] for i, f in enumerate(faces)},
-        "pupil_centres": {f: [_r(v, 3) for v in c["pupil_centres"].values[i]] for i, f in enumerate(faces)},
-        "apex_offset": [_r(v, 4) for v in c["apex_offset"].values],
-        "face_levels": {f: _r(c["face_levels"].values[i]) for i, f in enumerate(faces)},
-        "pupil_residual_before": _r(np.mean(c["pupil_residual_before"].values)),
-        "pupil_residual_after": _r(np.mean(c["pupil_residual_after"].values)),
+    }
+    if "dot_diameter" in c:
+        sensor = "zernike"
+        cal.update({"pupil_centre": [_r(v, 3) for v in c["pupil_centre"].values],
+                    "dot_diameter": _r(c["dot_diameter"]), "dot_phase": _r(c["dot_phase"]),
+                    "dot_offset": [_r(v, 4) for v in c["dot_offset"].values],
+                    "dot_diameter_nominal": _r(c["dot_diameter_nominal"]), "dot_phase_nominal": _r(c["dot_phase_nominal"])})
+    else:
+        faces = [str(f) for f in c["face"].values]
+        sensor = "pyramid" if len(faces) == 4 else "pyramid3"
+        cal.update({
+            "pupil_scale": _r(c["pupil_scale"], 5), "gap_depth": _r(c["gap_depth"], 3),
+            "face_tilts": {f: [_r(v, 3) for v in c["face_tilts"].values[i]] for i, f in enumerate(faces)},
+            "pupil_centres": {f: [_r(v, 3) for v in c["pupil_centres"].values[i]] for i, f in enumerate(faces)},
+            "apex_offset": [_r(v, 4) for v in c["apex_offset"].values],
+            "face_levels": {f: _r(c["face_levels"].values[i]) for i, f in enumerate(faces)},
+            "pupil_residual_before": _r(np.mean(c["pupil_residual_before"].values)),
+            "pupil_residual_after": _r(np.mean(c["pupil_residual_after"].values))})
+    cal.update({
         "fit_evaluations": int(c["fit_evaluations"]),
         "reference_residual_fitted": _r(c["reference_residual_fitted"]),
         "model_kept": MODELS[int(c["model_kept"])],
         "fit_limit_reached": bool(int(c["fit_limit_reached"])),
         "n_modes_supported": int(c["n_modes_supported"]),
-    }, "sets": {}}
+    })
+    out = {"sensor": sensor, "calibration": cal, "sets": {}}
     if out["calibration"]["fit_limit_reached"]:
         log.warning("bench_replay: the model fit stopped at its evaluation limit (%d evaluations, "
                     "study.fit_max_nfev), not at a minimum; the %s model is kept (reference residual %s)",
@@ -428,12 +495,17 @@ def summary(tree) -> dict:
                 "gs_wrapped": linear_range(a, ds["measured_gs_wrapped"].values),
                 "linear": linear_range(a, ds["measured_linear"].values)},
                 "image_residual": _r(np.median(ds["image_residual"].values))}
+            if "measured_analytic" in ds:
+                out["sets"][node.name]["linear_range"]["analytic"] = linear_range(a, ds["measured_analytic"].values)
+                out["sets"][node.name]["clipped_analytic"] = int(ds["clipped_analytic"].values.max())
             continue
         s = {"kind": "phase", "n_frames": int(ds.sizes["frame"])}
         for v in ("error_gs", "error_linear", "error_gs_interior", "error_linear_interior", "image_residual",
-                  "error_fgs", "error_fgs_interior", "image_residual_fgs"):
+                  "error_fgs", "error_fgs_interior", "image_residual_fgs", "error_analytic", "error_analytic_interior"):
             if v in ds:
                 s[v] = _r(np.median(ds[v].values))
+        if "clipped_analytic" in ds:
+            s["clipped_analytic"] = int(np.median(ds["clipped_analytic"].values))
         solvers = sorted(str(v)[len("phase_"):] for v in ds.data_vars if str(v).startswith("phase_")
                          and f"cost_{str(v)[len('phase_'):]}" in ds)
         for sv in solvers:
@@ -457,6 +529,12 @@ def summary(tree) -> dict:
                    "of the P x P grid (the disk less where the calibrated pupil amplitude is < 1/2: vanes, "
                    "obstruction, missing segments; interior: eroded by system.error_erosion_px)",
         "image_residual": "median relative L2 of the fitted model's image of the reconstruction against the frame",
+        "sensor": "the recording's sensor.kind (pyramid for a bench-recording/1); the paper's claims are judged "
+                  "on a 4-sided pyramid's recording only",
+        "dot_*": "zernike: the kept model's dot (diameter lambda/D, phase rad, offset of its centre from the PSF "
+                 "lambda/D) beside the manifest's nominal values",
+        "clipped_analytic": "zernike: pupil pixels beyond the analytic formula's turning point (a set's: its "
+                            "median over frames; a Zernike ramp's: the largest)",
     }
     out["paper"] = PAPER
     return out
@@ -500,14 +578,24 @@ def _bench_200_vs_2000(s):
     return C.banded(worst, 0.02, 0.05), "ε at 200 vs 2000 it.: " + ", ".join(rows)
 
 
+def _pyramid_only(judge):
+    """The paper's bench is a 4-sided pyramid's: another sensor's recording does not judge its claims."""
+    def on_a_pyramid(s):
+        sensor = s.get("sensor", "pyramid")
+        if sensor != "pyramid":
+            return C.NOT_RUN, f"the recording is a {sensor}'s (the paper's claims are a 4-sided pyramid's)"
+        return judge(s)
+    return on_a_pyramid
+
+
 CLAIMS = (
     C.Claim("bench_replay", "the model calibrated from 4 pupil frames reproduces the measured images",
             "the simulated image of the reconstruction matches the measured one",
-            "✔ best set's relative L2 ≤ 0.1, ≈ ≤ 0.2", _bench_image_matches),
+            "✔ best set's relative L2 ≤ 0.1, ≈ ≤ 0.2", _pyramid_only(_bench_image_matches)),
     C.Claim("bench_replay", "GS's dynamic range is larger than the linear reconstructor's on the bench",
-            "larger", "✔ at least 2× (Z19), ≈ larger", _bench_range),
+            "larger", "✔ at least 2× (Z19), ≈ larger", _pyramid_only(_bench_range)),
     C.Claim("bench_replay", "200 and 2000 GS iterations give highly similar results on the bench",
-            "highly similar", "✔ |Δε| ≤ 0.02 on every set, ≈ ≤ 0.05", _bench_200_vs_2000),
+            "highly similar", "✔ |Δε| ≤ 0.02 on every set, ≈ ≤ 0.05", _pyramid_only(_bench_200_vs_2000)),
 )
 
 
@@ -528,7 +616,10 @@ def solvers_table(summary: dict) -> dict | None:
             rows.append([name, sv] + ["—" if e.get(b) is None else f"{e[b]:.3g}" for b in budgets])
     if not rows:
         return None
-    note = ("The paper's claims above are judged on GS alone. Beside it, the solvers of docs/solvers.md "
+    sensor = summary.get("sensor", "pyramid")
+    mask = "" if sensor == "pyramid" else (f"The recording is a {sensor}'s: the paper's bench claims above are a "
+                                           "4-sided pyramid's and are not judged on it. ")
+    note = (mask + "The paper's claims above are judged on GS alone. Beside it, the solvers of docs/solvers.md "
             "(study.solvers) on the same frames through the same fitted model, at equal cost: the columns are "
             "budgets in iteration-equivalents (GS iterations for GS). Median eps over the set's frames, full pupil. "
             "The paper's '200 and 2000 iterations give highly similar results' reads, for each solver, as its two "

@@ -32,8 +32,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import ndimage
 
-from pipeline.bench.pupil_location import check_layout, locate_pupil
-from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FocalMask
+from pipeline.bench.pupil_location import check_layout, check_triangle_layout, locate_pupil
+from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FacetedPyramid, FocalMask
 from pipeline.optics.pwfs import PyramidModel
 
 #: Default relative tolerance of the located pupil diameter against the manifest's ``pupil.diameter_px``.
@@ -49,8 +49,9 @@ class BenchGeometry:
 
     Attributes
     ----------
-    tilts_px : ndarray, shape (4, 2)
-        Per face (:data:`pipeline.optics.mask.QUADRANTS` order), the (x, y)
+    tilts_px : ndarray, shape (4, 2) or (3, 2)
+        Per face (:data:`pipeline.optics.mask.QUADRANTS` order for a pyramid, the
+        recording's ``pupil_directions`` order for a 3-sided one), the (x, y)
         displacement of its pupil image from the model pupil's centre on the
         grid, pixels.
     apex_offset : (float, float)
@@ -73,10 +74,29 @@ class BenchGeometry:
 
     @classmethod
     def from_vector(cls, v, gap_depth: float = 1.0) -> "BenchGeometry":
-        """From :meth:`vector`'s 11 numbers (8 tilts, apex offset, log scale); ``gap_depth`` apart."""
+        """From :meth:`vector`'s 2k + 3 numbers (2k tilts, apex offset, log scale); ``gap_depth`` apart."""
         v = np.asarray(v, float)
-        return cls(tilts_px=v[:8].reshape(4, 2), apex_offset=(float(v[8]), float(v[9])), scale=float(np.exp(v[10])),
-                   gap_depth=float(gap_depth))
+        t = v.size - 3
+        return cls(tilts_px=v[:t].reshape(t // 2, 2), apex_offset=(float(v[t]), float(v[t + 1])),
+                   scale=float(np.exp(v[t + 2])), gap_depth=float(gap_depth))
+
+
+def bench_mask(tilts):
+    """The pyramid of these tilts (pupil diameters, one row per face): four faces by quadrant
+    (:class:`~pipeline.optics.mask.FocalMask`), three by sector (:class:`~pipeline.optics.mask.FacetedPyramid`)."""
+    tilts = np.asarray(tilts, float)
+    return FocalMask(tilts) if len(tilts) == 4 else FacetedPyramid(tilts)
+
+
+def face_pushes(recording) -> tuple:
+    """The calibration pushes in face order: the quadrant labels of a pyramid (:data:`QUADRANTS`), the
+    directions (degrees) of a 3-sided one (its faces are in the recording's order)."""
+    return QUADRANTS if recording.sensor == "pyramid" else tuple(recording.pupil_directions)
+
+
+def recording_pushes(recording) -> tuple:
+    """The calibration pushes in the recording's frame order (quadrant labels or directions, degrees)."""
+    return tuple(recording.pupil_quadrants) if recording.sensor == "pyramid" else tuple(recording.pupil_directions)
 
 
 @dataclass
@@ -108,6 +128,10 @@ class Calibration:
     dark : ndarray or None
     dtype, fft_backend
         Precision and FFT library (a name or a plan per length) of the models it builds.
+    pupil_offset : (float, float)
+        The pupil's centre (x, y) from its array's centre ``(n_pupil - 1) / 2``, pixels: 0 for a
+        pyramid (its pupil images' common displacement is in the tilts), the located sub-pixel
+        position for a Zernike WFS's single image.
     """
 
     n_fft: int
@@ -122,6 +146,7 @@ class Calibration:
     dark: np.ndarray | None = None
     dtype: object = np.complex64
     fft_backend: object = "auto"
+    pupil_offset: tuple = (0.0, 0.0)
 
     @property
     def n_pupil(self) -> int:
@@ -189,7 +214,7 @@ class Calibration:
         g = self.geometry if geometry is None else geometry
         p = self.n_pupil
         # Tilts in the model's units (its own array's diameter); the apex in its lambda/D.
-        mask = FocalMask(np.asarray(g.tilts_px) / p)
+        mask = bench_mask(np.asarray(g.tilts_px) / p)
         d = self.diameter * g.scale
         apex = tuple(-np.asarray(g.apex_offset) * p / d)
         return PyramidModel(self.pupil_amplitude(g), mask, n_fft=self.n_fft, dtype=self.dtype,
@@ -199,29 +224,45 @@ class Calibration:
         """(x, y) of the model pupil's pixels from its centre, in calibrated pupil diameters."""
         g = self.geometry if geometry is None else geometry
         c = np.arange(self.n_pupil) - (self.n_pupil - 1) / 2
-        x, y = np.meshgrid(c, c)
+        x, y = np.meshgrid(c - self.pupil_offset[0], c - self.pupil_offset[1])
         d = self.diameter * g.scale
         return x / d, y / d
 
     def push_phases(self, offset_lambda_over_d: float, quadrants, geometry=None) -> np.ndarray:
-        """Tip/tilt phases (4, P, P) that push the PSF ``offset`` lambda/D towards each quadrant label.
+        """Tip/tilt phases (k, P, P) that push the PSF ``offset`` lambda/D towards each quadrant label
+        (``"+x+y"``, ...: along the diagonal) or each direction (a number: degrees from +x towards +y).
 
         The model's focal field spans +-P/2 lambda/D; a push beyond P/5 would put the PSF's halo
         across the edge of that field (and the tilt near the pupil grid's Nyquist limit), so the
         push is capped there (20 lambda/D stays exact for SEAL's 106 px).
         """
         x, y = self.pupil_coordinates(geometry)
-        a = min(offset_lambda_over_d, self.n_pupil / 5) / np.sqrt(2)
+        reach = min(offset_lambda_over_d, self.n_pupil / 5)
+        a = reach / np.sqrt(2)
         out = []
         for label in quadrants:
-            sx, sy = (1 if label[0] == "+" else -1), (1 if label[2] == "+" else -1)
-            out.append(2 * np.pi * a * (sx * x + sy * y))
+            if isinstance(label, str):
+                sx, sy = (1 if label[0] == "+" else -1), (1 if label[2] == "+" else -1)
+                out.append(2 * np.pi * a * (sx * x + sy * y))
+            else:
+                t = np.deg2rad(float(label))
+                out.append(2 * np.pi * reach * (np.cos(t) * x + np.sin(t) * y))
         return np.array(out)
+
+    def incoherent_grid(self) -> np.ndarray | None:
+        """Light the model adds to its coherent image on the grid (n_fft, n_fft), or None (a pyramid's: none)."""
+        return None
+
+    def model_image(self, model, phase) -> np.ndarray:
+        """The model's image on its grid (..., n_fft, n_fft): ``model.image(phase)`` plus :meth:`incoherent_grid`."""
+        image = model.image(phase)
+        extra = self.incoherent_grid()
+        return image if extra is None else image + extra.astype(image.dtype)
 
     def gain(self, model: PyramidModel | None = None) -> float:
         """Model intensity units per count: the model's flat image over the detector / the reference's sum."""
         model = self.model() if model is None else model
-        flat = self.to_detector(model.image(np.zeros((self.n_pupil,) * 2)))
+        flat = self.to_detector(self.model_image(model, np.zeros((self.n_pupil,) * 2)))
         return float(flat.sum() / self.reference.sum())
 
 
@@ -263,7 +304,7 @@ def clear_model(n_fft: int, n_pupil: int, diameter: float, tilts_px) -> PyramidM
     tilts: its pushed images are what the calibration frames of a clear pupil would show."""
     # Amplitude sqrt(area fraction): a pixel half covered then holds half the light, as on a detector.
     disk = np.sqrt(grey_disk(n_pupil, diameter))
-    return PyramidModel(disk, FocalMask(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
+    return PyramidModel(disk, bench_mask(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
 
 
 def edge_bias(clear: list, diameter: float) -> float:
@@ -284,11 +325,12 @@ def _grid_size(located_diameter: float) -> int:
 
 
 def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> list:
-    """The four located pupil images (recording order), checked against the manifest.
+    """The located pupil images of the pushed frames (recording order), checked against the manifest.
 
     Each image's diameter must be within ``diameter_tolerance`` (relative) of the manifest's
-    ``pupil.diameter_px``, and the four centres a square layout in ``pupil_quadrants``' order
-    (:func:`~pipeline.bench.pupil_location.check_layout`).
+    ``pupil.diameter_px``; the four centres of a pyramid a square layout in ``pupil_quadrants``'
+    order (:func:`~pipeline.bench.pupil_location.check_layout`), the three of a 3-sided one a
+    triangle with each image towards its push (:func:`~pipeline.bench.pupil_location.check_triangle_layout`).
 
     Raises
     ------
@@ -297,22 +339,21 @@ def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> l
     """
     dark = 0 if recording.dark is None else recording.dark
     nominal_d = float(recording.diameter_px)
+    labels = recording_pushes(recording)
     out = []
-    for k, label in enumerate(recording.pupil_quadrants):
-        where = f"calibration.pupil_frames[{k}] ({label})"
+    for k, label in enumerate(labels):
+        where = f"calibration.pupil_frames[{k}] ({label if isinstance(label, str) else f'{label:g} deg'})"
         im = locate_pupil(recording.pupil_frames[k] - dark, name=where, diameter_guess=nominal_d)
         if abs(im.diameter / nominal_d - 1) > diameter_tolerance:
             raise ValueError(f"{where}: the located pupil is {im.diameter:.1f} px across, the manifest's "
                              f"pupil.diameter_px is {nominal_d:g} (tolerance {diameter_tolerance:.0%}, "
                              f"study.diameter_tolerance widens it)")
         out.append(im)
-    check_layout([im.centre for im in out], recording.pupil_quadrants, [im.diameter for im in out])
+    if recording.sensor == "pyramid":
+        check_layout([im.centre for im in out], recording.pupil_quadrants, [im.diameter for im in out])
+    else:
+        check_triangle_layout([im.centre for im in out], recording.pupil_directions, [im.diameter for im in out])
     return out
-
-
-def pupil_grid_size(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> int:
-    """Pixels across the model pupil :func:`calibrate` will build for ``recording``."""
-    return _grid_size(float(np.mean([im.diameter for im in pupil_images(recording, diameter_tolerance)])))
 
 
 def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "auto",
@@ -332,9 +373,10 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     dark = recording.dark
     frames = recording.pupil_frames - (0 if dark is None else dark)
     images = pupil_images(recording, diameter_tolerance)
-    face = [QUADRANTS.index(q) for q in recording.pupil_quadrants]
-    centres = np.zeros((4, 2))
-    levels = np.zeros(4)
+    pushes = face_pushes(recording)
+    face = [pushes.index(q) for q in recording_pushes(recording)]
+    centres = np.zeros((len(face), 2))
+    levels = np.zeros(len(face))
     for k, im in zip(face, images):
         centres[k], levels[k] = im.centre, im.level
     located = float(np.mean([im.diameter for im in images]))
@@ -353,7 +395,7 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
                       levels=levels / levels.mean(), origin=origin, detector_shape=tuple(recording.detector_shape),
                       geometry=BenchGeometry(tilts_px=tilts), reference=ref, dark=dark, dtype=dtype,
                       fft_backend=fft_backend)
-    pushes = cal.push_phases(recording.offset_lambda_over_d, QUADRANTS)
+    pushes = cal.push_phases(recording.offset_lambda_over_d, pushes)
     model = clear_model(n_fft, n_pupil, located, tilts)
     clear = [locate_pupil(im, diameter_guess=located) for im in model.image(pushes)]
     cal.diameter = located - edge_bias(clear, located)
@@ -422,13 +464,23 @@ def measured_structure(intensity, model: PyramidModel, push_phases, centres, lev
     return s
 
 
-def nominal(cal: Calibration, diameter_px: float) -> Calibration:
+def nominal(cal: Calibration, diameter_px: float, directions=None) -> Calibration:
     """What one would model without calibration: a clear disk of the nominal diameter and a
-    perfect pyramid of the measured mean separation on the measured centre, apex on axis."""
-    signs = QUADRANT_SIGNS
+    perfect pyramid of the measured mean separation on the measured centre, apex on axis.
+
+    ``directions`` (degrees): a 3-sided pyramid's faces, whose perfect images sit at the measured
+    mean distance from their centre along these directions.
+    """
     t = cal.geometry.tilts_px
     mean = t.mean(axis=0)
-    orient = 1.0 if np.sum((t - mean) * signs) >= 0 else -1.0
-    half = np.mean(np.abs(t - mean))
+    if len(t) == 4:
+        signs = QUADRANT_SIGNS
+        orient = 1.0 if np.sum((t - mean) * signs) >= 0 else -1.0
+        half = np.mean(np.abs(t - mean))
+        tilts = mean + orient * half * signs
+    else:
+        a = np.deg2rad(np.asarray(directions, float))
+        r = np.mean(np.hypot(*(t - mean).T))
+        tilts = mean + r * np.stack([np.cos(a), np.sin(a)], axis=1)
     return replace(cal, structure=np.ones_like(cal.structure), diameter=float(diameter_px),
-                   geometry=BenchGeometry(tilts_px=mean + orient * half * signs))
+                   geometry=BenchGeometry(tilts_px=tilts))

@@ -27,10 +27,16 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from pipeline.bench.calibration import BenchGeometry, Calibration, relative_residual
+from pipeline.bench.calibration import BenchGeometry, Calibration, recording_pushes, relative_residual
 
-#: Parameter scales of the normalised fit vector: 8 tilts (px), apex offset (lambda/D), log scale.
-SCALES = np.array([0.05] * 8 + [0.005, 0.005, 0.001])
+
+def scales(n_faces: int) -> np.ndarray:
+    """Parameter scales of the normalised fit vector: 2 k tilts (px), apex offset (lambda/D), log scale."""
+    return np.array([0.05] * (2 * n_faces) + [0.005, 0.005, 0.001])
+
+
+#: :func:`scales` of a 4-sided pyramid.
+SCALES = scales(4)
 #: Gap depths tried on the reference after the least squares.
 GAP_DEPTHS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
@@ -68,20 +74,20 @@ class FitResult:
 
 
 def _frames(cal: Calibration, recording) -> np.ndarray:
-    """Reference then the four pupil frames, dark-subtracted: the fit's data (5, rows, cols)."""
+    """Reference then the pupil frames, dark-subtracted: the fit's data (1 + k, rows, cols)."""
     return np.concatenate([cal.reference[None], cal.subtract_dark(recording.pupil_frames)])
 
 
 def model_frames(cal: Calibration, recording, geometry: BenchGeometry | None = None) -> np.ndarray:
-    """The model's reference and pupil frames over the detector, (5, rows, cols)."""
+    """The model's reference and pupil frames over the detector, (1 + k, rows, cols)."""
     g = cal.geometry if geometry is None else geometry
     phases = np.concatenate([np.zeros((1, cal.n_pupil, cal.n_pupil)),
-                             cal.push_phases(recording.offset_lambda_over_d, recording.pupil_quadrants, g)])
+                             cal.push_phases(recording.offset_lambda_over_d, recording_pushes(recording), g)])
     return cal.to_detector(cal.model(g).image(phases))
 
 
 def residuals(cal: Calibration, recording, geometry: BenchGeometry | None = None) -> np.ndarray:
-    """Relative L2 residuals (5,) of the reference and the pupil frames."""
+    """Relative L2 residuals (1 + k,) of the reference and the pupil frames."""
     return relative_residual(model_frames(cal, recording, geometry), _frames(cal, recording))
 
 
@@ -116,9 +122,12 @@ def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, worker
     data = _frames(cal, recording)
     norm = data / data.sum(axis=(-2, -1), keepdims=True)
     scale = np.sqrt((norm**2).sum(axis=(-2, -1)))
-    weights = np.array([1.0] + [pupil_weight] * 4)
+    n_faces = len(cal.geometry.tilts_px)
+    weights = np.array([1.0] + [pupil_weight] * n_faces)
+    step = SCALES if n_faces == 4 else scales(n_faces)
     before = residuals(cal, recording)
     v0 = cal.geometry.vector()
+    apex = slice(2 * n_faces, 2 * n_faces + 2)
     gap = cal.geometry.gap_depth
     flat = np.zeros((cal.n_pupil,) * 2)
 
@@ -130,7 +139,7 @@ def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, worker
     for ax in np.linspace(-apex_search, apex_search, apex_steps):
         for ay in np.linspace(-apex_search, apex_search, apex_steps):
             v = v0.copy()
-            v[8:10] = ax, ay
+            v[apex] = ax, ay
             grid.append(v)
     best, best_r = v0.copy(), before[0]
     for v, r in zip(grid, workers(lambda v: reference_residual(BenchGeometry.from_vector(v, gap)), grid)):
@@ -139,14 +148,14 @@ def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, worker
     start = best
 
     def fun(x):
-        g = BenchGeometry.from_vector(start + x * SCALES, gap)
+        g = BenchGeometry.from_vector(start + x * step, gap)
         m = model_frames(work, recording, g)
         m = m / m.sum(axis=(-2, -1), keepdims=True)
         return (np.sqrt(weights)[:, None, None] * (m - norm) / scale[:, None, None]).ravel()
 
     sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev,
                         workers=workers)
-    geometry = BenchGeometry.from_vector(start + sol.x * SCALES, gap)
+    geometry = BenchGeometry.from_vector(start + sol.x * step, gap)
     depth = min(GAP_DEPTHS, key=lambda d: reference_residual(replace(geometry, gap_depth=d)))
     fitted = replace(cal, geometry=replace(geometry, gap_depth=float(depth)))
     after = residuals(fitted, recording)

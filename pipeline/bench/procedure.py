@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.bench.calibration import (DIAMETER_TOLERANCE, BenchGeometry, Calibration, calibrate, nominal,
-                                        relative_residual)
+from pipeline.bench.calibration import (DIAMETER_TOLERANCE, BenchGeometry, Calibration, _grid_size, calibrate,
+                                        nominal, pupil_images, relative_residual)
+from pipeline.bench.recording import QUADRANT_LABELS
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
 
@@ -22,6 +23,34 @@ from pipeline.bench.fit import model_frames
 MODELS = ("nominal", "calibrated", "fitted")
 #: Changes whenever the procedure's numbers do (part of a cached calibration's key).
 PROCEDURE_VERSION = 2
+
+
+def face_labels(recording) -> list:
+    """The faces of the recording's mask, in the order the calibration stores them: the quadrant labels of
+    a pyramid, the push directions (degrees, as text) of a 3-sided one, none for a Zernike WFS."""
+    if recording.sensor == "pyramid":
+        return list(QUADRANT_LABELS)
+    return [f"{d:g}" for d in recording.pupil_directions]
+
+
+def pupil_grid_size(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> int:
+    """Pixels across the model pupil :func:`calibrate_and_fit` builds for ``recording`` (any sensor)."""
+    if recording.sensor == "zernike":
+        from pipeline.bench.zernike_calibration import clear_pupil_image
+
+        return _grid_size(clear_pupil_image(recording, diameter_tolerance).diameter)
+    return _grid_size(float(np.mean([im.diameter for im in pupil_images(recording, diameter_tolerance)])))
+
+
+def calibrate_only(recording, n_fft: int, dtype=np.complex64, fft_backend="auto",
+                   diameter_tolerance: float = DIAMETER_TOLERANCE) -> Calibration:
+    """The calibrated model of any sensor's recording, without the fit (every refusal of the calibration)."""
+    if recording.sensor == "zernike":
+        from pipeline.bench.zernike_calibration import calibrate_zernike
+
+        return calibrate_zernike(recording, n_fft, dtype=dtype, fft_backend=fft_backend,
+                                 diameter_tolerance=diameter_tolerance)
+    return calibrate(recording, n_fft, dtype=dtype, fft_backend=fft_backend, diameter_tolerance=diameter_tolerance)
 
 
 def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="auto", fit: bool = True,
@@ -44,6 +73,9 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
     threads : int
         Threads of the fit (:func:`pipeline.bench.fit.fit`; no number depends on it).
 
+    A Zernike WFS recording is calibrated by
+    :func:`pipeline.bench.zernike_calibration.calibrate_and_fit_zernike` (its arrays are named there).
+
     Returns
     -------
     dict of ndarray
@@ -55,9 +87,14 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
         residuals (``pupil_before``, ``pupil_after``, recording order), the flat images in counts
         (``reference_before``, ``reference_after``), ``nfev`` and ``fit_limit_reached``.
     """
+    if recording.sensor == "zernike":
+        from pipeline.bench.zernike_calibration import calibrate_and_fit_zernike
+
+        return calibrate_and_fit_zernike(recording, n_fft, dtype=dtype, fft_backend=fft_backend, fit=fit,
+                                         max_nfev=max_nfev, diameter_tolerance=diameter_tolerance, threads=threads)
     cal = calibrate(recording, n_fft, dtype=dtype, fft_backend=fft_backend, diameter_tolerance=diameter_tolerance)
     res = fit_model(cal, recording, max_nfev=max_nfev, threads=threads) if fit else None
-    nom = nominal(cal, recording.diameter_px)
+    nom = nominal(cal, recording.diameter_px, recording.pupil_directions or None)
     frames = {"nominal": model_frames(nom, recording), "calibrated": model_frames(cal, recording)}
     models = {"nominal": nom, "calibrated": cal}
     if res is not None and res.kept == "fitted":
@@ -88,6 +125,10 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
 
 def kept_model(arrays: dict, recording, n_fft: int, dtype=np.complex64, fft_backend="auto") -> Calibration:
     """The :class:`Calibration` of the kept model, rebuilt from :func:`calibrate_and_fit`'s arrays."""
+    if recording.sensor == "zernike":
+        from pipeline.bench.zernike_calibration import kept_zernike_model
+
+        return kept_zernike_model(arrays, recording, n_fft, dtype=dtype, fft_backend=fft_backend)
     ref = recording.reference - (0 if recording.dark is None else recording.dark)
     return Calibration(n_fft=int(n_fft), structure=np.asarray(arrays["structure"]),
                        diameter=float(arrays["diameter"]), centres=np.asarray(arrays["centres"]),

@@ -268,3 +268,48 @@ def check_layout(centres, labels, diameters=None, tolerance: float = LAYOUT_TOLE
     if bad:
         raise ValueError(f"calibration.pupil_quadrants: the four pupil images are not a square pyramid layout in "
                          f"the labels' order ({'; '.join(bad)}; tolerance {tolerance:.0%}): {where}")
+
+
+def check_triangle_layout(centres, directions, diameters=None, tolerance: float = LAYOUT_TOLERANCE) -> None:
+    """Refuse three image centres that are not a 3-sided pyramid's layout for their push directions.
+
+    The images of a 3-sided pyramid sit at the corners of an equilateral triangle around the
+    undeviated pupil, each displaced along the direction its frame's PSF was pushed (the face
+    the PSF lands on deviates the beam towards that side).
+
+    Parameters
+    ----------
+    centres : ndarray, shape (3, 2)
+        Located centres (x, y), in the order of ``directions``.
+    directions : sequence of float
+        Degrees from +x towards +y: where each frame's PSF was pushed.
+    diameters : sequence of float, optional
+        The images' diameters: images closer than half a diameter are one image located twice.
+    tolerance : float
+        Relative tolerance on the sides; each image's direction from the triangle's centre must be
+        within ``tolerance`` of a turn (36 degrees at 10 %) of its push's.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``calibration.pupil_directions`` (or ``calibration.pupil_frames``) and the numbers.
+    """
+    c = np.asarray(centres, float)
+    where = "; ".join(f"{d:g} deg ({v[0]:.1f}, {v[1]:.1f})" for d, v in zip(directions, c))
+    sides = [float(np.linalg.norm(c[k] - c[(k + 1) % 3])) for k in range(3)]
+    if diameters is not None and min(sides) < 0.5 * float(np.mean(diameters)):
+        raise ValueError(f"calibration.pupil_frames: two frames show the same pupil image ({where})")
+    s = float(np.mean(sides))
+    if max(abs(v / s - 1) for v in sides) > tolerance:
+        raise ValueError(f"calibration.pupil_directions: the three pupil images are not an equilateral triangle "
+                         f"(sides {', '.join(f'{v:.1f}' for v in sides)} px; tolerance {tolerance:.0%}): {where}")
+    rel = c - c.mean(axis=0)
+    seen = np.rad2deg(np.arctan2(rel[:, 1], rel[:, 0]))
+    off = (seen - np.asarray(directions, float) + 180) % 360 - 180
+    if np.max(np.abs(off)) > 360 * tolerance:
+        if np.all(np.abs((off + 360) % 360 - 180) < 360 * tolerance):
+            why = "each sits opposite to its push (a mirrored 3-sided pyramid is not modelled)"
+        else:
+            why = "they do not sit towards their pushes in the directions' order"
+        raise ValueError(f"calibration.pupil_directions: {why}: seen at "
+                         f"{', '.join(f'{v:.0f}' for v in seen)} deg: {where}")

@@ -1,4 +1,10 @@
-"""Reading and writing bench recordings (``bench-recording/1``, ``shared/recording-format.md``).
+"""Reading and writing bench recordings (``bench-recording/1`` and ``/2``, ``shared/recording-format.md``).
+
+Version 2 names the sensor (``sensor.kind``: ``pyramid``, ``pyramid3`` or
+``zernike``) and its calibration frames: four pushed pupil frames for the
+pyramid (as version 1), three labelled by the push's direction for the
+3-sided pyramid, a clear-pupil frame for the Zernike WFS. A version-1
+recording reads as a version-2 ``pyramid`` one.
 
 A recording is a directory holding ``recording.yaml`` (the manifest, read
 with YAML's safe loader only) and FITS frames (read with astropy, never
@@ -23,6 +29,11 @@ import yaml
 from pipeline.optics.mask import QUADRANTS
 
 FORMAT = "bench-recording/1"
+FORMAT_2 = "bench-recording/2"
+#: The format strings a reader takes, by version.
+FORMATS = {FORMAT: 1, FORMAT_2: 2}
+#: ``sensor.kind`` of a version-2 recording (the mask kinds of ``system.mask.kind`` a bench can record).
+SENSORS = ("pyramid", "pyramid3", "zernike")
 MANIFEST = "recording.yaml"
 #: The quadrant labels of ``calibration.pupil_quadrants`` (x = columns, y = rows): the mask's face order.
 QUADRANT_LABELS = QUADRANTS
@@ -78,13 +89,24 @@ class Recording:
     dark : ndarray or None, shape (rows, cols)
     diameter_px : float
         Nominal pupil diameter on the detector, pixels.
-    pupil_frames : ndarray, shape (4, rows, cols)
+    pupil_frames : ndarray or None, shape (4 or 3, rows, cols)
+        The pushed pupil frames (pyramids; None for a Zernike WFS).
     pupil_quadrants : tuple of str
-        Per pupil frame, the direction the PSF was pushed (:data:`QUADRANT_LABELS`).
+        Per pupil frame, the direction the PSF was pushed (:data:`QUADRANT_LABELS`; pyramid only, else empty).
     offset_lambda_over_d : float
         How far it was pushed, lambda/D (20 when the manifest does not say).
     reference : ndarray, shape (rows, cols)
-        The flat (best-flat) wavefront.
+        The flat (best-flat) wavefront (for a Zernike WFS: dot in the beam).
+    sensor : str
+        :data:`SENSORS`: ``pyramid`` for every version-1 recording.
+    version : int
+        The manifest's format version (1 or 2).
+    pupil_directions : tuple of float
+        ``pyramid3``: per pupil frame, the push's direction, degrees counter-clockwise from +x towards +y.
+    clear_pupil : ndarray or None, shape (rows, cols)
+        ``zernike``: the pupil imaged with the dot out of the beam (any scale).
+    dot_diameter, dot_phase : float or None
+        ``zernike``: the dot's nominal diameter (lambda/D at ``wavelength``) and phase delay (radians).
     sets : list of MeasurementSet
     focal_sampling : float or None
         Shannon factor of the PSF camera, if any.
@@ -105,6 +127,12 @@ class Recording:
     sets: list = field(default_factory=list)
     focal_sampling: float | None = None
     digest: str = ""
+    sensor: str = "pyramid"
+    version: int = 1
+    pupil_directions: tuple = ()
+    clear_pupil: np.ndarray | None = None
+    dot_diameter: float | None = None
+    dot_phase: float | None = None
 
     @property
     def pupil_px(self) -> int:
@@ -233,9 +261,11 @@ def read_recording(folder) -> Recording:
         raise RecordingError(f"{r.manifest_path}: expected a mapping at the top level")
     fmt = m.get("format")
     if fmt is None:
-        r.fail("format", f"missing (expected {FORMAT!r})")
-    if fmt != FORMAT:
-        r.fail("format", f"unknown format {fmt!r} (expected {FORMAT!r})")
+        r.fail("format", f"missing (expected one of {list(FORMATS)})")
+    if fmt not in FORMATS:
+        r.fail("format", f"unknown format {fmt!r} (expected one of {list(FORMATS)})")
+    version = FORMATS[fmt]
+    sensor = _sensor(r, m, version)
 
     wavelength = r.number(r.get(m, "wavelength", "wavelength"), "wavelength")
     det = r.get(m, "detector", "detector")
@@ -251,20 +281,7 @@ def read_recording(folder) -> Recording:
     diameter = r.number(r.get(r.get(m, "pupil", "pupil"), "diameter_px", "pupil.diameter_px"), "pupil.diameter_px")
 
     cal = r.get(m, "calibration", "calibration")
-    pf_name = r.get(cal, "pupil_frames", "calibration.pupil_frames")
-    pupil_frames = r.detector(r.fits(pf_name, "calibration.pupil_frames", 3), "calibration.pupil_frames",
-                              pf_name, shape)
-    if pupil_frames.shape[0] != 4:
-        r.fail("calibration.pupil_frames", f"expected 4 frames (one per quadrant), got {pupil_frames.shape[0]}",
-               r.resolve(pf_name, "calibration.pupil_frames"))
-    quadrants = r.get(cal, "pupil_quadrants", "calibration.pupil_quadrants")
-    if not isinstance(quadrants, list) or len(quadrants) != 4:
-        r.fail("calibration.pupil_quadrants", f"expected 4 labels, one per pupil frame, got {quadrants!r}")
-    for q in quadrants:
-        if q not in QUADRANT_LABELS:
-            r.fail("calibration.pupil_quadrants", f"unknown label {q!r} (expected one of {list(QUADRANT_LABELS)})")
-    if len(set(quadrants)) != 4:
-        r.fail("calibration.pupil_quadrants", f"repeated label in {quadrants!r}")
+    frames_cal = _calibration_frames(r, cal, sensor["kind"], shape)
     offset = r.get(cal, "offset_lambda_over_d", "calibration.offset_lambda_over_d", required=False)
     offset = 20.0 if offset is None else r.number(offset, "calibration.offset_lambda_over_d")
     ref_name = r.get(cal, "reference", "calibration.reference")
@@ -330,9 +347,81 @@ def read_recording(folder) -> Recording:
         digest.update(f.name.encode())
         digest.update(f.read_bytes())
     return Recording(path=folder, name=str(m.get("name") or folder.name), wavelength=wavelength,
-                     detector_shape=shape, dark=dark, diameter_px=diameter, pupil_frames=pupil_frames,
-                     pupil_quadrants=tuple(quadrants), offset_lambda_over_d=offset, reference=reference,
-                     sets=sets, focal_sampling=sampling, digest=digest.hexdigest())
+                     detector_shape=shape, dark=dark, diameter_px=diameter, offset_lambda_over_d=offset,
+                     reference=reference, sets=sets, focal_sampling=sampling, digest=digest.hexdigest(),
+                     version=version, sensor=sensor["kind"], dot_diameter=sensor.get("dot_diameter"),
+                     dot_phase=sensor.get("dot_phase"), **frames_cal)
+
+
+def _sensor(r: _Reader, m: dict, version: int) -> dict:
+    """The ``sensor`` block: ``{"kind": ...}`` (and the dot's nominal parameters for a Zernike WFS)."""
+    if version == 1:
+        if "sensor" in m:
+            r.fail("sensor", "a bench-recording/1 has no sensor block (it is a pyramid's): use format "
+                             f"{FORMAT_2!r}")
+        return {"kind": "pyramid"}
+    block = r.get(m, "sensor", "sensor")
+    kind = r.get(block, "kind", "sensor.kind")
+    if kind not in SENSORS:
+        r.fail("sensor.kind", f"unknown sensor {kind!r} (expected one of {list(SENSORS)})")
+    out = {"kind": kind}
+    dot_keys = ("dot_diameter", "dot_phase")
+    if kind != "zernike":
+        for key in dot_keys:
+            if key in block:
+                r.fail(f"sensor.{key}", f"only a zernike sensor has a dot, this one is a {kind!r}")
+        return out
+    d = r.number(r.get(block, "dot_diameter", "sensor.dot_diameter"), "sensor.dot_diameter", positive=False)
+    if not d > 0:
+        r.fail("sensor.dot_diameter", f"must be > 0 lambda/D, got {d:g}")
+    theta = r.number(r.get(block, "dot_phase", "sensor.dot_phase"), "sensor.dot_phase", positive=False)
+    if not 0 < theta < 2 * math.pi:
+        r.fail("sensor.dot_phase", f"must be in (0, 2 pi) radians, got {theta:g}")
+    return {**out, "dot_diameter": d, "dot_phase": theta}
+
+
+def _calibration_frames(r: _Reader, cal: dict, kind: str, shape) -> dict:
+    """The calibration frames of ``kind`` (Recording's ``pupil_frames``, ``pupil_quadrants``,
+    ``pupil_directions``, ``clear_pupil``), every refusal of the format's list."""
+    key_q, key_d, key_f = "calibration.pupil_quadrants", "calibration.pupil_directions", "calibration.pupil_frames"
+    if kind == "zernike":
+        for key in ("pupil_frames", "pupil_quadrants", "pupil_directions"):
+            if isinstance(cal, dict) and key in cal:
+                r.fail(f"calibration.{key}", "a zernike recording has no pushed pupil frames: its pupil is "
+                                             "calibration.clear_pupil")
+        name = r.get(cal, "clear_pupil", "calibration.clear_pupil")
+        clear = r.detector(r.fits(name, "calibration.clear_pupil", 2), "calibration.clear_pupil", name, shape)
+        return {"pupil_frames": None, "pupil_quadrants": (), "clear_pupil": clear}
+    if isinstance(cal, dict) and "clear_pupil" in cal:
+        r.fail("calibration.clear_pupil", f"only a zernike recording has a clear pupil frame, this is a {kind!r}")
+    n_faces = 4 if kind == "pyramid" else 3
+    pf_name = r.get(cal, "pupil_frames", key_f)
+    frames = r.detector(r.fits(pf_name, key_f, 3), key_f, pf_name, shape)
+    if frames.shape[0] != n_faces:
+        r.fail(key_f, f"expected {n_faces} frames (one per face of the {kind!r}), got {frames.shape[0]}",
+               r.resolve(pf_name, key_f))
+    if kind == "pyramid":
+        if key_d.split(".")[1] in cal:
+            r.fail(key_d, "a 4-sided pyramid's frames are labelled by calibration.pupil_quadrants")
+        quadrants = r.get(cal, "pupil_quadrants", key_q)
+        if not isinstance(quadrants, list) or len(quadrants) != 4:
+            r.fail(key_q, f"expected 4 labels, one per pupil frame, got {quadrants!r}")
+        for q in quadrants:
+            if q not in QUADRANT_LABELS:
+                r.fail(key_q, f"unknown label {q!r} (expected one of {list(QUADRANT_LABELS)})")
+        if len(set(quadrants)) != 4:
+            r.fail(key_q, f"repeated label in {quadrants!r}")
+        return {"pupil_frames": frames, "pupil_quadrants": tuple(quadrants), "clear_pupil": None}
+    if key_q.split(".")[1] in cal:
+        r.fail(key_q, "a 3-sided pyramid's frames are labelled by calibration.pupil_directions (degrees)")
+    directions = r.get(cal, "pupil_directions", key_d)
+    if not isinstance(directions, list) or len(directions) != 3:
+        r.fail(key_d, f"expected 3 directions (degrees), one per pupil frame, got {directions!r}")
+    directions = [r.number(v, key_d, positive=False) for v in directions]
+    if not all(0 <= v < 360 for v in directions) or len(set(directions)) != 3:
+        r.fail(key_d, f"expected 3 distinct directions in [0, 360) degrees, got {directions}")
+    return {"pupil_frames": frames, "pupil_quadrants": (), "pupil_directions": tuple(directions),
+            "clear_pupil": None}
 
 
 def write_recording(folder, manifest: dict, arrays: dict) -> Path:

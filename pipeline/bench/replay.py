@@ -22,6 +22,8 @@ from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
+from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
+from pipeline.optics.mask import ZernikeDot
 
 
 class DetectorSensor:
@@ -35,7 +37,7 @@ class DetectorSensor:
         self.model = calibration.model() if model is None else model
 
     def image(self, phase):
-        return self.calibration.to_detector(self.model.image(phase))
+        return self.calibration.to_detector(self.calibration.model_image(self.model, phase))
 
 
 class BenchReplay:
@@ -60,21 +62,27 @@ class BenchReplay:
         self.support = calibration.support
         self.gs = GerchbergSaxton(self.model)
         self._solvers: dict = {}
+        self._analytic = None
         self.weights = self.model.pupil                       # grey pupil: unwrapping and projection weights
         self.diameter = calibration.fitted_diameter
         self.pupil_px = int(pupil_px)
         self.unwrap = unwrap
         n = calibration.n_pupil
+        ox, oy = (float(v) for v in calibration.pupil_offset)     # the pupil's centre off its array's
         c = np.arange(n) - (n - 1) / 2
-        xx, yy = np.meshgrid(c, c)
+        xx, yy = np.meshgrid(c - ox, c - oy)
         self.disk = np.hypot(xx, yy) <= self.diameter / 2
         self.inside = (self.weights > 0) & self.disk
+        kw = {"center_px": (ox, oy)} if (ox, oy) != (0.0, 0.0) else {}
         self.basis = ZernikeBasis(int(n_modes), n, pupil=self.inside.astype(float), diameter_px=self.diameter,
-                                  dtype=np.float32)
+                                  dtype=np.float32, **kw)
         self.basis_out = ZernikeBasis(int(n_modes), self.pupil_px)
         # Truth-grid pixel centres on the model grid (rows, cols).
         t = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px * self.diameter + (n - 1) / 2
-        self._ty, self._tx = np.meshgrid(t, t, indexing="ij")
+        self._ty, self._tx = np.meshgrid(t + oy, t + ox, indexing="ij")
+        #: What the model adds to its coherent image (a ZWFS's sub-pixel variance), taken off the frames
+        #: before a reconstruction takes their square root; None for a pyramid.
+        self.incoherent = calibration.incoherent_grid()
         _, self._nearest = ndimage.distance_transform_edt(~self.inside, return_indices=True)
         x = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px
         #: The P x P disk of the truth grid.
@@ -89,8 +97,12 @@ class BenchReplay:
         return self.model.n_fft
 
     def on_grid(self, frames: np.ndarray) -> np.ndarray:
-        """Raw frames (..., rows, cols) -> dark-subtracted, in model units, on the model grid."""
-        return self.cal.to_grid(self.cal.subtract_dark(frames), self.gain)
+        """Raw frames (..., rows, cols) -> dark-subtracted, in model units, on the model grid: the coherent
+        image a reconstruction fits (less the model's incoherent part, if any, floored at 0)."""
+        grid = self.cal.to_grid(self.cal.subtract_dark(frames), self.gain)
+        if self.incoherent is None:
+            return grid
+        return np.clip(grid - self.incoherent * self.support, 0, None)
 
     def reconstruct(self, frames: np.ndarray, record_at, focal_frames=None, focal_sampling=None) -> tuple:
         """GS (f-GS with PSF frames) and unwrapping of raw frames.
@@ -124,7 +136,8 @@ class BenchReplay:
 
     def model_frames(self, phase_model_grid: np.ndarray) -> np.ndarray:
         """The fitted model's detector image of model-grid phases, in counts (dark not added)."""
-        return self.cal.to_detector(self.model.image(np.asarray(phase_model_grid, np.float32))) / self.gain
+        phase = np.asarray(phase_model_grid, np.float32)
+        return self.cal.to_detector(self.cal.model_image(self.model, phase)) / self.gain
 
     def image_residual(self, phase_model_grid: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Relative L2 over the detector of the model's image of ``phase`` against the measured frames."""
@@ -165,6 +178,20 @@ class BenchReplay:
     def sensor(self) -> DetectorSensor:
         return DetectorSensor(self.cal, self.model)
 
+    @property
+    def is_zernike(self) -> bool:
+        return isinstance(self.model.mask, ZernikeDot)
+
+    def analytic(self, frames: np.ndarray) -> tuple:
+        """N'Diaye et al.'s formula on the calibrated ZWFS model: (phases on the model grid [rad], clipped pixels
+        per frame). The pupil is the calibration's mean amplitude, its variance added to the intensity the
+        formula predicts; the frames go in in model units, as measured (the formula models the whole intensity)."""
+        if self._analytic is None:
+            self._analytic = ZernikeAnalytic(self.model, variance=self.cal.variance)
+        grid = self.cal.to_grid(self.cal.subtract_dark(frames), self.gain)
+        phase, clipped = self._analytic.reconstruct(grid, normalise=False, return_clipped=True)
+        return phase * self.inside, clipped
+
     # -- one measurement set ---------------------------------------------------------------
     def replay_zernike(self, frames: np.ndarray, noll: int, n_iter: int, linear) -> dict:
         """A Zernike-ramp set: the mode's coefficient measured by GS (unwrapped, wrapped) and by ``linear``.
@@ -175,9 +202,13 @@ class BenchReplay:
         """
         k = int(noll) - 2
         wrapped, unwrapped = self.reconstruct(frames, record_at=[int(n_iter)])
-        return {"measured_gs": self.project(unwrapped[0])[:, k], "measured_gs_wrapped": self.project(wrapped[0])[:, k],
-                "measured_linear": linear.reconstruct(self.cal.subtract_dark(frames))[:, k],
-                "image_residual": self.image_residual(unwrapped[0], frames)}
+        out = {"measured_gs": self.project(unwrapped[0])[:, k], "measured_gs_wrapped": self.project(wrapped[0])[:, k],
+               "measured_linear": linear.reconstruct(self.cal.subtract_dark(frames))[:, k],
+               "image_residual": self.image_residual(unwrapped[0], frames)}
+        if self.is_zernike:
+            phase, clipped = self.analytic(frames)
+            out.update(measured_analytic=self.project(phase)[:, k], clipped_analytic=clipped.astype(np.int32))
+        return out
 
     def replay_screens(self, frames: np.ndarray, iterations: list, n_iter: int, linear, truth=None,
                        interior=None, focal_frames=None, focal_sampling=None) -> dict:
@@ -218,6 +249,13 @@ class BenchReplay:
                        error_gs_interior=relative_error(phase, truth, interior),
                        error_linear_interior=relative_error(lin, truth, interior),
                        error_gs_iter=relative_error(phase_it, truth[:, None], disk))
+        if self.is_zernike:
+            ana, clipped = self.analytic(frames)
+            ana = self.to_truth_grid(ana)
+            out.update(phase_analytic=ana, clipped_analytic=clipped.astype(np.int32))
+            if truth is not None:
+                out.update(error_analytic=relative_error(ana, truth, disk),
+                           error_analytic_interior=relative_error(ana, truth, interior))
         if focal_frames is not None:
             _, fu = self.reconstruct(frames, record_at=iterations, focal_frames=focal_frames,
                                      focal_sampling=focal_sampling)

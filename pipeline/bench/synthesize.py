@@ -1,7 +1,19 @@
-"""Synthetic bench recordings: a simulated nPWFS testbed with deliberate bench errors.
+"""Synthetic bench recordings: a simulated Fourier-filtering WFS testbed with deliberate bench errors.
 
-``python -m pipeline.bench.synthesize OUT [--seed N] [--orientation normal|mirrored]
-[--simulator ours|hcipy] ...`` writes a valid ``bench-recording/1`` directory.
+``python -m pipeline.bench.synthesize OUT [--seed N] [--sensor pyramid|pyramid3|zernike]
+[--orientation normal|mirrored] [--simulator ours|hcipy] ...`` writes a valid recording:
+``bench-recording/1`` for the 4-sided pyramid (as it always has), ``bench-recording/2`` for
+the 3-sided pyramid and the Zernike WFS.
+
+The 3-sided pyramid is the same bench with :class:`~pipeline.optics.mask.FacetedPyramid`'s
+three faces (on HCIpy: its pyramid optics with that surface), pushed along 90, 210 and
+330 degrees; ``mirrored`` is refused for it (a concave 3-sided pyramid is not modelled).
+The Zernike WFS is simulated with the dot sampled finely by matrix Fourier transforms, ours
+(:class:`~pipeline.optics.zernike_mft.ZernikeMFT`) or HCIpy's
+``ZernikeWavefrontSensorOptics`` (its focal grid widened to hold an off-centre dot), the
+dot's diameter and depth off their nominal values by up to ``dot_diameter_error`` and
+``dot_phase_error`` (10 %) and its centre up to ``dot_offset`` (0.3 lambda/D) off the PSF;
+its recording holds a clear-pupil frame (the dot out of the beam) for the calibration.
 
 The bench is simulated either with this package's high-resolution model (the
 pupil ``oversample`` times finer than the detector, propagated by FFT and
@@ -41,14 +53,20 @@ import yaml
 
 from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.bench.recording import FORMAT, QUADRANT_LABELS, write_recording
+from pipeline.bench.recording import FORMAT, FORMAT_2, QUADRANT_LABELS, write_recording
 from pipeline.hcipy_import import hcipy as import_hcipy
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.mask import QUADRANT_SIGNS as SIGNS
-from pipeline.optics.mask import FocalMask
+from pipeline.optics.mask import FacetedPyramid, FocalMask
 from pipeline.optics.pupil import bin_image
 from pipeline.optics.pwfs import PyramidModel
+from pipeline.optics.zernike_mft import ZernikeMFT
+
+#: ``sensor`` of a synthetic bench.
+SENSORS = ("pyramid", "pyramid3", "zernike")
+#: Push directions of a 3-sided pyramid's calibration frames, degrees from +x towards +y (its faces').
+PYRAMID3_DIRECTIONS = (90.0, 210.0, 330.0)
 
 
 @dataclass
@@ -99,6 +117,12 @@ class BenchSpec:
     separation: float = 1.2              # pupil-image centre distance, pupil diameters
     orientation: str = "normal"          # normal | mirrored
     simulator: str = "ours"              # ours | hcipy
+    sensor: str = "pyramid"              # pyramid | pyramid3 | zernike
+    dot_diameter: float = 1.06           # zernike: nominal dot diameter, lambda/D (the manifest's)
+    dot_phase: float = float(np.pi / 2)  # zernike: nominal phase delay, rad
+    dot_diameter_error: float = 0.1      # zernike: true diameter off the nominal by up to this fraction
+    dot_phase_error: float = 0.1         # zernike: true delay off the nominal by up to this fraction
+    dot_offset: float = 0.3              # zernike: dot centre up to this far off the PSF, lambda/D
     diameter_error: float = -0.004       # true diameter = pupil_px * (1 + diameter_error)
     face_error: float = 0.015            # face slopes off by up to this fraction, each component
     psf_offset: float = 0.1              # lambda/D, PSF off the apex
@@ -110,6 +134,7 @@ class BenchSpec:
     z_noll: int = 19
     z_amplitudes: list = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
     d_over_r0: list = field(default_factory=lambda: [4.0, 8.0, 32.0])
+    screen_rms: list = field(default_factory=list)   # also sets of D/r0 = 8 screens scaled to these rms, rad
     n_screens: int = 4
     focal_camera_set: float = 32.0       # D/r0 of the set that also has PSF-camera frames (0: none)
     focal_sampling: float = 2.3
@@ -123,15 +148,31 @@ class BenchSpec:
             raise ValueError(f"orientation: must be 'normal' or 'mirrored', got {self.orientation!r}")
         if self.simulator not in ("ours", "hcipy"):
             raise ValueError(f"simulator: must be 'ours' or 'hcipy', got {self.simulator!r}")
-        span = self.pupil_px * (self.separation * (1 + self.face_error) + 1) + 4
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor: must be one of {list(SENSORS)}, got {self.sensor!r}")
+        if self.sensor == "pyramid3" and self.orientation != "normal":
+            raise ValueError("orientation: a 3-sided pyramid is simulated in the normal orientation only")
+        if self.sensor == "zernike":
+            if not (self.dot_diameter > 0 and 0 < self.dot_phase < 2 * np.pi):
+                raise ValueError(f"dot_diameter, dot_phase: must be > 0 and in (0, 2 pi), got {self.dot_diameter}, "
+                                 f"{self.dot_phase}")
+            for key in ("dot_diameter_error", "dot_phase_error"):
+                if not 0 <= getattr(self, key) < 0.5:
+                    raise ValueError(f"{key}: must be in [0, 0.5), got {getattr(self, key)}")
+            if self.dot_offset < 0:
+                raise ValueError(f"dot_offset: must be >= 0, got {self.dot_offset}")
+        span = _span(self)
         if self.detector_px < span:
-            raise ValueError(f"detector_px: {self.detector_px} cannot hold the four pupils ({span:.0f} px)")
+            raise ValueError(f"detector_px: {self.detector_px} cannot hold the {self.sensor}'s pupil images "
+                             f"({span:.0f} px)")
         if self.detector_px > self.q * self.pupil_px:
             raise ValueError("detector_px: the detector must be smaller than the FFT grid q * pupil_px")
         if not self.z_amplitudes or not np.all(np.isfinite(self.z_amplitudes)):
             raise ValueError(f"z_amplitudes: needs at least one finite amplitude, got {list(self.z_amplitudes)}")
         if not self.d_over_r0 or min(self.d_over_r0) <= 0:
             raise ValueError(f"d_over_r0: needs values > 0, got {list(self.d_over_r0)}")
+        if self.screen_rms and min(self.screen_rms) <= 0:
+            raise ValueError(f"screen_rms: needs values > 0 rad, got {list(self.screen_rms)}")
         for key in ("n_screens", "pupil_px", "oversample"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}: must be >= 1, got {getattr(self, key)}")
@@ -140,6 +181,21 @@ class BenchSpec:
         if self.n_modes > np.pi * self.pupil_px**2 / 8:
             raise ValueError(f"n_modes: {self.n_modes} modes are not sampled by a {self.pupil_px}-px pupil "
                              f"(at most {int(np.pi * self.pupil_px**2 / 8)})")
+
+
+def _nominal_tilts(spec) -> np.ndarray:
+    """Per face, the image displacement in pupil diameters of a perfect mask (the 4- or 3-sided one)."""
+    if spec.sensor == "pyramid3":
+        return np.asarray(FacetedPyramid.three_sided(spec.separation).tilts)
+    return SIGNS * spec.separation / 2
+
+
+def _span(spec) -> float:
+    """Detector pixels a window centred on the optical axis needs to hold every pupil image."""
+    if spec.sensor == "zernike":
+        return spec.pupil_px + 8
+    reach = np.abs(_nominal_tilts(spec)).max() * (1 + spec.face_error)
+    return spec.pupil_px * (2 * reach + 1) + 4
 
 
 def _hex_cells(x, y, pitch):
@@ -205,6 +261,75 @@ def bench_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(), px_s
     return np.sqrt(intensity) if (pupil.gradient or pupil.rim) else intensity
 
 
+def _mask(tilts):
+    """The pyramid of these tilts (pupil diameters): four faces by quadrant, three by sector."""
+    return FocalMask(tilts) if len(tilts) == 4 else FacetedPyramid(tilts)
+
+
+class _ZernikeBench:
+    """A Zernike WFS bench: the pupil imaged once on the detector window ``oversample`` times finer,
+    the dot finely sampled by a matrix Fourier transform (ours, :class:`ZernikeMFT`, or HCIpy's
+    ``ZernikeWavefrontSensorOptics`` with its focal grid widened to hold the dot off the PSF)."""
+
+    def __init__(self, spec, diameter, centre_det, dot, shape, missing=()):
+        o, p = spec.oversample, spec.pupil_px
+        rows, cols = shape
+        self.o, self.shape = o, (rows * o, cols * o)
+        self.p_win = p + 6
+        pf = o * self.p_win
+        # The pupil box (pf fine px) placed on the fine window at an integer position; the pupil's
+        # sub-pixel centre inside it.
+        c_fine = (np.asarray(centre_det, float) + 0.5) * o - 0.5
+        self.box0 = np.round(c_fine - (pf - 1) / 2).astype(int)
+        self.delta_fine = c_fine - self.box0 - (pf - 1) / 2          # (x, y), fine px
+        self.pupil_box = bench_pupil(pf, o * diameter, tuple(self.delta_fine), spec.pupil, missing, o)
+        self.pupil = np.zeros(self.shape)
+        x0, y0 = self.box0
+        self.pupil[y0:y0 + pf, x0:x0 + pf] = self.pupil_box
+        theta, d_dot, offset = dot
+        if spec.simulator == "ours":
+            self.optics = ZernikeMFT(self.shape[0], o * diameter, theta, d_dot, offset, centre=tuple(c_fine))
+            self._hcipy = None
+        else:
+            h = import_hcipy()
+            n = self.shape[0]
+            # The focal origin is the optical axis wherever the pupil sits on the grid: no shift needed.
+            grid = h.make_pupil_grid(n, n / (o * diameter))
+            optics = h.ZernikeWavefrontSensorOptics(grid, phase_step=theta, phase_dot_diameter=d_dot, num_pix=128,
+                                                    pupil_diameter=1.0, reference_wavelength=1.0)
+            extent = d_dot + 2 * np.hypot(*offset) + 0.2
+            focal = h.make_uniform_grid([int(np.ceil(128 * extent / d_dot))] * 2, extent)
+            optics.phase_dot = h.PhaseApodizer(h.make_circular_aperture(d_dot, center=list(offset))(focal) * theta)
+            optics.prop = h.FraunhoferPropagator(grid, focal)
+            self.optics, self._hcipy, self._grid = optics, h, grid
+
+    def box_to_window(self, phase_box):
+        out = np.zeros(phase_box.shape[:-2] + self.shape)
+        x0, y0 = self.box0
+        pf = phase_box.shape[-1]
+        out[..., y0:y0 + pf, x0:x0 + pf] = phase_box
+        return out
+
+    def images(self, phase_box):
+        phase = self.box_to_window(np.asarray(phase_box, float))
+        flat = phase.reshape((-1,) + self.shape)
+        out = []
+        for ph in flat:
+            e = self.pupil * np.exp(1j * ph)
+            if self._hcipy is None:
+                im = self.optics.image(e)
+            else:
+                h = self._hcipy
+                wf = h.Wavefront(h.Field(e.ravel(), self._grid), 1.0)
+                im = np.abs(np.asarray(self.optics.forward(wf).electric_field)).reshape(self.shape) ** 2
+            out.append(bin_image(im, self.o))
+        return np.array(out).reshape(phase.shape[:-2] + out[0].shape)
+
+    def clear(self):
+        """The pupil imaged with the dot out of the beam (binned)."""
+        return bin_image(self.pupil**2, self.o)
+
+
 class _OurBench:
     """This package's FFT pyramid, ``o`` times finer than the detector, binned."""
 
@@ -215,8 +340,7 @@ class _OurBench:
         self.p_win = p + 6
         pf, nf = o * self.p_win, o * self.n
         self.pupil = bench_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
-        mask = FocalMask(np.asarray(tilts_px) * o / pf)
-        self.model = PyramidModel(self.pupil, mask, n_fft=nf)
+        self.model = PyramidModel(self.pupil, _mask(np.asarray(tilts_px) * o / pf), n_fft=nf)
         # The undeviated pupil centre on the binned plane, in detector pixels.
         fine_centre = (nf - pf) // 2 + (pf - 1) / 2 + o * np.asarray(delta)
         self.axis = (fine_centre + 0.5) / o - 0.5
@@ -255,7 +379,7 @@ class _HcipyBench:
         # the four pushed pupil images and a notch cut on one side of the pupil).
         t_h = np.asarray(tilts_px) / d
         fg = self.optics.focal_grid
-        delta_phase = FocalMask(t_h).phase(np.asarray(fg.x), np.asarray(fg.y))
+        delta_phase = _mask(t_h).phase(np.asarray(fg.x), np.asarray(fg.y))
         # SurfaceApodizer phase = 2 pi (n - 1) surface / lambda, n = 1.5, lambda = 1.
         surface = hcipy.Field(delta_phase / (2 * np.pi * 0.5), fg)
         self.optics.pyramid = hcipy.SurfaceApodizer(surface, lambda wl: 1.5)
@@ -335,13 +459,26 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     p, o, det = spec.pupil_px, spec.oversample, spec.detector_px
     diameter = p * (1 + spec.diameter_error)
     delta = r_geom.uniform(-0.4, 0.4, 2)                              # pupil centre off the pixel grid
-    tilts = SIGNS * spec.separation * diameter / 2 * (1 + r_geom.uniform(-1, 1, (4, 2)) * spec.face_error)
+    n_faces = {"pyramid": 4, "pyramid3": 3, "zernike": 0}[spec.sensor]
+    errors = 1 + r_geom.uniform(-1, 1, (n_faces, 2)) * spec.face_error
+    if spec.sensor == "pyramid":   # written as it always was: the same numbers, bit for bit
+        tilts = SIGNS * spec.separation * diameter / 2 * errors
+    else:
+        tilts = _nominal_tilts(spec)[:n_faces] * diameter * errors
     if spec.orientation == "mirrored":
         tilts = -tilts
     angle = r_geom.uniform(0, 2 * np.pi)
     psf_off = spec.psf_offset * np.array([np.cos(angle), np.sin(angle)])
     n_grid = int(round(spec.q * p))
     shift = r_geom.integers(-2, 3, 2)                                 # window off the optical axis
+    dot = None
+    if spec.sensor == "zernike":
+        # The dot's errors; its offset from the PSF is the ZWFS's tip/tilt error (no separate psf_offset).
+        psf_off = np.zeros(2)
+        size, depth = 1 + r_geom.uniform(-1, 1, 2) * [spec.dot_diameter_error, spec.dot_phase_error]
+        r_off, a_off = spec.dot_offset * np.sqrt(r_geom.uniform()), r_geom.uniform(0, 2 * np.pi)
+        dot = (float(spec.dot_phase * depth), float(spec.dot_diameter * size),
+               (float(r_off * np.cos(a_off)), float(r_off * np.sin(a_off))))
     missing = []
     if spec.pupil.missing_segments:
         cand = segment_candidates(spec.pupil, diameter)
@@ -350,14 +487,18 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
                              f"segments across, got {spec.pupil.missing_segments}")
         missing = [cand[k] for k in r_pupil.choice(len(cand), spec.pupil.missing_segments, replace=False)]
 
-    if spec.simulator == "ours":
+    origin = None
+    if spec.sensor == "zernike":
+        axis = (det - 1) / 2 + shift + delta                          # the pupil image's centre
+        bench = _ZernikeBench(spec, diameter, axis, dot, (det, det), missing)
+        delta = bench.delta_fine / o                                  # the pupil's centre in its box, det px
+    elif spec.simulator == "ours":
         bench = _OurBench(spec, diameter, delta, tilts, missing)
         origin = np.round(bench.axis - (det - 1) / 2).astype(int) + shift
         axis = bench.axis - origin
     else:
         optical_axis = (det - 1) / 2 - shift
         bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det), missing)
-        origin = None
         axis = optical_axis + delta
     p_win = bench.p_win
     centre = (p_win * o - 1) / 2
@@ -379,12 +520,18 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
         return frames + dark
 
     arrays, sets = {}, []
-    # Calibration: the PSF pushed offset lambda/D off the tip, in each quadrant's direction.
     offset = spec.offset_lambda_over_d or min(20.0, p / 5)
-    push = offset / np.sqrt(2)
-    pupil_frames = np.stack([detect(2 * np.pi * push * (sx * fx + sy * fy) / (o * diameter))
-                             for sx, sy in SIGNS])
-    arrays["pupil_calibration.fits"] = record(pupil_frames)
+    if spec.sensor == "zernike":
+        arrays["clear_pupil.fits"] = record(bench.clear())[0]
+    else:
+        # Calibration: the PSF pushed offset lambda/D off the tip, towards each face.
+        if spec.sensor == "pyramid":
+            push = offset / np.sqrt(2)
+            pushes = [(push * sx, push * sy) for sx, sy in SIGNS]
+        else:
+            pushes = [(offset * np.cos(np.deg2rad(a)), offset * np.sin(np.deg2rad(a))) for a in PYRAMID3_DIRECTIONS]
+        pupil_frames = np.stack([detect(2 * np.pi * (px * fx + py * fy) / (o * diameter)) for px, py in pushes])
+        arrays["pupil_calibration.fits"] = record(pupil_frames)
     arrays["reference.fits"] = record(detect(np.zeros_like(fx)))[0]
     arrays["dark.fits"] = dark
 
@@ -396,39 +543,57 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     sets.append({"name": f"z{spec.z_noll}", "kind": "zernike", "frames": "z19.fits", "noll": spec.z_noll,
                  "amplitudes": amps.tolist()})
     focal = {}
-    for d_r0 in spec.d_over_r0:
-        n = spec.focal_screens if d_r0 == spec.focal_camera_set else spec.n_screens
+    disk = basis.weights > 0
+    for d_r0, rms in [(d, None) for d in spec.d_over_r0] + [(8.0, r) for r in spec.screen_rms]:
+        n = spec.focal_screens if (d_r0 == spec.focal_camera_set and rms is None) else spec.n_screens
         coeffs = basis.project(np.stack([von_karman_screen(p, d_r0, seed=int(r_screen.integers(1 << 31)))
                                          for _ in range(n)]))
+        if rms is not None:   # each screen scaled to that rms over the pupil (piston is not in the basis)
+            coeffs *= rms / np.sqrt((basis.synthesize(coeffs) ** 2)[:, disk].mean(axis=1))[:, None]
         fine = _phases_fine(coeffs, spec, diameter, delta, p_win)
-        name = f"turbulence_dr0_{d_r0:g}".replace(".", "p")
+        name = (f"turbulence_dr0_{d_r0:g}" if rms is None else f"turbulence_rms_{rms:g}").replace(".", "p")
         arrays[f"{name}.fits"] = record(detect(fine))
         arrays[f"{name}_truth.fits"] = basis.synthesize(coeffs)
         sets.append({"name": name, "kind": "phase", "frames": f"{name}.fits", "truth": f"{name}_truth.fits"})
-        if d_r0 == spec.focal_camera_set:
+        if d_r0 == spec.focal_camera_set and rms is None:
             # The PSF camera sees the beam on the optical axis (the pyramid path alone is tilted).
             half_fov = n_grid / (2 * spec.q)
             n_cam = int(2 * np.ceil(half_fov * 2 * spec.focal_sampling)) + 1
             # psf_camera's lambda/D is that of the whole array: rescale to the pupil's.
-            psf = psf_camera(bench.pupil, fine, spec.focal_sampling * o * diameter / (o * p_win), n_cam)
+            pupil_box = bench.pupil_box if spec.sensor == "zernike" else bench.pupil
+            psf = psf_camera(pupil_box, fine, spec.focal_sampling * o * diameter / (o * p_win), n_cam)
             arrays[f"{name}_psf.fits"] = photon_noise(psf, spec.photons, r_noise, 1.0) + 10.0
             focal[name] = f"{name}_psf.fits"
+    calibration = {"pupil_frames": "pupil_calibration.fits", "pupil_quadrants": list(QUADRANT_LABELS),
+                   "offset_lambda_over_d": float(offset), "reference": "reference.fits"}
+    if spec.sensor == "pyramid3":
+        calibration = {"pupil_frames": "pupil_calibration.fits", "pupil_directions": list(PYRAMID3_DIRECTIONS),
+                       "offset_lambda_over_d": float(offset), "reference": "reference.fits"}
+    elif spec.sensor == "zernike":
+        calibration = {"clear_pupil": "clear_pupil.fits", "reference": "reference.fits"}
     manifest = {
-        "format": FORMAT,
-        "name": f"synthetic-{spec.simulator}-{spec.orientation}-seed{seed}",
+        "format": FORMAT if spec.sensor == "pyramid" else FORMAT_2,
+        "name": (f"synthetic-{spec.simulator}-{spec.orientation}-seed{seed}" if spec.sensor == "pyramid"
+                 else f"synthetic-{spec.sensor}-{spec.simulator}-seed{seed}"),
         "wavelength": spec.wavelength,
         "detector": {"shape": [det, det], "dark": "dark.fits"},
         "pupil": {"diameter_px": p},
-        "calibration": {"pupil_frames": "pupil_calibration.fits", "pupil_quadrants": list(QUADRANT_LABELS),
-                        "offset_lambda_over_d": float(offset), "reference": "reference.fits"},
+        "calibration": calibration,
         "sets": sets,
     }
+    if spec.sensor != "pyramid":
+        sensor = {"kind": spec.sensor}
+        if spec.sensor == "zernike":
+            sensor.update(dot_diameter=float(spec.dot_diameter), dot_phase=float(spec.dot_phase))
+        manifest = {"format": manifest.pop("format"), "sensor": sensor, **manifest}
     if focal:
         manifest["focal_camera"] = {"sampling": spec.focal_sampling, "frames": focal}
     truth = {"diameter_px": float(diameter), "axis": [float(v) for v in axis],
              "tilts_px": tilts.tolist(), "pupil_centres": (axis + tilts).tolist(),
              "psf_offset": psf_off.tolist(), "missing_segments": [[int(i), int(j)] for i, j in missing],
              "spec": asdict(spec), "seed": int(seed)}
+    if dot is not None:
+        truth.update(dot_phase=dot[0], dot_diameter=dot[1], dot_offset=list(dot[2]))
     folder = write_recording(out, manifest, arrays)
     (folder / "synthesis.yaml").write_text(yaml.safe_dump(truth, sort_keys=False))
     return truth
@@ -443,8 +608,8 @@ def main(argv=None) -> int:
     flat = {k: v for k, v in asdict(BenchSpec()).items() if k != "pupil"} | asdict(PupilSpec())
     for name, value in flat.items():
         flag = "--" + name.replace("_", "-")
-        if name in ("orientation", "simulator"):
-            choices = ("normal", "mirrored") if name == "orientation" else ("ours", "hcipy")
+        if name in ("orientation", "simulator", "sensor"):
+            choices = {"orientation": ("normal", "mirrored"), "simulator": ("ours", "hcipy"), "sensor": SENSORS}[name]
             ap.add_argument(flag, choices=choices, default=value)
         elif isinstance(value, list):
             ap.add_argument(flag, type=float, nargs="+", default=value)
@@ -458,7 +623,7 @@ def main(argv=None) -> int:
     except (ValueError, FileExistsError) as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
-    print(f"wrote {out} (true diameter {truth['diameter_px']:.2f} px, PSF offset "
+    print(f"wrote {out} ({args['sensor']}, true diameter {truth['diameter_px']:.2f} px, PSF offset "
           f"{np.hypot(*truth['psf_offset']):.3f} lambda/D, {args['orientation']}, simulator {args['simulator']})")
     return 0
 

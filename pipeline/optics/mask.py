@@ -242,6 +242,10 @@ class FacetedPyramid:
         return self
 
 
+#: Sub-pixel samples per focal pixel and axis of an area-sampled dot's rim (:attr:`ZernikeDot.rim`).
+DOT_SUBSAMPLES = 16
+
+
 @dataclass(frozen=True)
 class ZernikeDot:
     """The Zernike WFS's focal phase dot: ``exp(i theta)`` inside a disk of ``diameter`` lambda/D, 1 outside.
@@ -257,37 +261,72 @@ class ZernikeDot:
         Phase delay of the dot at the reference wavelength, radians, in (0, 2 pi).
     diameter : float
         Dot diameter at the reference wavelength, lambda/D (> 0).
+    rim : {"binary", "area"}
+        How a focal pixel the dot's rim crosses transmits. ``"binary"``: as its
+        centre (a phase mask: unit modulus). ``"area"``: the pixel's mean
+        transmission ``1 + (exp(i theta) - 1) a``, ``a`` the share of the pixel
+        inside the dot (what a finely sampled dot gives once its field is
+        summed over the coarse pixel): the low-pass filter of the reference
+        wave then has the dot's true area and moves continuously with the
+        dot's diameter and centre (a bench fit needs that), at the cost of a
+        mask that is not unitary on the rim's pixels.
     """
 
     theta: float = np.pi / 2
     diameter: float = 1.06
+    rim: str = "binary"
 
     def __post_init__(self):
         if not (np.isfinite(self.theta) and 0 < self.theta < 2 * np.pi):
             raise ValueError(f"theta: must be in (0, 2 pi) rad, got {self.theta}")
         if not (np.isfinite(self.diameter) and self.diameter > 0):
             raise ValueError(f"dot_diameter: must be > 0 lambda/D, got {self.diameter}")
+        if self.rim not in ("binary", "area"):
+            raise ValueError(f"rim: must be 'binary' or 'area', got {self.rim!r}")
 
     def inside(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
         """1.0 inside the dot (centred on the origin), 0.0 outside; focal coordinates in lambda/D."""
         return (np.hypot(fx, fy) <= self.diameter / 2).astype(float)
 
+    def area(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+        """Share of each pixel of an ``(n, n)`` FFT-order grid (``q`` px per lambda/D) inside the dot at ``offset``.
+
+        :data:`DOT_SUBSAMPLES` squared sub-samples per pixel the rim can reach (others are 0 or 1), each
+        covered by the share a straight edge through it would cover.
+        """
+        fx, fy = focal_coordinates(n, q)
+        r = np.hypot(fx - offset[0], fy - offset[1])
+        out = (r <= self.diameter / 2).astype(float)
+        edge = np.abs(r - self.diameter / 2) <= 0.75 / q        # half a pixel's diagonal, and a margin
+        k = DOT_SUBSAMPLES
+        sub = ((np.arange(k) + 0.5) / k - 0.5) / q
+        sx, sy = np.meshgrid(sub, sub)
+        ex, ey = fx[edge] - offset[0], fy[edge] - offset[1]
+        # Each sub-sample covered as a straight edge would cover it: the share moves continuously
+        # (piecewise linearly) with the dot's diameter and centre, as a least-squares fit needs.
+        dist = np.hypot(ex[:, None] + sx.ravel(), ey[:, None] + sy.ravel())
+        out[edge] = np.clip((self.diameter / 2 - dist) * (k * q) + 0.5, 0, 1).mean(axis=1)
+        return out
+
     def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
               dtype=np.complex64) -> np.ndarray:
         """The dot on an ``(n, n)`` FFT grid of ``q`` pixels per lambda/D, centred on ``offset`` (lambda/D).
 
-        A pixel is in the dot when its centre is (the dot is 13 pixels at
-        q = 4, for an area of 14.1): a pixel the rim crosses cannot take a
-        mean of the two transmissions and keep unit modulus, and a mean phase
-        (as the pyramid's ridges take) turns the reference wave off the
+        ``rim="binary"``: a pixel is in the dot when its centre is (the dot is
+        13 pixels at q = 4, for an area of 14.1): a pixel the rim crosses cannot
+        take a mean of the two transmissions and keep unit modulus, and a mean
+        phase (as the pyramid's ridges take) turns the reference wave off the
         ``exp(i theta) - 1`` direction: against HCIpy's finely sampled dot, the
         flat image then differs by 22 % at q = 4, the binary dot's by 1.2 %
-        (tests/optics/test_zernike_wfs.py). Raises ``ValueError`` for a dot
-        wider than the grid's field of view ``n / q`` lambda/D.
+        (tests/optics/test_zernike_wfs.py). ``rim="area"``: the mean
+        transmission (see the class). Raises ``ValueError`` for a dot wider
+        than the grid's field of view ``n / q`` lambda/D.
         """
         if self.diameter >= n / q:
             raise ValueError(f"dot_diameter: {self.diameter} lambda/D does not fit in the model's focal field "
                              f"({n / q:g} lambda/D across)")
+        if self.rim == "area":
+            return (1 + (np.exp(1j * self.theta) - 1) * self.area(n, q, offset)).astype(dtype)
         fx, fy = focal_coordinates(n, q)
         return np.exp(1j * self.theta * self.inside(fx - offset[0], fy - offset[1])).astype(dtype)
 
@@ -297,7 +336,7 @@ class ZernikeDot:
         Its phase is ``theta / ratio`` (the glass's dispersion neglected) and its
         diameter ``diameter / ratio`` in that wavelength's lambda/D.
         """
-        return ZernikeDot(self.theta / ratio, self.diameter / ratio)
+        return ZernikeDot(self.theta / ratio, self.diameter / ratio, self.rim)
 
 
 def _pyramid(spec) -> FocalMask:

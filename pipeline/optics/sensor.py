@@ -113,6 +113,26 @@ def intensity(field: np.ndarray, dtype) -> np.ndarray:
     return out.reshape(field.shape)
 
 
+#: Smallest mask modulus :func:`mask_inverse` divides by (a focal pixel passing less is inverted as if it passed this).
+MASK_FLOOR = 0.1
+
+
+def mask_inverse(mask_field: np.ndarray) -> np.ndarray:
+    """What GS's back-propagation multiplies the focal field by: ``1 / m``, which is ``conj(m)`` for a phase mask.
+
+    A phase mask (``|m| = 1`` to 1e-5 everywhere) gets ``conj(m)`` itself. A mask
+    that is not unitary (an area-sampled dot's rim, :class:`~pipeline.optics.mask.ZernikeDot`)
+    gets ``conj(m) / max(|m|^2, MASK_FLOOR^2)``: with the inverse the measured field
+    goes back to the pupil it came from (the solution stays a fixed point of GS,
+    which the adjoint ``conj(m)`` would filter on those pixels), the floor bounding
+    its gain where a pixel transmits almost nothing.
+    """
+    power = mask_field.real.astype(np.float64) ** 2 + mask_field.imag.astype(np.float64) ** 2
+    if np.all(np.abs(power - 1) < 1e-5):
+        return np.conj(mask_field)
+    return (np.conj(mask_field) / np.maximum(power, MASK_FLOOR**2)).astype(mask_field.dtype)
+
+
 class FourierFilterModel:
     """A Fourier-filtering WFS propagated with FFTs: pupil -> focal mask -> detector.
 
@@ -176,6 +196,7 @@ class FourierFilterModel:
         self.offset = (self.n_fft - p) // 2
         self.apex_offset = apex_offset
         self.mask_field = mask.field(self.n_fft, self.q, offset=apex_offset, dtype=self.dtype)
+        self.mask_inverse = mask_inverse(self.mask_field)
         self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
         self._flat_focal = self._flat = None
 
@@ -214,7 +235,10 @@ class FourierFilterModel:
         return self.fft.inverse(f, out=f)
 
     def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
-        """Padded pupil field from a detector field, through ``conj(m)``."""
+        """Padded pupil field from a detector field, through ``conj(m)``: the adjoint ``D^H``.
+
+        (GS goes back through :attr:`mask_inverse`, the same array for a phase mask.)
+        """
         f = self.fft.forward(detector_field)
         f *= np.conj(self.mask_field)
         return self.fft.inverse(f, out=f)

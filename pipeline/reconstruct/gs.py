@@ -94,7 +94,7 @@ class GerchbergSaxton:
         self.pupil_amplitude = xp.asarray(a.astype(rd))
         self._inside = xp.asarray(self.inside)
         self._mask = xp.asarray(model.mask_field)
-        self._mask_conj = xp.asarray(np.conj(model.mask_field))
+        self._mask_conj = xp.asarray(model.mask_inverse)
         self._flat_phasor = xp.asarray(flat_phasor)
         self._flat_field = xp.asarray(flat.astype(model.dtype))
 

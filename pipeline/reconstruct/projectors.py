@@ -84,7 +84,7 @@ class Propagation:
         xp = fft.xp
         lead = () if frames is None else (int(frames),)
         self.mask = xp.asarray(model.mask_field)
-        self.mask_conj = xp.asarray(np.conj(model.mask_field))
+        self.mask_conj = xp.asarray(model.mask_inverse)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
 

@@ -34,6 +34,11 @@ from pipeline.optics.pupil import crop
 from pipeline.optics.sensor import check_square
 
 
+#: A pixel's quadratic coefficient ``alpha`` below this fraction of the pupil's largest is no measurement:
+#: its root ``-gamma / alpha``-like grows without bound as ``alpha`` -> 0 (an edge pixel barely lit).
+ALPHA_FLOOR = 1e-2
+
+
 class ZernikeAnalytic:
     """N'Diaye et al. (2013)'s second-order ZWFS reconstructor, its reference wave from the model.
 
@@ -47,9 +52,14 @@ class ZernikeAnalytic:
         model pupil's energy, and the reference wave is that pupil's. Default:
         the model's pupil. A measured one weighs the pupil's edge pixels as the
         measurement does (a binary pupil's edge reads radians of error there).
+    variance : ndarray, shape (P, P), optional
+        Intensity each pupil pixel holds beyond its mean amplitude squared (a bench
+        pupil's sub-pixel edges, :mod:`pipeline.bench.zernike_calibration`), in the
+        model's units: the model pupil is then the mean amplitude, which the
+        interference term takes, and this is added to the intensity it predicts.
     """
 
-    def __init__(self, model, clear_pupil: np.ndarray | None = None):
+    def __init__(self, model, clear_pupil: np.ndarray | None = None, variance: np.ndarray | None = None):
         if not isinstance(getattr(model, "mask", None), ZernikeDot):
             raise ValueError(f"model: the analytic reconstructor needs a Zernike WFS model, "
                              f"got a {type(getattr(model, 'mask', None)).__name__} mask")
@@ -69,33 +79,48 @@ class ZernikeAnalytic:
         self._alpha = -self.pupil * self.beta.real
         self._gamma = 2 * self.pupil * self.beta.imag
         self._kappa0 = self.pupil**2 + np.abs(self.beta) ** 2 + 2 * self.pupil * self.beta.real
-        self.inside = (self.pupil > 0) & (self._alpha > 0)
+        if variance is not None:
+            self._kappa0 = self._kappa0 + check_square(variance, p, "variance")
+        # Relative to the pupil's scale: an absolute alpha > 0 let a barely lit edge pixel read a huge phase.
+        self.inside = (self.pupil > 0) & (self._alpha > ALPHA_FLOOR * float(np.max(self._alpha, initial=0.0)))
         self.energy = float(np.sum(self.pupil**2))
         self.n_det = n
 
-    def reconstruct(self, images: np.ndarray) -> np.ndarray:
+    def reconstruct(self, images: np.ndarray, normalise: bool = True, return_clipped: bool = False):
         """Phases [rad] from ZWFS detector images.
 
         Parameters
         ----------
         images : ndarray, shape (..., n_fft, n_fft)
-            Detector intensities on the model's grid, any linear unit: each frame
-            is scaled so that it holds the pupil's energy (the detector receives
-            all of it).
+            Detector intensities on the model's grid.
+        normalise : bool
+            Scale each frame so that it holds the pupil's energy (any linear unit in; the detector
+            receives all the light). False: the images are in the model's units already (a bench's
+            frames through its calibrated gain, whose detector sees only part of the halo).
+        return_clipped : bool
+            Also return, per frame, the count of pupil pixels whose measured intensity lies beyond
+            the quadratic's turning point (negative discriminant: the root is taken at it).
 
         Returns
         -------
-        ndarray, shape (..., P, P)
-            The phase, zero outside the pupil; where the measured intensity lies
-            beyond the quadratic's turning point the root is taken at it.
+        phase : ndarray, shape (..., P, P)
+            The phase, zero outside the pupil (and where ``alpha`` is below :data:`ALPHA_FLOOR` of its
+            largest value).
+        clipped : ndarray of int, shape (...)
+            With ``return_clipped``.
         """
         images = check_square(images, self.n_det, "images").astype(float)
-        total = images.sum(axis=(-2, -1), keepdims=True)
-        if np.any(total <= 0):
-            raise ValueError("images: a frame holds no light")
-        i = crop(images * (self.energy / total), self.model.n_pupil)
+        if normalise:
+            total = images.sum(axis=(-2, -1), keepdims=True)
+            if np.any(total <= 0):
+                raise ValueError("images: a frame holds no light")
+            images = images * (self.energy / total)
+        i = crop(images, self.model.n_pupil)
         al, ga = self._alpha, self._gamma
         with np.errstate(divide="ignore", invalid="ignore"):
             disc = ga**2 - 4 * al * (self._kappa0 - i)
             phi = (-ga + np.sqrt(np.clip(disc, 0, None))) / (2 * al)
-        return np.where(self.inside, phi, 0.0)
+        phase = np.where(self.inside, phi, 0.0)
+        if not return_clipped:
+            return phase
+        return phase, ((disc < 0) & self.inside).sum(axis=(-2, -1))

@@ -27,3 +27,19 @@ def copy_recording(tiny_recording, tmp_path):
         shutil.copytree(tiny_recording, dst)
         return dst
     return _copy
+
+
+#: The same tiny bench as a 3-sided pyramid (a wider window holds its triangle) and as a Zernike WFS.
+TINY3 = dict(TINY, sensor="pyramid3", detector_px=60)
+TINYZ = dict(TINY, sensor="zernike", detector_px=40, z_amplitudes=[-0.1, 0.0, 0.1], screen_rms=[0.1])
+
+
+@pytest.fixture(scope="session")
+def tiny_recordings(tmp_path_factory):
+    """Valid tiny version-2 recordings by sensor, from our simulator (do not modify: copy them)."""
+    root = tmp_path_factory.mktemp("rec2")
+    out = {}
+    for kind, spec in (("pyramid3", TINY3), ("zernike", TINYZ)):
+        out[kind] = root / kind
+        synthesize(out[kind], BenchSpec(**spec), seed=5)
+    return out

@@ -63,8 +63,19 @@ def test_missing_format(copy_recording):
 
 def test_unknown_format(copy_recording):
     rec = copy_recording()
+    _edit(rec, ["format"], "bench-recording/3")
+    _refused(rec, "recording.yaml", "format", "bench-recording/3")
+
+
+def test_version_2_needs_its_sensor_block(copy_recording):
+    """A version-1 pyramid relabelled version 2 lacks sensor.kind; with it, it reads as the same recording."""
+    rec = copy_recording()
     _edit(rec, ["format"], "bench-recording/2")
-    _refused(rec, "recording.yaml", "format", "bench-recording/2")
+    _refused(rec, "recording.yaml", "sensor", "missing")
+    m = _manifest(rec)
+    _write(rec, {"format": m.pop("format"), "sensor": {"kind": "pyramid"}, **m})
+    r = read_recording(rec)
+    assert (r.version, r.sensor, r.pupil_frames.shape[0]) == (2, "pyramid", 4)
 
 
 @pytest.mark.parametrize("path, key", [

@@ -190,3 +190,56 @@ def test_a_bad_solver_list_is_refused_naming_the_key(make_cfg, override, needle)
     with pytest.raises(ValueError) as err:
         _validate_keys(cfg)
     assert str(err.value).startswith("study.solvers: ") and needle in str(err.value)
+
+
+@pytest.fixture(scope="module")
+def other_masks(tmp_path_factory):
+    """Smoke replays of synthesised recordings of the 3-sided pyramid and the Zernike WFS (format version 2)."""
+    root = tmp_path_factory.mktemp("masks")
+    runs = {}
+    for kind, extra in (("pyramid3", ["study.synthetic.detector_px=80"]),
+                        ("zernike", ["study.synthetic.screen_rms=[0.1]", "study.synthetic.z_amplitudes=[-0.1,0,0.1]"])):
+        out = root / kind
+        r = run_cli(*SMOKE, f"system.mask.kind={kind}", "study.solvers=[raar]", *extra, f"results_dir={out}",
+                    timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        runs[kind] = out
+    return runs
+
+
+def test_a_zernike_recording_replays_with_its_dot_and_the_analytic_formula(other_masks):
+    out = other_masks["zernike"]
+    assert "bench-recording/2" in (out / "recording" / "recording.yaml").read_text()
+    tree = xr.open_datatree(str(out / "data.zarr"), engine="zarr", consolidated=store.CONSOLIDATED)
+    c = tree["calibration"].dataset
+    assert "face" not in c.dims and c["dot_offset"].dims == ("axis",) and c["dot_diameter"].attrs["units"] == "lambda/D"
+    assert c["pupil_variance"].dims == ("y", "x")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sensor"] == "zernike"
+    cal = s["calibration"]
+    assert cal["reference_residual_after"] < cal["reference_residual_before"] < cal["reference_residual_nominal"]
+    rms = s["sets"]["turbulence_rms_0p1"]
+    for key in ("error_gs", "error_linear", "error_analytic", "error_raar", "clipped_analytic"):
+        assert key in rms, key
+    assert "analytic" in s["sets"]["z19"]["linear_range"]
+
+
+def test_a_pyramid3_recording_replays_face_by_face(other_masks):
+    out = other_masks["pyramid3"]
+    tree = xr.open_datatree(str(out / "data.zarr"), engine="zarr", consolidated=store.CONSOLIDATED)
+    c = tree["calibration"].dataset
+    assert list(c["face"].values) == ["90", "210", "330"] and c["face_tilts"].shape == (3, 2)
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sensor"] == "pyramid3" and set(s["calibration"]["face_tilts"]) == {"90", "210", "330"}
+    assert s["calibration"]["reference_residual_after"] <= s["calibration"]["reference_residual_before"]
+    assert s["sets"]["turbulence_dr0_4"]["error_gs"] < s["sets"]["turbulence_dr0_4"]["error_linear"]
+
+
+def test_the_paper_claims_are_judged_on_a_pyramid_only(other_masks):
+    from pipeline.report.claims import NOT_RUN, judge
+    from studies.bench_replay import CLAIMS
+
+    for kind in ("zernike", "pyramid3"):
+        s = json.loads((other_masks[kind] / "summary.json").read_text())
+        rows = judge(CLAIMS, s)
+        assert all(r.verdict == NOT_RUN and kind in r.ours for r in rows)
