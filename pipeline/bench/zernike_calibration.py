@@ -223,9 +223,30 @@ def reference_residual(cal: ZernikeCalibration, geometry: DotGeometry | None = N
     return float(relative_residual(cal.to_detector(cal.model_image(cal.model(geometry), flat)), cal.reference))
 
 
+def _bounds(cal: ZernikeCalibration, g0: DotGeometry) -> tuple:
+    """Where the fit may take the dot: half to twice the nominal diameter (within the model's focal field),
+    the delay on the nominal's side of pi (the flat image cannot tell theta from 2 pi - theta), the centre
+    within 1 lambda/D of the PSF."""
+    field = 0.9 * cal.diameter      # the model's focal field spans n_pupil lambda/D of its array: D px of the pupil
+    d_lo, d_hi = 0.5 * g0.diameter, min(2.0 * g0.diameter, field)
+    eps = 1e-3
+    if g0.phase < np.pi:
+        t_lo, t_hi = eps, np.pi
+    elif g0.phase > np.pi:
+        t_lo, t_hi = np.pi, 2 * np.pi - eps
+    else:
+        t_lo, t_hi = eps, 2 * np.pi - eps
+    lo = np.array([np.log(d_lo), t_lo, -1.0, -1.0])
+    hi = np.array([np.log(max(d_hi, d_lo * 1.0001)), t_hi, 1.0, 1.0])
+    return lo, hi
+
+
 def fit_dot(cal: ZernikeCalibration, max_nfev: int = 150, offset_search: float = 0.3, offset_steps: int = 7,
             threads: int = 1) -> DotFit:
     """Fit the dot's diameter, phase delay and centre to the reference frame by least squares.
+
+    Bounded (:func:`_bounds`): half to twice the nominal diameter, the delay on the nominal's side of pi,
+    the centre within 1 lambda/D of the PSF.
 
     Parameters
     ----------
@@ -261,8 +282,10 @@ def fit_dot(cal: ZernikeCalibration, max_nfev: int = 150, offset_search: float =
             m = work.to_detector(work.model_image(work.model(g), flat))
             return ((m / m.sum() - norm) / scale).ravel()
 
+        lo, hi = _bounds(cal, g0)
+        lo, hi = np.minimum(lo, start), np.maximum(hi, start)
         sol = least_squares(fun, np.zeros(4), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev,
-                            workers=pool.map)
+                            workers=pool.map, bounds=((lo - start) / DOT_SCALES, (hi - start) / DOT_SCALES))
     fitted = replace(cal, geometry=g0.from_vector(start + sol.x * DOT_SCALES))
     after = reference_residual(fitted)
     kept, reference_fitted = "fitted", after

@@ -50,21 +50,27 @@ def calibration(c, folder: Path) -> list[Path]:
     paths = save(fig, folder, "bench_reference")
     fig, ax = plt.subplots(figsize=(4.5, 4))
     im = ax.imshow(c["pupil"].values, origin="lower", cmap="gray")
-    ax.set_title(f"calibrated pupil, D = {float(c['pupil_diameter']):.2f} px")
+    title = f"calibrated pupil, D = {float(c['pupil_diameter']):.2f} px"
+    if "dot_diameter" in c:    # a Zernike WFS: its fitted dot
+        title += (f"\ndot {float(c['dot_diameter']):.3f} lambda/D, {float(c['dot_phase']):.3f} rad, offset "
+                  f"({float(c['dot_offset'][0]):.3f}, {float(c['dot_offset'][1]):.3f}) lambda/D")
+    ax.set_title(title, fontsize=9)
     ax.axis("off")
     fig.colorbar(im, ax=ax, shrink=0.8, label="amplitude")
     return paths + save(fig, folder, "bench_pupil")
 
 
 def linearity(sets: dict, folder: Path) -> list[Path]:
-    """Bench linearity curves (SEAL_linearity): GS + unwrap, GS, linear, per Zernike set."""
+    """Bench linearity curves (SEAL_linearity): GS + unwrap, GS, linear (and a ZWFS's analytic formula), per
+    Zernike set."""
     fig, axes = plt.subplots(1, len(sets), figsize=(5 * len(sets), 4.5), squeeze=False)
     for ax, (name, ds) in zip(axes[0], sets.items()):
         a = ds["amplitude"].values
         ax.plot(a, a, "k:", lw=1, label="y = x")
         for var, label in (("measured_linear", "linear"), ("measured_gs_wrapped", "GS"),
-                           ("measured_gs", "GS + unwrap")):
-            ax.plot(a, ds[var].values, "-o", ms=3, label=label)
+                           ("measured_gs", "GS + unwrap"), ("measured_analytic", "analytic (N'Diaye)")):
+            if var in ds:      # the analytic formula: a Zernike WFS's recording only
+                ax.plot(a, ds[var].values, "-o", ms=3, label=label)
         ax.set_xlabel("injected amplitude (rad rms)")
         ax.set_ylabel("reconstructed (rad rms)")
         ax.set_title(name)
