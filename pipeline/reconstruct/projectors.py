@@ -8,7 +8,8 @@ propagate through :class:`Propagation`), so every method runs on the same
 pruned transforms, buffers and elementwise kernels.
 
 - :class:`Propagation`: ``D`` (pupil box -> detector: FFT, mask, IFFT) and
-  ``D^H`` (back), unitary, with an optional focal-plane constraint applied
+  its inverse (back: ``D^H`` for a phase mask, which makes ``D`` unitary), or
+  its adjoint for a gradient, with an optional focal-plane constraint applied
   at the mask's plane on the way (f-GS).
 - :class:`AmplitudeConstraint`: ``x <- a x / |x|``, the modulus of a plane
   imposed, its phase kept, everywhere or on a support (elsewhere ``x`` is
@@ -57,7 +58,10 @@ class AmplitudeConstraint:
 
 
 class Propagation:
-    """``D`` and ``D^H`` between the pupil box (..., P, P) and the detector (..., N, N), pruned.
+    """``D`` and its inverse between the pupil box (..., P, P) and the detector (..., N, N), pruned.
+
+    The inverse is ``D^H`` for a phase mask (unitary ``D``); a mask that is not unitary (an
+    area-sampled Zernike dot) goes back through its :func:`~pipeline.optics.sensor.mask_inverse`.
 
     The forward transform zero-pads the pupil box (only its rows are
     transformed, :meth:`pipeline.fft.FFT2.forward_padded`); the inverse keeps
@@ -85,6 +89,9 @@ class Propagation:
         lead = () if frames is None else (int(frames),)
         self.mask = xp.asarray(model.mask_field)
         self.mask_conj = xp.asarray(model.mask_inverse)
+        conj = np.conj(model.mask_field)
+        # A phase mask's inverse is its adjoint (the same array); a gradient needs the adjoint of any mask.
+        self.mask_adjoint = self.mask_conj if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
 
@@ -96,10 +103,11 @@ class Propagation:
         x *= self.mask
         return self.fft.inverse(x, out=x)
 
-    def backward(self, det):
-        """The pupil box of ``D^H det`` (2 FFTs; ``det`` is overwritten): a view of a work buffer."""
+    def backward(self, det, adjoint: bool = False):
+        """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
+        needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
         x = self.fft.forward(det, out=det)
-        x *= self.mask_conj
+        x *= self.mask_adjoint if adjoint else self.mask_conj
         if self.focal is not None:
             self.focal.project(x)
         return self.fft.inverse_cropped(x, self.p, out=self.rows)

@@ -60,6 +60,24 @@ def test_pixel_gradient_matches_finite_differences(f64, cost):
     assert _fd_check(obj, x, rng) < 1e-4
 
 
+def test_pixel_gradient_through_a_grey_mask_matches_finite_differences():
+    """An area-sampled Zernike dot is not unitary: GS goes back through its inverse, a gradient through its
+    adjoint (the same array for a phase mask)."""
+    from pipeline.optics.mask import ZernikeDot
+
+    model = FourierFilterModel(circular_pupil(16), ZernikeDot(np.pi / 2, 1.06, "area"), 4, dtype=np.complex128,
+                               fft_backend="scipy")
+    gs = GerchbergSaxton(model)
+    rng = np.random.default_rng(2)
+    img = model.image(rng.normal(size=(16, 16)) * 0.3)
+    prop = Propagation(model, gs.fft)
+    assert prop.mask_adjoint is not prop.mask_conj
+    obj = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude), AmplitudeCost(detector_amplitude(img, gs.energy,
+                                                                                                      np.float64)))
+    x = rng.normal(size=int(obj.inside.sum())) * 0.3
+    assert _fd_check(obj, x, rng) < 1e-4
+
+
 def test_modal_gradient_with_prior_matches_finite_differences(f64):
     model, gs, rng = f64
     basis = ZernikeBasis(20, 16, pupil=model.pupil)

@@ -170,7 +170,7 @@ class PupilPhaseObjective:
         psi = box[self.inside].copy()
         e = self.prop.forward(box)
         c = self.cost.residual(e)
-        b = self.prop.backward(e)[self.inside]
+        b = self.prop.backward(e, adjoint=True)[self.inside]
         grad = psi.real.astype(np.float64) * b.imag - psi.imag.astype(np.float64) * b.real
         return c, grad
 
