@@ -20,8 +20,7 @@ from astropy.io import fits
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.bench.calibration import calibrate
-from pipeline.bench.procedure import calibrate_and_fit, kept_model
+from pipeline.bench.procedure import calibrate_and_fit, calibrate_only, kept_model
 from pipeline.bench.recording import MANIFEST, read_recording
 from pipeline.bench.replay import BenchReplay
 
@@ -89,22 +88,26 @@ def _mutate(path: Path, kind: str, data) -> None:
     (path / MANIFEST).write_text(yaml.safe_dump(m, sort_keys=False))
 
 
-def _replay(path: Path) -> str:
-    """'refused' (a one-line ValueError before anything would be written) or 'replayed'."""
+def replay_or_refuse(path: Path, n_fft: int = N_FFT, n_modes: int = N_MODES) -> str:
+    """'refused' (a one-line ValueError before anything would be written) or 'replayed' (any sensor's recording:
+    GS, unwrapping, projections, residuals, and a Zernike WFS's analytic formula, all finite)."""
     try:
         rec = read_recording(path)
-        calibrate(rec, N_FFT)                    # what the study's validate runs
+        calibrate_only(rec, n_fft)               # what the study's validate runs
     except ValueError as exc:
         msg = str(exc)
         assert msg and "\n" not in msg, msg
         return "refused"
-    arrays = calibrate_and_fit(rec, N_FFT, max_nfev=3)
-    rp = BenchReplay(kept_model(arrays, rec, N_FFT), rec.pupil_px, N_MODES)
+    arrays = calibrate_and_fit(rec, n_fft, max_nfev=3)
+    rp = BenchReplay(kept_model(arrays, rec, n_fft), rec.pupil_px, n_modes)
     for s in rec.sets:
         wrapped, unwrapped = rp.reconstruct(s.frames[:1], record_at=[1, 3])
         assert np.all(np.isfinite(unwrapped)) and np.all(np.isfinite(rp.project(unwrapped[-1])))
         assert np.all(np.isfinite(rp.to_truth_grid(unwrapped[-1])))
         assert np.all(np.isfinite(rp.image_residual(unwrapped[-1], s.frames[:1])))
+        if rp.is_zernike:
+            analytic, clipped = rp.analytic(s.frames[:1])
+            assert np.all(np.isfinite(analytic)) and clipped.shape == (1,) and clipped[0] >= 0
     return "replayed"
 
 
@@ -117,7 +120,7 @@ def test_every_mutation_replays_or_is_refused_in_one_line(tiny_recording, data):
         path = Path(tmp) / "rec"
         shutil.copytree(tiny_recording, path)
         _mutate(path, kind, data)
-        OUTCOMES[_replay(path)] += 1
+        OUTCOMES[replay_or_refuse(path)] += 1
 
 
 def test_the_mutations_ran_both_ways():
