@@ -70,7 +70,8 @@ def main(argv=None) -> int:
             print(f"HCIpy-made recording: dot {truth['dot_diameter']:.3f} lambda/D, {truth['dot_phase']:.3f} rad, "
                   f"offset ({truth['dot_offset'][0]:.3f}, {truth['dot_offset'][1]:.3f}) lambda/D")
         rec = read_recording(path)
-        sets = [s for s in rec.sets if s.kind == "phase" and s.truth is not None and s.name.startswith("turbulence_rms")]
+        sets = [s for s in rec.sets
+                if s.kind == "phase" and s.truth is not None and s.name.startswith("turbulence_rms")]
         rows = []
         linear_row = None
         for name, cal in _models(rec, rec.pupil_px).items():
@@ -86,10 +87,12 @@ def main(argv=None) -> int:
                 sensor = rp.sensor()
                 m = combine_matrix_chunks([interaction_chunk(sensor, rp.basis.modes, len(rp.basis), 0, 1, 0.01,
                                                              reference=rp.cal.reference)])
-                lin = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
+                lin = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"],
+                                                        m.get("command_matrix"))
                 linear_row = [float(np.median(relative_error(rp.basis_out.synthesize(
                     lin.reconstruct(rp.cal.subtract_dark(ms.frames))), ms.truth, interior))) for ms in sets]
-        head = "model                      ref. residual  dot d / phase   " + "  ".join(f"{s.name[15:]:>7}" for s in sets)
+        head = ("model                      ref. residual  dot d / phase   "
+                + "  ".join(f"{s.name[15:]:>7}" for s in sets))
         print(f"median interior eps of GS-{args.n_iter} + unwrap per set (rad rms)\n{head}")
         for name, res, dot, errors in rows:
             print(f"{name:26s} {res:13.4f}  {dot:15s} " + "  ".join(f"{e:7.4f}" for e in errors))

@@ -96,7 +96,8 @@ def _spec(cfg) -> BenchSpec:
                      orientation=sy.orientation, detector_px=int(detector), n_screens=int(sy.n_screens),
                      focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
                      focal_camera_set=float(sy.focal_camera_set),
-                     screen_rms=[float(v) for v in sy.get("screen_rms") or []], pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
+                     screen_rms=[float(v) for v in sy.get("screen_rms") or []],
+                     pupil=PupilSpec(**OmegaConf.to_container(sy.pupil)),
                      photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
 
 
@@ -400,7 +401,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
         a = ctx.calibration
         common = {"pupil": a["pupil"], "pupil_diameter": a["diameter"] * a.get("scale", 1.0),
                   "pupil_diameter_calibrated": a["diameter_calibrated"],
-                  "reference_residual_nominal": a["residual_nominal"], "reference_residual_before": a["residual_before"],
+                  "reference_residual_nominal": a["residual_nominal"],
+                  "reference_residual_before": a["residual_before"],
                   "reference_residual_after": a["residual_after"], "reference_residual_fitted": a["residual_fitted"],
                   "model_kept": a["model_kept"], "fit_limit_reached": a["fit_limit_reached"],
                   "n_modes_supported": np.int32(ctx.replay.basis.n_supported), "fit_evaluations": a["nfev"],
@@ -451,14 +453,16 @@ def summary(tree) -> dict:
         "reference_residual_nominal": _r(c["reference_residual_nominal"]),
         "reference_residual_before": _r(c["reference_residual_before"]),
         "reference_residual_after": _r(c["reference_residual_after"]),
-        "pupil_diameter": _r(c["pupil_diameter"], 3), "pupil_diameter_calibrated": _r(c["pupil_diameter_calibrated"], 3),
+        "pupil_diameter": _r(c["pupil_diameter"], 3),
+        "pupil_diameter_calibrated": _r(c["pupil_diameter_calibrated"], 3),
     }
     if "dot_diameter" in c:
         sensor = "zernike"
         cal.update({"pupil_centre": [_r(v, 3) for v in c["pupil_centre"].values],
                     "dot_diameter": _r(c["dot_diameter"]), "dot_phase": _r(c["dot_phase"]),
                     "dot_offset": [_r(v, 4) for v in c["dot_offset"].values],
-                    "dot_diameter_nominal": _r(c["dot_diameter_nominal"]), "dot_phase_nominal": _r(c["dot_phase_nominal"])})
+                    "dot_diameter_nominal": _r(c["dot_diameter_nominal"]),
+                    "dot_phase_nominal": _r(c["dot_phase_nominal"])})
     else:
         faces = [str(f) for f in c["face"].values]
         sensor = "pyramid" if len(faces) == 4 else "pyramid3"

@@ -36,6 +36,8 @@ from pipeline.bench.pupil_location import check_layout, check_triangle_layout, l
 from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FacetedPyramid, FocalMask
 from pipeline.optics.pwfs import PyramidModel
 
+#: The models a replay may keep, by their code in ``model_kept`` (:mod:`pipeline.bench.procedure` chooses).
+MODELS = ("nominal", "calibrated", "fitted")
 #: Default relative tolerance of the located pupil diameter against the manifest's ``pupil.diameter_px``.
 DIAMETER_TOLERANCE = 0.10
 #: Updates of :func:`measured_structure`.

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.bench.calibration import (DIAMETER_TOLERANCE, BenchGeometry, Calibration, _grid_size, calibrate,
-                                        nominal, pupil_images, relative_residual)
+from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, BenchGeometry, Calibration, _grid_size,
+                                        calibrate, nominal, pupil_images, relative_residual)
 from pipeline.bench.recording import QUADRANT_LABELS
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
+from pipeline.bench.zernike_calibration import (calibrate_and_fit_zernike, calibrate_zernike, clear_pupil_image,
+                                                kept_zernike_model)
 
-#: The models a replay may keep, by their code in ``model_kept``.
-MODELS = ("nominal", "calibrated", "fitted")
 #: Changes whenever the procedure's numbers do (part of a cached calibration's key).
 PROCEDURE_VERSION = 2
 
@@ -36,8 +36,6 @@ def face_labels(recording) -> list:
 def pupil_grid_size(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> int:
     """Pixels across the model pupil :func:`calibrate_and_fit` builds for ``recording`` (any sensor)."""
     if recording.sensor == "zernike":
-        from pipeline.bench.zernike_calibration import clear_pupil_image
-
         return _grid_size(clear_pupil_image(recording, diameter_tolerance).diameter)
     return _grid_size(float(np.mean([im.diameter for im in pupil_images(recording, diameter_tolerance)])))
 
@@ -46,8 +44,6 @@ def calibrate_only(recording, n_fft: int, dtype=np.complex64, fft_backend="auto"
                    diameter_tolerance: float = DIAMETER_TOLERANCE) -> Calibration:
     """The calibrated model of any sensor's recording, without the fit (every refusal of the calibration)."""
     if recording.sensor == "zernike":
-        from pipeline.bench.zernike_calibration import calibrate_zernike
-
         return calibrate_zernike(recording, n_fft, dtype=dtype, fft_backend=fft_backend,
                                  diameter_tolerance=diameter_tolerance)
     return calibrate(recording, n_fft, dtype=dtype, fft_backend=fft_backend, diameter_tolerance=diameter_tolerance)
@@ -88,8 +84,6 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
         (``reference_before``, ``reference_after``), ``nfev`` and ``fit_limit_reached``.
     """
     if recording.sensor == "zernike":
-        from pipeline.bench.zernike_calibration import calibrate_and_fit_zernike
-
         return calibrate_and_fit_zernike(recording, n_fft, dtype=dtype, fft_backend=fft_backend, fit=fit,
                                          max_nfev=max_nfev, diameter_tolerance=diameter_tolerance, threads=threads)
     cal = calibrate(recording, n_fft, dtype=dtype, fft_backend=fft_backend, diameter_tolerance=diameter_tolerance)
@@ -126,8 +120,6 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
 def kept_model(arrays: dict, recording, n_fft: int, dtype=np.complex64, fft_backend="auto") -> Calibration:
     """The :class:`Calibration` of the kept model, rebuilt from :func:`calibrate_and_fit`'s arrays."""
     if recording.sensor == "zernike":
-        from pipeline.bench.zernike_calibration import kept_zernike_model
-
         return kept_zernike_model(arrays, recording, n_fft, dtype=dtype, fft_backend=fft_backend)
     ref = recording.reference - (0 if recording.dark is None else recording.dark)
     return Calibration(n_fft=int(n_fft), structure=np.asarray(arrays["structure"]),

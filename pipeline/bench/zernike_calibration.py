@@ -42,8 +42,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.optimize import least_squares
 
-from pipeline.bench.calibration import (DIAMETER_TOLERANCE, Calibration, _check_reference, _grid_size, grey_disk,
-                                        relative_residual)
+from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, Calibration, _check_reference, _grid_size,
+                                        grey_disk, relative_residual)
 from pipeline.bench.pupil_location import locate_pupil
 from pipeline.optics.mask import ZernikeDot
 from pipeline.optics.sensor import FourierFilterModel
@@ -312,8 +312,6 @@ def calibrate_and_fit_zernike(recording, n_fft: int, dtype=np.complex64, fft_bac
         flat images in counts (``reference_before``, ``reference_after``), ``nfev``,
         ``fit_limit_reached`` and ``pupil`` (the kept amplitude).
     """
-    from pipeline.bench.procedure import MODELS
-
     cal = calibrate_zernike(recording, n_fft, dtype=dtype, fft_backend=fft_backend,
                             diameter_tolerance=diameter_tolerance)
     res = fit_dot(cal, max_nfev=max_nfev, threads=threads) if fit else None
@@ -336,7 +334,8 @@ def calibrate_and_fit_zernike(recording, n_fft: int, dtype=np.complex64, fft_bac
         "diameter": np.float64(model.diameter), "pupil_offset": np.asarray(model.pupil_offset, float),
         "dot_diameter": np.float64(g.diameter), "dot_phase": np.float64(g.phase),
         "dot_offset": np.asarray(g.offset, float), "dot_rim": np.int8(g.rim == "area"),
-        "dot_diameter_nominal": np.float64(recording.dot_diameter), "dot_phase_nominal": np.float64(recording.dot_phase),
+        "dot_diameter_nominal": np.float64(recording.dot_diameter),
+        "dot_phase_nominal": np.float64(recording.dot_phase),
         "model_kept": np.int8(MODELS.index(kept)), "diameter_calibrated": np.float64(cal.diameter),
         "centres": cal.centres, "levels": cal.levels, "origin": np.asarray(cal.origin),
         "residual_nominal": np.float64(residual["nominal"]), "residual_before": np.float64(residual["calibrated"]),
