@@ -25,10 +25,10 @@ from typing import List, Optional
 import numpy as np
 from omegaconf import OmegaConf, open_dict
 
-from pipeline.bench.calibration import DIAMETER_TOLERANCE
+from pipeline.bench.calibration import DIAMETER_TOLERANCE, face_pushes, recording_pushes
 from pipeline.bench.procedure import (MODELS, PROCEDURE_VERSION, calibrate_and_fit, calibrate_only, face_labels,
                                       kept_model, pupil_grid_size)
-from pipeline.bench.recording import QUADRANT_LABELS, read_recording_once
+from pipeline.bench.recording import read_recording_once
 from pipeline.bench.replay import BenchReplay
 from pipeline.bench.synthesize import BenchSpec, PupilSpec, SynthesisMismatch, synthesized
 from pipeline.campaign.cache import worker_cached
@@ -434,10 +434,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
 
 def _face_order(ctx):
     """Recording order of the pupil frames -> face order (:func:`~pipeline.bench.procedure.face_labels`)."""
-    rec = ctx.recording
-    if rec.sensor == "pyramid":
-        return [list(rec.pupil_quadrants).index(q) for q in QUADRANT_LABELS]
-    return list(range(len(rec.pupil_directions)))
+    frames = recording_pushes(ctx.recording)
+    return [frames.index(q) for q in face_pushes(ctx.recording)]
 
 
 # -- summary ---------------------------------------------------------------------------------

@@ -33,11 +33,18 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.bench.pupil_location import check_layout, check_triangle_layout, locate_pupil
-from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, FacetedPyramid, FocalMask
+from pipeline.optics.mask import QUADRANT_SIGNS, QUADRANTS, pyramid_of_tilts
 from pipeline.optics.pwfs import PyramidModel
 
 #: The models a replay may keep, by their code in ``model_kept`` (:mod:`pipeline.bench.procedure` chooses).
 MODELS = ("nominal", "calibrated", "fitted")
+
+
+def kept_of(residual: dict) -> str:
+    """Of ``{model: reference residual}``, the model a replay keeps: the lowest residual, a tie keeping the more
+    measured one (later in :data:`MODELS`)."""
+    return min(residual, key=lambda k: (residual[k], -MODELS.index(k)))
+
 #: Default relative tolerance of the located pupil diameter against the manifest's ``pupil.diameter_px``.
 DIAMETER_TOLERANCE = 0.10
 #: Updates of :func:`measured_structure`.
@@ -81,13 +88,6 @@ class BenchGeometry:
         t = v.size - 3
         return cls(tilts_px=v[:t].reshape(t // 2, 2), apex_offset=(float(v[t]), float(v[t + 1])),
                    scale=float(np.exp(v[t + 2])), gap_depth=float(gap_depth))
-
-
-def bench_mask(tilts):
-    """The pyramid of these tilts (pupil diameters, one row per face): four faces by quadrant
-    (:class:`~pipeline.optics.mask.FocalMask`), three by sector (:class:`~pipeline.optics.mask.FacetedPyramid`)."""
-    tilts = np.asarray(tilts, float)
-    return FocalMask(tilts) if len(tilts) == 4 else FacetedPyramid(tilts)
 
 
 def face_pushes(recording) -> tuple:
@@ -216,7 +216,7 @@ class Calibration:
         g = self.geometry if geometry is None else geometry
         p = self.n_pupil
         # Tilts in the model's units (its own array's diameter); the apex in its lambda/D.
-        mask = bench_mask(np.asarray(g.tilts_px) / p)
+        mask = pyramid_of_tilts(np.asarray(g.tilts_px) / p)
         d = self.diameter * g.scale
         apex = tuple(-np.asarray(g.apex_offset) * p / d)
         return PyramidModel(self.pupil_amplitude(g), mask, n_fft=self.n_fft, dtype=self.dtype,
@@ -288,13 +288,14 @@ def recentred_mean(frames, centres, levels, n_pupil: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def grey_disk(n_px: int, diameter: float, oversample: int = 8) -> np.ndarray:
-    """Transmitted area fraction of each pixel of a centred disk of ``diameter`` pixels (any real).
+def grey_disk(n_px: int, diameter: float, oversample: int = 8, centre: tuple = (0.0, 0.0)) -> np.ndarray:
+    """Transmitted area fraction of each pixel of a disk of ``diameter`` pixels (any real), centred ``centre``
+    (x, y) pixels off the array's centre.
 
     Read-only and kept (the fit asks for the same disk at every evaluation that leaves the scale alone).
     """
     c = (np.arange(n_px * oversample) + 0.5) / oversample - n_px / 2
-    x, y = np.meshgrid(c, c)
+    x, y = np.meshgrid(c - centre[0], c - centre[1])
     t = (np.hypot(x, y) <= diameter / 2).astype(float)
     out = t.reshape(n_px, oversample, n_px, oversample).mean(axis=(1, 3))
     out.flags.writeable = False
@@ -306,7 +307,7 @@ def clear_model(n_fft: int, n_pupil: int, diameter: float, tilts_px) -> PyramidM
     tilts: its pushed images are what the calibration frames of a clear pupil would show."""
     # Amplitude sqrt(area fraction): a pixel half covered then holds half the light, as on a detector.
     disk = np.sqrt(grey_disk(n_pupil, diameter))
-    return PyramidModel(disk, bench_mask(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
+    return PyramidModel(disk, pyramid_of_tilts(np.asarray(tilts_px) / n_pupil), n_fft=n_fft, dtype=np.complex128)
 
 
 def edge_bias(clear: list, diameter: float) -> float:
@@ -326,6 +327,19 @@ def _grid_size(located_diameter: float) -> int:
     return int(np.ceil(located_diameter * 1.05)) + 2
 
 
+def located_image(recording, frame: np.ndarray, where: str, diameter_tolerance: float = DIAMETER_TOLERANCE):
+    """The pupil image of one calibration frame (dark subtracted), its diameter checked against the manifest's
+    ``pupil.diameter_px``; ``where`` names the frame in the one-line refusal."""
+    dark = 0 if recording.dark is None else recording.dark
+    nominal_d = float(recording.diameter_px)
+    im = locate_pupil(frame - dark, name=where, diameter_guess=nominal_d)
+    if abs(im.diameter / nominal_d - 1) > diameter_tolerance:
+        raise ValueError(f"{where}: the located pupil is {im.diameter:.1f} px across, the manifest's "
+                         f"pupil.diameter_px is {nominal_d:g} (tolerance {diameter_tolerance:.0%}, "
+                         f"study.diameter_tolerance widens it)")
+    return im
+
+
 def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> list:
     """The located pupil images of the pushed frames (recording order), checked against the manifest.
 
@@ -339,18 +353,10 @@ def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> l
     ValueError
         One line naming the frame (``calibration.pupil_frames[k]``) or the key, and the numbers.
     """
-    dark = 0 if recording.dark is None else recording.dark
-    nominal_d = float(recording.diameter_px)
-    labels = recording_pushes(recording)
     out = []
-    for k, label in enumerate(labels):
+    for k, label in enumerate(recording_pushes(recording)):
         where = f"calibration.pupil_frames[{k}] ({label if isinstance(label, str) else f'{label:g} deg'})"
-        im = locate_pupil(recording.pupil_frames[k] - dark, name=where, diameter_guess=nominal_d)
-        if abs(im.diameter / nominal_d - 1) > diameter_tolerance:
-            raise ValueError(f"{where}: the located pupil is {im.diameter:.1f} px across, the manifest's "
-                             f"pupil.diameter_px is {nominal_d:g} (tolerance {diameter_tolerance:.0%}, "
-                             f"study.diameter_tolerance widens it)")
-        out.append(im)
+        out.append(located_image(recording, recording.pupil_frames[k], where, diameter_tolerance))
     if recording.sensor == "pyramid":
         check_layout([im.centre for im in out], recording.pupil_quadrants, [im.diameter for im in out])
     else:

@@ -14,8 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, BenchGeometry, Calibration, _grid_size,
-                                        calibrate, nominal, pupil_images, relative_residual)
-from pipeline.bench.recording import QUADRANT_LABELS
+                                        calibrate, face_pushes, kept_of, nominal, pupil_images, relative_residual)
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
 from pipeline.bench.zernike_calibration import (calibrate_and_fit_zernike, calibrate_zernike, clear_pupil_image,
@@ -28,9 +27,7 @@ PROCEDURE_VERSION = 2
 def face_labels(recording) -> list:
     """The faces of the recording's mask, in the order the calibration stores them: the quadrant labels of
     a pyramid, the push directions (degrees, as text) of a 3-sided one, none for a Zernike WFS."""
-    if recording.sensor == "pyramid":
-        return list(QUADRANT_LABELS)
-    return [f"{d:g}" for d in recording.pupil_directions]
+    return [q if isinstance(q, str) else f"{q:g}" for q in face_pushes(recording)]
 
 
 def pupil_grid_size(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> int:
@@ -95,7 +92,7 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
         models["fitted"] = res.calibration
         frames["fitted"] = model_frames(res.calibration, recording)
     residual = {k: float(relative_residual(f[0], cal.reference)) for k, f in frames.items()}
-    kept = min(residual, key=lambda k: (residual[k], -MODELS.index(k)))   # a tie keeps the more measured one
+    kept = kept_of(residual)
     model, after, before = models[kept], frames[kept], frames["calibrated"]
     pupils = cal.subtract_dark(recording.pupil_frames)
     g = model.geometry

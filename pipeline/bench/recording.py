@@ -401,7 +401,7 @@ def _calibration_frames(r: _Reader, cal: dict, kind: str, shape) -> dict:
         r.fail(key_f, f"expected {n_faces} frames (one per face of the {kind!r}), got {frames.shape[0]}",
                r.resolve(pf_name, key_f))
     if kind == "pyramid":
-        if key_d.split(".")[1] in cal:
+        if "pupil_directions" in cal:
             r.fail(key_d, "a 4-sided pyramid's frames are labelled by calibration.pupil_quadrants")
         quadrants = r.get(cal, "pupil_quadrants", key_q)
         if not isinstance(quadrants, list) or len(quadrants) != 4:
@@ -412,7 +412,7 @@ def _calibration_frames(r: _Reader, cal: dict, kind: str, shape) -> dict:
         if len(set(quadrants)) != 4:
             r.fail(key_q, f"repeated label in {quadrants!r}")
         return {"pupil_frames": frames, "pupil_quadrants": tuple(quadrants), "clear_pupil": None}
-    if key_q.split(".")[1] in cal:
+    if "pupil_quadrants" in cal:
         r.fail(key_q, "a 3-sided pyramid's frames are labelled by calibration.pupil_directions (degrees)")
     directions = r.get(cal, "pupil_directions", key_d)
     if not isinstance(directions, list) or len(directions) != 3:

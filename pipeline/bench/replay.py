@@ -73,9 +73,8 @@ class BenchReplay:
         xx, yy = np.meshgrid(c - ox, c - oy)
         self.disk = np.hypot(xx, yy) <= self.diameter / 2
         self.inside = (self.weights > 0) & self.disk
-        kw = {"center_px": (ox, oy)} if (ox, oy) != (0.0, 0.0) else {}
         self.basis = ZernikeBasis(int(n_modes), n, pupil=self.inside.astype(float), diameter_px=self.diameter,
-                                  dtype=np.float32, **kw)
+                                  dtype=np.float32, center_px=(ox, oy))
         self.basis_out = ZernikeBasis(int(n_modes), self.pupil_px)
         # Truth-grid pixel centres on the model grid (rows, cols).
         t = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px * self.diameter + (n - 1) / 2
@@ -96,11 +95,11 @@ class BenchReplay:
     def n_fft(self) -> int:
         return self.model.n_fft
 
-    def on_grid(self, frames: np.ndarray) -> np.ndarray:
-        """Raw frames (..., rows, cols) -> dark-subtracted, in model units, on the model grid: the coherent
-        image a reconstruction fits (less the model's incoherent part, if any, floored at 0)."""
+    def on_grid(self, frames: np.ndarray, coherent: bool = True) -> np.ndarray:
+        """Raw frames (..., rows, cols) -> dark-subtracted, in model units, on the model grid: with ``coherent``
+        the image a reconstruction fits (less the model's incoherent part, if any, floored at 0)."""
         grid = self.cal.to_grid(self.cal.subtract_dark(frames), self.gain)
-        if self.incoherent is None:
+        if self.incoherent is None or not coherent:
             return grid
         return np.clip(grid - self.incoherent * self.support, 0, None)
 
@@ -188,8 +187,8 @@ class BenchReplay:
         formula predicts; the frames go in in model units, as measured (the formula models the whole intensity)."""
         if self._analytic is None:
             self._analytic = ZernikeAnalytic(self.model, variance=self.cal.variance)
-        grid = self.cal.to_grid(self.cal.subtract_dark(frames), self.gain)
-        phase, clipped = self._analytic.reconstruct(grid, normalise=False, return_clipped=True)
+        phase, clipped = self._analytic.reconstruct(self.on_grid(frames, coherent=False), normalise=False,
+                                                    return_clipped=True)
         return phase * self.inside, clipped
 
     # -- one measurement set ---------------------------------------------------------------

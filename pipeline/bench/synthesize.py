@@ -58,7 +58,7 @@ from pipeline.hcipy_import import hcipy as import_hcipy
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.mask import QUADRANT_SIGNS as SIGNS
-from pipeline.optics.mask import FacetedPyramid, FocalMask
+from pipeline.optics.mask import FacetedPyramid, pyramid_of_tilts
 from pipeline.optics.pupil import bin_image
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.optics.zernike_mft import ZernikeMFT
@@ -261,11 +261,6 @@ def bench_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(), px_s
     return np.sqrt(intensity) if (pupil.gradient or pupil.rim) else intensity
 
 
-def _mask(tilts):
-    """The pyramid of these tilts (pupil diameters): four faces by quadrant, three by sector."""
-    return FocalMask(tilts) if len(tilts) == 4 else FacetedPyramid(tilts)
-
-
 class _ZernikeBench:
     """A Zernike WFS bench: the pupil imaged once on the detector window ``oversample`` times finer,
     the dot finely sampled by a matrix Fourier transform (ours, :class:`ZernikeMFT`, or HCIpy's
@@ -340,7 +335,7 @@ class _OurBench:
         self.p_win = p + 6
         pf, nf = o * self.p_win, o * self.n
         self.pupil = bench_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
-        self.model = PyramidModel(self.pupil, _mask(np.asarray(tilts_px) * o / pf), n_fft=nf)
+        self.model = PyramidModel(self.pupil, pyramid_of_tilts(np.asarray(tilts_px) * o / pf), n_fft=nf)
         # The undeviated pupil centre on the binned plane, in detector pixels.
         fine_centre = (nf - pf) // 2 + (pf - 1) / 2 + o * np.asarray(delta)
         self.axis = (fine_centre + 0.5) / o - 0.5
@@ -379,7 +374,7 @@ class _HcipyBench:
         # the four pushed pupil images and a notch cut on one side of the pupil).
         t_h = np.asarray(tilts_px) / d
         fg = self.optics.focal_grid
-        delta_phase = _mask(t_h).phase(np.asarray(fg.x), np.asarray(fg.y))
+        delta_phase = pyramid_of_tilts(t_h).phase(np.asarray(fg.x), np.asarray(fg.y))
         # SurfaceApodizer phase = 2 pi (n - 1) surface / lambda, n = 1.5, lambda = 1.
         surface = hcipy.Field(delta_phase / (2 * np.pi * 0.5), fg)
         self.optics.pyramid = hcipy.SurfaceApodizer(surface, lambda wl: 1.5)

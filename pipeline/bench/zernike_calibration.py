@@ -43,8 +43,7 @@ from scipy import ndimage
 from scipy.optimize import least_squares
 
 from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, Calibration, _check_reference, _grid_size,
-                                        grey_disk, relative_residual)
-from pipeline.bench.pupil_location import locate_pupil
+                                        grey_disk, kept_of, located_image, relative_residual)
 from pipeline.optics.mask import ZernikeDot
 from pipeline.optics.sensor import FourierFilterModel
 
@@ -126,15 +125,7 @@ def clear_pupil_image(recording, diameter_tolerance: float = DIAMETER_TOLERANCE)
 
     Raises ``ValueError`` naming ``calibration.clear_pupil`` and the numbers.
     """
-    dark = 0 if recording.dark is None else recording.dark
-    nominal_d = float(recording.diameter_px)
-    where = "calibration.clear_pupil"
-    im = locate_pupil(recording.clear_pupil - dark, name=where, diameter_guess=nominal_d)
-    if abs(im.diameter / nominal_d - 1) > diameter_tolerance:
-        raise ValueError(f"{where}: the located pupil is {im.diameter:.1f} px across, the manifest's "
-                         f"pupil.diameter_px is {nominal_d:g} (tolerance {diameter_tolerance:.0%}, "
-                         f"study.diameter_tolerance widens it)")
-    return im
+    return located_image(recording, recording.clear_pupil, "calibration.clear_pupil", diameter_tolerance)
 
 
 def calibrate_zernike(recording, n_fft: int, dtype=np.complex64, fft_backend="auto",
@@ -188,20 +179,10 @@ def nominal_zernike(cal: ZernikeCalibration, diameter_px: float) -> ZernikeCalib
     """What one would model without calibration: a clear disk of the nominal diameter where the pupil
     was located, the nominal dot, binary, centred on the PSF."""
     n = cal.n_pupil
-    disk = np.sqrt(_shifted_disk(n, float(diameter_px), cal.pupil_offset))
+    disk = np.sqrt(grey_disk(n, float(diameter_px), centre=tuple(float(v) for v in cal.pupil_offset)))
     g = cal.geometry
     return replace(cal, structure=disk, diameter=float(diameter_px), variance=None,
                    geometry=DotGeometry(diameter=g.diameter, phase=g.phase, rim="binary"))
-
-
-def _shifted_disk(n: int, diameter: float, offset) -> np.ndarray:
-    """Area fraction of a disk of ``diameter`` px centred ``offset`` (x, y) px off the array's centre."""
-    o = 8
-    big = grey_disk(n * o + 2 * o * int(np.ceil(max(abs(v) for v in offset)) + 1), diameter * o, 1)
-    m = (big.shape[0] - n * o) // 2
-    dx, dy = (int(round(v * o)) for v in offset)
-    cut = big[m - dy:m - dy + n * o, m - dx:m - dx + n * o]
-    return cut.reshape(n, o, n, o).mean(axis=(1, 3))
 
 
 @dataclass
@@ -319,7 +300,7 @@ def calibrate_and_fit_zernike(recording, n_fft: int, dtype=np.complex64, fft_bac
     if res is not None and res.kept == "fitted":
         models["fitted"] = res.calibration
     residual = {k: reference_residual(m) for k, m in models.items()}
-    kept = min(residual, key=lambda k: (residual[k], -MODELS.index(k)))   # a tie keeps the more measured one
+    kept = kept_of(residual)
     model = models[kept]
     flat = np.zeros((cal.n_pupil,) * 2)
 

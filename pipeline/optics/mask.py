@@ -339,6 +339,13 @@ class ZernikeDot:
         return ZernikeDot(self.theta / ratio, self.diameter / ratio, self.rim)
 
 
+def pyramid_of_tilts(tilts):
+    """The pyramid of these tilts (pupil diameters, one row per face): four faces by quadrant
+    (:class:`FocalMask`), any other number by sector (:class:`FacetedPyramid`)."""
+    tilts = np.asarray(tilts, float)
+    return FocalMask(tilts) if len(tilts) == 4 else FacetedPyramid(tilts)
+
+
 def _pyramid(spec) -> FocalMask:
     return FocalMask.pyramid(float(spec["separation"]))
 
