@@ -58,6 +58,20 @@ def von_karman_screen(n_px: int, d_over_r0: float, l0_over_d: float = 25 / 8, se
     return remove_piston(phase, _disk(int(n_px)) if pupil is None else pupil)
 
 
+#: A frozen-flow layer's length, pupil diameters (:class:`FrozenFlowScreen`'s ``oversampling``): it repeats after it.
+FROZEN_FLOW_OVERSAMPLING = 4
+
+
+def frozen_flow_travel(wind_speed: float, frame_rate: float, diameter: float, frames: float) -> float:
+    """Pupil diameters a frozen-flow layer moves in ``frames`` frames (wind m/s, frame rate Hz, diameter m)."""
+    return float(wind_speed) * float(frames) / float(frame_rate) / float(diameter)
+
+
+def frozen_flow_reach(oversampling: int = FROZEN_FLOW_OVERSAMPLING) -> float:
+    """Pupil diameters a periodic layer of ``oversampling`` diameters may move before any of it comes back."""
+    return float(oversampling) - 1.0
+
+
 class FrozenFlowScreen:
     """A von Kármán layer moving across the pupil at the wind speed (Taylor's frozen flow).
 
@@ -95,7 +109,7 @@ class FrozenFlowScreen:
 
     def __init__(self, n_px: int, d_over_r0: float, l0_over_d: float, diameter: float, wind_speed: float,
                  frame_rate: float, seed: int | np.random.SeedSequence = 0, direction: float = 0.0,
-                 oversampling: int = 4, pupil: np.ndarray | None = None):
+                 oversampling: int = FROZEN_FLOW_OVERSAMPLING, pupil: np.ndarray | None = None):
         checks = (("d_over_r0", d_over_r0, d_over_r0 > 0, "> 0"), ("l0_over_d", l0_over_d, l0_over_d > 0, "> 0"),
                   ("diameter", diameter, diameter > 0, "> 0"), ("wind_speed", wind_speed, wind_speed >= 0, ">= 0"),
                   ("frame_rate", frame_rate, frame_rate > 0, "> 0"),
@@ -119,13 +133,14 @@ class FrozenFlowScreen:
                                                   oversampling=int(oversampling), seed=int(seed))
         #: the screen's shift per frame, pixels (x, y)
         self.shift_per_frame = self.velocity / self.frame_rate * self.n_px
-        self.max_travel = float(oversampling) - 1.0
+        self.wind_speed = float(wind_speed)
+        self.max_travel = frozen_flow_reach(oversampling)
         self.pupil = _disk(self.n_px) if pupil is None else pupil
         self._k, self._phase = None, None
 
     def travel(self, k: int) -> float:
         """Pupil diameters the screen has moved by at frame ``k``."""
-        return float(np.hypot(*self.velocity)) * k / self.frame_rate
+        return frozen_flow_travel(self.wind_speed, self.frame_rate, self.diameter, k)
 
     def __call__(self, k: int) -> np.ndarray:
         if k != self._k:

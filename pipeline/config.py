@@ -55,7 +55,7 @@ class SystemConfig:
     fft_plan: Dict[int, str] = field(default_factory=dict)
     # fast: the next 2-3-5 length >= q * pupil_px (432 for SEAL, q = 4.075); exact: q * pupil_px
     fft_size: str = "fast"
-    unwrap: str = "wls"            # wls | skimage | none
+    unwrap: str = "wls"            # wls | wls_fast | skimage | none
     # GS's pupil amplitude: grey (each pixel's area fraction inside the disk, as the oversample x finer
     # simulator's binning integrates the edge; fidelity experiment e) | binary (pixel centres inside the disk)
     pupil_edge: str = "grey"

@@ -37,7 +37,7 @@ from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
-UNWRAP_METHODS = ("wls", "skimage", "none")
+UNWRAP_METHODS = ("wls", "wls_fast", "skimage", "none")
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
 
 
@@ -93,12 +93,14 @@ class System:
     analytic: ZernikeAnalytic | None = None      # the ZWFS's N'Diaye et al. formula (a zernike mask only)
     _solvers: dict = field(default_factory=dict, repr=False)
 
-    def solver(self, name: str, options: dict | None = None):
-        """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping and
-        modal basis, with ``options`` over its defaults; built once per (name, options)."""
-        key = (name, json.dumps(options or {}, sort_keys=True))
+    def solver(self, name: str, options: dict | None = None, unwrap: str | None = None):
+        """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping
+        (or ``unwrap``) and modal basis, with ``options`` over its defaults; built once per (name, options,
+        unwrapping)."""
+        unwrap = self.unwrap if unwrap is None else unwrap
+        key = (name, json.dumps(options or {}, sort_keys=True), unwrap)
         if key not in self._solvers:
-            self._solvers[key] = build_solver(name, self.gs, unwrap=self.unwrap, basis=self.basis, options=options)
+            self._solvers[key] = build_solver(name, self.gs, unwrap=unwrap, basis=self.basis, options=options)
         return self._solvers[key]
 
     def _block_mean(self, phase_fine: np.ndarray, factor: int) -> np.ndarray:

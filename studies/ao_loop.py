@@ -19,9 +19,11 @@ from typing import List, Optional
 import numpy as np
 from omegaconf import OmegaConf
 
-from pipeline.atmosphere import remove_piston
 from pipeline.campaign.study import SharedArrays, Variable
-from pipeline.control.loop import CommandProjector, GSController, Integrator, LinearController, SolverController
+from pipeline.control.controllers import GSController, LinearController, SolverController
+from pipeline.control.loop import Integrator
+from pipeline.control.observer import LoopObserver
+from pipeline.control.projection import CommandProjector, FittingError
 from pipeline.control.registration import (PARAMETERS, geometry_vector, measure_registration, position_errors,
                                            zonal_matrix_chunk)
 from pipeline.noise import NoisySensor
@@ -29,7 +31,7 @@ from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.reconstruct.linear import LinearReconstructor
 from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
-from pipeline.system import MATRIX_CHUNKS, build_system, combine_matrix_chunks, plain_config
+from pipeline.system import MATRIX_CHUNKS, UNWRAP_METHODS, build_system, combine_matrix_chunks, plain_config
 
 #: SEAL's BMC Kilo-DM: about 1.5 um of surface stroke, 3 um of wavefront, i.e. +-1.5 um = +-14.8 rad at 635 nm.
 SEAL_STROKE = 2 * math.pi * 1.5e-6 / 635e-9
@@ -68,10 +70,15 @@ class RegistrationConfig:
 
 @dataclass
 class ControllerConfig:
-    """The integrator's leak and anti-windup (both off: a pure integrator, as the paper's)."""
+    """The integrator's leak and anti-windup (both off: a pure integrator, as the paper's), and the frame's
+    reconstruction: the unwrapping of GS's phases and the linear controller's pixels and precision."""
 
     leak: float = 0.0                 # c_k = (1 - leak) c_(k-1) - gain m_k
     clip_integrator: bool = False     # clamp the integrator's state to the stroke (anti-windup)
+    unwrap: Optional[str] = None      # the loop frames' unwrapping: wls | wls_fast | skimage | none (null: system's)
+    # the linear controller reads the pixels holding all but this share of its command matrix's squared norm,
+    # in float32; null: every pixel, float64
+    linear_energy: Optional[float] = None
 
 
 def loop_checks(s) -> list:
@@ -97,6 +104,10 @@ def loop_checks(s) -> list:
         ("controller.leak", 0 <= c.leak < 1, "must be in [0, 1)"),
         ("controller.clip_integrator", not c.clip_integrator or d.stroke is not None,
          "needs study.dm.stroke (there is nothing to clamp to)"),
+        ("controller.unwrap", c.unwrap is None or c.unwrap in UNWRAP_METHODS,
+         f"must be one of {UNWRAP_METHODS} (or null: system.unwrap)"),
+        ("controller.linear_energy", c.linear_energy is None or 0 < c.linear_energy < 1,
+         "must be in (0, 1) (or null: every pixel, float64)"),
         ("registration.amplitude", r.amplitude > 0, "must be > 0"),
         ("registration.iterations", r.iterations >= 1, "must be >= 1"),
         ("registration.erosion_px", r.erosion_px >= 0, "must be >= 0"),
@@ -232,10 +243,13 @@ def setup(cfg, cache) -> SimpleNamespace:
     dm_reg = DeformableMirror(registered, sys.model.n_pupil, act)
     ctx = SimpleNamespace(sys=sys, registered=registered, arrays=arrays, act=act, dm_reg=dm_reg,
                           dm_true=DeformableMirror(true_geometry(cfg), sys.simulator.n_pupil, act, dtype=np.float32),
-                          projector=CommandProjector(dm_reg, sys.pupil), linear=None, true_projector=None)
+                          projector=CommandProjector(dm_reg, sys.pupil), linear=None, fitting=None,
+                          unwrap=cfg.study.controller.unwrap or sys.unwrap)
     if uses_linear(cfg):
         m = cache.shared(_im_spec(cfg), cfg)
         ctx.linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
+        if cfg.study.controller.linear_energy is not None:
+            ctx.linear = ctx.linear.restricted(float(cfg.study.controller.linear_energy))
     fine = sys.simulator.pupil
     ctx.flat_psf = psf_camera(fine, np.zeros(fine.shape), float(cfg.study.camera_sampling), int(cfg.study.camera_px))
     ctx.peak = float(ctx.flat_psf.max())
@@ -255,31 +269,31 @@ def linear_controller(ctx) -> LinearController:
 
 
 def gs_controller(ctx, schedule, warm=False, **kw) -> GSController:
-    sys = ctx.sys
-    return GSController(sys.gs, ctx.projector, sys.unwrap, schedule=tuple(schedule), warm=warm, **kw)
+    return GSController(ctx.sys.gs, ctx.projector, ctx.unwrap, schedule=tuple(schedule), warm=warm, **kw)
 
 
 def solver_controller(ctx, cfg, name, schedule, warm=False) -> SolverController:
     """The solver ``name`` (``gs_qn``, ``raar``, ``ml``) as a controller, at ``schedule`` iteration-equivalents
-    per frame; it assumes the loop frames' flux (``study.photons``, or a noise-free frame's)."""
+    per frame; it assumes the loop frames' flux (``study.photons``, or a noise-free frame's) and unwraps as the
+    loop's GS does (``study.controller.unwrap``)."""
     photons = NOISELESS_PHOTONS if cfg.study.photons is None else float(cfg.study.photons)
-    return SolverController(ctx.sys.solver(name), ctx.projector, schedule=tuple(schedule), warm=warm,
-                            photons=photons)
-
-
-def rms(phase, pupil) -> float:
-    r = remove_piston(phase, pupil)
-    return float(np.sqrt(np.sum(r**2 * pupil) / pupil.sum()))
+    return SolverController(ctx.sys.solver(name, unwrap=ctx.unwrap), ctx.projector, schedule=tuple(schedule),
+                            warm=warm, photons=photons)
 
 
 def fitting_rms(ctx, fine: np.ndarray) -> float:
     """Residual of the true DM's best fit of a screen (fit on the model grid, residual on the fine one)."""
-    sys = ctx.sys
-    if ctx.true_projector is None:   # one pseudo-inverse per worker, not per screen
-        ctx.true_projector = CommandProjector(DeformableMirror(ctx.dm_true.geometry, sys.model.n_pupil, ctx.act),
-                                              sys.pupil)
-    c = ctx.true_projector(sys.fine_to_model(fine))
-    return rms(fine - ctx.dm_true.phase(c), sys.simulator.pupil)
+    if ctx.fitting is None:   # one pseudo-inverse per worker, not per screen
+        sys = ctx.sys
+        ctx.fitting = FittingError(ctx.dm_true, sys.fine_to_model, sys.pupil, sys.simulator.pupil)
+    return ctx.fitting(fine)
+
+
+def observer(ctx, cfg, settle=None, keep_psf=False) -> LoopObserver:
+    """The focal camera's record of a loop's residuals (on the simulator's grid)."""
+    s = cfg.study
+    return LoopObserver(ctx.sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px), ctx.peak,
+                        settle=settle, keep_psf=keep_psf)
 
 
 # -- the registration, stored ------------------------------------------------------------------

@@ -48,7 +48,6 @@ from pipeline.control.loop import run_loop
 from pipeline.control.registration import PARAMETERS
 from pipeline.figures import closed_loop as figures
 from pipeline.noise import NoisySensor
-from pipeline.optics.focal_camera import psf_camera
 from pipeline.report import claims as C
 from pipeline.system import camera_amplitude, pupil_axis, validate_system
 import studies.ao_loop as L
@@ -195,18 +194,12 @@ def compute(ctx, cfg, region, seeds) -> dict:
     c_idx = int(np.arange(len(s.controllers))[region["controller"]][0])
     name = str(s.controllers[c_idx])
     fine = screen(cfg, sys, seeds.shared["screen"].flat[0])
-    pupil, sampling, n_cam = sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px)
-
-    def observe(residual):
-        psf = psf_camera(pupil, residual, sampling, n_cam) / ctx.peak
-        return {"rms": L.rms(residual, pupil), "strehl": float(psf.max()), **({"psf": psf} if j == 0 else {})}
-
-    fa = (lambda res: camera_amplitude(sys, res, sampling)[0]) if name == "fgs" else None
+    fa = (lambda res: camera_amplitude(sys, res, float(s.camera_sampling))[0]) if name == "fgs" else None
     sensor = sys.simulator
     if s.photons is not None:   # noise on the loop's frames; registration and matrix are high-SNR calibrations
         sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.flat[0]))
     out = run_loop(fine, ctx.dm_true, sensor, _controller(ctx, cfg, name), int(s.n_steps), L.integrator(cfg),
-                   observe, focal_amplitude=fa)
+                   L.observer(ctx, cfg, keep_psf=j == 0), focal_amplitude=fa)
     values = {"residual_rms": out["rms"][None, None], "strehl": out["strehl"][None, None],
               "step_seconds": np.array([[out["seconds"][1:].mean()]]),
               "commands": grid_commands(ctx, out["commands"], int(s.dm.actuators_across) ** 2)[None, None],

@@ -27,22 +27,20 @@ of a frame's reconstruction is timed on the machine that ran the case.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import List, Optional
 
 import numpy as np
 import yaml
 
-from pipeline.atmosphere import FrozenFlowScreen
+from pipeline.atmosphere import FrozenFlowScreen, frozen_flow_reach, frozen_flow_travel, pupil_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.control.loop import run_loop
 from pipeline.control.registration import PARAMETERS
+from pipeline.control.timing import time_frame
 from pipeline.figures import closed_loop_dynamic as figures
 from pipeline.noise import NoisySensor
-from pipeline.optics.focal_camera import psf_camera
-from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.system import pupil_axis, validate_system
 import studies.ao_loop as L
 from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
@@ -54,6 +52,12 @@ WARM_STARTS = ("predicted", "detector", "none")
 KEEP_UP = 1.1
 #: Repeats of the reconstruction timing (the fastest is kept: the others met a busy core).
 TIMING_REPEATS = 5
+
+
+def _frame_controller() -> ControllerConfig:
+    """The loop at the cost of its GS iterations: ``wls_fast`` unwrapping, the linear controller's command matrix
+    over the pixels it reads, in float32 (issue 41; ``closed_loop``, on a static screen, keeps the paper's)."""
+    return ControllerConfig(unwrap="wls_fast", linear_energy=1e-6)
 
 
 @dataclass
@@ -105,15 +109,15 @@ class ClosedLoopDynamicConfig(StudyConfig):
     photons: Optional[float] = None   # photons per loop frame (Poisson); None: noise-free
     dm: DMConfig = field(default_factory=DMConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    controller: ControllerConfig = field(default_factory=_frame_controller)
     batch_size: int = 5               # iterations_per_frame values per task (one linear loop serves them all)
 
 
-def _travel(s) -> float:
-    """Pupil diameters the screen moves over the run (0 where the clock or the diameter is refused anyway)."""
+def _travel(s, frames) -> float:
+    """Pupil diameters the screen moves in ``frames`` (0 where the clock or the diameter is refused anyway)."""
     if not (s.loop.frame_rate > 0 and s.telescope.diameter > 0):
         return 0.0
-    return float(s.loop.wind_speed) * int(s.n_steps) / float(s.loop.frame_rate) / float(s.telescope.diameter)
+    return frozen_flow_travel(s.loop.wind_speed, s.loop.frame_rate, s.telescope.diameter, frames)
 
 
 def validate(cfg) -> None:
@@ -139,9 +143,10 @@ def validate(cfg) -> None:
         ("loop.wind_speed", s.loop.wind_speed >= 0, "must be >= 0 (m/s)"),
         ("loop.delay", s.loop.delay in (1, 2), "must be 1 or 2 (frames)"),
         ("telescope.diameter", s.telescope.diameter > 0, "must be > 0 (m)"),
-        ("loop.wind_speed", _travel(s) <= 3.0,
-         f"moves the screen {_travel(s):.2f} pupil diameters in n_steps frames, beyond the 3 its layer holds "
-         "before repeating (lower it, or n_steps, or raise loop.frame_rate)"),
+        ("loop.wind_speed", _travel(s, int(s.n_steps)) <= frozen_flow_reach(),
+         f"moves the screen {_travel(s, int(s.n_steps)):.2f} pupil diameters in n_steps frames, beyond the "
+         f"{frozen_flow_reach():g} its layer holds before repeating (lower it, or n_steps, or raise "
+         "loop.frame_rate)"),
     ] + L.loop_checks(s))
 
 
@@ -226,20 +231,12 @@ def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
     """One loop on ``screen`` (frame index -> phase): (run_loop's output, long-exposure PSF, controller);
     ``floor`` (a list) receives each frame's (DM fitting residual, open-loop rms)."""
     s, sys = cfg.study, ctx.sys
-    pupil, sampling, n_cam = sys.simulator.pupil, float(s.camera_sampling), int(s.camera_px)
-    long_sum, frame = [0.0], [0]
-
-    def observe(residual):
-        psf = psf_camera(pupil, residual, sampling, n_cam) / ctx.peak
-        if frame[0] > int(s.settle_steps):
-            long_sum[0] = long_sum[0] + psf
-        frame[0] += 1
-        return {"rms": L.rms(residual, pupil), "strehl": float(psf.max())}
+    observe = L.observer(ctx, cfg, settle=int(s.settle_steps))
 
     def disturbance(k):
         phase = screen(k)
         if floor is not None:
-            floor.append((L.fitting_rms(ctx, phase), L.rms(phase, pupil)))
+            floor.append((L.fitting_rms(ctx, phase), float(pupil_rms(phase, sys.simulator.pupil))))
         return phase
 
     sensor = sys.simulator
@@ -248,32 +245,7 @@ def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
     controller = _controller(ctx, cfg, name, n)
     out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), L.integrator(cfg), observe,
                    delay=int(s.loop.delay))
-    long_psf = long_sum[0] / (int(s.n_steps) - int(s.settle_steps))
-    return out, long_psf, controller
-
-
-def _reconstruction_seconds(ctx, controller, image: np.ndarray, n: int) -> tuple[float, float]:
-    """(one frame's reconstruction into commands, its GS iterations (a solver: its solve) alone), fastest of a
-    few timings, s.
-
-    ``image`` is a closed-loop frame: the unwrapping's conjugate gradients converge faster on a residual
-    than on the open-loop screen.
-    """
-    sys, best, best_gs = ctx.sys, math.inf, math.inf
-    for _ in range(TIMING_REPEATS):
-        t0 = time.perf_counter()
-        if controller.kind == "linear":
-            controller.measure(image)
-        elif controller.kind in SOLVER_RECONSTRUCTORS:   # the solver's own unwrapping inside its part
-            phase, _ = controller.reconstruct(image, int(n))
-            best_gs = min(best_gs, time.perf_counter() - t0)
-            ctx.projector(phase)
-        else:
-            wrapped = sys.gs.reconstruct(image, n_iter=int(n))
-            best_gs = min(best_gs, time.perf_counter() - t0)
-            ctx.projector(unwrap_phase(wrapped, sys.pupil, sys.unwrap))
-        best = min(best, time.perf_counter() - t0)
-    return best, (np.nan if controller.kind == "linear" else best_gs)
+    return out, observe.long_exposure(), controller
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
@@ -309,7 +281,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
         for k, r in zip(ki, runs):
             if id(r) not in timed:   # the linear loop once
                 image = sys.simulator.image(screen(last) + ctx.dm_true.phase(r[0]["commands"][last]))
-                timed[id(r)] = _reconstruction_seconds(ctx, r[2], image, int(s.gs.iterations_per_frame[k]))
+                t = time_frame(r[2], image, int(s.gs.iterations_per_frame[k]), TIMING_REPEATS)
+                timed[id(r)] = (t["total"], t["reconstruction"] if r[2].kind != "linear" else np.nan)
         t = np.array([timed[id(r)] for r in runs])
         values["reconstruction_seconds"], values["gs_seconds"] = t[None, :, 0], t[None, :, 1]
     if floor is not None:
@@ -331,11 +304,11 @@ def summary(ds) -> dict:
     after = ds["step"] > settle
     lp, tel = study["loop"], study["telescope"]
     last = int(ds["step"].values[-1])
+    travel = [frozen_flow_travel(lp["wind_speed"], lp["frame_rate"], tel["diameter"], k) for k in (1, last)]
     out = {"frame_rate_hz": lp["frame_rate"], "wind_speed_m_s": lp["wind_speed"], "delay_frames": lp["delay"],
            "diameter_m": tel["diameter"], "settle_steps": settle, "last_step": last,
            "shift_per_frame_m": _r(lp["wind_speed"] / lp["frame_rate"], 6),
-           "shift_per_frame_px": _r(lp["wind_speed"] / lp["frame_rate"] / tel["diameter"] * ds.sizes["x"], 4),
-           "travel_pupils": _r(lp["wind_speed"] * last / lp["frame_rate"] / tel["diameter"], 4),
+           "shift_per_frame_px": _r(travel[0] * ds.sizes["x"], 4), "travel_pupils": _r(travel[1], 4),
            "bootstrap": {"iterations": study["gs"]["bootstrap_iterations"], "steps": study["gs"]["bootstrap_steps"]},
            "calibration": L.calibration_summary(study), "rows": [], "fewest_iterations_per_frame": {},
            "reconstruction_seconds": {}, "gs_seconds": {}, "sustainable_frame_rate_hz": {}}

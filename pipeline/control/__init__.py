@@ -1,1 +1,3 @@
-"""Closed-loop AO: DM registration, controllers, the integrator loop (pure numerics)."""
+"""Closed-loop AO (pure numerics): controllers and their frame (``controllers``, ``timing``, ``device_frame``), the
+DM projection and fitting error (``projection``), the integrator loop (``loop``), what a loop records
+(``observer``), the DM's registration (``registration``)."""

@@ -188,7 +188,11 @@ class LinearReconstructor:
         Pseudo-inverse of the interaction matrix.
     reference : ndarray, shape (H, W)
         The flat-wavefront image.
+    pixels : ndarray of int, optional
+        Flat detector pixels the command matrix reads (:meth:`restricted`); None: every pixel.
     """
+
+    pixels = None
 
     def __init__(self, sensor, modes: np.ndarray, amplitude: float = 0.01, batch: int = 1,
                  method: str = "push_pull"):
@@ -229,6 +233,44 @@ class LinearReconstructor:
         self.command_matrix = np.asarray(command_matrix)
         return self
 
+    def restricted(self, energy: float = 1e-6, dtype=np.float32) -> "LinearReconstructor":
+        """The reconstructor over the pixels the interaction matrix sees, in ``dtype``: a frame at memory speed.
+
+        The pixels kept are the fewest whose command-matrix columns hold all but ``energy`` of its squared
+        norm (its noise propagation: a pixel the matrix barely reads barely moves a command); the command
+        matrix is the pseudo-inverse of the interaction matrix's rows at those pixels, so it is a
+        reconstructor of its own, not the full one truncated. Frames are still normalised by their whole
+        sum.
+
+        Parameters
+        ----------
+        energy : float
+            In (0, 1): the share of the command matrix's squared norm left out (dimensionless).
+        dtype : numpy float dtype
+            Of the command matrix and of the signal it multiplies.
+
+        Returns
+        -------
+        LinearReconstructor
+            With :attr:`pixels` set. On a zonal nPWFS matrix its commands are within 4e-4 / 4e-5 / 1.5e-5 of
+            the full matrix's largest at energies 1e-3 / 1e-5 / 1e-7 (``tests/reconstruct/
+            test_linear_restricted.py``; 2.4e-5 at 1e-6 on SEAL's 484 actuators).
+        """
+        if not 0 < energy < 1:
+            raise ValueError(f"energy: must be in (0, 1), got {energy!r}")
+        if self.pixels is not None:
+            raise ValueError("restricted: this reconstructor is restricted already")
+        share = np.einsum("ij,ij->j", self.command_matrix, self.command_matrix, dtype=np.float64)
+        order = np.argsort(-share, kind="stable")
+        kept = np.cumsum(share[order]) / share.sum()
+        n = min(int(np.searchsorted(kept, 1.0 - energy)) + 1, share.size)
+        out = LinearReconstructor.__new__(LinearReconstructor)
+        out.reference, out.shape, out.interaction_matrix = self.reference, self.shape, self.interaction_matrix
+        out.pixels = np.sort(order[:n])
+        out.command_matrix = tall_pinv(self.interaction_matrix[out.pixels], dtype=dtype)
+        out._reference_signal = self.reference.ravel()[out.pixels] / self.reference.sum()
+        return out
+
     def reconstruct(self, images: np.ndarray) -> np.ndarray:
         """Modal coefficients (rad rms) of frames of shape (..., H, W) -> (..., K)."""
         images = np.asarray(images)
@@ -236,6 +278,14 @@ class LinearReconstructor:
             raise ValueError(f"images: expected shape (..., {self.shape[0]}, {self.shape[1]}), got {images.shape}")
         if not np.all(np.isfinite(images)):
             raise ValueError("images: contains NaN or infinite values")
+        if self.pixels is not None:
+            flat = images.reshape(images.shape[:-2] + (-1,))
+            total = flat.sum(axis=-1, keepdims=True, dtype=np.float64)
+            if np.any(total <= 0):
+                raise ValueError("images: a frame has no flux")
+            # the difference in float64 (two near-equal fluxes), the product in the matrix's precision
+            s = flat[..., self.pixels] / total - self._reference_signal
+            return s.astype(self.command_matrix.dtype) @ self.command_matrix.T
         s = normalised_signal(images, self.reference)
         # In the command matrix's precision: a float64 signal would make NumPy cast the
         # whole (K, H*W) matrix to float64 on every call (28x slower at SEAL scale).

@@ -19,12 +19,15 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.fft
+import scipy.sparse
+import scipy.sparse.linalg
 from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
 from skimage.restoration import unwrap_phase as _sk_unwrap_phase
 
-__all__ = ["unwrap_phase"]
+__all__ = ["unwrap_phase", "pupil_links", "pupil_regions"]
 
-_METHODS = ("wls", "skimage", "none")
+_METHODS = ("wls", "wls_fast", "skimage", "none")
 #: Pixels below this fraction of the largest weight do not connect regions of the pupil.
 REGION_LEVEL = 0.3
 #: How far across a cut (pixels) a region's edge is compared with its placed neighbours.
@@ -60,9 +63,12 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
         Pixel weights, dimensionless, >= 0: a binary pupil or a grey
         amplitude.  Pixels with zero weight are ignored and set to 0 in the
         output.
-    method : {"wls", "skimage", "none"}, optional
+    method : {"wls", "wls_fast", "skimage", "none"}, optional
         ``"wls"``: weighted least squares solved by DCT-preconditioned
-        conjugate gradient (default).  ``"skimage"``: path-following
+        conjugate gradient (default). ``"wls_fast"``: the same minimiser for
+        a closed-loop frame at a tenth of the cost: no solve where no link is
+        wrapped (the common case of a residual), a direct sparse solve
+        elsewhere (see Notes).  ``"skimage"``: path-following
         unwrapping with :func:`skimage.restoration.unwrap_phase` on the
         masked image, one image at a time.  ``"none"``: no unwrapping, only
         rewrapping and piston removal.
@@ -113,6 +119,17 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
     continues the regions already placed, largest first, across the cut
     (the median difference to their nearest pixels within
     :data:`REGION_REACH_PX`). A connected pupil is left exactly as solved.
+
+    ``"wls_fast"`` solves the same equations without iterating. Where no
+    link's difference leaves (-pi, pi] -- on the map as given, or recentred on
+    its weighted circular mean -- the map itself has zero residual: it is
+    the exact minimiser, returned as it is. Elsewhere the normal equations
+    are solved directly, by the sparse LU factors of the pupil's normal
+    matrix (computed once per pupil and kept; one pixel of each connected
+    part pinned to 0). Both are minimisers of the same energy, unique up to
+    a constant per connected part: after the regions are joined and the
+    piston removed, ``"wls_fast"`` and ``"wls"`` agree to ``"wls"``'s
+    tolerance (``tol`` and ``max_iter`` do not apply to ``"wls_fast"``).
     """
     if not isinstance(method, str) or method not in _METHODS:
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
@@ -135,11 +152,27 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
     elif method == "skimage":
         phi = _join_regions(_unwrap_skimage(psi, inside), psi, w)
     else:
-        solved, residual = _unwrap_wls(psi, w, inside, tol, int(max_iter))
+        if method == "wls_fast":
+            solved, residual = _unwrap_direct(psi, w, inside)
+        else:
+            solved, residual = _unwrap_wls(psi, w, inside, tol, int(max_iter))
         phi = _join_regions(solved, psi, w)
         info = UnwrapInfo(residual <= tol, residual)
     phi = _remove_piston(phi, w, inside)
     return (phi, info) if return_info else phi
+
+
+def pupil_links(pupil) -> tuple[np.ndarray, np.ndarray]:
+    """Flat pixel indices ``(i, j)`` of the neighbouring pairs the unwrapping weighs (both weights > 0):
+    where a wrapped map's differences must stay in (-pi, pi] for it to be its own unwrapping."""
+    plan = _per_pupil(_DirectPlan, _check_inputs(np.zeros(np.shape(pupil)), pupil)[1])
+    return plan.i, plan.j
+
+
+def pupil_regions(pupil) -> int:
+    """How many regions the pupil falls into (:data:`REGION_LEVEL`): more than one, and the unwrapping sets
+    each region's piston (see :func:`unwrap_phase`)."""
+    return int(_per_pupil(_regions, _check_inputs(np.zeros(np.shape(pupil)), pupil)[1])[1])
 
 
 def _check_inputs(wrapped, pupil):
@@ -199,7 +232,7 @@ def _remove_piston(phi, w, inside):
 def _join_regions(phi, psi, w):
     """Pistons of the pupil's disconnected regions from the wrapped phase and continuity (see Notes
     of :func:`unwrap_phase`); ``phi`` unchanged when the pupil is one region."""
-    labels, n = ndimage.label(w > REGION_LEVEL * w.max())
+    labels, n = _per_pupil(_regions, w)
     if n <= 1:
         return phi
     sizes = ndimage.sum_labels(np.ones_like(w), labels, index=np.arange(1, n + 1))
@@ -223,6 +256,101 @@ def _join_regions(phi, psi, w):
     return flat_phi.reshape(phi.shape)
 
 
+def _unwrap_direct(psi, w, inside):
+    """``"wls_fast"``: (phase, relative residual per problem). The map itself (or recentred on its circular
+    mean) where no link is wrapped, otherwise the normal equations solved by the pupil's sparse factors."""
+    plan = _per_pupil(_DirectPlan, w)
+    flat = psi.reshape((-1, psi.shape[-2] * psi.shape[-1]))
+    out = np.zeros(flat.shape)
+    residual = np.zeros(flat.shape[0])
+    for k, p in enumerate(flat):
+        if not plan.has_cliff(p):
+            out[k] = p
+            continue
+        q = _wrap(p - plan.circular_mean(p))   # a residual rarely wraps around its own mean
+        if not plan.has_cliff(q):
+            out[k] = q
+            continue
+        out[k], residual[k] = plan.solve(p)
+    return out.reshape(psi.shape), residual.reshape(psi.shape[:-2])
+
+
+class _DirectPlan:
+    """A pupil's links, normal matrix and its sparse LU factors (one pixel of each connected part pinned to 0).
+
+    Links join horizontal and vertical neighbours of positive weight, weighted ``min(w_i, w_j)**2`` with the
+    pupil scaled to a maximum of 1, as ``"wls"`` weighs them.
+    """
+
+    def __init__(self, w):
+        wn = w / w.max()
+        idx = np.arange(w.size).reshape(w.shape)
+        wx = np.minimum(wn[:, 1:], wn[:, :-1]) ** 2
+        wy = np.minimum(wn[1:, :], wn[:-1, :]) ** 2
+        self.i = np.concatenate([idx[:, :-1][wx > 0], idx[:-1, :][wy > 0]])
+        self.j = np.concatenate([idx[:, 1:][wx > 0], idx[1:, :][wy > 0]])
+        self.v = np.concatenate([wx[wx > 0], wy[wy > 0]])
+        self.size = w.size
+        self.inside = np.flatnonzero(w.ravel() > 0)
+        self.weights = w.ravel()[self.inside]
+        a = scipy.sparse.coo_matrix((np.concatenate([self.v, self.v, -self.v, -self.v]),
+                                     (np.concatenate([self.i, self.j, self.i, self.j]),
+                                      np.concatenate([self.i, self.j, self.j, self.i]))),
+                                    shape=(w.size, w.size)).tocsr()
+        self.matrix = a
+        linked = np.flatnonzero(np.diff(a.indptr) > 0)
+        sub = a[linked][:, linked]
+        # constants on each connected part are the null space: pin the first pixel of each to 0
+        _, part = connected_components(sub, directed=False)
+        keep = np.ones(linked.size, bool)
+        keep[np.unique(part, return_index=True)[1]] = False
+        self.unknowns = linked[keep]
+        # symmetric positive definite once pinned: no pivoting, the ordering kept symmetric (half the fill's cost)
+        self.lu = scipy.sparse.linalg.splu(sub[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                           diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+
+    def has_cliff(self, p) -> bool:
+        """A link whose wrapped difference is not the difference itself (|d| > pi)."""
+        return bool(np.any(np.abs(p[self.j] - p[self.i]) > np.pi))
+
+    def circular_mean(self, p) -> float:
+        """The weighted circular mean of a flat wrapped map, rad."""
+        q = p[self.inside]
+        return float(np.arctan2(self.weights @ np.sin(q), self.weights @ np.cos(q)))
+
+    def solve(self, p):
+        """(minimiser, relative residual of the normal equations) of one wrapped map, flat, in (-pi, pi]."""
+        d = p[self.j] - p[self.i]            # in (-2 pi, 2 pi): one turn at most to take off
+        g = self.v * np.where(np.abs(d) > np.pi, d - np.copysign(2 * np.pi, d), d)
+        b = np.bincount(self.j, g, self.size) - np.bincount(self.i, g, self.size)
+        x = np.zeros(self.size)
+        x[self.unknowns] = self.lu.solve(b[self.unknowns])
+        bnorm = float(np.sqrt(b @ b))
+        return x, (0.0 if bnorm == 0 else float(np.linalg.norm(b - self.matrix @ x)) / bnorm)
+
+
+_PLANS: list = []
+#: Pupils whose plans are kept (a loop unwraps on one pupil; a study on a few).
+_PLANS_KEPT = 4
+
+
+def _per_pupil(kind, w):
+    """``kind(w)``, built once per pupil weights ``w`` (the last few kept)."""
+    for k, weights, plan in _PLANS:
+        if k is kind and weights.shape == w.shape and np.array_equal(weights, w):
+            return plan
+    plan = kind(w)
+    _PLANS.append((kind, w.copy(), plan))
+    if len(_PLANS) > _PLANS_KEPT:
+        _PLANS.pop(0)
+    return plan
+
+
+def _regions(w):
+    """(labels, count) of the pupil's regions: pixels above :data:`REGION_LEVEL` of the largest weight."""
+    return ndimage.label(w > REGION_LEVEL * w.max())
+
+
 def _unwrap_skimage(psi, inside):
     """Path-following unwrap of every image of the batch with scikit-image."""
     flat = psi.reshape((-1,) + psi.shape[-2:])
@@ -236,6 +364,14 @@ def _unwrap_skimage(psi, inside):
 
 def _unwrap_wls(psi, w, inside, tol, max_iter):
     """Weighted least-squares unwrap of a batch by preconditioned CG: (phase, relative residual per problem)."""
+    box, sub, b = _normal_rhs(psi, w, inside)
+    x, residual = _pcg(b, box[3], box[4], tol, max_iter)
+    return _from_box(x, box, psi.shape), residual.reshape(psi.shape[:-2])
+
+
+def _normal_rhs(psi, w, inside):
+    """The pupil's bounding box, zero-padded (box: ((r0, r1, c0, c1), (ny, nx), weights, wx, wy)), the
+    wrapped maps on it, and the normal equations' right-hand side ``D^T W W(D psi)``."""
     # Solve only on the bounding box of the pupil: zero-weight borders carry
     # no information and just slow every DCT down.
     rows = np.flatnonzero(inside.any(axis=1))
@@ -260,13 +396,15 @@ def _unwrap_wls(psi, w, inside, tol, max_iter):
     # gradient (sign convention such that A = D^T W D is positive).
     gx = wx * _wrap(np.diff(sub, axis=-1))
     gy = wy * _wrap(np.diff(sub, axis=-2))
-    b = _div_t(gx, gy)
+    return ((r0, r1, c0, c1), (ny, nx), wb, wx, wy), sub, _div_t(gx, gy)
 
-    x, residual = _pcg(b, wx, wy, tol, max_iter)
 
-    phi = np.zeros(psi.shape, dtype=np.float64)
-    phi[..., r0:r1, c0:c1] = x[:, :ny, :nx].reshape(psi.shape[:-2] + (ny, nx))
-    return phi, residual.reshape(psi.shape[:-2])
+def _from_box(x, box, shape):
+    """Box solutions (k, my, mx) back on the full grid, shape ``shape`` (..., P, P)."""
+    (r0, r1, c0, c1), (ny, nx) = box[0], box[1]
+    phi = np.zeros(shape, dtype=np.float64)
+    phi[..., r0:r1, c0:c1] = x[:, :ny, :nx].reshape(shape[:-2] + (ny, nx))
+    return phi
 
 
 def _div_t(gx, gy):

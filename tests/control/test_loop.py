@@ -5,8 +5,9 @@ import pytest
 
 from pipeline.atmosphere import FrozenFlowScreen, von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.control.loop import (CommandProjector, GSController, Integrator, LinearController, SolverController,
-                                   run_loop)
+from pipeline.control.controllers import GSController, LinearController, SolverController
+from pipeline.control.loop import Integrator, run_loop
+from pipeline.control.projection import CommandProjector
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import seal_like_models
@@ -141,11 +142,12 @@ def test_a_solver_controller_refuses_what_it_cannot_do():
 # -- the DM's stroke, the leaky integrator, anti-windup, the loop delay --------------------------------
 
 def _dm_space(n=48, seed=6, scale=1.0):
-    """A DM, its exact projector, and a disturbance it can make (commands ``d``): an identity sensor loop."""
+    """A DM, its exact projector (no influence cut), and a disturbance it can make (commands ``d``): an identity
+    sensor loop."""
     pupil = circular_pupil(n)
     dm = _dm(n)
     d = scale * np.random.default_rng(seed).normal(size=dm.n_commands)
-    return pupil, dm, d, _Oracle(CommandProjector(dm, pupil, rcond=1e-9))
+    return pupil, dm, d, _Oracle(CommandProjector(dm, pupil, rcond=1e-9, cut=0.0))
 
 
 def _rms_of(pupil):

@@ -75,7 +75,7 @@ def phase(pupil):
     return phi
 
 
-@pytest.mark.parametrize("method", ["wls", "skimage"])
+@pytest.mark.parametrize("method", ["wls", "wls_fast", "skimage"])
 def test_recovers_smooth_phase(pupil, phase, method):
     wrapped = _wrap(phase)
     # The test is only meaningful if the phase really wraps.
@@ -88,7 +88,7 @@ def test_recovers_smooth_phase(pupil, phase, method):
     assert np.all(out[pupil == 0] == 0)
 
 
-@pytest.mark.parametrize("method", ["wls", "skimage", "none"])
+@pytest.mark.parametrize("method", ["wls", "wls_fast", "skimage", "none"])
 def test_batch_matches_separate_calls(pupil, method):
     stack = np.stack([_wrap(_smooth_phase(s, pupil)) for s in (1, 2, 3)])
     batch = unwrap_phase(stack, pupil, method)
@@ -290,7 +290,7 @@ def test_bad_arguments_raise(kwargs, name):
         unwrap_phase(wrapped, pupil, method, **args)
 
 
-@pytest.mark.parametrize("method", ["wls", "skimage"])
+@pytest.mark.parametrize("method", ["wls", "wls_fast", "skimage"])
 def test_a_pupil_cut_by_vanes_keeps_the_pistons_of_its_pieces(method):
     """Two spider vanes (zero weight) cut the pupil in four: the gradients say nothing across them,
     so each piece's piston comes from the wrapped phase and its 2 pi from continuity."""
@@ -306,3 +306,70 @@ def test_a_pupil_cut_by_vanes_keeps_the_pistons_of_its_pieces(method):
     got = unwrap_phase(wrapped, pupil, method)
     err = (got - truth)[inside]
     assert np.abs(err - err.mean()).max() < 1e-6
+
+
+# -- wls_fast: the same minimiser, without iterating ------------------------------------------------------
+
+
+def _seal_pupil(n=P):
+    """SEAL's segmented-pupil stand-in: a 15 % obstruction and four 2-px vanes (the pupil in pieces)."""
+    xx, yy = _coords(n)
+    r = np.hypot(xx, yy)
+    pupil = ((r <= 0.5) & (r >= 0.075)).astype(float)
+    pupil[(np.abs(xx) < 1.0 / n) | (np.abs(yy) < 1.0 / n)] = 0.0
+    return pupil
+
+
+@pytest.mark.parametrize("make_pupil", [_circular_pupil, _seal_pupil])
+def test_wls_fast_is_wls_where_residues_make_the_solve_necessary(make_pupil):
+    """Noisy maps have residues (no zero-residual answer): the direct solve must find wls's minimiser, which
+    conjugate gradients reach to their tolerance; on maps without residues both are the truth."""
+    pupil = make_pupil()
+    rng = np.random.default_rng(3)
+    for seed, noise in ((4, 0.0), (5, 0.6), (6, 1.2)):
+        truth = _smooth_phase(seed, pupil, rms=2.5)
+        wrapped = _wrap(truth + noise * rng.normal(size=truth.shape))
+        ref = unwrap_phase(wrapped, pupil, "wls", tol=1e-12, max_iter=2000)
+        got, info = unwrap_phase(wrapped, pupil, "wls_fast", return_info=True)
+        scale = np.abs(ref).max()
+        assert np.abs(got - ref).max() < 1e-8 * scale and info.residual < 1e-10
+        if noise == 0:
+            assert np.abs(got - _piston_removed(truth, pupil))[pupil > 0].max() < 1e-9 * scale
+
+
+def test_wls_fast_skips_the_solve_without_a_wrap_and_is_exact():
+    """A closed-loop residual (a von Karman screen of 0.4 rad rms, HCIpy's) never wraps around its own
+    mean: the answer is the map itself, piston removed, to rounding; with an offset of pi it wraps at
+    the pupil's mean phase, and recentring still finds it."""
+    from pipeline.atmosphere import scale_to_rms, von_karman_screen
+
+    pupil = _circular_pupil()
+    truth = scale_to_rms(von_karman_screen(P, 16.0, seed=2, pupil=pupil), pupil, 0.4)
+    for offset in (0.0, np.pi, -2.5):
+        wrapped = _wrap(truth + offset) * (pupil > 0)
+        got = unwrap_phase(wrapped, pupil, "wls_fast")
+        assert np.abs(got - _piston_removed(truth, pupil)).max() < 1e-12
+        np.testing.assert_allclose(got, unwrap_phase(wrapped, pupil, "wls"), atol=1e-8)
+
+
+def test_wls_fast_on_a_grey_pupil_is_wls():
+    """A grey amplitude (apodised edge) weighs the links: the factorization must weigh them as wls does."""
+    xx, yy = _coords()
+    r = np.hypot(xx, yy)
+    pupil = np.clip((0.5 - r) / 0.08, 0, 1) ** 0.5
+    truth = _smooth_phase(7, pupil, rms=3.0)
+    wrapped = _wrap(truth + 0.4 * np.random.default_rng(8).normal(size=truth.shape))
+    np.testing.assert_allclose(unwrap_phase(wrapped, pupil, "wls_fast"),
+                               unwrap_phase(wrapped, pupil, "wls", tol=1e-12, max_iter=3000), atol=1e-7)
+
+
+def test_wls_fast_keeps_one_factorization_per_pupil():
+    """Pupils alternate (a study on several): each keeps its own factorization, none is reused for another."""
+    pupils = [_circular_pupil(48), _seal_pupil(48), _circular_pupil(40)]
+    truths = [_smooth_phase(9, p, rms=3.0) for p in pupils]
+    noise = np.random.default_rng(10).normal(size=(48, 48))   # residues: every call solves
+    for _ in range(2):
+        for p, t in zip(pupils, truths):
+            wrapped = _wrap(t[: p.shape[0], : p.shape[0]] + 0.8 * noise[: p.shape[0], : p.shape[0]])
+            np.testing.assert_allclose(unwrap_phase(wrapped, p, "wls_fast"),
+                                       unwrap_phase(wrapped, p, "wls", tol=1e-12, max_iter=2000), atol=1e-7)

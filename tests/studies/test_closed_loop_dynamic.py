@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
+import yaml
 
 from pipeline.campaign import store
 from studies.closed_loop_dynamic import STUDY
@@ -111,12 +112,30 @@ def test_bad_config_on_the_command_line_is_one_line_and_writes_nothing(tmp_path)
     ("study.telescope.diameter=0", "study.telescope.diameter"),
     ("study.dm.stroke=-1", "study.dm.stroke"),
     ("study.controllers=[gs,fgs]", "study.controllers"),
+    ("study.controller.unwrap=fast", "study.controller.unwrap"),
+    ("study.controller.linear_energy=0", "study.controller.linear_energy"),
+    ("study.controller.linear_energy=1.5", "study.controller.linear_energy"),
 ])
 def test_bad_config_is_refused_naming_the_key(make_cfg, override, key):
     cfg = make_cfg("study=closed_loop_dynamic", "scale=smoke", override)
     with pytest.raises(ValueError) as err:
         STUDY.validate(cfg)
     assert str(err.value).startswith(f"{key}:") and "\n" not in str(err.value)
+
+
+def test_the_frame_at_memory_speed_moves_the_loops_within_its_tolerances(smoke, tmp_path):
+    """The paper's frame (wls, every pixel in float64) against the default one (wls_fast, the restricted float32
+    command matrix): the same loops to the unwrapping's and the command matrix's stated accuracy."""
+    _, ds, s = smoke
+    d2, s2 = _run(tmp_path, "study.controller.unwrap=null", "study.controller.linear_energy=null")
+    controller = yaml.safe_load(ds.attrs["config"])["study"]["controller"]
+    assert controller["unwrap"] == "wls_fast" and controller["linear_energy"] == 1e-6
+    for c, rtol in (("gs", 1e-6), ("linear", 1e-3)):
+        a, b = ds["residual_rms"].sel(controller=c).values, d2["residual_rms"].sel(controller=c).values
+        np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * np.abs(b).max())
+    # the restricted command matrix is a reconstructor of its own: its loop is not the full matrix's
+    assert not np.array_equal(ds["residual_rms"].sel(controller="linear").values,
+                              d2["residual_rms"].sel(controller="linear").values)
 
 
 def test_a_solver_runs_as_a_controller_at_gs_budgets(smoke, tmp_path):

@@ -24,7 +24,7 @@ class Solver:
     ----------
     gs : GerchbergSaxton
         GS on the reconstruction model (its pupil amplitude and FFT plan are the solver's).
-    unwrap : {"wls", "skimage", "none"}
+    unwrap : {"wls", "wls_fast", "skimage", "none"}
         How a wrapped-phase variable is unwrapped (:func:`pipeline.reconstruct.unwrap.unwrap_phase`).
     basis : pipeline.basis.zernike.ZernikeBasis, optional
         Modes on the model's pupil grid (the modal solvers need them).
