@@ -124,9 +124,11 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
     link's difference leaves (-pi, pi] -- on the map as given, or recentred on
     its weighted circular mean -- the map itself has zero residual: it is
     the exact minimiser, returned as it is. Elsewhere the normal equations
-    are solved directly, by the sparse LU factors of the pupil's normal
-    matrix (computed once per pupil and kept; one pixel of each connected
-    part pinned to 0). Both are minimisers of the same energy, unique up to
+    are solved directly, with what is computed once per pupil and kept: a
+    binary pupil through the capacitance matrix of the links it cuts in its
+    bounding box's Neumann Laplacian (two DCTs and a small dense product per
+    frame), a grey one by sparse LU factors (one pixel of each connected part
+    pinned to 0). Both are minimisers of the same energy, unique up to
     a constant per connected part: after the regions are joined and the
     piston removed, ``"wls_fast"`` and ``"wls"`` agree to ``"wls"``'s
     tolerance (``tol`` and ``max_iter`` do not apply to ``"wls_fast"``).
@@ -276,7 +278,9 @@ def _unwrap_direct(psi, w, inside):
 
 
 class _DirectPlan:
-    """A pupil's links, normal matrix and its sparse LU factors (one pixel of each connected part pinned to 0).
+    """A pupil's links, normal matrix and how ``"wls_fast"`` solves it: a binary pupil by the capacitance
+    matrix of its cut links (:class:`_Capacitance`), a grey one by sparse LU factors (one pixel of each
+    connected part pinned to 0).
 
     Links join horizontal and vertical neighbours of positive weight, weighted ``min(w_i, w_j)**2`` with the
     pupil scaled to a maximum of 1, as ``"wls"`` weighs them.
@@ -298,6 +302,9 @@ class _DirectPlan:
                                       np.concatenate([self.i, self.j, self.j, self.i]))),
                                     shape=(w.size, w.size)).tocsr()
         self.matrix = a
+        self.capacitance = _Capacitance(w) if np.all((wn == 0) | (wn == 1)) else None
+        if self.capacitance is not None:
+            return
         linked = np.flatnonzero(np.diff(a.indptr) > 0)
         sub = a[linked][:, linked]
         # constants on each connected part are the null space: pin the first pixel of each to 0
@@ -323,10 +330,70 @@ class _DirectPlan:
         d = p[self.j] - p[self.i]            # in (-2 pi, 2 pi): one turn at most to take off
         g = self.v * np.where(np.abs(d) > np.pi, d - np.copysign(2 * np.pi, d), d)
         b = np.bincount(self.j, g, self.size) - np.bincount(self.i, g, self.size)
-        x = np.zeros(self.size)
-        x[self.unknowns] = self.lu.solve(b[self.unknowns])
+        if self.capacitance is not None:
+            x = self.capacitance.solve(b)
+        else:
+            x = np.zeros(self.size)
+            x[self.unknowns] = self.lu.solve(b[self.unknowns])
         bnorm = float(np.sqrt(b @ b))
         return x, (0.0 if bnorm == 0 else float(np.linalg.norm(b - self.matrix @ x)) / bnorm)
+
+
+class _Capacitance:
+    """The normal equations of a binary pupil solved through its box's Neumann Laplacian (a DCT) and the
+    capacitance matrix of the links the pupil cuts.
+
+    On the pupil's (zero-padded) bounding box, the normal matrix with the outside kept as a fictitious domain
+    is the box's Laplacian ``L`` less the ``m`` links between inside and outside, ``L - U U^T`` (a column
+    ``e_i - e_j`` per cut link: a few hundred, the pupil's rim). A solution of ``(L - U U^T) x = b`` is
+    ``x = L^+ (b + U y)`` with ``(I - U^T L^+ U) y = U^T L^+ b``; the m x m capacitance matrix is singular by
+    one dimension per connected part beyond the first, on which the right-hand side has no component (``b``
+    sums to zero over each part), so its pseudo-inverse, computed once, solves it exactly. A frame costs two
+    DCT solves on the box and an m x m product.
+    """
+
+    def __init__(self, w):
+        inside = w > 0
+        rows, cols = np.flatnonzero(inside.any(axis=1)), np.flatnonzero(inside.any(axis=0))
+        r0, c0 = rows[0], cols[0]
+        ny, nx = rows[-1] + 1 - r0, cols[-1] + 1 - c0
+        self.shape = (scipy.fft.next_fast_len(ny, real=True), scipy.fft.next_fast_len(nx, real=True))
+        box = np.zeros(self.shape, bool)
+        box[:ny, :nx] = inside[r0:r0 + ny, c0:c0 + nx]
+        idx = np.arange(box.size).reshape(self.shape)
+        cx, cy = box[:, 1:] ^ box[:, :-1], box[1:, :] ^ box[:-1, :]
+        self.ci = np.concatenate([idx[:, :-1][cx], idx[:-1, :][cy]])
+        self.cj = np.concatenate([idx[:, 1:][cx], idx[1:, :][cy]])
+        self.full = np.flatnonzero(inside.ravel())
+        r, c = np.divmod(self.full, w.shape[1])
+        self.box = (r - r0) * self.shape[1] + (c - c0)
+        self.size = w.size
+        self._inv_eig = _neumann_inverse_eigs(*self.shape)
+        m = self.ci.size
+        cut = np.zeros((m, box.size))
+        cut[np.arange(m), self.ci] = 1.0
+        cut[np.arange(m), self.cj] -= 1.0
+        lu = self._laplacian_solve(cut)
+        cap = np.eye(m) - (lu[:, self.ci] - lu[:, self.cj]).T
+        # its null eigenvalues are ~1e-15, its smallest others ~5e-4 (SEAL's pupils): a wide gap
+        self._cap_inverse = np.linalg.pinv(cap, rcond=1e-8, hermitian=True)
+
+    def _laplacian_solve(self, z):
+        """``L^+ z`` for flat box vectors (..., my*mx): the orthonormal DCT-II diagonalises ``L``."""
+        zh = scipy.fft.dctn(z.reshape(z.shape[:-1] + self.shape), type=2, axes=(-2, -1), norm="ortho")
+        return scipy.fft.idctn(zh * self._inv_eig, type=2, axes=(-2, -1), norm="ortho").reshape(z.shape)
+
+    def solve(self, b):
+        """A solution (flat, full grid; a constant per connected part undetermined) of the normal equations."""
+        n = self.shape[0] * self.shape[1]
+        bb = np.zeros(n)
+        bb[self.box] = b[self.full]
+        x1 = self._laplacian_solve(bb)
+        y = self._cap_inverse @ (x1[self.ci] - x1[self.cj])
+        x = self._laplacian_solve(bb + np.bincount(self.ci, y, n) - np.bincount(self.cj, y, n))
+        out = np.zeros(self.size)
+        out[self.full] = x[self.box]
+        return out
 
 
 _PLANS: list = []
