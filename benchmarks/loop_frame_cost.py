@@ -1,4 +1,4 @@
-"""What one closed-loop frame costs, by part, before and after issue 41, as ratios to GS iterations: same process.
+"""What one closed-loop frame costs, by part, the paper's and the loop's, as ratios to GS iterations: same process.
 
     python benchmarks/loop_frame_cost.py [--pupil 106] [--q 4] [--repeats 9] [--iterations 1 2 5]
                                          [--threads 1] [--energy 1e-6]

@@ -56,7 +56,7 @@ TIMING_REPEATS = 5
 
 def _frame_controller() -> ControllerConfig:
     """The loop at the cost of its GS iterations: ``wls_fast`` unwrapping, the linear controller's command matrix
-    over the pixels it reads, in float32 (issue 41; ``closed_loop``, on a static screen, keeps the paper's)."""
+    over the pixels it reads, in float32 (``closed_loop``, on a static screen, keeps the paper's frame)."""
     return ControllerConfig(unwrap="wls_fast", linear_energy=1e-6)
 
 

@@ -69,7 +69,7 @@ class GSController:
     projector : CommandProjector
     unwrap : str
         Unwrapping method (:func:`pipeline.reconstruct.unwrap.unwrap_phase`); ``"wls_fast"`` is ``"wls"``'s
-        minimiser at a tenth of its cost on a closed-loop residual.
+        minimiser at a fraction of its cost on a closed-loop residual.
     schedule : sequence of int
         GS iterations at the k-th measurement since :meth:`reset` (the last
         entry repeats): ``(25,)`` is the paper's loop, ``(25, 10)`` spends 25 on

@@ -65,10 +65,10 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
         output.
     method : {"wls", "wls_fast", "skimage", "none"}, optional
         ``"wls"``: weighted least squares solved by DCT-preconditioned
-        conjugate gradient (default). ``"wls_fast"``: the same minimiser for
-        a closed-loop frame at a tenth of the cost: no solve where no link is
-        wrapped (the common case of a residual), a direct sparse solve
-        elsewhere (see Notes).  ``"skimage"``: path-following
+        conjugate gradient (default). ``"wls_fast"``: the same minimiser at a
+        fraction of the cost (a twentieth on a closed-loop frame without a
+        wrapped link, the common case; a quarter with one): no solve without
+        a wrapped link, a direct solve elsewhere (see Notes).  ``"skimage"``: path-following
         unwrapping with :func:`skimage.restoration.unwrap_phase` on the
         masked image, one image at a time.  ``"none"``: no unwrapping, only
         rewrapping and piston removal.
@@ -370,11 +370,14 @@ class _Capacitance:
         self.size = w.size
         self._inv_eig = _neumann_inverse_eigs(*self.shape)
         m = self.ci.size
-        cut = np.zeros((m, box.size))
-        cut[np.arange(m), self.ci] = 1.0
-        cut[np.arange(m), self.cj] -= 1.0
-        lu = self._laplacian_solve(cut)
-        cap = np.eye(m) - (lu[:, self.ci] - lu[:, self.cj]).T
+        cap = np.eye(m)
+        for k in range(0, m, 128):   # U^T L^+ U, 128 cut links at a time (a box-sized solve each)
+            rows = np.arange(k, min(k + 128, m))
+            cut = np.zeros((rows.size, box.size))
+            cut[np.arange(rows.size), self.ci[rows]] = 1.0
+            cut[np.arange(rows.size), self.cj[rows]] -= 1.0
+            lu = self._laplacian_solve(cut)
+            cap[:, rows] -= (lu[:, self.ci] - lu[:, self.cj]).T
         # its null eigenvalues are ~1e-15, its smallest others ~5e-4 (SEAL's pupils): a wide gap
         self._cap_inverse = np.linalg.pinv(cap, rcond=1e-8, hermitian=True)
 
@@ -431,14 +434,6 @@ def _unwrap_skimage(psi, inside):
 
 def _unwrap_wls(psi, w, inside, tol, max_iter):
     """Weighted least-squares unwrap of a batch by preconditioned CG: (phase, relative residual per problem)."""
-    box, sub, b = _normal_rhs(psi, w, inside)
-    x, residual = _pcg(b, box[3], box[4], tol, max_iter)
-    return _from_box(x, box, psi.shape), residual.reshape(psi.shape[:-2])
-
-
-def _normal_rhs(psi, w, inside):
-    """The pupil's bounding box, zero-padded (box: ((r0, r1, c0, c1), (ny, nx), weights, wx, wy)), the
-    wrapped maps on it, and the normal equations' right-hand side ``D^T W W(D psi)``."""
     # Solve only on the bounding box of the pupil: zero-weight borders carry
     # no information and just slow every DCT down.
     rows = np.flatnonzero(inside.any(axis=1))
@@ -463,15 +458,13 @@ def _normal_rhs(psi, w, inside):
     # gradient (sign convention such that A = D^T W D is positive).
     gx = wx * _wrap(np.diff(sub, axis=-1))
     gy = wy * _wrap(np.diff(sub, axis=-2))
-    return ((r0, r1, c0, c1), (ny, nx), wb, wx, wy), sub, _div_t(gx, gy)
+    b = _div_t(gx, gy)
 
+    x, residual = _pcg(b, wx, wy, tol, max_iter)
 
-def _from_box(x, box, shape):
-    """Box solutions (k, my, mx) back on the full grid, shape ``shape`` (..., P, P)."""
-    (r0, r1, c0, c1), (ny, nx) = box[0], box[1]
-    phi = np.zeros(shape, dtype=np.float64)
-    phi[..., r0:r1, c0:c1] = x[:, :ny, :nx].reshape(shape[:-2] + (ny, nx))
-    return phi
+    phi = np.zeros(psi.shape, dtype=np.float64)
+    phi[..., r0:r1, c0:c1] = x[:, :ny, :nx].reshape(psi.shape[:-2] + (ny, nx))
+    return phi, residual.reshape(psi.shape[:-2])
 
 
 def _div_t(gx, gy):
