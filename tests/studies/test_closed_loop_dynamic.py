@@ -126,8 +126,8 @@ def test_bad_config_is_refused_naming_the_key(make_cfg, override, key):
 def test_the_frame_at_memory_speed_moves_the_loops_within_its_tolerances(smoke, tmp_path):
     """The paper's frame (wls, every pixel in float64) against the default one (wls_fast, the restricted float32
     command matrix): the same loops to the unwrapping's and the command matrix's stated accuracy."""
-    _, ds, s = smoke
-    d2, s2 = _run(tmp_path, "study.controller.unwrap=null", "study.controller.linear_energy=null")
+    _, ds, _ = smoke
+    d2, _ = _run(tmp_path, "study.controller.unwrap=null", "study.controller.linear_energy=null")
     controller = yaml.safe_load(ds.attrs["config"])["study"]["controller"]
     assert controller["unwrap"] == "wls_fast" and controller["linear_energy"] == 1e-6
     for c, rtol in (("gs", 1e-6), ("linear", 1e-3)):
