@@ -70,10 +70,9 @@ def loop_frames(model, gs, dm, projector, d_over_r0: float, n_steps: int = 60, k
     captured = []
 
     class Capture(GSController):
-        def frame(self, image, n, start=None, focal_amplitude=None, clock=None):
-            wrapped = self.gs.reconstruct(image, n_iter=int(n), start=start)
-            captured.append((wrapped, image))
-            return super().frame(image, n, start, focal_amplitude, clock)
+        def frame(self, image, n, start=None, **kw):
+            captured.append((self.gs.reconstruct(image, n_iter=int(n), start=start), image))
+            return super().frame(image, n, start, **kw)
 
     screen = FrozenFlowScreen(model.n_pupil, d_over_r0, 1 / 3, 8.0, 30.0, 1000.0, seed=1, pupil=model.pupil)
     ctrl = Capture(gs, projector, "wls_fast", schedule=(25,) * 10 + (5,), warm="predicted")

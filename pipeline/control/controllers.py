@@ -114,14 +114,15 @@ class GSController:
             self._start = np.angle(f).astype(self.gs.model.real_dtype)
 
     def frame(self, image: np.ndarray, n: int, start: np.ndarray | None = None,
-              focal_amplitude: np.ndarray | None = None, clock: dict | None = None):
-        """(commands, unwrapped pupil phase [rad], detector phase GS ended with) of one frame at ``n``
-        iterations from ``start`` (None: a flat wavefront's); no state."""
+              focal_amplitude: np.ndarray | None = None, clock: dict | None = None, return_start: bool = False):
+        """(commands, unwrapped pupil phase [rad], detector phase GS ended with, or None without
+        ``return_start``) of one frame at ``n`` iterations from ``start`` (None: a flat wavefront's); no state."""
         kw = {}
         if focal_amplitude is not None:
             kw = dict(focal_amplitude=focal_amplitude, focal_support=self.focal_support)
         t0 = time.perf_counter()
-        wrapped, end = self.gs.reconstruct(image, n_iter=int(n), start=start, return_start=True, **kw)
+        out = self.gs.reconstruct(image, n_iter=int(n), start=start, return_start=return_start, **kw)
+        wrapped, end = out if return_start else (out, None)
         t0 = _tick(clock, "reconstruction", t0)
         phase = unwrap_phase(wrapped, self.gs.model.pupil, self.unwrap)
         t0 = _tick(clock, "unwrap", t0)
@@ -132,7 +133,8 @@ class GSController:
     def measure(self, image: np.ndarray, focal_amplitude: np.ndarray | None = None) -> tuple[np.ndarray, int]:
         """(commands, GS iterations spent) for one detector frame (and, for f-GS, sqrt of the PSF)."""
         n_iter = self.schedule[min(self._k, len(self.schedule) - 1)]
-        commands, phase, start = self.frame(image, n_iter, self._start if self.warm else None, focal_amplitude)
+        commands, phase, start = self.frame(image, n_iter, self._start if self.warm else None, focal_amplitude,
+                                            return_start=self.warm == "detector")
         self._k += 1
         if self.warm == "detector":
             self._start = start

@@ -155,7 +155,7 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
         phi = _join_regions(_unwrap_skimage(psi, inside), psi, w)
     else:
         if method == "wls_fast":
-            solved, residual = _unwrap_direct(psi, w, inside)
+            solved, residual = _unwrap_direct(psi, w, inside, residual=return_info)
         else:
             solved, residual = _unwrap_wls(psi, w, inside, tol, int(max_iter))
         phi = _join_regions(solved, psi, w)
@@ -258,13 +258,13 @@ def _join_regions(phi, psi, w):
     return flat_phi.reshape(phi.shape)
 
 
-def _unwrap_direct(psi, w, inside):
-    """``"wls_fast"``: (phase, relative residual per problem). The map itself (or recentred on its circular
-    mean) where no link is wrapped, otherwise the normal equations solved by the pupil's sparse factors."""
+def _unwrap_direct(psi, w, inside, residual=True):
+    """``"wls_fast"``: (phase, relative residual per problem: 0 where not asked for). The map itself (or
+    recentred on its circular mean) where no link is wrapped, otherwise the normal equations solved directly."""
     plan = _per_pupil(_DirectPlan, w)
     flat = psi.reshape((-1, psi.shape[-2] * psi.shape[-1]))
     out = np.zeros(flat.shape)
-    residual = np.zeros(flat.shape[0])
+    want, residual = residual, np.zeros(flat.shape[0])
     for k, p in enumerate(flat):
         if not plan.has_cliff(p):
             out[k] = p
@@ -273,7 +273,7 @@ def _unwrap_direct(psi, w, inside):
         if not plan.has_cliff(q):
             out[k] = q
             continue
-        out[k], residual[k] = plan.solve(p)
+        out[k], residual[k] = plan.solve(p, want)
     return out.reshape(psi.shape), residual.reshape(psi.shape[:-2])
 
 
@@ -325,8 +325,9 @@ class _DirectPlan:
         q = p[self.inside]
         return float(np.arctan2(self.weights @ np.sin(q), self.weights @ np.cos(q)))
 
-    def solve(self, p):
-        """(minimiser, relative residual of the normal equations) of one wrapped map, flat, in (-pi, pi]."""
+    def solve(self, p, residual=True):
+        """(minimiser, relative residual of the normal equations, or 0 without ``residual``) of one wrapped map,
+        flat, in (-pi, pi]."""
         d = p[self.j] - p[self.i]            # in (-2 pi, 2 pi): one turn at most to take off
         g = self.v * np.where(np.abs(d) > np.pi, d - np.copysign(2 * np.pi, d), d)
         b = np.bincount(self.j, g, self.size) - np.bincount(self.i, g, self.size)
@@ -335,7 +336,7 @@ class _DirectPlan:
         else:
             x = np.zeros(self.size)
             x[self.unknowns] = self.lu.solve(b[self.unknowns])
-        bnorm = float(np.sqrt(b @ b))
+        bnorm = float(np.sqrt(b @ b)) if residual else 0.0   # a check the loop's frames need not pay for
         return x, (0.0 if bnorm == 0 else float(np.linalg.norm(b - self.matrix @ x)) / bnorm)
 
 
