@@ -95,12 +95,12 @@ def main() -> int:
     t_gpu64 = _median_seconds(lambda: gpu.reconstruct(images, n_iter=10), sync, repeats=5)
 
     # 4. raar on GS's GPU plan (unwrapping off: compare the wrapped estimates, as for GS)
-    from pipeline.reconstruct.solvers import build_solver
+    from pipeline.reconstruct.solvers import Measurement, build_solver
     raar_gpu, raar_cpu = build_solver("raar", gpu, unwrap="none"), build_solver("raar", cpu, unwrap="none")
-    ra = raar_cpu.solve(images[:2], 25, photons=1e10).phase[0]
-    rb = raar_gpu.solve(images[:2], 25, photons=1e10).phase[0]
+    ra = raar_cpu.solve(Measurement.noiseless(images[:2]), 25).phase[0]
+    rb = raar_gpu.solve(Measurement.noiseless(images[:2]), 25).phase[0]
     rel_raar = float(np.sqrt(np.mean(np.abs((np.exp(1j * ra) - np.exp(1j * rb))[..., inside]) ** 2)))
-    t_raar = _median_seconds(lambda: raar_gpu.solve(images[:1], 25, photons=1e10), sync, repeats=5)
+    t_raar = _median_seconds(lambda: raar_gpu.solve(Measurement.noiseless(images[:1]), 25), sync, repeats=5)
     # 5. the closed-loop frame
     frame = _loop_frame(model, gpu, cpu, p, sync, cupy)
 

@@ -29,7 +29,7 @@ from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import BinnedSensor
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.solvers import SOLVERS, build_solver
+from pipeline.reconstruct.solvers import SOLVERS, Measurement, build_solver
 
 
 def main() -> None:
@@ -60,7 +60,7 @@ def main() -> None:
         for name, sv in solvers.items():
             for b in (a.low, a.high):
                 t = time.perf_counter()
-                sol = sv.solve(image, b, photons=1e10)
+                sol = sv.solve(Measurement.noiseless(image), b)
                 if r:
                     samples[name][b].append(time.perf_counter() - t)
                 spent[name, b] = float(sol.cost[0])

@@ -33,6 +33,7 @@ from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
+from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
@@ -92,6 +93,28 @@ class System:
     modulated_linear: LinearReconstructor | None = None
     analytic: ZernikeAnalytic | None = None      # the ZWFS's N'Diaye et al. formula (a zernike mask only)
     _solvers: dict = field(default_factory=dict, repr=False)
+    _floor: float | None = field(default=None, repr=False)
+
+    @property
+    def floor(self) -> float:
+        """The model's floor: the relative L2 residual between the measuring simulator's flat-wavefront image
+        and the model's, each scaled to the pupil energy (the calibration a bench does with its reference
+        frame); computed once."""
+        if self._floor is None:
+            ref = self.simulator.image(np.zeros((self.simulator.n_pupil,) * 2, np.float32)).astype(np.float64)
+            flat = self.model.image(np.zeros(self.pupil.shape)).astype(np.float64)
+            ref, flat = ref / ref.sum(), flat / flat.sum()
+            self._floor = float(np.linalg.norm(flat - ref) / np.linalg.norm(ref))
+        return self._floor
+
+    def noiseless(self, images: np.ndarray) -> Measurement:
+        """The simulator's noiseless ``images`` (any scale) as a measurement, with the model's floor."""
+        return Measurement.noiseless(images, "relative", floor=self.floor)
+
+    def counts(self, frames: np.ndarray, read_noise: float = 0.0) -> Measurement:
+        """Noisy frames in photo-electrons (every photon on the model's grid) as a measurement, with the
+        model's floor."""
+        return Measurement.counts(frames, read_noise=read_noise, floor=self.floor)
 
     def solver(self, name: str, options: dict | None = None, unwrap: str | None = None):
         """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping

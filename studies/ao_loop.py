@@ -30,7 +30,6 @@ from pipeline.noise import NoisySensor
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.reconstruct.linear import LinearReconstructor
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
 from pipeline.system import MATRIX_CHUNKS, UNWRAP_METHODS, build_system, combine_matrix_chunks, plain_config
 
 #: SEAL's BMC Kilo-DM: about 1.5 um of surface stroke, 3 um of wavefront, i.e. +-1.5 um = +-14.8 rad at 635 nm.
@@ -276,9 +275,12 @@ def solver_controller(ctx, cfg, name, schedule, warm=False) -> SolverController:
     """The solver ``name`` (``gs_qn``, ``raar``, ``ml``) as a controller, at ``schedule`` iteration-equivalents
     per frame; it assumes the loop frames' flux (``study.photons``, or a noise-free frame's) and unwraps as the
     loop's GS does (``study.controller.unwrap``)."""
-    photons = NOISELESS_PHOTONS if cfg.study.photons is None else float(cfg.study.photons)
+    if cfg.study.photons is None:
+        unit, photons = "relative", np.inf
+    else:
+        unit, photons = "photoelectrons", float(cfg.study.photons)
     return SolverController(ctx.sys.solver(name, unwrap=ctx.unwrap), ctx.projector, schedule=tuple(schedule),
-                            warm=warm, photons=photons)
+                            warm=warm, unit=unit, photons=photons)
 
 
 def fitting_rms(ctx, fine: np.ndarray) -> float:

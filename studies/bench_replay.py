@@ -43,6 +43,7 @@ from pipeline.reconstruct.metrics import linear_range
 from pipeline.reconstruct.registry import SOLVER_NAMES, check_names
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
+from studies.common import CERTIFICATE_DESCRIPTION, FAILED, SCORE_DESCRIPTION, SOLVED, STAGNATED_DESCRIPTION
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
@@ -249,6 +250,9 @@ def groups(cfg) -> dict:
             "phase_gs": Variable(("frame", "y", "x"), units="rad", description=f"GS + unwrap, {cfg.study.n_iter} it."),
             "phase_linear": Variable(("frame", "y", "x"), units="rad", description="linear reconstructor"),
             "image_residual": Variable(("frame",), description="fitted model's image of phase_gs vs frame"),
+            "certificate_gs": Variable(("frame",), description=CERTIFICATE_DESCRIPTION.format("phase_gs")),
+            "certificate_score_gs": Variable(("frame",), description=SCORE_DESCRIPTION.format("phase_gs")),
+            "stagnated_gs": Variable(("frame",), dtype="bool", description=STAGNATED_DESCRIPTION),
             "phase_gs_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS + unwrap"),
             "phase_gs_wrapped_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS"),
             "phase_gs_projected": Variable(("frame", "y", "x"), units="rad",
@@ -278,6 +282,9 @@ def groups(cfg) -> dict:
                 f"image_residual_{sv}": Variable(("frame",), description=f"fitted model's image of phase_{sv}"),
                 f"cost_{sv}": Variable(("frame", "iteration"), units="iteration-equivalents",
                                        description=f"what {sv} spent at each budget (iteration: the budget)"),
+                f"certificate_{sv}": Variable(("frame",), description=CERTIFICATE_DESCRIPTION.format(f"phase_{sv}")),
+                f"certificate_score_{sv}": Variable(("frame",), description=SCORE_DESCRIPTION.format(f"phase_{sv}")),
+                f"stagnated_{sv}": Variable(("frame",), dtype="bool", description=STAGNATED_DESCRIPTION),
             })
             if ms.truth is not None:
                 v.update({
@@ -432,6 +439,21 @@ def compute(ctx, cfg, region, seeds) -> dict:
     return out
 
 
+def certificate_summary(ds, name: str) -> dict:
+    """A phase set's certificates of ``name``: frames flagged, the median certificate and, with the truth, the
+    worst frame's interior eps and how the verdicts follow it (flagged frames above FAILED, unflagged above it,
+    flagged below SOLVED)."""
+    flagged = ds[f"stagnated_{name}"].values.astype(bool)
+    out = {f"stagnated_{name}": int(flagged.sum()),
+           f"certificate_{name}": _r(np.median(ds[f"certificate_{name}"].values))}
+    if f"error_{name}_interior" in ds:
+        e = ds[f"error_{name}_interior"].values
+        out.update({f"worst_error_{name}_interior": _r(np.max(e)),
+                    f"missed_{name}": int(np.sum((e > FAILED) & ~flagged)),
+                    f"false_flags_{name}": int(np.sum((e < SOLVED) & flagged))})
+    return out
+
+
 def _face_order(ctx):
     """Recording order of the pupil frames -> face order (:func:`~pipeline.bench.procedure.face_labels`)."""
     frames = recording_pushes(ctx.recording)
@@ -514,6 +536,9 @@ def summary(tree) -> dict:
             for v in (f"error_{sv}", f"error_{sv}_interior", f"image_residual_{sv}"):
                 if v in ds:
                     s[v] = _r(np.median(ds[v].values))
+        for sv in ["gs", *solvers]:
+            if f"stagnated_{sv}" in ds:
+                s.update(certificate_summary(ds, sv))
         for v in ("error_gs_iter", "error_fgs_iter", *(f"error_{sv}_iter" for sv in solvers),
                   *(f"error_{sv}_iter_interior" for sv in solvers)):
             if v in ds:
@@ -531,6 +556,12 @@ def summary(tree) -> dict:
                    "of the P x P grid (the disk less where the calibrated pupil amplitude is < 1/2: vanes, "
                    "obstruction, missing segments; interior: eroded by system.error_erosion_px)",
         "image_residual": "median relative L2 of the fitted model's image of the reconstruction against the frame",
+        "worst_error_*_interior": "the largest interior eps over the set's frames",
+        "missed_*": f"frames whose interior eps exceeds {FAILED} that the certificate does not flag",
+        "false_flags_*": f"frames whose interior eps is below {SOLVED} that the certificate flags",
+        "stagnated_*": "frames the certificate flags (pipeline.reconstruct.solvers.certificate: the image residual "
+                       "above RATIO_LIMIT times what the noise and the model's floor leave, and the per-pixel score "
+                       "above SCORE_LIMIT); certificate_*: the median of residual / expected",
         "sensor": "the recording's sensor.kind (pyramid for a bench-recording/1); the paper's claims are judged "
                   "on a 4-sided pyramid's recording only",
         "dot_*": "zernike: the kept model's dot (diameter lambda/D, phase rad, offset of its centre from the PSF "

@@ -24,6 +24,18 @@ from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks,
 #: default list (the paper's sets are unchanged).
 SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
+#: Interior eps below which a frame counts as solved, and above which as failed, in judging the certificates.
+SOLVED, FAILED = 0.05, 0.20
+
+#: The stored certificate of a frame (``certificate_<solver>``, ``certificate_score_<solver>``) and its verdict.
+CERTIFICATE_DESCRIPTION = ("the certificate of {}: its model image's relative L2 residual against the frame over "
+                           "the residual the noise and the model's floor leave (about 1, or below, where the phase "
+                           "is right; pipeline.reconstruct.solvers.certificate)")
+SCORE_DESCRIPTION = ("the certificate's score of {}: the residual normalised pixel by pixel by the noise and the "
+                     "model's floor")
+STAGNATED_DESCRIPTION = ("the certificate's verdict: certificate above RATIO_LIMIT and score above SCORE_LIMIT "
+                         "(pipeline.reconstruct.solvers.certificate): a frame the solver did not solve")
+
 
 def validate_screen_study(s) -> None:
     """Refuse impossible ``d_over_r0`` / ``n_screens`` / ``record_at`` of a screen study's config."""

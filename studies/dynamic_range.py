@@ -97,7 +97,8 @@ def compute(sys, cfg, region, seeds) -> dict:
             mod_phase = sys.modulated_phase(fine)
         mod_images = sys.modulated.image(mod_phase)
     del fine
-    res = reconstruct(sys, names, images, modulated_images=mod_images if "modulated" in names else None)
+    res = reconstruct(sys, names, sys.noiseless(images),
+                      modulated_images=mod_images if "modulated" in names else None)
     rec = np.stack([res[r].pupil(sys.basis) for r in names], axis=1)          # (screen, reconstructor, P, P)
     t = truth[:, None]
     return {"error": relative_error(rec, t, sys.pupil)[None],

@@ -109,8 +109,8 @@ def compute(sys, cfg, region, seeds) -> dict:
     # GS at every recorded iteration count from one run (the iteration mode's curve, measured_iter, is GS +
     # unwrap's); the other budgeted reconstructors at gs_iterations
     gs_names = [n for n in ("gs", "gs_unwrap") if n in names or (n == "gs_unwrap" and is_iter_mode)]
-    res = reconstruct(sys, gs_names, images, budgets=record)
-    res.update(reconstruct(sys, [n for n in names if n not in gs_names], images, budgets=gs_at,
+    res = reconstruct(sys, gs_names, sys.noiseless(images), budgets=record)
+    res.update(reconstruct(sys, [n for n in names if n not in gs_names], sys.noiseless(images), budgets=gs_at,
                            modulated_images=mod_images if "modulated" in names else None))
     coeffs = np.stack([res[r].modal(sys.basis, gs_at) for r in names], axis=1)
     measured, crosstalk = _split(coeffs, k)

@@ -21,7 +21,6 @@ from pipeline.figures import photon_noise as figures
 from pipeline.noise import photon_noise
 from pipeline.report import claims as C
 from pipeline.system import validate_system
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
 from pipeline.reconstruct.registry import reconstruct
 from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
@@ -92,12 +91,10 @@ def _input(sys, cfg, case: str, ss):
     return c
 
 
-def _coefficients(sys, cfg, images, mod_images, photons=None):
-    """(..., reconstructor, mode): each reconstructor's modal coefficients of ``images``; ``photons`` the flux a
-    likelihood solver assumes (None: the frames are in photo-electrons, as the photon-noise draws are)."""
+def _coefficients(sys, cfg, measurement, mod_images):
+    """(..., reconstructor, mode): each reconstructor's modal coefficients of a measurement's frames."""
     names = reconstructors(cfg, RECONSTRUCTORS)
-    res = reconstruct(sys, names, images, budgets=int(cfg.study.gs_iterations), photons=photons,
-                      modulated_images=mod_images)
+    res = reconstruct(sys, names, measurement, budgets=int(cfg.study.gs_iterations), modulated_images=mod_images)
     return np.stack([res[r].modal(sys.basis) for r in names], axis=-2)   # (..., rec, mode)
 
 
@@ -114,10 +111,9 @@ def compute(sys, cfg, region, seeds) -> dict:
     n = int(cfg.study.n_realizations)
     noisy = photon_noise(np.broadcast_to(clean, (n,) + clean.shape), photons, rng)
     noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng) if modulated else None
-    coeffs = _coefficients(sys, cfg, noisy, noisy_mod)             # (draw, reconstructor, mode)
+    coeffs = _coefficients(sys, cfg, sys.counts(noisy), noisy_mod)             # (draw, reconstructor, mode)
     var = coeffs.var(axis=0, ddof=1)
-    bias = _coefficients(sys, cfg, clean[None], None if clean_mod is None else clean_mod[None],
-                         NOISELESS_PHOTONS)[0] - c
+    bias = _coefficients(sys, cfg, sys.noiseless(clean[None]), None if clean_mod is None else clean_mod[None])[0] - c
     return {"noise_variance": var[None, None], "noise_error": np.sqrt(var.sum(-1))[None, None],
             "bias_error": np.sqrt((bias**2).sum(-1))[None]}
 

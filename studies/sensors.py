@@ -26,7 +26,6 @@ from pipeline.figures.common import threshold_range
 from pipeline.reconstruct.metrics import linear_range, relative_error
 from pipeline.reconstruct.registry import check_names, reconstruct
 from pipeline.system import has_reconstructor, validate_system
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS
 from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, validate_masks
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
@@ -109,15 +108,14 @@ def setup(cfg, cache):
     return MaskSystems(cfg, cache)
 
 
-def _reconstruct(sys, kind, names, images, n_iter, photons=NOISELESS_PHOTONS) -> np.ndarray:
-    """Phases (..., reconstructor, P, P) of ``images`` by each of ``names`` (NaN where ``kind`` has none).
+def _reconstruct(sys, kind, names, measurement, n_iter) -> np.ndarray:
+    """Phases (..., reconstructor, P, P) of a measurement by each of ``names`` (NaN where ``kind`` has none).
 
-    The solvers beyond GS run ``n_iter`` iteration-equivalents; ``photons``: the flux a likelihood solver
-    assumes (None: frames in photo-electrons)."""
-    lead = images.shape[:-2]
+    The solvers beyond GS run ``n_iter`` iteration-equivalents."""
+    lead = measurement.lead
     out = np.full(lead + (len(names),) + sys.pupil.shape, np.nan)
     has = [r for r in names if has_reconstructor(kind, r)]
-    res = reconstruct(sys, has, images, budgets=n_iter, photons=photons)
+    res = reconstruct(sys, has, measurement, budgets=n_iter)
     for i, r in enumerate(names):
         if r in res:
             out[..., i, :, :] = res[r].pupil(sys.basis)
@@ -138,7 +136,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     scale = a / pupil_rms(truth, sys.pupil)                  # the model-grid truth gets rms |a|, sign a
     fine = fine * scale[:, None, None].astype(fine.dtype)
     truth = truth * scale[:, None, None]
-    rec = _reconstruct(sys, kind, names, sys.simulator.image(fine), n_iter)   # (screen, rec, P, P)
+    rec = _reconstruct(sys, kind, names, sys.noiseless(sys.simulator.image(fine)), n_iter)  # (screen, rec, P, P)
     del fine
     t = truth[:, None]
     with np.errstate(invalid="ignore"):
@@ -155,7 +153,7 @@ def _z19(sys, kind, names, a, n_iter) -> np.ndarray:
     """Per reconstructor, the Z19 coefficient reconstructed from Z19 of coefficient ``a`` (rad)."""
     k = int(np.nonzero(sys.basis.noll == Z19)[0][0])
     image = sys.simulator.image(a * sys.basis_fine.modes[k])
-    rec = _reconstruct(sys, kind, names, image[None], n_iter)[0]    # (rec, P, P)
+    rec = _reconstruct(sys, kind, names, sys.noiseless(image[None]), n_iter)[0]    # (rec, P, P)
     ok = np.all(np.isfinite(rec), axis=(-2, -1))
     out = np.full(len(names), np.nan)
     out[ok] = sys.basis.project(rec[ok])[:, k]
@@ -174,7 +172,7 @@ def _noise(sys, kind, names, s, seed) -> np.ndarray:
     out = np.full((len(names), len(s.photons)), np.nan)
     for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
         frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
-        rec = _reconstruct(sys, kind, names, frames, int(s.gs_iterations), None)   # (draw, rec, P, P)
+        rec = _reconstruct(sys, kind, names, sys.counts(frames), int(s.gs_iterations))   # (draw, rec, P, P)
         for i in range(len(names)):
             if np.all(np.isfinite(rec[:, i])):
                 out[i, f] = float(sys.basis.project(rec[:, i]).var(axis=0, ddof=1).sum())

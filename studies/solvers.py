@@ -28,7 +28,8 @@ from pipeline.noise import photon_noise
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
 from pipeline.system import validate_system
-from studies.common import FFT_HOOKS, MaskSystems, mask_matrices, validate_masks
+from studies.common import (CERTIFICATE_DESCRIPTION, FFT_HOOKS, SCORE_DESCRIPTION, STAGNATED_DESCRIPTION, MaskSystems,
+                            mask_matrices, validate_masks)
 
 THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
 STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver's, STAGNATION)
@@ -50,7 +51,6 @@ class SolversConfig(StudyConfig):
     noise_draws: int = 20           # photon-noise realisations per flux
     noise_rms: float = 0.75         # rad rms of the noise part's screen (the paper's turbulent case)
     noise_budget: int = 25          # iteration-equivalents of the noise part (the paper's 25 GS iterations)
-    noiseless_photons: float = 1.0e10   # the flux a likelihood solver assumes for noiseless frames
     options: Dict[str, Any] = field(default_factory=dict)   # per solver: {gs_qn: {handoff: 20}, raar: {beta: 0.9}}
     batch_size: int = 2
 
@@ -86,8 +86,6 @@ def validate(cfg) -> None:
         raise ValueError(f"study.noise_rms: must be >= 0 (rad rms), got {s.noise_rms}")
     if int(s.noise_budget) != s.noise_budget or s.noise_budget < 1:
         raise ValueError(f"study.noise_budget: must be an integer >= 1, got {s.noise_budget}")
-    if not s.noiseless_photons > 0:
-        raise ValueError(f"study.noiseless_photons: must be > 0, got {s.noiseless_photons}")
     # Options are checked by building each solver on a tiny model (a wrong name or value, in one line).
     _check_options(cfg)
 
@@ -129,10 +127,15 @@ def variables(cfg) -> dict:
     return {
         "error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil"),
         "error_interior": Variable(d, units="1", description="eps on the pupil eroded by error_erosion_px"),
-        "image_residual": Variable(d, units="1", description="||I(phi_rec)/sum - I/sum|| / ||I/sum||: the model "
-                                   "image of the reconstruction against the measured image (L2, flux-normalised)"),
+        "image_residual": Variable(d, units="1", description="||I(phi_rec) - I|| / ||I||, both on the model's "
+                                   "intensity scale: the model image of the reconstruction against the measured "
+                                   "image (L2; the certificate's residual)"),
         "cost": Variable(d, units="iteration-equivalents", description="cost actually spent (4 FFTs of the "
-                         "model's length = 1); below the budget where a solver stopped first"),
+                         "model's length = 1, the certificate's included); below the budget where a solver "
+                         "stopped first"),
+        "certificate": Variable(d, units="1", description=CERTIFICATE_DESCRIPTION.format("the solver's phase")),
+        "certificate_score": Variable(d, units="1", description=SCORE_DESCRIPTION.format("the solver's phase")),
+        "stagnated": Variable(d, dtype="bool", description=STAGNATED_DESCRIPTION),
         "seconds": Variable(("mask", "solver", "amplitude", "screen"), units="s",
                             description="wall time per frame of the one run that gave every budget "
                                         "(not reproducible: the machine's)", reproducible=False),
@@ -152,18 +155,8 @@ def setup(cfg, cache):
     return MaskSystems(cfg, cache)
 
 
-def _solve(sys, cfg, name, images, budgets, photons=None):
-    sv = sys.solver(name, solver_options(cfg, name))
-    return sv.solve(images, budgets, photons=photons)
-
-
-def _image_residual(model, phase, images):
-    """(n_budgets, screens): flux-normalised L2 residual of the model's image of ``phase`` against ``images``."""
-    sim = model.image(phase.reshape((-1,) + phase.shape[-2:])).astype(np.float64).reshape(
-        phase.shape[:-2] + images.shape[-2:])
-    sim /= sim.sum(axis=(-2, -1), keepdims=True)
-    meas = images / images.sum(axis=(-2, -1), keepdims=True)
-    return np.linalg.norm(sim - meas, axis=(-2, -1)) / np.linalg.norm(meas, axis=(-2, -1))
+def _solve(sys, cfg, name, measurement, budgets):
+    return sys.solver(name, solver_options(cfg, name)).solve(measurement, budgets)
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
@@ -181,16 +174,21 @@ def compute(ctx, cfg, region, seeds) -> dict:
     images = sys.simulator.image(fine).astype(np.float64)
     del fine
     n_s, n_b, n_scr = len(s.solvers), len(budgets), truth.shape[0]
-    out = {v: np.empty((n_s, n_b, n_scr)) for v in ("error", "error_interior", "image_residual", "cost")}
+    out = {v: np.empty((n_s, n_b, n_scr)) for v in ("error", "error_interior", "image_residual", "cost",
+                                                     "certificate", "certificate_score")}
+    out["stagnated"] = np.empty((n_s, n_b, n_scr), bool)
     seconds = np.empty((n_s, n_scr))
     for i, name in enumerate(s.solvers):
         t0 = time.perf_counter()
-        sol = _solve(sys, cfg, name, images, budgets, photons=float(s.noiseless_photons))
+        sol = _solve(sys, cfg, name, sys.noiseless(images), budgets)
         seconds[i] = (time.perf_counter() - t0) / n_scr
         out["error"][i] = relative_error(sol.phase, truth[None], sys.pupil)
         out["error_interior"][i] = relative_error(sol.phase, truth[None], sys.interior)
-        out["image_residual"][i] = _image_residual(sys.model, sol.phase, images)
+        out["image_residual"][i] = sol.certificate.residual
         out["cost"][i] = sol.cost
+        out["certificate"][i] = sol.certificate.ratio
+        out["certificate_score"][i] = sol.certificate.score
+        out["stagnated"][i] = sol.certificate.stagnated
     res = {k: v[None, :, :, None, :] for k, v in out.items()}
     res["seconds"] = seconds[None, :, None, :]
     if region["screen"].start == 0 and j == 0:
@@ -228,7 +226,7 @@ def _noise(sys, cfg, seed) -> dict:
         frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
         var_lin[f], bias_lin[f] = stats(sys.linear.reconstruct(frames))
         for i, name in enumerate(s.solvers):
-            sol = _solve(sys, cfg, name, frames, [int(s.noise_budget)])     # frames in photo-electrons
+            sol = _solve(sys, cfg, name, sys.counts(frames), [int(s.noise_budget)])
             var[i, f], bias[i, f] = stats(sys.basis.project(sol.phase[0]))
     return {"noise_variance": var[None], "bias": bias[None], "noise_variance_linear": var_lin[None],
             "bias_linear": bias_lin[None]}

@@ -19,11 +19,21 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.bench.calibration import Calibration, relative_residual
 from pipeline.optics.focal_camera import psf_on_model_grid
 from pipeline.reconstruct.gs import GerchbergSaxton
+from pipeline.reconstruct.measurement import Measurement
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers.certificate import certify
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 from pipeline.optics.mask import ZernikeDot
+
+
+def certificate_variables(name: str, cert) -> dict:
+    """The stored form of a certificate of ``name``'s frames: ``certificate_<name>`` (residual / expected),
+    ``certificate_score_<name>``, ``stagnated_<name>``."""
+    return {f"certificate_{name}": cert.ratio, f"certificate_score_{name}": cert.score,
+            f"stagnated_{name}": cert.stagnated}
 
 
 class DetectorSensor:
@@ -63,6 +73,7 @@ class BenchReplay:
         self.gs = GerchbergSaxton(self.model)
         self._solvers: dict = {}
         self._analytic = None
+        self._floor = None
         self.weights = self.model.pupil                       # grey pupil: unwrapping and projection weights
         self.diameter = calibration.fitted_diameter
         self.pupil_px = int(pupil_px)
@@ -149,23 +160,43 @@ class BenchReplay:
             self._solvers[name] = build_solver(name, self.gs, unwrap=self.unwrap, basis=self.basis)
         return self._solvers[name]
 
+    @property
+    def floor(self) -> float:
+        """The kept model's floor: the relative L2 residual of its flat image against the reference frame."""
+        if self._floor is None:
+            flat = self.model_frames(np.zeros((self.cal.n_pupil,) * 2))
+            self._floor = float(relative_residual(flat, self.cal.reference))
+        return self._floor
+
+    def measurement(self, frames: np.ndarray) -> Measurement:
+        """Raw frames (..., rows, cols) as a measurement on the model grid: in model units on the detector's
+        support; the counts (photo-electrons) per model unit are the calibration's, ``1 / gain``, so the flux
+        over the model's whole plane is ``energy / gain`` (light off the detector included); the model's
+        floor is :attr:`floor`. The recording states no read noise: none is assumed."""
+        grid = self.on_grid(frames)
+        return Measurement(grid, "model", photons=np.full(grid.shape[:-2], self.gs.energy / self.gain),
+                           support=self.support, floor=self.floor)
+
+    def certificate(self, phases: np.ndarray, frames: np.ndarray):
+        """The certificate (:mod:`pipeline.reconstruct.solvers.certificate`) of model-grid ``phases`` (F, n, n)
+        of raw ``frames`` (F, rows, cols)."""
+        meas = self.measurement(frames).flat()
+        return certify(Propagation(self.model, self.gs.fft), np.asarray(self.gs.pupil_amplitude),
+                       np.asarray(phases)[None], meas, self.gs.energy).reshape(meas.lead)
+
     def replay_solver(self, name: str, frames: np.ndarray, budgets: list, n_iter: int, truth=None,
                       interior=None) -> dict:
         """A set of screen frames by the solver ``name`` at each budget (iteration-equivalents, ascending;
         ``n_iter`` among them is the reported one): ``phase_<name>``, ``image_residual_<name>``,
-        ``cost_<name>`` and, with ``truth``, ``error_<name>`` (full, interior, per budget).
-
-        The frames' photon count (their dark-subtracted sum) is the flux a likelihood solver assumes.
+        ``cost_<name>``, the certificate at ``n_iter`` (``certificate_<name>``: its score,
+        ``stagnated_<name>``: its verdict) and, with ``truth``, ``error_<name>`` (full, interior, per budget).
         """
-        counts = self.cal.subtract_dark(frames)
-        photons = np.maximum(np.asarray(counts, float).sum(axis=(-2, -1)), 1.0)
-        sol = self.solver(name).solve(self.on_grid(frames), budgets, detector_support=self.support,
-                                      photons=photons)
+        sol = self.solver(name).solve(self.measurement(frames), budgets)
         phases = sol.phase * self.inside                                      # (budget, frame, n, n)
         at = list(budgets).index(int(n_iter))
         phase_it = np.moveaxis(self.to_truth_grid(phases), 0, 1)             # (frame, budget, P, P)
         out = {f"phase_{name}": phase_it[:, at], f"image_residual_{name}": self.image_residual(phases[at], frames),
-               f"cost_{name}": sol.cost.T}
+               f"cost_{name}": sol.cost.T, **certificate_variables(name, sol.certificate.take(at))}
         if truth is not None:
             disk = self.truth_pupil
             out.update({f"error_{name}": relative_error(phase_it[:, at], truth, disk),
@@ -237,7 +268,9 @@ class BenchReplay:
         phase_it = np.moveaxis(self.to_truth_grid(unwrapped), 0, 1)            # (frame, iteration, P, P)
         phase = phase_it[:, at]
         lin = self.basis_out.synthesize(linear.reconstruct(self.cal.subtract_dark(frames)))
+        cert = self.certificate(unwrapped[at], frames)
         out = {"phase_gs": phase, "phase_linear": lin, "image_residual": self.image_residual(unwrapped[at], frames),
+               **certificate_variables("gs", cert),
                "phase_gs_iter": phase_it, "phase_gs_wrapped_iter": np.moveaxis(self.to_truth_grid(wrapped), 0, 1),
                "phase_gs_projected": self.basis_out.synthesize(self.project(unwrapped[-1])),
                "frame_measured": self.cal.subtract_dark(frames), "frame_model": self.model_frames(unwrapped[at])}

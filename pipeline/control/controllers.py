@@ -20,7 +20,8 @@ import numpy as np
 from pipeline.control.projection import CommandProjector
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, Solver
+from pipeline.reconstruct.measurement import UNITS, Measurement
+from pipeline.reconstruct.solvers import Solver
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 #: The parts of a frame a ``clock`` receives, seconds: the reconstruction (GS's iterations, a solver's solve
@@ -165,17 +166,24 @@ class SolverController:
         residual the loop expects now (the previous estimate plus the correction applied since), GS's
         ``predicted`` start; the solvers that hand off from GS pass it on. A solver's last detector phase
         is not kept, so GS's ``"detector"`` start has no counterpart here.
+    unit : {"relative", "photoelectrons", "model"}
+        The loop frames' unit (:class:`~pipeline.reconstruct.measurement.Measurement`).
     photons : float, optional
-        Photons per frame the solver assumes (``ml``'s likelihood, ``raar``'s modulus band); default a
-        noise-free frame's (:data:`~pipeline.reconstruct.solvers.NOISELESS_PHOTONS`); ``None``: each frame's
-        sum (frames in photo-electrons).
+        Photo-electrons per frame (``ml``'s likelihood, ``raar``'s modulus band); ``numpy.inf``: noise-free
+        frames (the default); ``None``: each frame's sum (frames in photo-electrons).
+    read_noise : float
+        e- rms per pixel.
+
+    The loop spends every equivalent of a frame's budget on the solve: no certificate is computed.
     """
 
     solver: Solver
     projector: CommandProjector
     schedule: tuple = (25,)
     warm: bool | str = False
-    photons: float | None = NOISELESS_PHOTONS
+    unit: str = "relative"
+    photons: float | None = np.inf
+    read_noise: float = 0.0
     _start: np.ndarray | None = field(default=None, repr=False)
     _estimate: np.ndarray | None = field(default=None, repr=False)
     _k: int = field(default=0, repr=False)
@@ -189,6 +197,8 @@ class SolverController:
             raise ValueError(f"schedule: needs budgets >= 1 iteration-equivalent, got {self.schedule}")
         if self.warm not in (False, "predicted"):
             raise ValueError(f"warm: a {self.solver.name} controller takes False or 'predicted', got {self.warm!r}")
+        if self.unit not in UNITS:
+            raise ValueError(f"unit: unknown frame unit {self.unit!r}; choose from {UNITS}")
         if self.photons is not None and not self.photons > 0:
             raise ValueError(f"photons: must be > 0 (or None: each frame's sum), got {self.photons!r}")
 
@@ -208,7 +218,8 @@ class SolverController:
 
     def reconstruct(self, image: np.ndarray, budget: int, start: np.ndarray | None = None) -> tuple[np.ndarray, int]:
         """(pupil phase (P, P) float32 [rad], iteration-equivalents spent, rounded up) of one frame; no state."""
-        sol = self.solver.solve(image, int(budget), start=start, photons=self.photons)
+        meas = Measurement(image, self.unit, photons=self.photons, read_noise=self.read_noise)
+        sol = self.solver.solve(meas, int(budget), start=start, certify=False)
         return sol.phase[0], int(math.ceil(float(sol.cost[0])))
 
     def frame(self, image: np.ndarray, n: int, start: np.ndarray | None = None, clock: dict | None = None):

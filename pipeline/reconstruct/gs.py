@@ -273,6 +273,15 @@ class GerchbergSaxton:
             return out
         return out, np.stack([r[1] for r in res]).reshape(lead + (n, n))
 
+    def flat_start(self):
+        """``(phasor, field)``: step 1's detector phasor and field of a flat wavefront (the first iteration's
+        start), on GS's array module."""
+        return self._flat_phasor, self._flat_field
+
+    def readout(self, field_box):
+        """GS's estimate of a back-propagated pupil box: its wrapped phase, the global phase removed."""
+        return self._phase(field_box)
+
     def _phase(self, field_box: np.ndarray) -> np.ndarray:
         """Wrapped phase with the global phase removed (mean phasor made real)."""
         xp, w = self.xp, self.pupil_amplitude

@@ -37,7 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, SOLVERS
+from pipeline.reconstruct.measurement import Measurement, as_measurement
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers import SOLVERS
+from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, gs_run_cost
+from pipeline.reconstruct.solvers.certificate import Certificate, certify
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 
@@ -146,7 +150,9 @@ class Reconstruction:
     coefficients : ndarray, shape (n_budgets, ..., K), optional
         Modal coefficients [rad rms] (the native output of the modal ones).
     cost : ndarray, shape (n_budgets, ...), optional
-        Iteration-equivalents spent (budgeted reconstructors).
+        Iteration-equivalents spent (budgeted reconstructors), the certificate's included.
+    certificate : Certificate, optional
+        Per budget and frame (budgeted reconstructors: :mod:`pipeline.reconstruct.solvers.certificate`).
     """
 
     name: str
@@ -154,6 +160,7 @@ class Reconstruction:
     phase: np.ndarray | None = None
     coefficients: np.ndarray | None = None
     cost: np.ndarray | None = None
+    certificate: Certificate | None = None
 
     def index(self, budget: int | None) -> int:
         """The leading-axis index of ``budget`` (None: the only one)."""
@@ -174,9 +181,9 @@ class Reconstruction:
         return self.coefficients[i] if self.coefficients is not None else basis.project(self.phase[i])
 
 
-def reconstruct(system, names, images, budgets=None, photons=NOISELESS_PHOTONS,
+def reconstruct(system, names, measurement: Measurement, budgets=None,
                 modulated_images=None) -> dict[str, Reconstruction]:
-    """Run each of ``names`` on ``images``.
+    """Run each of ``names`` on a measurement's frames.
 
     Parameters
     ----------
@@ -184,14 +191,13 @@ def reconstruct(system, names, images, budgets=None, photons=NOISELESS_PHOTONS,
         Its model, GS, solvers, linear / modulated / analytic reconstructors and basis.
     names : sequence of str
         Reconstructors (:data:`RECONSTRUCTORS`), plain or with a budget (``raar_25``).
-    images : ndarray, shape (..., N, N)
-        Detector frames on the model's grid (the measuring simulator's).
+    measurement : Measurement
+        Detector frames (..., N, N) on the model's grid (the measuring simulator's), their unit and flux
+        (:mod:`pipeline.reconstruct.measurement`); the linear reconstructors read only the frames.
     budgets : int or sequence of int, optional
         The budgets a plain budgeted name runs at (GS iterations / iteration-equivalents), from one run;
         a name with its own budget runs at that one (names of one reconstructor with several budgets share
         one run).
-    photons : float, optional
-        The flux a likelihood solver assumes; None: the frames are in photo-electrons.
     modulated_images : ndarray, optional
         The modulated sensor's frames of the same phases (``modulated`` only).
 
@@ -200,6 +206,7 @@ def reconstruct(system, names, images, budgets=None, photons=NOISELESS_PHOTONS,
     dict
         ``{name: Reconstruction}`` in the order of ``names``.
     """
+    measurement = as_measurement(measurement)
     gs_runs: dict = {}     # budgets -> GS's wrapped phases: gs and gs_unwrap of one call read one run
     plain = None if budgets is None else sorted({int(b) for b in np.atleast_1d(budgets)})
     parsed = [(str(n),) + parse(n) for n in names]
@@ -209,8 +216,7 @@ def reconstruct(system, names, images, budgets=None, photons=NOISELESS_PHOTONS,
             if b is None and plain is None:
                 raise ValueError(f"budgets: the {base!r} reconstructor needs a budget")
             wanted.setdefault(base, set()).update(plain if b is None else [b])
-    runs = {base: _run(system, base, images, sorted(wanted.get(base, ())) or None, photons, modulated_images,
-                       gs_runs)
+    runs = {base: _run(system, base, measurement, sorted(wanted.get(base, ())) or None, modulated_images, gs_runs)
             for base in dict.fromkeys(base for _, base, _ in parsed)}
     out = {}
     for name, base, b in parsed:
@@ -225,21 +231,37 @@ def reconstruct(system, names, images, budgets=None, photons=NOISELESS_PHOTONS,
 def _at(r: Reconstruction, budgets, name: str) -> Reconstruction:
     """``r`` restricted to ``budgets`` (a view when they are all of them)."""
     if list(r.budgets) == list(budgets):
-        return Reconstruction(name, r.budgets, r.phase, r.coefficients, r.cost)
+        return Reconstruction(name, r.budgets, r.phase, r.coefficients, r.cost, r.certificate)
     idx = [r.budgets.index(b) for b in budgets]
     pick = (lambda a: None if a is None else a[idx])
-    return Reconstruction(name, tuple(budgets), pick(r.phase), pick(r.coefficients), pick(r.cost))
+    cert = None if r.certificate is None else Certificate(*(pick(a) for a in (
+        r.certificate.residual, r.certificate.expected, r.certificate.score, r.certificate.stagnated)))
+    return Reconstruction(name, tuple(budgets), pick(r.phase), pick(r.coefficients), pick(r.cost), cert)
 
 
-def _gs_wrapped(system, images, budgets, gs_runs: dict):
+def _gs_wrapped(system, measurement, budgets, gs_runs: dict):
     key = tuple(budgets)
     if key not in gs_runs:
-        gs_runs[key] = system.gs.reconstruct(images, record_at=list(budgets))
+        gs_runs[key] = system.gs.reconstruct(measurement.for_gs(system.gs.energy), record_at=list(budgets),
+                                             detector_support=measurement.support)
     return gs_runs[key]
 
 
-def _run(system, base, images, budgets, photons, modulated_images, gs_runs) -> Reconstruction:
+def _certified(system, base, measurement, budgets, phase) -> Reconstruction:
+    """GS's (wrapped or unwrapped) phases with their certificate, the cost a run of each budget spent."""
+    lead = measurement.lead
+    n = system.model.n_pupil
+    flat = phase.reshape((len(budgets), -1, n, n))
+    cert = certify(Propagation(system.model, system.gs.fft), np.asarray(system.gs.pupil_amplitude), flat,
+                   measurement.flat(), system.gs.energy).reshape((len(budgets),) + lead)
+    cost = np.broadcast_to(np.array([gs_run_cost(b) + CERTIFICATE_COST for b in budgets]).reshape(
+        (-1,) + (1,) * len(lead)), (len(budgets),) + lead)
+    return Reconstruction(base, tuple(budgets), phase=phase, cost=cost, certificate=cert)
+
+
+def _run(system, base, measurement, budgets, modulated_images, gs_runs) -> Reconstruction:
     lead = (1,)
+    images = measurement.frames
     if base == "linear":
         return Reconstruction(base, None, coefficients=system.linear.reconstruct(images)[None])
     if base == "modulated":
@@ -250,15 +272,13 @@ def _run(system, base, images, budgets, photons, modulated_images, gs_runs) -> R
         return Reconstruction(base, None, phase=system.analytic.reconstruct(images).reshape(lead + images.shape[:-2]
                                                                                            + system.pupil.shape))
     b = tuple(budgets)
-    cost = np.broadcast_to(np.asarray(b, float).reshape((-1,) + (1,) * (images.ndim - 2)),
-                           (len(b),) + images.shape[:-2])
     if base == "gs":
-        return Reconstruction(base, b, phase=_gs_wrapped(system, images, b, gs_runs), cost=cost)
+        return _certified(system, base, measurement, b, _gs_wrapped(system, measurement, b, gs_runs))
     if base == "gs_unwrap":
-        wrapped = _gs_wrapped(system, images, b, gs_runs)
-        return Reconstruction(base, b, phase=unwrap_phase(wrapped, system.pupil, system.unwrap), cost=cost)
-    sol = system.solver(base).solve(images, list(b), photons=photons)
-    return Reconstruction(base, b, phase=sol.phase, cost=sol.cost)
+        wrapped = _gs_wrapped(system, measurement, b, gs_runs)
+        return _certified(system, base, measurement, b, unwrap_phase(wrapped, system.pupil, system.unwrap))
+    sol = system.solver(base).solve(measurement, list(b))
+    return Reconstruction(base, b, phase=sol.phase, cost=sol.cost, certificate=sol.certificate)
 
 
 __all__ = ["RECONSTRUCTORS", "Reconstruction", "Reconstructor", "SOLVER_NAMES", "check_names", "parse",

@@ -14,7 +14,8 @@ from pipeline.optics.pwfs import seal_like_models
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
 from pipeline.reconstruct.metrics import residual_rms
-from pipeline.reconstruct.solvers import NOISELESS_PHOTONS, build_solver
+from pipeline.reconstruct.measurement import Measurement
+from pipeline.reconstruct.solvers import build_solver
 
 
 def _dm(n_px, n_across=10, pupil_actuators=8):
@@ -119,7 +120,8 @@ def test_a_solver_closes_the_loop_on_a_strong_disturbance_at_its_budget(name):
     ctrl.reset()
     img = sim.image(disturbance)
     commands, spent = ctrl.measure(img)
-    np.testing.assert_array_equal(commands, ctrl.projector(solver.solve(img, 25, photons=NOISELESS_PHOTONS).phase[0]))
+    sol = solver.solve(Measurement.noiseless(img), 25, certify=False)
+    np.testing.assert_array_equal(commands, ctrl.projector(sol.phase[0]))
     assert spent == 25
 
 
@@ -133,6 +135,8 @@ def test_a_solver_controller_refuses_what_it_cannot_do():
         SolverController(raar, proj, schedule=(5, 0))
     with pytest.raises(ValueError, match="photons"):
         SolverController(raar, proj, photons=0.0)
+    with pytest.raises(ValueError, match="^unit: "):
+        SolverController(raar, proj, unit="adu")
     with pytest.raises(ValueError, match="solver"):
         SolverController(gs, proj)
     with pytest.raises(ValueError, match="focal_amplitude"):

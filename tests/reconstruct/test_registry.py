@@ -63,7 +63,8 @@ def test_reconstruct_runs_each_name_and_gs_once_for_gs_and_its_unwrapping(tiny):
     c *= 0.3 / np.sqrt((c**2).sum(axis=1, keepdims=True))              # 0.3 rad rms
     fine, truth = sys.basis_fine.synthesize(c.astype(np.float32)), sys.basis.synthesize(c)
     images = sys.simulator.image(fine)                                  # the finer binned simulator
-    res = reconstruct(sys, ["linear", "gs", "gs_unwrap", "raar", "gs_unwrap_3"], images, budgets=[5, 30])
+    res = reconstruct(sys, ["linear", "gs", "gs_unwrap", "raar", "gs_unwrap_3"], sys.noiseless(images),
+                      budgets=[5, 30])
     assert list(res) == ["linear", "gs", "gs_unwrap", "raar", "gs_unwrap_3"]
     assert res["gs"].budgets == (5, 30) and res["gs_unwrap_3"].budgets == (3,) and res["linear"].budgets is None
     # GS + unwrap is the unwrapping of GS's own phases (one GS run, budgets 3, 5, 30)
@@ -78,8 +79,14 @@ def test_reconstruct_runs_each_name_and_gs_once_for_gs_and_its_unwrapping(tiny):
     for name, budget in (("linear", None), ("gs_unwrap", 30), ("raar", 30)):
         eps = relative_error(res[name].pupil(sys.basis, budget), truth, sys.interior)
         assert np.all(eps < 0.35), (name, eps)
-    np.testing.assert_array_equal(res["raar"].cost[1], [30, 30])
+    # every budgeted name spends its whole budget, its certificate's propagation included, and has one per frame
+    for name in ("gs", "gs_unwrap", "raar"):
+        np.testing.assert_array_equal(res[name].cost, [[5, 5], [30, 30]])
+        assert res[name].certificate.ratio.shape == (2, 2)
+    np.testing.assert_array_equal(res["gs_unwrap_3"].cost, [[3, 3]])
     with pytest.raises(ValueError, match="budgets"):
-        reconstruct(sys, ["gs"], images)
+        reconstruct(sys, ["gs"], sys.noiseless(images))
     with pytest.raises(ValueError, match="modulated_images"):
-        reconstruct(sys, ["modulated"], images)
+        reconstruct(sys, ["modulated"], sys.noiseless(images))
+    with pytest.raises(ValueError, match="^measurement: "):
+        reconstruct(sys, ["gs"], images, budgets=5)

@@ -12,16 +12,18 @@ import pytest
 
 from pipeline.atmosphere import pupil_rms
 from pipeline.basis.zernike import ZernikeBasis
+from pipeline.fft import FFT2
 from pipeline.optics.mask import FocalMask
 from pipeline.optics.pupil import circular_pupil, erode
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers import SOLVERS, build_solver, check_budgets, check_solver
 from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers.base import AmplitudeCost, PoissonCost, PupilPhaseObjective, detector_amplitude
-from pipeline.reconstruct.solvers.gs_qn import handoffs
+from pipeline.reconstruct.solvers.handoff import handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.ml import _ModalObjective, kolmogorov_variances, radial_order
 from pipeline.reconstruct.unwrap import unwrap_phase
@@ -147,7 +149,7 @@ def test_each_solver_recovers_a_model_image(crime, name):
     equivalents, spends no more than its budget, and returns float32 phases zero outside the pupil."""
     model, gs, basis, phase = crime
     sv = build_solver(name, gs, basis=basis)
-    sol = sv.solve(model.image(phase), [400], photons=1e12)
+    sol = sv.solve(Measurement.noiseless(model.image(phase)), [400])
     assert sol.phase.dtype == np.float32 and sol.phase.shape == (1, P, P)
     assert np.all(sol.phase[:, model.pupil == 0] == 0)
     assert 0 < sol.cost[0] <= 400
@@ -156,32 +158,170 @@ def test_each_solver_recovers_a_model_image(crime, name):
 
 @pytest.mark.parametrize("name", ["gs_qn", "raar", "ml"])
 def test_one_run_gives_every_budget(crime, name):
-    """Budgets recorded from one run equal separate runs, frame by frame; costs add up as documented."""
+    """Budgets recorded from one run equal separate runs, frame by frame, costs included."""
     model, gs, basis, phase = crime
-    imgs = model.image(np.stack([phase, 0.6 * phase]))
+    meas = Measurement.noiseless(model.image(np.stack([phase, 0.6 * phase])))
     sv = build_solver(name, gs, basis=basis)
-    both = sv.solve(imgs, [8, 30], photons=1e9)
-    assert both.phase.shape == (2, 2, P, P) and both.cost.shape == (2, 2)
-    for i, b in enumerate((8, 30)):
-        alone = sv.solve(imgs, b, photons=1e9)
+    budgets = [1, 2, 3, 8, 30]
+    both = sv.solve(meas, budgets)
+    assert both.phase.shape == (5, 2, P, P) and both.cost.shape == (5, 2)
+    for i, b in enumerate(budgets):
+        alone = sv.solve(meas, b)
         np.testing.assert_array_equal(alone.phase[0], both.phase[i])
         np.testing.assert_array_equal(alone.cost[0], both.cost[i])
-    if name == "raar":      # a GS polish of min(5, b // 5) ends each run: cost b
-        np.testing.assert_array_equal(both.cost, [[8, 8], [30, 30]])
-        bare = build_solver(name, gs, options={"polish": 0}).solve(imgs, [8, 30])
-        np.testing.assert_array_equal(bare.cost, [[7.5, 7.5], [29.5, 29.5]])    # b - 1 iterations, a readout
-    else:
-        assert np.all(both.cost <= [[8], [30]])
+        np.testing.assert_array_equal(alone.certificate.score[0], both.certificate.score[i])
+    assert np.all(both.cost <= np.array(budgets)[:, None])
 
 
 def test_gs_solver_is_the_papers_gs_then_unwrapping(crime):
     """``gs`` is GerchbergSaxton's record_at run, unwrapped: bit for bit."""
     model, gs, basis, phase = crime
     img = model.image(3 * phase)
-    sol = build_solver("gs", gs).solve(img, [5, 25])
+    sol = build_solver("gs", gs).solve(Measurement.noiseless(img), [5, 25])
     ref = unwrap_phase(gs.reconstruct(img, record_at=[5, 25]), model.pupil, "wls").astype(np.float32)
     np.testing.assert_array_equal(sol.phase, ref)
     np.testing.assert_array_equal(sol.cost, [5, 25])
+
+
+# -- exact accounting: the FFTs run, counted by the plan ---------------------------------------------
+
+class CountingFFT2(FFT2):
+    """The FFT plan, counting the transforms of the model's length it runs (a pruned one counts as one)."""
+
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.count = 0
+
+    def forward(self, *a, **k):
+        self.count += 1
+        return super().forward(*a, **k)
+
+    def inverse(self, *a, **k):
+        self.count += 1
+        return super().inverse(*a, **k)
+
+    def forward_padded(self, *a, **k):
+        self.count += 1
+        return super().forward_padded(*a, **k)
+
+    def inverse_cropped(self, *a, **k):
+        self.count += 1
+        return super().inverse_cropped(*a, **k)
+
+
+@pytest.fixture(scope="module")
+def counted():
+    """A 16-px pyramid whose FFT plan counts, a 20-mode basis, and a 0.6 rad rms frame of HCIpy's pyramid."""
+    model = FourierFilterModel(circular_pupil(16), matching_mask(1.2), 4, fft_backend="scipy")
+    model.fft = CountingFFT2("scipy")
+    basis = ZernikeBasis(20, 16, pupil=model.pupil)
+    rng = np.random.default_rng(5)
+    c = rng.normal(size=20) / (radial_order(basis.noll) + 1.0) ** (11 / 6)
+    fine_basis = ZernikeBasis(20, 64, pupil=circular_pupil(64))
+    k = 0.6 / float(pupil_rms(basis.synthesize(c), model.pupil))
+    image = HcipyPyramid(16, 4, 1.2, fine=4, q=8).image(fine_basis.synthesize(c * k))
+    return model, GerchbergSaxton(model), basis, image
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+@pytest.mark.parametrize("certify", [True, False])
+@pytest.mark.parametrize("noisy", [False, True])
+def test_fft_count_is_four_times_the_reported_cost(counted, name, certify, noisy):
+    """For budgets 1, 5, 25, 100 run alone, the FFTs a solver runs are exactly 4x the cost it reports, never
+    above 4x the budget; the certificate's propagation is counted (two FFTs)."""
+    model, gs, basis, image = counted
+    sv = build_solver(name, gs, basis=basis)
+    rng = np.random.default_rng(6)
+    meas = (Measurement.counts(rng.poisson(image * 3e4 / image.sum()).astype(float)) if noisy
+            else Measurement.noiseless(image))
+    for b in (1, 5, 25, 100):
+        gs.fft.count = 0
+        sol = sv.solve(meas, b, certify=certify)
+        assert gs.fft.count == 4 * sol.cost[0], (b, gs.fft.count, sol.cost[0])
+        assert gs.fft.count <= 4 * b
+        assert (sol.certificate is not None) == certify
+
+
+def test_raar_and_gs_spend_their_whole_budget(counted):
+    """GS and RAAR stop only at their budget: with the certificate, exactly 4 FFTs per equivalent."""
+    model, gs, basis, image = counted
+    for name in ("gs", "raar"):
+        for b in (1, 5, 10, 25):
+            gs.fft.count = 0
+            sol = build_solver(name, gs).solve(Measurement.noiseless(image), b)
+            assert gs.fft.count == 4 * b and sol.cost[0] == b
+
+
+# -- the line search ------------------------------------------------------------------------------------
+
+def test_quadratic_cut_is_the_minimiser_of_the_interpolating_quadratic():
+    """For f(t) = (t - 0.3)**2 + 1 the cut from alpha = 1 lands on 0.3 (within the [0.1, 0.5] alpha clip)."""
+    from pipeline.reconstruct.solvers.lbfgs import quadratic_cut
+
+    f = (lambda t: (t - 0.3) ** 2 + 1.0)
+    assert quadratic_cut(f(0.0), -0.6, 1.0, f(1.0)) == pytest.approx(0.3, abs=1e-12)
+    assert quadratic_cut(f(0.0), -0.6, 2.0, f(2.0)) == pytest.approx(0.3, abs=1e-12)
+    assert quadratic_cut(f(0.0), -0.6, 10.0, f(10.0)) == pytest.approx(1.0)          # clipped at 0.1 alpha
+    assert quadratic_cut(1.0, -1.0, 1.0, np.inf) == 0.5
+
+
+def test_lbfgs_on_a_1d_quadratic_counts_its_evaluations():
+    """f(x) = 50 (x - 1)**2 from 0: the first step (0.1 / |g| along -g) undershoots, Armijo accepts it; then
+    the secant (exact on a quadratic) lands on the minimum: 3 evaluations, the last at x = 1."""
+    calls = []
+
+    def f(x):
+        calls.append(float(x[0]))
+        return 50 * (x[0] - 1) ** 2, np.array([100 * (x[0] - 1)])
+
+    pts, spent = minimize_within(f, np.zeros(1), [50], first_step=0.1)
+    assert calls[:3] == pytest.approx([0.0, 0.1, 1.0], abs=1e-12)
+    assert pts[0][0] == pytest.approx(1.0, abs=1e-12)
+    assert spent[0] <= 5
+
+
+def test_lbfgs_overshooting_first_step_is_cut_to_the_minimum():
+    """f(x) = (x - 0.3)**2 with a first step of 1: the quadratic cut lands on 0.3 at the second evaluation
+    (the old cut, alpha / denom, landed at 0.5 alpha and needed more)."""
+    calls = []
+
+    def f(x):
+        calls.append(float(x[0]))
+        return (x[0] - 0.3) ** 2, np.array([2 * (x[0] - 0.3)])
+
+    minimize_within(f, np.zeros(1), [20], first_step=1.0)
+    assert calls[1] == pytest.approx(1.0) and calls[2] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_lbfgs_follows_a_curved_valley():
+    """Rosenbrock's valley from (-1.2, 1): the minimum (1, 1) within 200 evaluations, every one counted."""
+    n = [0]
+
+    def f(x):
+        n[0] += 1
+        a, b = x
+        return (1 - a) ** 2 + 100 * (b - a * a) ** 2, np.array([-2 * (1 - a) - 400 * a * (b - a * a),
+                                                                 200 * (b - a * a)])
+
+    pts, spent = minimize_within(f, np.array([-1.2, 1.0]), [200], memory=5, first_step=0.5)
+    np.testing.assert_allclose(pts[0], [1, 1], atol=1e-4)
+    assert spent[0] == n[0] <= 200
+
+
+def test_lbfgs_stops_after_one_failed_steepest_descent_search():
+    """A cost that never decreases (its gradient points the wrong way): one steepest-descent search of at most
+    MAX_CUTS evaluations after the start's, not the same search again."""
+    from pipeline.reconstruct.solvers.lbfgs import MAX_CUTS
+
+    n = [0]
+
+    def f(x):
+        n[0] += 1
+        return float(x @ x), -2 * x             # descends along +x, the gradient says -x
+
+    pts, spent = minimize_within(f, np.ones(3), [500])
+    assert spent[0] == n[0] == 1 + MAX_CUTS
+    np.testing.assert_array_equal(pts[0], np.ones(3))
 
 
 def test_handoffs_share_runs():
@@ -223,7 +363,7 @@ def test_each_solver_beats_gs_25_at_equal_budget_on_hcipy_images(hcipy_case):
     interior = erode(model.pupil, 2).astype(float)
     err = {}
     for name in sorted(SOLVERS):
-        sol = build_solver(name, gs, basis=basis).solve(images, 25, photons=1e10)
+        sol = build_solver(name, gs, basis=basis).solve(Measurement.noiseless(images), 25)
         err[name] = float(np.median(relative_error(sol.phase[0], truths, interior)))
     for name in ("gs_qn", "raar", "ml"):
         assert err[name] < err["gs"], err
@@ -247,6 +387,10 @@ def test_refusals(crime):
     with pytest.raises(ValueError, match=r"^solver\.ml: needs the modal basis"):
         build_solver("ml", gs)
     with pytest.raises(ValueError, match=r"^photons: "):
-        build_solver("ml", gs, basis=basis).solve(model.image(phase), 5, photons=0)
-    with pytest.raises(ValueError, match=r"^images: "):
-        build_solver("raar", gs).solve(np.zeros((model.n_fft,) * 2), 5)
+        build_solver("ml", gs, basis=basis).solve(Measurement(model.image(phase), "relative", photons=0), 5)
+    with pytest.raises(ValueError, match=r"^frames: "):
+        build_solver("raar", gs).solve(Measurement.noiseless(np.zeros((model.n_fft,) * 2)), 5)
+    with pytest.raises(ValueError, match=r"^measurement: expected a pipeline.reconstruct.measurement"):
+        build_solver("raar", gs).solve(model.image(phase), 5)
+    with pytest.raises(ValueError, match=r"^measurement.frames: "):
+        build_solver("raar", gs).solve(Measurement.noiseless(np.ones((8, 8))), 5)

@@ -2,11 +2,15 @@
 
 ``SOLVERS[name](gs, unwrap=..., basis=..., **options)`` builds one over a
 :class:`~pipeline.reconstruct.gs.GerchbergSaxton` on the reconstruction model;
-``solver.solve(images, budgets)`` returns the pupil phase at each budget and
-the cost spent, in iteration-equivalents (4 FFTs of the model's length = 1
-GS iteration), so solvers are compared at equal cost, never at equal
-iteration counts. Every solver works with every mask (they see the sensor
-only through its model).
+``solver.solve(measurement, budgets)`` takes a
+:class:`~pipeline.reconstruct.measurement.Measurement` (frames, unit, flux,
+support, read noise, the model's floor) and returns the pupil phase at each
+budget, the cost spent, in iteration-equivalents (4 FFTs of the model's
+length = 1 GS iteration, counted exactly), and a certificate of each frame
+(:mod:`~pipeline.reconstruct.solvers.certificate`), so solvers are compared
+at equal cost, never at equal iteration counts, and a frame that failed says
+so. Every solver works with every mask (they see the sensor only through its
+model).
 
 ========  ==========================================  =========================  ==========
 name      method                                       variable                   unwrapped
@@ -20,16 +24,14 @@ ml        Poisson MAP, Kolmogorov prior, L-BFGS        modal coefficients       
 
 from __future__ import annotations
 
+from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers.base import FFTS_PER_EQUIVALENT, Solution, check_budgets
+from pipeline.reconstruct.solvers.certificate import Certificate
 from pipeline.reconstruct.solvers.gs import GS
 from pipeline.reconstruct.solvers.gs_qn import GSQuasiNewton
 from pipeline.reconstruct.solvers.ml import PoissonML
 from pipeline.reconstruct.solvers.raar import RAAR
 from pipeline.reconstruct.solvers.solver import Solver
-
-#: The flux [photons per frame] a solver whose cost is a likelihood (``ml``) or whose modulus step allows for
-#: noise (``raar``) assumes for a noiseless frame: high enough that neither changes its answer measurably.
-NOISELESS_PHOTONS = 1.0e10
 
 #: name -> solver class (the factory, as :data:`pipeline.optics.mask.MASKS` is for masks).
 SOLVERS = {cls.name: cls for cls in (GS, GSQuasiNewton, RAAR, PoissonML)}
@@ -47,5 +49,5 @@ def build_solver(name: str, gs, unwrap: str = "wls", basis=None, options: dict |
     return SOLVERS[name](gs, unwrap=unwrap, basis=basis, **dict(options or {}))
 
 
-__all__ = ["FFTS_PER_EQUIVALENT", "NOISELESS_PHOTONS", "SOLVERS", "Solution", "Solver", "build_solver",
+__all__ = ["Certificate", "FFTS_PER_EQUIVALENT", "Measurement", "SOLVERS", "Solution", "Solver", "build_solver",
            "check_budgets", "check_solver"]

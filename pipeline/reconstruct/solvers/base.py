@@ -31,6 +31,14 @@ from pipeline.reconstruct.projectors import Propagation
 
 #: FFTs of the model's length in one iteration-equivalent (one GS iteration).
 FFTS_PER_EQUIVALENT = 4
+#: Equivalents of the certificate's propagation of a returned phase (two FFTs).
+CERTIFICATE_COST = 0.5
+
+
+def gs_run_cost(iterations: int) -> float:
+    """Equivalents of a GS run to its estimate of iteration ``k``: ``k`` back-propagations and the ``k - 1``
+    propagations between them (the estimate is step 2's: the last iteration's propagation is not run)."""
+    return float(iterations) - 0.5
 
 
 @dataclass(frozen=True)
@@ -43,15 +51,19 @@ class Solution:
         Pupil phase [rad], zero outside the pupil; continuous (unwrapped where
         the solver's variable is a wrapped phase), piston free is not implied.
     cost : ndarray, float64, shape (n_budgets, ...)
-        Iteration-equivalents actually spent per frame (a solver that stops
-        early spends less than its budget).
+        Iteration-equivalents spent per frame: the FFTs of the model's length a
+        run to that budget alone performs, over 4, the certificate's included
+        (never above the budget; below it where a solver stopped first).
     budgets : tuple of int
         The budgets, increasing, in iteration-equivalents.
+    certificate : Certificate, optional
+        Per budget and frame (:mod:`pipeline.reconstruct.solvers.certificate`); None when not asked for.
     """
 
     phase: np.ndarray
     cost: np.ndarray
     budgets: tuple
+    certificate: object = None
 
 
 def check_budgets(budgets) -> list[int]:
@@ -175,5 +187,5 @@ class PupilPhaseObjective:
         return c, grad
 
 
-__all__ = ["AmplitudeCost", "FFTS_PER_EQUIVALENT", "PoissonCost", "PupilPhaseObjective", "Solution",
+__all__ = ["AmplitudeCost", "CERTIFICATE_COST", "FFTS_PER_EQUIVALENT", "gs_run_cost", "PoissonCost", "PupilPhaseObjective", "Solution",
            "check_budgets", "detector_amplitude"]

@@ -20,29 +20,9 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import AmplitudeCost, PupilPhaseObjective, detector_amplitude
-from pipeline.reconstruct.solvers.lbfgs import minimize_within
+from pipeline.reconstruct.solvers.base import AmplitudeCost, PupilPhaseObjective, detector_amplitude, gs_run_cost
+from pipeline.reconstruct.solvers.handoff import check_handoff, handoffs, refine
 from pipeline.reconstruct.solvers.solver import Solver
-
-
-def handoffs(budgets, handoff: int, fraction: float) -> dict:
-    """``{h: [budgets]}``: the GS iterations each budget hands off after (budgets sharing one run)."""
-    out: dict = {}
-    for b in budgets:
-        h = max(1, min(int(handoff), int(np.floor(fraction * b))))
-        out.setdefault(min(h, b), []).append(b)
-    return out
-
-
-def check_handoff(solver: Solver) -> None:
-    """Refuse a solver's impossible ``handoff``, ``handoff_fraction`` or ``memory`` (the GS hand-off and L-BFGS)."""
-    o = solver.options
-    if int(o["handoff"]) != o["handoff"] or o["handoff"] < 1:
-        solver._refuse("handoff", "GS iterations before L-BFGS must be an integer >= 1")
-    if not 0 < o["handoff_fraction"] <= 1:
-        solver._refuse("handoff_fraction", "must be in (0, 1]")
-    if int(o["memory"]) != o["memory"] or o["memory"] < 1:
-        solver._refuse("memory", "must be an integer >= 1")
 
 
 class GSQuasiNewton(Solver):
@@ -56,37 +36,28 @@ class GSQuasiNewton(Solver):
     def _check_options(self):
         check_handoff(self)
 
-    def _solve(self, frames, budgets, support, starts, flux):
+    def _solve(self, meas, budgets, starts):
         o = self.options
         groups = handoffs(budgets, o["handoff"], o["handoff_fraction"])
         hs = sorted(groups)
-        wrapped = self.gs_phases(frames, hs, support, starts)              # (len(hs), B, P, P)
-        a_pupil = np.asarray(self.gs.pupil_amplitude)
+        frames = meas.for_gs(self.gs.energy)
+        wrapped = self.gs_phases(frames, hs, meas.support, starts)          # (len(hs), B, P, P)
         prop = Propagation(self.model, self.gs.fft)
-        objective = PupilPhaseObjective(prop, a_pupil)
+        objective = PupilPhaseObjective(prop, np.asarray(self.gs.pupil_amplitude))
         inside = objective.inside
-        amp = detector_amplitude(frames, self.gs.energy, self.model.real_dtype, support)
+        amp = detector_amplitude(frames, self.gs.energy, self.model.real_dtype, meas.support)
         p = self.model.n_pupil
         out = np.zeros((len(budgets), frames.shape[0], p, p), np.float64)
         cost = np.zeros((len(budgets), frames.shape[0]))
         where = {b: i for i, b in enumerate(budgets)}
         for f in range(frames.shape[0]):
-            objective.cost = AmplitudeCost(amp[f], support)
+            objective.cost = AmplitudeCost(amp[f], meas.support)
             for j, h in enumerate(hs):
-                evals = [b - h for b in groups[h]]
                 x0 = wrapped[j, f][inside].astype(np.float64)
-                if evals[-1] == 0:
-                    points, spent = [x0] * len(evals), [0] * len(evals)
-                else:
-                    positive = [e for e in evals if e > 0]
-                    pts, sp = minimize_within(objective, x0, positive, int(o["memory"]))
-                    got = dict(zip(positive, zip(pts, sp)))
-                    points = [got[e][0] if e > 0 else x0 for e in evals]
-                    spent = [got[e][1] if e > 0 else 0 for e in evals]
-                for b, x, s in zip(groups[h], points, spent):
+                for b, (x, s) in zip(groups[h], refine(objective, h, groups[h], [x0], o["memory"])):
                     out[where[b], f][inside] = x
-                    cost[where[b], f] = h + s
+                    cost[where[b], f] = gs_run_cost(h) + s
         return self.unwrap(np.angle(np.exp(1j * out)) * inside), cost
 
 
-__all__ = ["GSQuasiNewton", "check_handoff", "handoffs"]
+__all__ = ["GSQuasiNewton"]

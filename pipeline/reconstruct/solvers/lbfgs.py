@@ -3,15 +3,18 @@
 Limited-memory BFGS (Nocedal 1980; Liu & Nocedal 1989): the two-loop
 recursion over the last ``memory`` steps and gradient changes, the initial
 inverse Hessian scaled by ``s.y / y.y``, and a backtracking line search on
-the Armijo condition (steps halved, or cut by the minimiser of the quadratic
-through ``f(0)``, ``f'(0)`` and ``f(alpha)``). A pair with ``s.y <= 0`` is not
-kept (it would spoil positive definiteness); a failed line search restarts
-from steepest descent once, then stops.
+the Armijo condition (each cut to the minimiser of the quadratic through
+``f(0)``, ``f'(0)`` and ``f(alpha)``, kept within ``[0.1, 0.5] alpha``). A
+pair with ``s.y <= 0`` is not kept (it would spoil positive definiteness). A
+line search along the quasi-Newton direction that finds no decrease is
+followed by one along steepest descent; one along steepest descent that finds
+none ends the run (repeating it would spend the same evaluations again).
 
 Written for this use rather than taken from scipy's L-BFGS-B: every
 evaluation is counted against the budget (a line search's too), and the
-recursion costs ``4 memory n`` multiply-adds (scipy's bounded version spent
-2 ms a call at n = 8800, half a GS iteration, measured here). The point
+recursion costs ``4 memory n`` multiply-adds, small beside one evaluation
+(scipy's bounded version adds a fixed cost per call of the same order as an
+evaluation at the pupil's size). The point
 recorded at budget ``k`` is exactly what a run stopped after ``k``
 evaluations returns, so one run serves every budget.
 """
@@ -68,6 +71,19 @@ def _direction(g, pairs):
     return -q
 
 
+def quadratic_cut(f0: float, slope: float, alpha: float, f_alpha: float) -> float:
+    """The step minimising the quadratic through ``f(0) = f0``, ``f'(0) = slope`` (< 0) and ``f(alpha)``,
+    kept within ``[0.1, 0.5] alpha``; ``alpha / 2`` where that quadratic has no minimum (or ``f(alpha)`` is
+    not finite).
+
+    The quadratic is ``f0 + slope t + c t**2`` with ``c = (f_alpha - f0 - slope alpha) / alpha**2``; its
+    minimiser is ``-slope / (2 c) = -slope alpha**2 / (2 (f_alpha - f0 - slope alpha))``.
+    """
+    denom = 2 * (f_alpha - f0 - slope * alpha)
+    cut = -slope * alpha * alpha / denom if np.isfinite(f_alpha) and denom > 0 else 0.5 * alpha
+    return float(np.clip(cut, 0.1 * alpha, 0.5 * alpha))
+
+
 def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 10,
                     first_step: float = 0.1, known: tuple | None = None) -> tuple[list, list]:
     """Minimise ``objective`` (``x -> (f, grad)``) by L-BFGS from ``x0``, at most ``max(budgets)`` evaluations.
@@ -95,8 +111,8 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
         The best point after each budget.
     spent : list of int
         Evaluations spent at each budget: the budget, or fewer where the method stopped first
-        (a zero gradient, a step that lowered the cost by less than :data:`FTOL` of it, or a line search that
-        found no decrease twice), in which case the point is the final best.
+        (a zero gradient, a step that lowered the cost by less than :data:`FTOL` of it, or a line search along
+        steepest descent that found no decrease), in which case the point is the final best.
     """
     budgets = sorted(int(b) for b in budgets)
     fun = _Counted(objective, budgets)
@@ -107,7 +123,6 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
         f, g = float(known[0]), np.asarray(known[1], dtype=np.float64)
         fun.f_best, fun.x_best = f, x.copy()
     pairs: deque = deque(maxlen=int(memory))
-    failed = False
     while not fun.spent:
         gnorm = float(np.max(np.abs(g))) if g.size else 0.0
         if gnorm == 0 or not np.isfinite(gnorm):
@@ -121,6 +136,7 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
         if slope >= 0:                       # not a descent direction: restart from steepest descent
             pairs.clear()
             p, alpha, slope = -g, first_step / gnorm, -float(g @ g)
+        steepest = not pairs
         accepted = False
         for _ in range(MAX_CUTS):
             if fun.spent:
@@ -130,17 +146,12 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
             if np.isfinite(f_new) and f_new <= f + C1 * alpha * slope:
                 accepted = True
                 break
-            # The minimiser of the quadratic through f(0), f'(0), f(alpha), kept within [0.1, 0.5] alpha.
-            denom = 2 * (f_new - f - slope * alpha)
-            cut = -slope * alpha / denom if np.isfinite(f_new) and denom > 0 else 0.5 * alpha
-            alpha = float(np.clip(cut, 0.1 * alpha, 0.5 * alpha))
+            alpha = quadratic_cut(f, slope, alpha, f_new)
         if not accepted:
-            if failed or fun.spent:
+            if steepest or fun.spent:
                 break
-            failed = True
-            pairs.clear()
+            pairs.clear()                    # the next search goes along steepest descent
             continue
-        failed = False
         converged = f - f_new <= FTOL * abs(f)
         s, yv = x_new - x, g_new - g
         sy = float(s @ yv)
@@ -160,4 +171,4 @@ def minimize_within(objective: Callable, x0: np.ndarray, budgets, memory: int = 
     return points, spent
 
 
-__all__ = ["minimize_within"]
+__all__ = ["minimize_within", "quadratic_cut"]

@@ -30,9 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import PoissonCost, PupilPhaseObjective
-from pipeline.reconstruct.solvers.gs_qn import check_handoff, handoffs
-from pipeline.reconstruct.solvers.lbfgs import minimize_within
+from pipeline.reconstruct.solvers.base import PoissonCost, PupilPhaseObjective, gs_run_cost
+from pipeline.reconstruct.solvers.handoff import check_handoff, handoffs, refine
 from pipeline.reconstruct.solvers.solver import Solver
 
 
@@ -72,8 +71,7 @@ class PoissonML(Solver):
     name = "ml"
     variable = "modal coefficients (continuous phase, no unwrapping)"
     unwraps = False
-    defaults = {"handoff": 20, "handoff_fraction": 0.8, "memory": 10, "regularisation": 1.0, "prior_rms": 1.0,
-                "read_noise": 0.0}
+    defaults = {"handoff": 20, "handoff_fraction": 0.8, "memory": 10, "regularisation": 1.0, "prior_rms": 1.0}
 
     def _check_options(self):
         o = self.options
@@ -86,58 +84,42 @@ class PoissonML(Solver):
             self._refuse("regularisation", "the prior's weight must be >= 0")
         if not o["prior_rms"] > 0:
             self._refuse("prior_rms", "must be > 0 (rad rms)")
-        if not o["read_noise"] >= 0:
-            self._refuse("read_noise", "must be >= 0 (e- rms per pixel)")
 
-    def _solve(self, frames, budgets, support, starts, flux):
+    def _solve(self, meas, budgets, starts):
         o = self.options
         m, gs = self.model, self.gs
         groups = handoffs(budgets, o["handoff"], o["handoff_fraction"])
         hs = sorted(groups)
         # GS's estimates at 1 and at each hand-off, from one run: the candidate starts.
         at = sorted(set(hs) | {1})
-        starts_c = self.basis.project(self.unwrap(self.gs_phases(frames, at, support, starts)))  # (len(at), B, K)
+        wrapped = self.gs_phases(meas.for_gs(gs.energy), at, meas.support, starts)
+        starts_c = self.basis.project(self.unwrap(wrapped)).astype(np.float64)      # (len(at), B, K)
         prop = Propagation(m, gs.fft)
         pixel = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude))
         z = np.ascontiguousarray(self.basis.modes[:, pixel.inside].astype(m.real_dtype))
-        precision = o["regularisation"] / kolmogorov_variances(self.basis.noll, o["prior_rms"])
-        objective = _ModalObjective(pixel, z, precision)
-        frames = np.asarray(frames, np.float64)
-        sums = frames.sum(axis=(-2, -1)) if support is None else (frames * support).sum(axis=(-2, -1))
-        if np.any(sums <= 0):
-            raise ValueError("images: a frame has no positive pixel")
-        photons = sums if flux is None else flux
-        out_c = np.zeros((len(budgets), frames.shape[0], len(self.basis)))
-        cost = np.zeros((len(budgets), frames.shape[0]))
+        prior = o["regularisation"] / kolmogorov_variances(self.basis.noll, o["prior_rms"])
+        on_model = meas.on_model(gs.energy)
+        gain = meas.gain(gs.energy)
+        out_c = np.zeros((len(budgets), on_model.shape[0], len(self.basis)))
+        cost = np.zeros((len(budgets), on_model.shape[0]))
         where = {b: i for i, b in enumerate(budgets)}
-        for f in range(frames.shape[0]):
-            counts = frames[f] * (photons[f] / sums[f])
-            pixel.cost = PoissonCost(counts, photons[f] / gs.energy, o["read_noise"], support)
+        for f in range(on_model.shape[0]):
+            if np.isinf(gain[f]):
+                # Noiseless: the likelihood's weight is infinite against the prior's, so no prior; the counts'
+                # scale does not move the minimiser, so the model's own.
+                pixel.cost = PoissonCost(on_model[f], 1.0, 0.0, meas.support)
+                objective = _ModalObjective(pixel, z, np.zeros_like(prior))
+            else:
+                pixel.cost = PoissonCost(on_model[f] * gain[f], gain[f], meas.read_noise, meas.support)
+                objective = _ModalObjective(pixel, z, prior)
             for h in hs:
-                evals = [b - h for b in groups[h]]
-                c0 = starts_c[at.index(h), f].astype(np.float64)
-                known, extra = None, 0
-                if h > 1 and evals[-1] >= 2:
-                    # Start from the lower cost of GS after h iterations and after one (two evaluations): on
-                    # noisy frames GS's later iterates carry the noise into wrapped, then unwrapped, low orders
-                    # (measured at 1e4 photons, 106 px: bias 0.29 rad from GS-20, 0.003 from GS-1); on large
-                    # phases its first one is far off.
-                    r0, r1 = objective(c0), objective(starts_c[0, f].astype(np.float64))
-                    (c0, known), extra = ((starts_c[0, f].astype(np.float64), r1) if r1[0] < r0[0] else (c0, r0)), 2
-                rest = [e - extra for e in evals]
-                positive = [r for r in rest if r > 0]
-                got = {}
-                if positive:
-                    pts, sp = minimize_within(objective, c0, positive, int(o["memory"]), known=known)
-                    got = dict(zip(positive, zip(pts, sp)))
-                for bud, e, r in zip(groups[h], evals, rest):
-                    if r < 0:             # too small a budget for the choice of start: GS's estimate
-                        c, s_ = starts_c[at.index(h), f], 0
-                    else:
-                        c, s_ = got.get(r, (c0, 0))
-                        s_ += extra
-                    out_c[where[bud], f] = c
-                    cost[where[bud], f] = h + s_
+                # From the lower cost of GS after h iterations and after one: on noisy frames GS's later
+                # iterates carry the noise into wrapped, then unwrapped, low orders; on large phases its
+                # first one is far off.
+                cands = [starts_c[at.index(h), f]] + ([starts_c[0, f]] if h > 1 else [])
+                for b, (c, s_) in zip(groups[h], refine(objective, h, groups[h], cands, o["memory"])):
+                    out_c[where[b], f] = c
+                    cost[where[b], f] = gs_run_cost(h) + s_
         phase = self.basis.synthesize(out_c) * (m.pupil > 0)
         return phase.astype(np.float32), cost
 

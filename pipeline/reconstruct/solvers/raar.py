@@ -16,23 +16,24 @@ The relaxation lets the iterate leave the stagnation points of the plain
 alternating projection (GS) while staying attracted to consistent fields.
 
 Noise. With photon noise the two sets do not intersect and the reflections
-carry the noise around: at 1e4 photons RAAR drifts off (measured: bias 1.2
-rad on a 0.75 rad screen, 48-px pupil). Two guards, both on by default:
+carry the noise around, so that RAAR drifts off a noisy frame. Two guards,
+both on by default:
 
 - ``tolerance``: ``P_M`` moves ``|x|`` only into the band ``a +- t``, with ``t``
   ``tolerance`` standard deviations of the measured amplitude (the square root
-  of a Poisson count has a standard deviation of 1/2 count**0.5); ``0`` is the
-  exact projection. It needs the frame's photon count (``photons``, or images
-  in photo-electrons);
-- ``polish``: the last ``min(polish, budget // 5)`` equivalents are GS
+  of a Poisson count has a standard deviation of 1/2, read noise adds
+  ``sigma**2 / (4 n)`` to its variance), from the measurement's flux; a
+  noiseless frame has no band (the exact projection), as has ``0``;
+- ``polish``: the last ``g = min(polish, budget // 5)`` equivalents are GS
   iterations from ``P_M(x)`` (error reduction settles where RAAR keeps moving).
 
 Variable: the detector field; the estimate is the pupil phase of
 ``D^H P_M(x)`` (a back-propagation: half an equivalent) or of GS's polish,
 unwrapped. The first iterate is GS's: ``a`` times the flat wavefront's
-detector phase (or the warm start). Budget ``b`` is ``b - g`` RAAR
-iterations then ``g`` GS iterations (cost ``b``), or without a polish ``b - 1``
-iterations and the readout (``b - 1/2``).
+detector phase (or the warm start). Budget ``b`` is ``b - g`` RAAR iterations
+then the ``g`` GS iterations (whose last skips its propagation: half an
+equivalent), or without a polish ``b - 1`` iterations and the readout: both
+``b - 1/2`` equivalents, the last half left for the certificate's propagation.
 """
 
 from __future__ import annotations
@@ -65,7 +66,12 @@ class RAAR(Solver):
         """GS iterations that end a run of ``budget`` equivalents."""
         return min(int(self.options["polish"]), budget // 5)
 
-    def _solve(self, frames, budgets, support, starts, flux):
+    def iterations(self, budget: int) -> int:
+        """RAAR iterations of a run of ``budget`` equivalents (before its polish or readout)."""
+        g = self.polish(budget)
+        return budget - g if g else budget - 1
+
+    def _solve(self, meas, budgets, starts):
         m, gs = self.model, self.gs
         n, p = m.n_fft, m.n_pupil
         k, rd, xp = gs.kernels, m.real_dtype, gs.xp    # on GS's array module: NumPy, or CuPy with GS on the GPU
@@ -73,21 +79,23 @@ class RAAR(Solver):
         beta = float(self.options["beta"])
         prop = Propagation(m, gs.fft)
         pupil_c = AmplitudeConstraint(gs.pupil_amplitude, k, shape=(p, p), xp=xp)    # GS's step 3
+        support = meas.support
+        frames = meas.for_gs(gs.energy)
         amp = detector_amplitude(frames, gs.energy, rd, support)
-        sup = None if support is None else np.asarray(support, bool)
+        gain = meas.gain(gs.energy)
         polish = [self.polish(b) for b in budgets]
-        runs = [b - g if g else b for b, g in zip(budgets, polish)]     # RAAR's own budget, readout included
+        runs = [self.iterations(b) for b in budgets]
         order = np.argsort(runs, kind="stable")
         y = xp.empty((n, n), m.dtype)
         out = np.zeros((len(budgets), frames.shape[0], p, p), np.float32)
-        flat = gs._flat_phasor
+        flat_phasor, flat_field = gs.flat_start()
         for f in range(frames.shape[0]):
-            lo, hi = (xp.asarray(v) for v in self._band(amp[f], sup, frames[f], None if flux is None else flux[f]))
-            phasor = flat if starts is None else xp.asarray(np.exp(1j * starts[f]).astype(m.dtype))
+            lo, hi = (xp.asarray(v) for v in self._band(amp[f], support, gain[f], meas.read_noise))
+            phasor = flat_phasor if starts is None else xp.asarray(np.exp(1j * starts[f]).astype(m.dtype))
             x = (xp.asarray(amp[f]) * phasor).astype(m.dtype)
-            if sup is not None:   # off the support the model's own field, as GS starts
-                x = xp.where(xp.asarray(sup), x, xp.abs(gs._flat_field) * phasor).astype(m.dtype)
-            done = 1
+            if support is not None:   # off the support the model's own field, as GS starts
+                x = xp.where(xp.asarray(support), x, xp.abs(flat_field) * phasor).astype(m.dtype)
+            done = 0
             for i in order:
                 for _ in range(runs[i] - done):
                     r = prop.det
@@ -102,16 +110,19 @@ class RAAR(Solver):
                                                start=host(xp.angle(y)))
                 else:
                     r[...] = y
-                    out[i, f] = host(gs._phase(prop.backward(r)))     # GS's readout: global phase removed
-        spent = np.asarray(budgets, float) - np.where(np.asarray(polish) > 0, 0.0, 0.5)
+                    out[i, f] = host(gs.readout(prop.backward(r)))     # GS's readout: global phase removed
+        spent = np.asarray(budgets, float) - 0.5          # RAAR's iterations, then a GS run or a readout
         return self.unwrap(out), np.broadcast_to(spent[:, None], out.shape[:2])
 
-    def _band(self, amp, sup, frame, photons):
+    def _band(self, amp, sup, gain, read_noise):
         """``(lo, hi)``: the modulus band ``P_M`` projects into (the measured amplitude +- the tolerance)."""
         t = float(self.options["tolerance"])
-        if t > 0:
-            n_ph = float(np.sum(frame if sup is None else frame * sup)) if photons is None else float(photons)
-            t *= 0.5 * np.sqrt(self.gs.energy / n_ph)    # a Poisson count's square root: std 1/2, in model units
+        if t > 0 and np.isfinite(gain):
+            # sqrt of a count n with variance n + sigma**2: std sqrt(1 + sigma**2 / n) / 2, in model units.
+            n = np.maximum(amp.astype(np.float64) ** 2 * gain, 1.0)
+            t = t * 0.5 * np.sqrt((1.0 + read_noise**2 / n) / gain)
+        else:
+            t = 0.0
         lo, hi = np.maximum(amp - t, 0).astype(amp.dtype), (amp + t).astype(amp.dtype)
         if sup is not None:
             lo[~sup], hi[~sup] = 0, np.inf

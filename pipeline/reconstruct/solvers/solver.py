@@ -1,10 +1,12 @@
 """The interface every solver has, and the parts of it they share (the GS hand-off, unwrapping, frames).
 
-A solver takes detector images, the sensor model (through a
+A solver takes a :class:`~pipeline.reconstruct.measurement.Measurement` (detector frames with their unit,
+flux and noise), the sensor model (through a
 :class:`~pipeline.reconstruct.gs.GerchbergSaxton` on it, which carries the
 model, the pupil amplitude, the FFT plan and the elementwise kernels) and
 budgets in iteration-equivalents, and returns the pupil phase at each budget
-with the cost it spent (:class:`~pipeline.reconstruct.solvers.base.Solution`).
+with the cost it spent and a certificate of each frame
+(:class:`~pipeline.reconstruct.solvers.base.Solution`).
 """
 
 from __future__ import annotations
@@ -12,7 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.solvers.base import Solution, check_budgets
+from pipeline.reconstruct.measurement import Measurement, as_measurement
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers.certificate import certify as certify_frames
+from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, Solution, check_budgets
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.optics.sensor import check_square
 
@@ -65,45 +70,52 @@ class Solver:
     def _refuse(self, option: str, why: str):
         raise ValueError(f"solver.{self.name}.{option}: {why}, got {self.options[option]!r}")
 
-    def solve(self, images: np.ndarray, budgets, detector_support=None, start=None, photons=None) -> Solution:
-        """Pupil phases of ``images`` at each budget.
+    def solve(self, measurement: Measurement, budgets, start=None, certify: bool = True) -> Solution:
+        """Pupil phases of a measurement's frames at each budget.
 
         Parameters
         ----------
-        images : ndarray, shape (..., N, N)
-            Detector intensities on the model's grid (any linear unit; photo-electrons for ``ml``).
+        measurement : Measurement
+            The frames (..., N, N) on the model's grid with their unit, flux, detector support, read noise
+            and the model's floor (:mod:`pipeline.reconstruct.measurement`).
         budgets : int or sequence of int
             Iteration-equivalents (4 FFTs of the model's length = 1), >= 1.
-        detector_support : ndarray of bool, shape (N, N), optional
-            Measured pixels (see :meth:`GerchbergSaxton.reconstruct`).
         start : ndarray, shape (..., N, N) or (N, N), optional
             GS's first detector phase (a warm start); the solvers that hand off from GS pass it on.
-        photons : float or ndarray, optional
-            Photons per frame, for the solvers whose cost is a likelihood (ignored by the others);
-            default the frame's sum (images in photo-electrons).
+        certify : bool
+            Propagate each returned phase once more for its certificate (half an equivalent, counted in
+            the cost): :mod:`pipeline.reconstruct.solvers.certificate`.
 
         Returns
         -------
         Solution
-            ``phase`` (n_budgets, ..., P, P) float32 [rad] and ``cost`` (n_budgets, ...) [iteration-equivalents].
+            ``phase`` (n_budgets, ..., P, P) float32 [rad], ``cost`` (n_budgets, ...) [iteration-equivalents]
+            and, with ``certify``, the ``certificate`` of each.
         """
         b = check_budgets(budgets)
         n = self.model.n_fft
-        images = check_square(np.asarray(images), n, "images")
-        lead = images.shape[:-2]
-        frames = images.reshape((-1, n, n))
-        starts = None if start is None else np.broadcast_to(check_square(start, n, "start"), images.shape
+        meas = as_measurement(measurement)
+        check_square(meas.frames, n, "measurement.frames")
+        lead = meas.lead
+        flat = meas.flat()
+        starts = None if start is None else np.broadcast_to(check_square(start, n, "start"), meas.frames.shape
                                                              ).reshape((-1, n, n))
-        flux = None if photons is None else np.broadcast_to(np.asarray(photons, float), lead).reshape(-1)
-        if flux is not None and not np.all(flux > 0):
-            raise ValueError("photons: must be > 0 (photons per frame)")
-        phase, cost = self._solve(frames, b, detector_support, starts, flux)
+        phase, cost = self._solve(flat, b, starts)
+        phase = np.asarray(phase, np.float32)
+        cost = np.asarray(cost, np.float64)
+        cert = None
+        if certify:
+            cert = certify_frames(Propagation(self.model, self.gs.fft), np.asarray(self.gs.pupil_amplitude),
+                                  phase, flat, self.gs.energy)
+            cost = cost + CERTIFICATE_COST
+            cert = cert.reshape((len(b),) + lead)
         p = self.model.n_pupil
-        return Solution(phase=np.asarray(phase, np.float32).reshape((len(b),) + lead + (p, p)),
-                        cost=np.asarray(cost, np.float64).reshape((len(b),) + lead), budgets=tuple(b))
+        return Solution(phase=phase.reshape((len(b),) + lead + (p, p)), cost=cost.reshape((len(b),) + lead),
+                        budgets=tuple(b), certificate=cert)
 
-    def _solve(self, frames, budgets, support, starts, flux):
-        """(phase (n_budgets, B, P, P), cost (n_budgets, B)) of frames (B, N, N)."""
+    def _solve(self, meas: Measurement, budgets, starts):
+        """(phase (n_budgets, B, P, P), cost (n_budgets, B)) of a flat measurement (B frames), the cost
+        without the certificate's."""
         raise NotImplementedError
 
     # -- shared steps -------------------------------------------------------------------------------
