@@ -131,7 +131,10 @@ class GerchbergSaxton:
         start : ndarray, shape (..., N, N) or (N, N), optional
             Detector phase (radians) of step 1 of the first iteration, e.g. the
             one a previous reconstruction of a similar frame ended with (a warm
-            start); default that of a flat wavefront through the model.
+            start); default that of a flat wavefront through the model. A
+            complex ``start`` is a whole detector field: its phase, and off
+            ``detector_support`` its amplitude (elsewhere a phase start takes
+            the flat wavefront's amplitude there).
         return_start : bool
             Also return the detector phase the last iteration started from,
             to warm-start the next reconstruction with.
@@ -215,8 +218,12 @@ class GerchbergSaxton:
             if st.shape != images.shape and st.shape != (n, n):
                 raise ValueError(f"start: expected shape {images.shape} or ({n}, {n}), got {st.shape}")
             st = np.broadcast_to(st, images.shape).reshape((-1, n, n))
-            phasor = xp.asarray(np.exp(1j * st).astype(cd))
-            field = xp.abs(self._flat_field) * phasor
+            if np.iscomplexobj(st):      # a whole detector field: its phase, and off the support its amplitude
+                field = xp.asarray(st.astype(cd))
+                phasor = field / xp.maximum(xp.abs(field), np.finfo(rd).tiny)
+            else:
+                phasor = xp.asarray(np.exp(1j * st).astype(cd))
+                field = xp.abs(self._flat_field) * phasor
         det = prop.det
         if detector is None:
             xp.multiply(amp_d, phasor, out=det)        # step 1, first iteration

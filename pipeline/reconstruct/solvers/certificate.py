@@ -16,10 +16,10 @@ both on the model's intensity scale, over the measured pixels:
   ``sqrt(sum var / sum I**2 + f**2)``;
 - ``ratio``: ``residual / expected``;
 - ``score``: the residual normalised pixel by pixel,
-  ``sqrt(mean((M - I)**2 / (var + f**2 max(I, I_min)**2)))``: the model's
-  error taken as the fraction ``f`` of each pixel's light (``f`` at least
-  :data:`MIN_FLOOR`; ``I_min`` = :data:`DARK_FRACTION` of the brightest
-  pixel, so that dark pixels do not weigh without bound);
+  ``sqrt(mean((M - I)**2 / (var + f**2 max(M, M_min)**2)))``: the model's
+  error taken as the fraction ``f`` of the light the model puts in each
+  pixel (``f`` at least :data:`MIN_FLOOR`; ``M_min`` = :data:`DARK_FRACTION`
+  of its brightest pixel, so that dark pixels do not weigh without bound);
 - ``stagnated``: ``ratio > RATIO_LIMIT`` and ``score > SCORE_LIMIT``.
 
 Two tests, because a model's error is not the same at every phase: the
@@ -45,7 +45,7 @@ import numpy as np
 RATIO_LIMIT = 1.1
 #: ... and its per-pixel score exceeds this (both are about 1, or below, where the phase is right).
 SCORE_LIMIT = 2.0
-#: Dark pixels' intensity floor, as a fraction of the frame's brightest, in the score's model-error term.
+#: Dark pixels' light floor in the score's model-error term, as a fraction of the model image's brightest pixel.
 DARK_FRACTION = 1e-3
 #: The smallest model floor the score assumes: no model's image is trusted below 0.1 % of a pixel's light (a
 #: model measuring its own frames, noiseless, would otherwise flag its float rounding).
@@ -103,7 +103,7 @@ def frame_certificate(model_image: np.ndarray, measured: np.ndarray, variance: n
     i2 = float(np.sum(i * i))
     residual = float(np.sqrt(d2.sum() / i2))
     expected = float(np.sqrt(v.sum() / i2 + max(floor, MIN_FLOOR) ** 2))
-    level = np.maximum(np.abs(i), DARK_FRACTION * float(np.max(np.abs(i))))
+    level = np.maximum(m, DARK_FRACTION * float(np.max(m)))     # the model's error follows the model's light
     spread = v + (max(floor, MIN_FLOOR) * level) ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(spread > 0, d2 / spread, np.where(d2 > 0, np.inf, 0.0))

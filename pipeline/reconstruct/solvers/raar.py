@@ -106,8 +106,9 @@ class RAAR(Solver):
                 r = prop.det
                 k.modulus_reflect(x, lo, hi, y, r)
                 if polish[i]:
+                    # From P_M x whole: off the support its own amplitude, not the flat wavefront's.
                     out[i, f] = gs.reconstruct(frames[f], n_iter=polish[i], detector_support=support,
-                                               start=host(xp.angle(y)))
+                                               start=host(y) if support is not None else host(xp.angle(y)))
                 else:
                     r[...] = y
                     out[i, f] = host(gs.readout(prop.backward(r)))     # GS's readout: global phase removed

@@ -1,0 +1,105 @@
+"""Tests for pipeline.reconstruct.solvers.certificate: a right phase is certified, a wrong one flagged.
+
+The statistics are checked where their value is known analytically (Poisson noise, a multiplicative model
+error of known size: both give a residual equal to its expectation and a score of 1); the verdicts on frames
+of another simulator (HCIpy's pyramid, 4x finer and binned, q = 8), whose floor is measured as a bench's is:
+its flat image against the model's.
+"""
+
+import numpy as np
+import pytest
+
+from pipeline.optics.pupil import circular_pupil, erode
+from pipeline.reconstruct.gs import GerchbergSaxton
+from pipeline.reconstruct.measurement import Measurement, pixel_variance
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.projectors import Propagation
+from pipeline.reconstruct.solvers import build_solver
+from pipeline.reconstruct.solvers.certificate import RATIO_LIMIT, SCORE_LIMIT, certify, frame_certificate
+from tests.optics.hcipy_reference import HcipyPyramid
+from tests.reconstruct.test_solvers import P, hcipy_case  # noqa: F401  (the fixture)
+
+
+def _smooth_image(n=96, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.linspace(-1, 1, n)
+    img = np.exp(-(x[:, None] ** 2 + x[None, :] ** 2) / 0.3) * (1 + 0.3 * rng.random((n, n)))
+    return img / img.sum() * 1e3
+
+
+def test_poisson_noise_alone_gives_a_residual_at_its_expectation_and_a_score_of_one():
+    """Counts drawn around the model image (k photo-electrons per unit, no model error): the residual is
+    its expectation and the score sqrt(mean chi2) is 1, to the sampling error of 9216 pixels."""
+    mu = _smooth_image()
+    k = 200.0
+    frame = np.random.default_rng(1).poisson(mu * k) / k
+    res, exp, score = frame_certificate(mu, frame, pixel_variance(mu, k), floor=0.0)
+    assert res == pytest.approx(exp, rel=0.03)
+    assert score == pytest.approx(1.0, abs=0.03)
+
+
+def test_a_model_error_of_the_floors_size_gives_a_score_of_one():
+    """A frame that departs from the model by the fraction f of each pixel's light, noiseless, with the floor
+    f: residual = f, score = 1 (to sampling); twice the error doubles both."""
+    mu = _smooth_image(seed=2)
+    g = np.random.default_rng(3).normal(size=mu.shape)
+    for f in (0.02, 0.1):
+        for scale, want in ((1, 1.0), (2, 2.0)):
+            frame = mu * (1 + scale * f * g)
+            res, exp, score = frame_certificate(frame * 0 + mu, frame, np.zeros_like(mu), floor=f)
+            assert exp == pytest.approx(f)
+            assert res / exp == pytest.approx(want, rel=0.05)
+            assert score == pytest.approx(want, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def hcipy_floor(hcipy_case):  # noqa: F811
+    """The model's floor against HCIpy's simulator: its flat image against our model's."""
+    model, basis, images, truths = hcipy_case
+    ref = HcipyPyramid(P, 4, 1.2, fine=4, q=8).image(np.zeros((4 * P, 4 * P)))
+    flat = model.image(np.zeros((P, P)))
+    ref, flat = ref / ref.sum(), flat / flat.sum()
+    return float(np.linalg.norm(flat - ref) / np.linalg.norm(ref))
+
+
+def test_on_another_simulators_frames_the_truth_is_certified_and_wrong_phases_flagged(hcipy_case, hcipy_floor):  # noqa: F811
+    model, basis, images, truths = hcipy_case
+    gs = GerchbergSaxton(model, pupil_amplitude=circular_pupil(P, oversample=4))
+    meas = Measurement.noiseless(images, floor=hcipy_floor).flat()
+    prop, a = Propagation(model, gs.fft), np.asarray(gs.pupil_amplitude)
+    right = certify(prop, a, truths[None], meas, gs.energy)
+    assert not right.stagnated.any() and np.all(right.ratio < 1.0)
+    for wrong in (0 * truths, 0.5 * truths):
+        c = certify(prop, a, wrong[None], meas, gs.energy)
+        assert c.stagnated.all()
+        assert np.all(c.ratio > RATIO_LIMIT) and np.all(c.score > SCORE_LIMIT)
+
+
+def test_a_solvers_verdicts_follow_its_error_on_another_simulators_frames(hcipy_case, hcipy_floor):  # noqa: F811
+    """GS after 2 iterations (eps ~0.6) is flagged; RAAR within 200 equivalents (eps ~0.04) is certified."""
+    model, basis, images, truths = hcipy_case
+    gs = GerchbergSaxton(model, pupil_amplitude=circular_pupil(P, oversample=4))
+    interior = erode(model.pupil, 2).astype(float)
+    meas = Measurement.noiseless(images, floor=hcipy_floor)
+    early = build_solver("gs", gs).solve(meas, 2)
+    assert np.all(relative_error(early.phase[0], truths, interior) > 0.4) and early.certificate.stagnated.all()
+    late = build_solver("raar", gs).solve(meas, 200)
+    assert np.all(relative_error(late.phase[0], truths, interior) < 0.06)
+    assert not late.certificate.stagnated.any()
+
+
+def test_a_converged_solver_on_noisy_frames_is_certified_by_the_noise_alone(hcipy_case):  # noqa: F811
+    """Unit test (the model's own images, 1e5 photo-electrons, floor 0): the true phase's residual is the
+    noise's (ratio ~1), and ML within 100 equivalents is certified."""
+    model, basis, images, truths = hcipy_case
+    gs = GerchbergSaxton(model)
+    clean = model.image(truths)
+    rng = np.random.default_rng(4)
+    counts = rng.poisson(clean * (1e5 / clean.sum(axis=(-2, -1), keepdims=True))).astype(float)
+    meas = Measurement.counts(counts)
+    truth = certify(Propagation(model, gs.fft), np.asarray(gs.pupil_amplitude), truths[None], meas.flat(),
+                    gs.energy)
+    np.testing.assert_allclose(truth.ratio, 1.0, atol=0.1)
+    sol = build_solver("ml", gs, basis=basis).solve(meas, 100)
+    assert not sol.certificate.stagnated.any()
+    assert np.all(sol.certificate.ratio < 1.1)
