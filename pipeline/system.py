@@ -34,6 +34,7 @@ from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
 from pipeline.reconstruct.measurement import Measurement
+from pipeline.reconstruct.solvers.certificate import model_floor
 from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
@@ -97,14 +98,12 @@ class System:
 
     @property
     def floor(self) -> float:
-        """The model's floor: the relative L2 residual between the measuring simulator's flat-wavefront image
-        and the model's, each scaled to the pupil energy (the calibration a bench does with its reference
-        frame); computed once."""
+        """The model's floor (:func:`~pipeline.reconstruct.solvers.certificate.model_floor`): the measuring
+        simulator's flat-wavefront image against the model's, as a bench calibrates it with its reference frame;
+        computed once."""
         if self._floor is None:
-            ref = self.simulator.image(np.zeros((self.simulator.n_pupil,) * 2, np.float32)).astype(np.float64)
-            flat = self.model.image(np.zeros(self.pupil.shape)).astype(np.float64)
-            ref, flat = ref / ref.sum(), flat / flat.sum()
-            self._floor = float(np.linalg.norm(flat - ref) / np.linalg.norm(ref))
+            ref = self.simulator.image(np.zeros((self.simulator.n_pupil,) * 2, np.float32))
+            self._floor = model_floor(ref, self.model.image(np.zeros(self.pupil.shape)))
         return self._floor
 
     def noiseless(self, images: np.ndarray) -> Measurement:

@@ -43,7 +43,7 @@ from pipeline.reconstruct.metrics import linear_range
 from pipeline.reconstruct.registry import SOLVER_NAMES, check_names
 from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
-from studies.common import CERTIFICATE_DESCRIPTION, FAILED, SCORE_DESCRIPTION, SOLVED, STAGNATED_DESCRIPTION
+from studies.common import CERTIFICATE_DESCRIPTION, FAILED, SOLVED, STAGNATED_DESCRIPTION
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
@@ -251,7 +251,6 @@ def groups(cfg) -> dict:
             "phase_linear": Variable(("frame", "y", "x"), units="rad", description="linear reconstructor"),
             "image_residual": Variable(("frame",), description="fitted model's image of phase_gs vs frame"),
             "certificate_gs": Variable(("frame",), description=CERTIFICATE_DESCRIPTION.format("phase_gs")),
-            "certificate_score_gs": Variable(("frame",), description=SCORE_DESCRIPTION.format("phase_gs")),
             "stagnated_gs": Variable(("frame",), dtype="bool", description=STAGNATED_DESCRIPTION),
             "phase_gs_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS + unwrap"),
             "phase_gs_wrapped_iter": Variable(("frame", "iteration", "y", "x"), units="rad", description="GS"),
@@ -283,7 +282,6 @@ def groups(cfg) -> dict:
                 f"cost_{sv}": Variable(("frame", "iteration"), units="iteration-equivalents",
                                        description=f"what {sv} spent at each budget (iteration: the budget)"),
                 f"certificate_{sv}": Variable(("frame",), description=CERTIFICATE_DESCRIPTION.format(f"phase_{sv}")),
-                f"certificate_score_{sv}": Variable(("frame",), description=SCORE_DESCRIPTION.format(f"phase_{sv}")),
                 f"stagnated_{sv}": Variable(("frame",), dtype="bool", description=STAGNATED_DESCRIPTION),
             })
             if ms.truth is not None:
@@ -559,9 +557,9 @@ def summary(tree) -> dict:
         "worst_error_*_interior": "the largest interior eps over the set's frames",
         "missed_*": f"frames whose interior eps exceeds {FAILED} that the certificate does not flag",
         "false_flags_*": f"frames whose interior eps is below {SOLVED} that the certificate flags",
-        "stagnated_*": "frames the certificate flags (pipeline.reconstruct.solvers.certificate: the image residual "
-                       "above RATIO_LIMIT times what the noise and the model's floor leave, and the per-pixel score "
-                       "above SCORE_LIMIT); certificate_*: the median of residual / expected",
+        "stagnated_*": "frames the certificate flags (pipeline.reconstruct.solvers.certificate: the image's "
+                       "residual above SCORE_LIMIT times what the noise and the model's floor leave); certificate_*: "
+                       "the median of that ratio",
         "sensor": "the recording's sensor.kind (pyramid for a bench-recording/1); the paper's claims are judged "
                   "on a 4-sided pyramid's recording only",
         "dot_*": "zernike: the kept model's dot (diameter lambda/D, phase rad, offset of its centre from the PSF "

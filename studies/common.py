@@ -27,13 +27,11 @@ SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 #: Interior eps below which a frame counts as solved, and above which as failed, in judging the certificates.
 SOLVED, FAILED = 0.05, 0.20
 
-#: The stored certificate of a frame (``certificate_<solver>``, ``certificate_score_<solver>``) and its verdict.
-CERTIFICATE_DESCRIPTION = ("the certificate of {}: its model image's relative L2 residual against the frame over "
-                           "the residual the noise and the model's floor leave (about 1, or below, where the phase "
-                           "is right; pipeline.reconstruct.solvers.certificate)")
-SCORE_DESCRIPTION = ("the certificate's score of {}: the residual normalised pixel by pixel by the noise and the "
-                     "model's floor")
-STAGNATED_DESCRIPTION = ("the certificate's verdict: certificate above RATIO_LIMIT and score above SCORE_LIMIT "
+#: The stored certificate of a frame (``certificate_<solver>`` / ``certificate``) and its verdict.
+CERTIFICATE_DESCRIPTION = ("the certificate's score of {}: its model image's rms relative difference from the frame "
+                           "over what the noise and the model's floor leave (about 1, or below, where the phase is "
+                           "right; pipeline.reconstruct.solvers.certificate)")
+STAGNATED_DESCRIPTION = ("the certificate's verdict: score above SCORE_LIMIT "
                          "(pipeline.reconstruct.solvers.certificate): a frame the solver did not solve")
 
 

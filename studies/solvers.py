@@ -28,7 +28,7 @@ from pipeline.noise import photon_noise
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
 from pipeline.system import validate_system
-from studies.common import (CERTIFICATE_DESCRIPTION, FFT_HOOKS, SCORE_DESCRIPTION, STAGNATED_DESCRIPTION, MaskSystems,
+from studies.common import (CERTIFICATE_DESCRIPTION, FAILED, FFT_HOOKS, SOLVED, STAGNATED_DESCRIPTION, MaskSystems,
                             mask_matrices, validate_masks)
 
 THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
@@ -134,7 +134,6 @@ def variables(cfg) -> dict:
                          "model's length = 1, the certificate's included); below the budget where a solver "
                          "stopped first"),
         "certificate": Variable(d, units="1", description=CERTIFICATE_DESCRIPTION.format("the solver's phase")),
-        "certificate_score": Variable(d, units="1", description=SCORE_DESCRIPTION.format("the solver's phase")),
         "stagnated": Variable(d, dtype="bool", description=STAGNATED_DESCRIPTION),
         "seconds": Variable(("mask", "solver", "amplitude", "screen"), units="s",
                             description="wall time per frame of the one run that gave every budget "
@@ -175,7 +174,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     del fine
     n_s, n_b, n_scr = len(s.solvers), len(budgets), truth.shape[0]
     out = {v: np.empty((n_s, n_b, n_scr)) for v in ("error", "error_interior", "image_residual", "cost",
-                                                     "certificate", "certificate_score")}
+                                                     "certificate")}
     out["stagnated"] = np.empty((n_s, n_b, n_scr), bool)
     seconds = np.empty((n_s, n_scr))
     for i, name in enumerate(s.solvers):
@@ -186,8 +185,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
         out["error_interior"][i] = relative_error(sol.phase, truth[None], sys.interior)
         out["image_residual"][i] = sol.certificate.residual
         out["cost"][i] = sol.cost
-        out["certificate"][i] = sol.certificate.ratio
-        out["certificate_score"][i] = sol.certificate.score
+        out["certificate"][i] = sol.certificate.score
         out["stagnated"][i] = sol.certificate.stagnated
     res = {k: v[None, :, :, None, :] for k, v in out.items()}
     res["seconds"] = seconds[None, :, None, :]
@@ -239,7 +237,8 @@ def summary(ds) -> dict:
     amps = ds["amplitude"].values
     photons = [float(p) for p in ds["photons"].values]
     out = {k: {} for k in ("median_error_interior", "range_interior", "stagnation_fraction", "budget_to_match_gs",
-                           "noise_variance", "noise_ratio_to_linear", "bias", "mean_cost", "seconds_per_frame")}
+                           "noise_variance", "noise_ratio_to_linear", "bias", "mean_cost", "seconds_per_frame",
+                           "certificate")}
     for kind in ds["mask"].values.tolist():
         d = ds.sel(mask=kind)
         e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
@@ -274,6 +273,9 @@ def summary(ds) -> dict:
             out["mean_cost"][kind][name] = {str(b): round(float(d["cost"].sel(solver=name, budget=b).mean()), 2)
                                             for b in budgets}
             out["seconds_per_frame"][kind][name] = round(float(d["seconds"].sel(solver=name).median()), 4)
+            out["certificate"][kind][name] = {str(b): verdicts(es.sel(budget=b).values,
+                                                               d["stagnated"].sel(solver=name, budget=b).values)
+                                              for b in budgets}
         out["noise_variance"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in
                                                  zip(photons, d["noise_variance_linear"].values)}
         out["bias"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["bias_linear"].values)}
@@ -291,9 +293,22 @@ def summary(ds) -> dict:
         "noise_ratio_to_linear": "noise_variance over the linear reconstructor's at the same flux",
         "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
         "seconds_per_frame": "median wall time of one frame's run to every budget (this machine)",
+        "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen): "
+                       f"flagged (frames the certificate flags), failed (interior eps > {FAILED}), missed (failed "
+                       f"and not flagged), solved (eps < {SOLVED}), false_flags (solved and flagged), worst (the "
+                       f"largest interior eps)",
     }
     out["paper"] = PAPER
     return out
+
+
+def verdicts(error_interior: np.ndarray, stagnated: np.ndarray) -> dict:
+    """How a set of frames' certificates follow their interior eps (counts; see the summary's definitions)."""
+    e, flagged = np.asarray(error_interior, float).ravel(), np.asarray(stagnated, bool).ravel()
+    failed, solved = e > FAILED, e < SOLVED
+    return {"frames": int(e.size), "flagged": int(flagged.sum()), "failed": int(failed.sum()),
+            "missed": int((failed & ~flagged).sum()), "solved": int(solved.sum()),
+            "false_flags": int((solved & flagged).sum()), "worst": round(float(np.max(e)), 4)}
 
 
 #: The paper has no solver beyond GS; its conclusion names what the others address.
@@ -308,7 +323,8 @@ def report_table(summary: dict) -> dict:
     budgets = list(first)
     fluxes = sorted({f for m in summary["noise_ratio_to_linear"].values() for r in m.values() for f in r}, key=float)
     header = (["mask", "solver"] + [f"median ε (interior) at {b}" for b in budgets]
-              + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS"]
+              + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS",
+                 f"flagged / missed / false at {budgets[-1]}" if budgets else "flagged / missed / false"]
               + [f"noise / linear at {f} photons" for f in fluxes])
     rows = []
     for kind, by in summary["median_error_interior"].items():
@@ -318,15 +334,23 @@ def report_table(summary: dict) -> dict:
             match = summary["budget_to_match_gs"][kind][name]
             rows.append([kind, name] + [f"{m:.3g}" for m in med]
                         + [f"{summary['range_interior'][kind][name][budgets[-1]]:g}",
-                           f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match)]
+                           f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match),
+                           _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(budgets[-1]))]
                         + ["—" if ratio.get(f) is None else f"{ratio[f]:.3g}×" for f in fluxes])
-    note = ("No verdicts: the paper has no solver beyond its GS. Budgets are iteration-equivalents (4 FFTs of the "
+    note = ("No claim is judged: the paper has no solver beyond its GS. The certificate's column counts, at the "
+            f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and the "
+            f"solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
             "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
             "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
             "median over every case reaches GS's at the largest budget; the noise ratio is the modal noise variance "
-            "over the linear reconstructor's at the same flux (screen of study.noise_rms, study.noise_budget equivalents). See docs/solvers.md.")
+            "over the linear reconstructor's at the same flux (screen of study.noise_rms, study.noise_budget "
+            "equivalents). See docs/solvers.md.")
     return {"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows}
 
+
+
+def _verdict_cell(v) -> str:
+    return "—" if not v else f"{v['flagged']} / {v['missed']} of {v['failed']} / {v['false_flags']} of {v['solved']}"
 
 
 STUDY = Study(name="solvers", schema=SolversConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),

@@ -18,10 +18,11 @@ from scipy import ndimage
 from pipeline.basis.zernike import ZernikeBasis
 from pipeline.bench.calibration import Calibration, relative_residual
 from pipeline.optics.focal_camera import psf_on_model_grid
+from pipeline.reconstruct.fill import fill_unlit, footprint
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.certificate import certify
+from pipeline.reconstruct.solvers.certificate import certify, model_floor
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
@@ -30,10 +31,9 @@ from pipeline.optics.mask import ZernikeDot
 
 
 def certificate_variables(name: str, cert) -> dict:
-    """The stored form of a certificate of ``name``'s frames: ``certificate_<name>`` (residual / expected),
-    ``certificate_score_<name>``, ``stagnated_<name>``."""
-    return {f"certificate_{name}": cert.ratio, f"certificate_score_{name}": cert.score,
-            f"stagnated_{name}": cert.stagnated}
+    """The stored form of a certificate of ``name``'s frames: ``certificate_<name>`` (its score) and
+    ``stagnated_<name>``."""
+    return {f"certificate_{name}": cert.score, f"stagnated_{name}": cert.stagnated}
 
 
 class DetectorSensor:
@@ -93,7 +93,10 @@ class BenchReplay:
         #: What the model adds to its coherent image (a ZWFS's sub-pixel variance), taken off the frames
         #: before a reconstruction takes their square root; None for a pyramid.
         self.incoherent = calibration.incoherent_grid()
-        _, self._nearest = ndimage.distance_transform_edt(~self.inside, return_indices=True)
+        #: The calibrated pupil's footprint (the convex hull of its lit pixels): a zonal phase is filled
+        #: harmonically on its unlit pixels (vanes, gaps, missing segments) and extended beyond it.
+        self.footprint = footprint(self.inside)
+        _, self._nearest = ndimage.distance_transform_edt(~self.footprint, return_indices=True)
         x = (np.arange(self.pupil_px) - (self.pupil_px - 1) / 2) / self.pupil_px
         #: The P x P disk of the truth grid.
         self.truth_disk = (x[None, :] ** 2 + x[:, None] ** 2) <= 0.25
@@ -128,7 +131,7 @@ class BenchReplay:
             amp, support = psf_on_model_grid(psf, focal_sampling, self.n_fft, self.n_fft / self.diameter)
             kw = {"focal_amplitude": np.sqrt(amp), "focal_support": support}
         wrapped = self.gs.reconstruct(self.on_grid(frames), record_at=record_at, detector_support=self.support, **kw)
-        return wrapped, unwrap_phase(wrapped, self.weights, self.unwrap) * self.inside
+        return wrapped, fill_unlit(unwrap_phase(wrapped, self.weights, self.unwrap), self.inside)
 
     def to_truth_grid(self, phase: np.ndarray) -> np.ndarray:
         """Model-grid phases (..., n, n) -> the recording's (..., P, P) grid, zero off the disk."""
@@ -162,10 +165,10 @@ class BenchReplay:
 
     @property
     def floor(self) -> float:
-        """The kept model's floor: the relative L2 residual of its flat image against the reference frame."""
+        """The kept model's floor (:func:`~pipeline.reconstruct.solvers.certificate.model_floor`): its flat image
+        against the reference frame, over the detector."""
         if self._floor is None:
-            flat = self.model_frames(np.zeros((self.cal.n_pupil,) * 2))
-            self._floor = float(relative_residual(flat, self.cal.reference))
+            self._floor = model_floor(self.cal.reference, self.model_frames(np.zeros((self.cal.n_pupil,) * 2)))
         return self._floor
 
     def measurement(self, frames: np.ndarray) -> Measurement:
@@ -192,7 +195,7 @@ class BenchReplay:
         ``stagnated_<name>``: its verdict) and, with ``truth``, ``error_<name>`` (full, interior, per budget).
         """
         sol = self.solver(name).solve(self.measurement(frames), budgets)
-        phases = sol.phase * self.inside                                      # (budget, frame, n, n)
+        phases = fill_unlit(sol.phase, self.inside)                            # (budget, frame, n, n)
         at = list(budgets).index(int(n_iter))
         phase_it = np.moveaxis(self.to_truth_grid(phases), 0, 1)             # (frame, budget, P, P)
         out = {f"phase_{name}": phase_it[:, at], f"image_residual_{name}": self.image_residual(phases[at], frames),

@@ -234,8 +234,7 @@ def _at(r: Reconstruction, budgets, name: str) -> Reconstruction:
         return Reconstruction(name, r.budgets, r.phase, r.coefficients, r.cost, r.certificate)
     idx = [r.budgets.index(b) for b in budgets]
     pick = (lambda a: None if a is None else a[idx])
-    cert = None if r.certificate is None else Certificate(*(pick(a) for a in (
-        r.certificate.residual, r.certificate.expected, r.certificate.score, r.certificate.stagnated)))
+    cert = None if r.certificate is None else r.certificate.take(idx)
     return Reconstruction(name, tuple(budgets), pick(r.phase), pick(r.coefficients), pick(r.cost), cert)
 
 

@@ -1,7 +1,7 @@
 """Tests for pipeline.reconstruct.solvers.certificate: a right phase is certified, a wrong one flagged.
 
 The statistics are checked where their value is known analytically (Poisson noise, a multiplicative model
-error of known size: both give a residual equal to its expectation and a score of 1); the verdicts on frames
+error of known size: both give a residual equal to its expectation, a score of 1); the verdicts on frames
 of another simulator (HCIpy's pyramid, 4x finer and binned, q = 8), whose floor is measured as a bench's is:
 its flat image against the model's.
 """
@@ -15,7 +15,7 @@ from pipeline.reconstruct.measurement import Measurement, pixel_variance
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers import build_solver
-from pipeline.reconstruct.solvers.certificate import RATIO_LIMIT, SCORE_LIMIT, certify, frame_certificate
+from pipeline.reconstruct.solvers.certificate import certify, frame_certificate, model_floor
 from tests.optics.hcipy_reference import HcipyPyramid
 from tests.reconstruct.test_solvers import P, hcipy_case  # noqa: F401  (the fixture)
 
@@ -27,39 +27,41 @@ def _smooth_image(n=96, seed=0):
     return img / img.sum() * 1e3
 
 
-def test_poisson_noise_alone_gives_a_residual_at_its_expectation_and_a_score_of_one():
-    """Counts drawn around the model image (k photo-electrons per unit, no model error): the residual is
-    its expectation and the score sqrt(mean chi2) is 1, to the sampling error of 9216 pixels."""
+def test_poisson_noise_alone_gives_a_score_of_one_and_the_residual_its_noise():
+    """Counts drawn around the model image (k photo-electrons per unit, no model error): the score is 1 and the
+    residual the noise's, to the sampling error of 9216 pixels."""
     mu = _smooth_image()
     k = 200.0
     frame = np.random.default_rng(1).poisson(mu * k) / k
-    res, exp, score = frame_certificate(mu, frame, pixel_variance(mu, k), floor=0.0)
-    assert res == pytest.approx(exp, rel=0.03)
+    res, noise, score = frame_certificate(mu, frame, pixel_variance(mu, k), floor=0.0)
     assert score == pytest.approx(1.0, abs=0.03)
+    assert res == pytest.approx(noise, rel=0.03)
 
 
 def test_a_model_error_of_the_floors_size_gives_a_score_of_one():
-    """A frame that departs from the model by the fraction f of each pixel's light, noiseless, with the floor
-    f: residual = f, score = 1 (to sampling); twice the error doubles both."""
+    """A noiseless frame that departs from the model's flat image by the fraction f of each pixel's light: its
+    floor (model_floor, as a calibration measures it) certifies that very departure with a score of 1, and
+    a departure twice as large scores 2; on another frame of the same model error the score stays ~1."""
     mu = _smooth_image(seed=2)
-    g = np.random.default_rng(3).normal(size=mu.shape)
-    for f in (0.02, 0.1):
-        for scale, want in ((1, 1.0), (2, 2.0)):
-            frame = mu * (1 + scale * f * g)
-            res, exp, score = frame_certificate(frame * 0 + mu, frame, np.zeros_like(mu), floor=f)
-            assert exp == pytest.approx(f)
-            assert res / exp == pytest.approx(want, rel=0.05)
-            assert score == pytest.approx(want, rel=0.05)
+    rng = np.random.default_rng(3)
+    for f in (0.01, 0.03):
+        ref = mu * (1 + f * rng.normal(size=mu.shape))
+        floor = model_floor(ref, mu)
+        assert floor == pytest.approx(f, rel=0.1)
+        for scale in (1, 2):
+            frame = mu * (1 + scale * f * rng.normal(size=mu.shape))
+            _, _, score = frame_certificate(mu, frame, np.zeros_like(mu), floor=floor)
+            assert score == pytest.approx(scale, rel=0.1)
 
 
 @pytest.fixture(scope="module")
 def hcipy_floor(hcipy_case):  # noqa: F811
     """The model's floor against HCIpy's simulator: its flat image against our model's."""
-    model, basis, images, truths = hcipy_case
-    ref = HcipyPyramid(P, 4, 1.2, fine=4, q=8).image(np.zeros((4 * P, 4 * P)))
-    flat = model.image(np.zeros((P, P)))
-    ref, flat = ref / ref.sum(), flat / flat.sum()
-    return float(np.linalg.norm(flat - ref) / np.linalg.norm(ref))
+    model = hcipy_case[0]
+    floor = model_floor(HcipyPyramid(P, 4, 1.2, fine=4, q=8).image(np.zeros((4 * P, 4 * P))),
+                        model.image(np.zeros((P, P))))
+    assert 0.05 < floor < 0.6
+    return floor
 
 
 def test_on_another_simulators_frames_the_truth_is_certified_and_wrong_phases_flagged(hcipy_case, hcipy_floor):  # noqa: F811
@@ -68,11 +70,10 @@ def test_on_another_simulators_frames_the_truth_is_certified_and_wrong_phases_fl
     meas = Measurement.noiseless(images, floor=hcipy_floor).flat()
     prop, a = Propagation(model, gs.fft), np.asarray(gs.pupil_amplitude)
     right = certify(prop, a, truths[None], meas, gs.energy)
-    assert not right.stagnated.any() and np.all(right.ratio < 1.0)
+    assert not right.stagnated.any() and np.all(right.score < 1.0)
     for wrong in (0 * truths, 0.5 * truths):
         c = certify(prop, a, wrong[None], meas, gs.energy)
-        assert c.stagnated.all()
-        assert np.all(c.ratio > RATIO_LIMIT) and np.all(c.score > SCORE_LIMIT)
+        assert c.stagnated.all() and np.all(c.residual > 2 * right.residual)
 
 
 def test_a_solvers_verdicts_follow_its_error_on_another_simulators_frames(hcipy_case, hcipy_floor):  # noqa: F811
@@ -99,7 +100,7 @@ def test_a_converged_solver_on_noisy_frames_is_certified_by_the_noise_alone(hcip
     meas = Measurement.counts(counts)
     truth = certify(Propagation(model, gs.fft), np.asarray(gs.pupil_amplitude), truths[None], meas.flat(),
                     gs.energy)
-    np.testing.assert_allclose(truth.ratio, 1.0, atol=0.1)
+    np.testing.assert_allclose(truth.score, 1.0, atol=0.05)
     sol = build_solver("ml", gs, basis=basis).solve(meas, 100)
     assert not sol.certificate.stagnated.any()
-    assert np.all(sol.certificate.ratio < 1.1)
+    assert np.all(sol.certificate.score < 1.1)

@@ -82,7 +82,7 @@ def test_reconstruct_runs_each_name_and_gs_once_for_gs_and_its_unwrapping(tiny):
     # every budgeted name spends its whole budget, its certificate's propagation included, and has one per frame
     for name in ("gs", "gs_unwrap", "raar"):
         np.testing.assert_array_equal(res[name].cost, [[5, 5], [30, 30]])
-        assert res[name].certificate.ratio.shape == (2, 2)
+        assert res[name].certificate.score.shape == (2, 2)
     np.testing.assert_array_equal(res["gs_unwrap_3"].cost, [[3, 3]])
     with pytest.raises(ValueError, match="budgets"):
         reconstruct(sys, ["gs"], sys.noiseless(images))

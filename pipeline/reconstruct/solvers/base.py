@@ -48,8 +48,9 @@ class Solution:
     Attributes
     ----------
     phase : ndarray, float32, shape (n_budgets, ..., P, P)
-        Pupil phase [rad], zero outside the pupil; continuous (unwrapped where
-        the solver's variable is a wrapped phase), piston free is not implied.
+        Pupil phase [rad]: continuous (unwrapped where the solver's variable is
+        a wrapped phase), filled harmonically on unlit pixels of the pupil's
+        footprint, zero outside it; piston free is not implied.
     cost : ndarray, float64, shape (n_budgets, ...)
         Iteration-equivalents spent per frame: the FFTs of the model's length a
         run to that budget alone performs, over 4, the certificate's included

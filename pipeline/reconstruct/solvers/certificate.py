@@ -6,33 +6,38 @@ frame; one that converged leaves only the noise and the model's own error.
 The certificate propagates the returned phase (continuous, unwrapped: what
 the user will apply) through the model once (two FFTs, counted in the
 solver's cost) and compares its image ``M`` with the measured one ``I``,
-both on the model's intensity scale, over the measured pixels:
+both on the model's intensity scale, over the measured pixels ``i``:
 
-- ``residual``: ``||M - I|| / ||I||`` (relative L2);
-- ``expected``: what ``residual`` is for a phase that is right, from the
-  noise (photons and read noise of the :class:`~pipeline.reconstruct.
-  measurement.Measurement`) and the model's floor ``f`` measured at
-  calibration (its flat image against the reference frame):
-  ``sqrt(sum var / sum I**2 + f**2)``;
-- ``ratio``: ``residual / expected``;
-- ``score``: the residual normalised pixel by pixel,
-  ``sqrt(mean((M - I)**2 / (var + f**2 max(M, M_min)**2)))``: the model's
-  error taken as the fraction ``f`` of the light the model puts in each
-  pixel (``f`` at least :data:`MIN_FLOOR`; ``M_min`` = :data:`DARK_FRACTION`
-  of its brightest pixel, so that dark pixels do not weigh without bound);
-- ``stagnated``: ``ratio > RATIO_LIMIT`` and ``score > SCORE_LIMIT``.
+- ``residual``: ``||M - I|| / ||I||``, the relative L2 residual;
+- ``noise``: what the noise alone leaves of it, ``sqrt(sum var / sum I**2)``
+  (photons and read noise of the :class:`~pipeline.reconstruct.measurement.
+  Measurement`; 0 for a noiseless frame);
+- ``floor``: the model's floor ``f``, measured at calibration
+  (:func:`model_floor`: the reference frame ``R`` against the model's flat
+  image ``M0``, ``f**2 = sum((R - M0)**2 / l) / sum(l)`` with ``l = max(R, M0,
+  L)`` the larger light, ``L`` = :data:`DARK_FRACTION` of the brightest pixel);
+- ``score``: ``sqrt(mean((M - I)**2 / (var + f**2 l mean(l))))`` with
+  ``l = max(M, I, L)``: each pixel's difference over what the noise and the
+  model's floor allow there, so that a right phase scores about 1, or below
+  (exactly 1 in expectation for Poisson noise alone, and for a model error of
+  the floor's size alone); ``stagnated``: ``score > SCORE_LIMIT``.
 
-Two tests, because a model's error is not the same at every phase: the
-floor measured on a flat wavefront holds the pyramid's residual at any
-phase (a right phase leaves less than it), but not the Zernike WFS's (whose
-flat image is nearly uniform: its residual grows with the phase), where the
-per-pixel score still holds; and the score alone flags right phases where
-the model misplaces light that the frame has in dark pixels (a simulator's
-halo). A phase that explains its frame as well as the model can is
-certified even when another phase explains it too (a Zernike WFS beyond its
-range, a saturated pyramid): the certificate checks the data, not the
-uniqueness of the answer. How well the verdicts follow the truth is measured
-in docs/solvers.md.
+Why per pixel, and why the larger light: a model's error is a small relative
+difference where the light is, a wrong phase one of order 1 on many pixels.
+The model's error is allowed in proportion to each pixel's light (times the
+mean light: a dim pixel's share is its share of the light, not of the
+pixels); taking the larger of the model's and the frame's light forgives the
+faint light a simulator or a bench puts where the model puts none (halos,
+diffraction tails) as much as the converse. A right phase away from flat
+leaves somewhat more than the flat frame's floor (measured on the 4- and
+3-sided pyramids: scores up to 1.3, failed frames from 1.4 and 2.1 up; see
+docs/solvers.md); hence the limit. The flat frame's floor is not
+enough for a Zernike WFS, whose flat image is nearly uniform and whose
+model error grows with the phase: there a right phase scores up to 2.7 and
+is flagged. A phase that explains its frame as well as the model can is
+certified even when another phase explains it as well (a Zernike WFS beyond
+its range, a saturated pyramid): the certificate checks the data, not the
+uniqueness of the answer.
 """
 
 from __future__ import annotations
@@ -41,59 +46,71 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: A frame is flagged where its residual exceeds this multiple of its expectation ...
-RATIO_LIMIT = 1.1
-#: ... and its per-pixel score exceeds this (both are about 1, or below, where the phase is right).
-SCORE_LIMIT = 2.0
-#: Dark pixels' light floor in the score's model-error term, as a fraction of the model image's brightest pixel.
+#: A frame is flagged where its score exceeds this (about 1, or below, where the phase is right).
+SCORE_LIMIT = 1.5
+#: Dark pixels' light floor, as a fraction of the brightest pixel (the relative difference's scale).
 DARK_FRACTION = 1e-3
-#: The smallest model floor the score assumes: no model's image is trusted below 0.1 % of a pixel's light (a
-#: model measuring its own frames, noiseless, would otherwise flag its float rounding).
+#: The smallest model floor assumed: no model's image is trusted below 0.1 % of a pixel's light (a model
+#: measuring its own frames, noiseless, would otherwise flag its float rounding).
 MIN_FLOOR = 1e-3
 
 
 @dataclass(frozen=True)
 class Certificate:
-    """Per (budget, frame): how well the returned phase explains its frame.
+    """Per (budget, frame): how well the returned phase explains its frame (see the module's docstring).
 
     Attributes
     ----------
     residual : ndarray, float64, shape (n_budgets, ...)
         ``||M - I|| / ||I||`` over the measured pixels [1].
-    expected : ndarray, float64, shape (n_budgets, ...)
-        ``residual``'s value for a right phase, from the noise and the model's floor [1].
+    noise : ndarray, float64, shape (n_budgets, ...)
+        The part of ``residual`` the noise alone leaves [1].
+    floor : float
+        The model's floor the score allows for [1] (the measurement's).
     score : ndarray, float64, shape (n_budgets, ...)
-        The residual normalised pixel by pixel by its expected spread [1].
+        Each pixel's difference over what the noise and the floor allow, rms [1]: ~1, or below, if right.
     stagnated : ndarray of bool, shape (n_budgets, ...)
-        ``ratio > RATIO_LIMIT`` and ``score > SCORE_LIMIT``.
+        ``score > SCORE_LIMIT``: a frame the solver did not solve.
     """
 
     residual: np.ndarray
-    expected: np.ndarray
+    noise: np.ndarray
+    floor: float
     score: np.ndarray
     stagnated: np.ndarray
 
-    @property
-    def ratio(self) -> np.ndarray:
-        """``residual / expected`` [1]: about 1, or below, where the phase is right."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.expected > 0, self.residual / self.expected,
-                            np.where(self.residual > 0, np.inf, 0.0))
+    def _map(self, f) -> "Certificate":
+        return Certificate(f(np.asarray(self.residual)), f(np.asarray(self.noise)), self.floor,
+                           f(np.asarray(self.score)), f(np.asarray(self.stagnated)))
 
     def reshape(self, shape) -> "Certificate":
         """The same certificate with its arrays reshaped to ``shape``."""
-        return Certificate(*(np.reshape(a, shape) for a in (self.residual, self.expected, self.score,
-                                                             self.stagnated)))
+        return self._map(lambda a: a.reshape(shape))
 
     def take(self, index) -> "Certificate":
-        """The certificate of ``index`` along the leading (budget) axis."""
-        return Certificate(*(np.asarray(a)[index] for a in (self.residual, self.expected, self.score,
-                                                            self.stagnated)))
+        """The certificate of ``index`` along the leading (budget) axis (an int, or a sequence of them)."""
+        return self._map(lambda a: a[index])
+
+
+def _light(m: np.ndarray, i: np.ndarray) -> np.ndarray:
+    light = np.maximum(m, i)
+    return np.maximum(light, DARK_FRACTION * float(np.max(light)))
+
+
+def model_floor(reference: np.ndarray, model_flat: np.ndarray, support: np.ndarray | None = None) -> float:
+    """The model's floor in the certificate's metric: the rms relative difference of a reference frame (a flat
+    wavefront, measured) and the model's flat image, each scaled to unit sum, over ``support`` (bool)."""
+    r, m = np.asarray(reference, np.float64), np.asarray(model_flat, np.float64)
+    if support is not None:
+        r, m = r[support], m[support]
+    r, m = r / r.sum(), m / m.sum()
+    light = _light(m, r)
+    return float(np.sqrt(np.sum((r - m) ** 2 / light) / np.sum(light)))
 
 
 def frame_certificate(model_image: np.ndarray, measured: np.ndarray, variance: np.ndarray, floor: float,
                       support: np.ndarray | None = None) -> tuple[float, float, float]:
-    """``(residual, expected, score)`` of one frame (model units, shape (N, N)); see the module's docstring."""
+    """``(residual, noise, score)`` of one frame (model units, shape (N, N)); see the module's docstring."""
     m = np.asarray(model_image, np.float64)
     i = np.asarray(measured, np.float64)
     v = np.asarray(variance, np.float64)
@@ -101,13 +118,9 @@ def frame_certificate(model_image: np.ndarray, measured: np.ndarray, variance: n
         m, i, v = m[support], i[support], v[support]
     d2 = (m - i) ** 2
     i2 = float(np.sum(i * i))
-    residual = float(np.sqrt(d2.sum() / i2))
-    expected = float(np.sqrt(v.sum() / i2 + max(floor, MIN_FLOOR) ** 2))
-    level = np.maximum(m, DARK_FRACTION * float(np.max(m)))     # the model's error follows the model's light
-    spread = v + (max(floor, MIN_FLOOR) * level) ** 2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(spread > 0, d2 / spread, np.where(d2 > 0, np.inf, 0.0))
-    return residual, expected, float(np.sqrt(np.mean(ratio)))
+    light = _light(m, i)
+    spread = v + max(floor, MIN_FLOOR) ** 2 * light * light.mean()
+    return float(np.sqrt(d2.sum() / i2)), float(np.sqrt(v.sum() / i2)), float(np.sqrt(np.mean(d2 / spread)))
 
 
 def certify(propagation, pupil_amplitude: np.ndarray, phases: np.ndarray, measurement, energy: float) -> Certificate:
@@ -140,8 +153,8 @@ def certify(propagation, pupil_amplitude: np.ndarray, phases: np.ndarray, measur
             image = host(xp.abs(e) ** 2)
             var = measurement.variance(image, energy, f)
             out[:, j, f] = frame_certificate(image, on_model[f], var, measurement.floor, measurement.support)
-    return Certificate(residual=out[0], expected=out[1], score=out[2],
-                       stagnated=(out[0] > RATIO_LIMIT * out[1]) & (out[2] > SCORE_LIMIT))
+    return Certificate(residual=out[0], noise=out[1], floor=float(measurement.floor), score=out[2],
+                       stagnated=out[2] > SCORE_LIMIT)
 
 
-__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "RATIO_LIMIT", "SCORE_LIMIT", "certify", "frame_certificate"]
+__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "frame_certificate", "model_floor"]

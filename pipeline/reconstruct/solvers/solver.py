@@ -15,6 +15,7 @@ import numpy as np
 
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement, as_measurement
+from pipeline.reconstruct.fill import fill_unlit
 from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers.certificate import certify as certify_frames
 from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, Solution, check_budgets
@@ -90,7 +91,9 @@ class Solver:
         -------
         Solution
             ``phase`` (n_budgets, ..., P, P) float32 [rad], ``cost`` (n_budgets, ...) [iteration-equivalents]
-            and, with ``certify``, the ``certificate`` of each.
+            and, with ``certify``, the ``certificate`` of each. On pupil pixels no light crosses (vanes, gaps,
+            an obstruction) the phase is the harmonic fill of the lit ones
+            (:func:`~pipeline.reconstruct.fill.fill_unlit`), 0 outside the pupil's footprint.
         """
         b = check_budgets(budgets)
         n = self.model.n_fft
@@ -101,7 +104,7 @@ class Solver:
         starts = None if start is None else np.broadcast_to(check_square(start, n, "start"), meas.frames.shape
                                                              ).reshape((-1, n, n))
         phase, cost = self._solve(flat, b, starts)
-        phase = np.asarray(phase, np.float32)
+        phase = fill_unlit(np.asarray(phase, np.float32), self.gs.inside)
         cost = np.asarray(cost, np.float64)
         cert = None
         if certify:
