@@ -41,7 +41,7 @@ class SolversConfig(StudyConfig):
     # the masks compared (mask kinds)
     masks: List[str] = field(default_factory=lambda: ["pyramid", "pyramid3", "zernike"])
     # the solvers compared, of pipeline.reconstruct.solvers' SOLVERS
-    solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml"])
+    solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml", "certified"])
     budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # costs, iteration-equivalents
     amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # screens, rad rms
     n_screens: int = 20             # screens per amplitude

@@ -12,19 +12,22 @@ at equal cost, never at equal iteration counts, and a frame that failed says
 so. Every solver works with every mask (they see the sensor only through its
 model).
 
-========  ==========================================  =========================  ==========
-name      method                                       variable                   unwrapped
-========  ==========================================  =========================  ==========
-gs        the paper's GS                               wrapped pupil phase        yes
-gs_qn     GS, then L-BFGS on the amplitude cost        pupil-pixel phase          yes
-raar      RAAR (Luke 2005), pupil amplitude + modulus  detector field             yes
-ml        Poisson MAP, Kolmogorov prior, L-BFGS        modal coefficients         no
-========  ==========================================  =========================  ==========
+=========  ==========================================  =========================  ==========
+name       method                                       variable                   unwrapped
+=========  ==========================================  =========================  ==========
+gs         the paper's GS                               wrapped pupil phase        yes
+gs_qn      GS, then L-BFGS on the amplitude cost        pupil-pixel phase          yes
+raar       RAAR (Luke 2005), pupil amplitude + modulus  detector field             yes
+ml         Poisson MAP, Kolmogorov prior, L-BFGS        modal coefficients         no
+certified  RAAR restarted where its certificate flags   detector field, then the   yes
+           it, then L-BFGS on the Poisson likelihood    pupil-pixel phase
+=========  ==========================================  =========================  ==========
 """
 
 from __future__ import annotations
 
 from pipeline.reconstruct.measurement import Measurement
+from pipeline.reconstruct.solvers.certified import Certified
 from pipeline.reconstruct.solvers.base import FFTS_PER_EQUIVALENT, Solution, check_budgets
 from pipeline.reconstruct.solvers.certificate import Certificate
 from pipeline.reconstruct.solvers.gs import GS
@@ -34,7 +37,7 @@ from pipeline.reconstruct.solvers.raar import RAAR
 from pipeline.reconstruct.solvers.solver import Solver
 
 #: name -> solver class (the factory, as :data:`pipeline.optics.mask.MASKS` is for masks).
-SOLVERS = {cls.name: cls for cls in (GS, GSQuasiNewton, RAAR, PoissonML)}
+SOLVERS = {cls.name: cls for cls in (GS, GSQuasiNewton, RAAR, PoissonML, Certified)}
 
 
 def check_solver(name: str, key: str = "solver") -> None:
