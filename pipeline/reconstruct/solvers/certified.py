@@ -3,8 +3,8 @@
 Per frame, within a budget ``b`` (iteration-equivalents, every part counted):
 
 1. **Escape.** RAAR (:mod:`~pipeline.reconstruct.solvers.raar`) from GS's
-   flat-wavefront start within ``first * b`` equivalents, its certificate
-   included (:mod:`~pipeline.reconstruct.solvers.certificate`).
+   flat-wavefront start within ``first * b`` equivalents (0.8 b), its
+   certificate included (:mod:`~pipeline.reconstruct.solvers.certificate`).
 2. **Restarts**, while the best estimate so far is flagged and the budget
    allows (``restarts`` at most, each ``first * b`` again): RAAR from the
    model's detector phase of the best estimate scaled by ``1 + stretch``
@@ -16,8 +16,10 @@ Per frame, within a budget ``b`` (iteration-equivalents, every part counted):
    counts (read noise as a shifted Poisson) over the phase of the pupil
    pixels, from the kept estimate (continuous: it is moved continuously, not
    unwrapped again); on a noiseless frame the amplitude cost (the same
-   minimiser without noise). Kept only where its certificate's score is no
-   worse than the estimate's.
+   minimiser without noise). Only from a certified estimate (from a flagged
+   one the refinement could fit the frame with the wrong phase, and its
+   certificate would vouch for it: the flagged estimate is returned as it
+   is), and kept only where its certificate's score is no worse.
 
 Its phase is continuous (RAAR's unwrapped), filled on unlit pixels as every
 solver's.
@@ -46,7 +48,7 @@ class Certified(Solver):
     name = "certified"
     variable = "detector field (RAAR), then pupil-pixel phase (L-BFGS)"
     unwraps = True
-    defaults = {"first": 0.5, "restarts": 2, "stretch": 0.5, "memory": 10, "beta": 0.9, "tolerance": 2.0,
+    defaults = {"first": 0.8, "restarts": 2, "stretch": 0.5, "memory": 10, "beta": 0.9, "tolerance": 2.0,
                 "polish": 5}
 
     def _check_options(self):
@@ -103,7 +105,9 @@ class Certified(Solver):
                 best, score = sol.phase[0], float(sol.certificate.score[0])
                 flagged = bool(sol.certificate.stagnated[0])
         evaluations = int(np.floor(left - spent - CERTIFICATE_COST))    # the refinement's certificate too
-        if evaluations < 2:
+        if evaluations < 2 or flagged:
+            # A flagged estimate is returned as it is: a refinement could fit the frame with the wrong phase
+            # (many pixel phases explain one image), and its certificate would then vouch for it.
             return best, spent
         refined, used = self._refine(one, best, evaluations)
         spent += used + CERTIFICATE_COST
