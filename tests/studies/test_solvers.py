@@ -19,13 +19,17 @@ def solvers_run(smoke_campaign):
 def test_dataset_contract(solvers_run):
     ds = xr.open_zarr(str(solvers_run / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     d = ("mask", "solver", "budget", "amplitude", "screen")
-    for var in ("error", "error_interior", "image_residual", "cost"):
+    for var in ("error", "error_interior", "image_residual", "cost", "certificate", "stagnated"):
         assert ds[var].dims == d, var
         assert np.all(np.isfinite(ds[var].values)), var
+    assert ds["stagnated"].dtype == bool
+    # the verdict is the score against its limit, frame by frame
+    from pipeline.reconstruct.solvers.certificate import SCORE_LIMIT
+    np.testing.assert_array_equal(ds["stagnated"].values, ds["certificate"].values > SCORE_LIMIT)
     assert ds["seconds"].dims == ("mask", "solver", "amplitude", "screen")
     assert ds["noise_variance"].dims == ds["bias"].dims == ("mask", "solver", "photons")
     assert ds["noise_variance_linear"].dims == ("mask", "photons")
-    assert list(ds["solver"].values) == ["gs", "gs_qn", "raar", "ml"]
+    assert list(ds["solver"].values) == ["gs", "gs_qn", "raar", "ml", "certified"]
     assert list(ds["budget"].values) == [2, 6]
     assert ds["cost"].attrs["units"] == "iteration-equivalents"
     # No solver spends more than its budget; GS spends exactly its iterations.
@@ -43,10 +47,13 @@ def test_summary_and_report_table(solvers_run):
         assert set(s[key]) == {"pyramid", "zernike"}, key
     assert set(s["range_interior"]["pyramid"]["raar"]) == {"2", "6"}
     assert s["budget_to_match_gs"]["pyramid"]["gs"] == 6           # GS reaches itself at its largest budget
-    assert set(s["noise_variance"]["pyramid"]) == {"gs", "gs_qn", "raar", "ml", "linear"}
+    assert set(s["noise_variance"]["pyramid"]) == {"gs", "gs_qn", "raar", "ml", "certified", "linear"}
     assert 0 <= s["stagnation_fraction"]["zernike"]["ml"] <= 1
+    v = s["certificate"]["pyramid"]["raar"]["6"]
+    assert v["frames"] >= v["failed"] + v["solved"]
+    assert 0 <= v["missed"] <= v["failed"] and 0 <= v["false_flags"] <= v["solved"] and v["flagged"] <= v["frames"]
     table = report_table(s)
-    assert len(table["rows"]) == 2 * 4 and "No verdicts" in table["note"]
+    assert len(table["rows"]) == 2 * 5 and "No claim is judged" in table["note"]
 
 
 def test_report_has_a_beyond_the_paper_section(smoke_copy):
