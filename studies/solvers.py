@@ -338,8 +338,8 @@ def report_table(summary: dict) -> dict:
                            _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(budgets[-1]))]
                         + ["—" if ratio.get(f) is None else f"{ratio[f]:.3g}×" for f in fluxes])
     note = ("No claim is judged: the paper has no solver beyond its GS. The certificate's column counts, at the "
-            f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and the "
-            f"solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
+            f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and "
+            f"the solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
             "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
             "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
             "median over every case reaches GS's at the largest budget; the noise ratio is the modal noise variance "

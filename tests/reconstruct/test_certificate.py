@@ -64,7 +64,7 @@ def hcipy_floor(hcipy_case):  # noqa: F811
     return floor
 
 
-def test_on_another_simulators_frames_the_truth_is_certified_and_wrong_phases_flagged(hcipy_case, hcipy_floor):  # noqa: F811
+def test_another_simulators_truth_is_certified_and_wrong_phases_flagged(hcipy_case, hcipy_floor):  # noqa: F811
     model, basis, images, truths = hcipy_case
     gs = GerchbergSaxton(model, pupil_amplitude=circular_pupil(P, oversample=4))
     meas = Measurement.noiseless(images, floor=hcipy_floor).flat()

@@ -46,8 +46,9 @@ def test_store_is_a_datatree_with_the_contract(default_run):
 
 
 def test_the_solvers_replay_beside_gs(default_run):
-    """study.solvers (default raar, ml, certified): each solver's phase, errors per budget (study.record_at) and costs sit
-    beside GS's, on the same frames; no solver spends more than its budget; the report shows them in a table."""
+    """study.solvers (default raar, ml, certified): each solver's phase, errors per budget (study.record_at), costs
+    and certificates sit beside GS's, on the same frames; no solver spends more than its budget; the report shows
+    them in a table."""
     from studies.bench_replay import solvers_table
 
     p = xr.open_zarr(str(default_run / "data.zarr"), group="turbulence_dr0_4", consolidated=store.CONSOLIDATED).load()

@@ -188,5 +188,5 @@ class PupilPhaseObjective:
         return c, grad
 
 
-__all__ = ["AmplitudeCost", "CERTIFICATE_COST", "FFTS_PER_EQUIVALENT", "gs_run_cost", "PoissonCost", "PupilPhaseObjective", "Solution",
-           "check_budgets", "detector_amplitude"]
+__all__ = ["AmplitudeCost", "CERTIFICATE_COST", "FFTS_PER_EQUIVALENT", "PoissonCost", "PupilPhaseObjective",
+           "Solution", "check_budgets", "detector_amplitude", "gs_run_cost"]

@@ -17,7 +17,14 @@ the Zernike variances (Noll 1976), normalised to a total of ``prior_rms``
 [rad rms]. The likelihood is in photons and the prior in rad**2, so the
 prior's relative weight falls as 1/flux: it matters where the data are
 poor (low flux, high orders) and fades at high flux. ``regularisation = 0``
-is plain maximum likelihood.
+is plain maximum likelihood; so is a noiseless frame (infinite flux: the
+likelihood's weight is infinite against the prior's), whose counts' scale is
+then the model's own (it moves no minimiser).
+
+The counts and their scale ``k`` come from the
+:class:`~pipeline.reconstruct.measurement.Measurement`: ``k`` = photons /
+pupil energy, the photons over the model's whole detector plane, so that a
+detector support hiding part of the light leaves the scale right.
 
 Start: GS's estimate after ``h`` iterations (as ``gs_qn``'s hand-off) or after one, unwrapped
 and projected on the modes, whichever has the lower cost (two evaluations); then L-BFGS within
