@@ -75,7 +75,7 @@ class BenchReplayConfig(StudyConfig):
     n_iter: int = 200                 # GS iterations of the stored reconstructions
     record_at: List[int] = field(default_factory=lambda: [1, 25, 200, 2000])  # phase sets, one run each
     # solvers beyond GS replayed beside it (pipeline.reconstruct.solvers), at record_at iteration-equivalents
-    solvers: List[str] = field(default_factory=lambda: ["raar", "ml", "certified"])
+    solvers: List[str] = field(default_factory=lambda: ["raar", "ml"])
     fit: bool = True                  # refine the calibrated model by least squares
     fit_max_nfev: int = 150           # the least-squares fit's limit of model evaluations
     diameter_tolerance: float = DIAMETER_TOLERANCE   # located vs the manifest's pupil.diameter_px, relative

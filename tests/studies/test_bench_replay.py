@@ -46,16 +46,16 @@ def test_store_is_a_datatree_with_the_contract(default_run):
 
 
 def test_the_solvers_replay_beside_gs(default_run):
-    """study.solvers (default raar, ml, certified): each solver's phase, errors per budget (study.record_at), costs
+    """study.solvers (default raar, ml): each solver's phase, errors per budget (study.record_at), costs
     and certificates sit beside GS's, on the same frames; no solver spends more than its budget; the report shows
     them in a table."""
     from studies.bench_replay import solvers_table
 
     p = xr.open_zarr(str(default_run / "data.zarr"), group="turbulence_dr0_4", consolidated=store.CONSOLIDATED).load()
-    for sv in ("gs", "raar", "ml", "certified"):
+    for sv in ("gs", "raar", "ml"):
         assert p[f"certificate_{sv}"].dims == p[f"stagnated_{sv}"].dims == ("frame",)
         assert np.all(p[f"certificate_{sv}"].values > 0) and p[f"stagnated_{sv}"].dtype == bool
-    for sv in ("raar", "ml", "certified"):
+    for sv in ("raar", "ml"):
         assert p[f"phase_{sv}"].dims == p["phase_gs"].dims
         assert p[f"error_{sv}_iter"].dims == ("frame", "iteration")
         assert np.all(np.isfinite(p[f"error_{sv}"].values))
@@ -65,9 +65,9 @@ def test_the_solvers_replay_beside_gs(default_run):
         assert float(e.isel(iteration=-1)) < float(e.isel(iteration=0))
     s = json.loads((default_run / "summary.json").read_text())
     t = solvers_table(s)
-    assert [r[1] for r in t["rows"] if r[0] == "turbulence_dr0_4"] == ["gs", "certified", "ml", "raar"]
+    assert [r[1] for r in t["rows"] if r[0] == "turbulence_dr0_4"] == ["gs", "ml", "raar"]
     c = s["sets"]["turbulence_dr0_4"]
-    for sv in ("gs", "raar", "ml", "certified"):
+    for sv in ("gs", "raar", "ml"):
         assert 0 <= c[f"missed_{sv}"] <= c["n_frames"] and 0 <= c[f"stagnated_{sv}"] <= c["n_frames"]
 
 
