@@ -21,8 +21,7 @@ from pipeline.optics.focal_camera import psf_on_model_grid
 from pipeline.reconstruct.fill import fill_unlit, footprint
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement
-from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.certificate import certify, model_floor
+from pipeline.reconstruct.solvers.certificate import certify_gs, model_floor
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
@@ -183,9 +182,7 @@ class BenchReplay:
     def certificate(self, phases: np.ndarray, frames: np.ndarray):
         """The certificate (:mod:`pipeline.reconstruct.solvers.certificate`) of model-grid ``phases`` (F, n, n)
         of raw ``frames`` (F, rows, cols)."""
-        meas = self.measurement(frames).flat()
-        return certify(Propagation(self.model, self.gs.fft), np.asarray(self.gs.pupil_amplitude),
-                       np.asarray(phases)[None], meas, self.gs.energy).reshape(meas.lead)
+        return certify_gs(self.gs, np.asarray(phases)[None], self.measurement(frames)).take(0)
 
     def replay_solver(self, name: str, frames: np.ndarray, budgets: list, n_iter: int, truth=None,
                       interior=None) -> dict:

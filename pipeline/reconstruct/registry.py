@@ -38,10 +38,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.reconstruct.measurement import Measurement, as_measurement
-from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers import SOLVERS
 from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, gs_run_cost
-from pipeline.reconstruct.solvers.certificate import Certificate, certify
+from pipeline.reconstruct.solvers.certificate import Certificate, certify_gs
 from pipeline.reconstruct.unwrap import unwrap_phase
 
 
@@ -249,10 +248,7 @@ def _gs_wrapped(system, measurement, budgets, gs_runs: dict):
 def _certified(system, base, measurement, budgets, phase) -> Reconstruction:
     """GS's (wrapped or unwrapped) phases with their certificate, the cost a run of each budget spent."""
     lead = measurement.lead
-    n = system.model.n_pupil
-    flat = phase.reshape((len(budgets), -1, n, n))
-    cert = certify(Propagation(system.model, system.gs.fft), np.asarray(system.gs.pupil_amplitude), flat,
-                   measurement.flat(), system.gs.energy).reshape((len(budgets),) + lead)
+    cert = certify_gs(system.gs, phase, measurement)
     cost = np.broadcast_to(np.array([gs_run_cost(b) + CERTIFICATE_COST for b in budgets]).reshape(
         (-1,) + (1,) * len(lead)), (len(budgets),) + lead)
     return Reconstruction(base, tuple(budgets), phase=phase, cost=cost, certificate=cert)

@@ -185,28 +185,19 @@ def test_gs_solver_is_the_papers_gs_then_unwrapping(crime):
 
 # -- exact accounting: the FFTs run, counted by the plan ---------------------------------------------
 
+def _counted(name):
+    def method(self, *a, **k):
+        self.count += 1
+        return getattr(FFT2, name)(self, *a, **k)
+    return method
+
+
 class CountingFFT2(FFT2):
     """The FFT plan, counting the transforms of the model's length it runs (a pruned one counts as one)."""
 
-    def __init__(self, *a, **k):
-        super().__init__(*a, **k)
-        self.count = 0
-
-    def forward(self, *a, **k):
-        self.count += 1
-        return super().forward(*a, **k)
-
-    def inverse(self, *a, **k):
-        self.count += 1
-        return super().inverse(*a, **k)
-
-    def forward_padded(self, *a, **k):
-        self.count += 1
-        return super().forward_padded(*a, **k)
-
-    def inverse_cropped(self, *a, **k):
-        self.count += 1
-        return super().inverse_cropped(*a, **k)
+    count = 0
+    forward, inverse, forward_padded, inverse_cropped = (_counted(n) for n in (
+        "forward", "inverse", "forward_padded", "inverse_cropped"))
 
 
 @pytest.fixture(scope="module")

@@ -46,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.reconstruct.projectors import Propagation
+
 #: A frame is flagged where its score exceeds this (about 1, or below, where the phase is right).
 SCORE_LIMIT = 1.5
 #: Dark pixels' light floor, as a fraction of the brightest pixel (the relative difference's scale).
@@ -157,4 +159,17 @@ def certify(propagation, pupil_amplitude: np.ndarray, phases: np.ndarray, measur
                        stagnated=out[2] > SCORE_LIMIT)
 
 
-__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "frame_certificate", "model_floor"]
+def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
+    """:func:`certify` through a :class:`~pipeline.reconstruct.gs.GerchbergSaxton`'s model, FFT plan and pupil
+    amplitude: ``phases`` (n_budgets, ..., P, P) of ``measurement``'s frames (..., N, N), the certificate's arrays
+    (n_budgets, ...)."""
+    a = gs.pupil_amplitude if gs.xp is np else gs.xp.asnumpy(gs.pupil_amplitude)
+    lead = measurement.lead
+    p = gs.model.n_pupil
+    phases = np.asarray(phases)
+    flat = phases.reshape((phases.shape[0], -1, p, p))
+    return certify(Propagation(gs.model, gs.fft), a, flat, measurement.flat(), gs.energy).reshape(
+        (phases.shape[0],) + lead)
+
+
+__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "certify_gs", "frame_certificate", "model_floor"]

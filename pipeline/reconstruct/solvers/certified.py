@@ -33,7 +33,7 @@ from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers.base import (CERTIFICATE_COST, AmplitudeCost, PoissonCost, PupilPhaseObjective,
                                                detector_amplitude)
-from pipeline.reconstruct.solvers.certificate import certify
+from pipeline.reconstruct.solvers.certificate import certify_gs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.raar import RAAR
 from pipeline.reconstruct.solvers.solver import Solver
@@ -111,9 +111,8 @@ class Certified(Solver):
             return best, spent
         refined, used = self._refine(one, best, evaluations)
         spent += used + CERTIFICATE_COST
-        cert = certify(Propagation(self.model, self.gs.fft), np.asarray(self.gs.pupil_amplitude),
-                       refined[None, None], one.flat(), self.gs.energy)
-        return (refined, spent) if float(cert.score[0, 0]) <= score else (best, spent)
+        cert = certify_gs(self.gs, refined[None], one)
+        return (refined, spent) if float(cert.score[0]) <= score else (best, spent)
 
     def _refine(self, one: Measurement, phase: np.ndarray, evaluations: int):
         """(phase, evaluations spent) of L-BFGS on the frame's likelihood from ``phase``."""

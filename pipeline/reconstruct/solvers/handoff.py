@@ -65,8 +65,8 @@ def refine(objective, h: int, budgets, candidates, memory: int) -> list[tuple[np
     first = np.asarray(candidates[0], np.float64)
     n_c = len(candidates)
     out: dict = {}
-    small = [e for e in evals if e < n_c] if n_c > 1 else [0] * (0 in evals)
-    for e in sorted(set(small)):          # too small to choose: from the first start, as a run of e alone
+    small = {e for e in evals if e == 0 or (n_c > 1 and e < n_c)}
+    for e in sorted(small):               # too small to choose: from the first start, as a run of e alone
         out[e] = (first, 0) if e == 0 else _lbfgs(objective, first, [e], memory)[e]
     rest = [e for e in evals if e not in out]
     if rest:

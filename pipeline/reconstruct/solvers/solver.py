@@ -16,8 +16,7 @@ import numpy as np
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement, as_measurement
 from pipeline.reconstruct.fill import fill_unlit
-from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.certificate import certify as certify_frames
+from pipeline.reconstruct.solvers.certificate import certify_gs
 from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, Solution, check_budgets
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.optics.sensor import check_square
@@ -108,10 +107,8 @@ class Solver:
         cost = np.asarray(cost, np.float64)
         cert = None
         if certify:
-            cert = certify_frames(Propagation(self.model, self.gs.fft), np.asarray(self.gs.pupil_amplitude),
-                                  phase, flat, self.gs.energy)
+            cert = certify_gs(self.gs, phase.reshape((len(b),) + lead + phase.shape[-2:]), meas)
             cost = cost + CERTIFICATE_COST
-            cert = cert.reshape((len(b),) + lead)
         p = self.model.n_pupil
         return Solution(phase=phase.reshape((len(b),) + lead + (p, p)), cost=cost.reshape((len(b),) + lead),
                         budgets=tuple(b), certificate=cert)
