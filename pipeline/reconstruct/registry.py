@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.reconstruct.fill import fill_unlit
 from pipeline.reconstruct.measurement import Measurement, as_measurement
 from pipeline.reconstruct.solvers import SOLVERS
 from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, gs_run_cost
@@ -271,7 +272,8 @@ def _run(system, base, measurement, budgets, modulated_images, gs_runs) -> Recon
         return _certified(system, base, measurement, b, _gs_wrapped(system, measurement, b, gs_runs))
     if base == "gs_unwrap":
         wrapped = _gs_wrapped(system, measurement, b, gs_runs)
-        return _certified(system, base, measurement, b, unwrap_phase(wrapped, system.pupil, system.unwrap))
+        unwrapped = fill_unlit(unwrap_phase(wrapped, system.pupil, system.unwrap), system.gs.inside)
+        return _certified(system, base, measurement, b, unwrapped)
     sol = system.solver(base).solve(measurement, list(b))
     return Reconstruction(base, b, phase=sol.phase, cost=sol.cost, certificate=sol.certificate)
 
