@@ -9,6 +9,8 @@ how far it moves between frames.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from pipeline.hcipy_import import hcipy as import_hcipy
@@ -178,3 +180,52 @@ def pupil_rms(phase: np.ndarray, pupil: np.ndarray) -> np.ndarray:
     w = np.asarray(pupil, dtype=float)
     p = remove_piston(phase, w)
     return np.sqrt(np.sum(p**2 * w, axis=(-2, -1)) / w.sum())
+
+
+def zernike_variances(noll, d_over_r0: float, l0_over_d: float = np.inf) -> np.ndarray:
+    """Variance [rad^2] of each Zernike coefficient (Noll's normalisation: unit rms over the pupil) of von
+    Kármán turbulence at ``D / r0`` and outer scale ``L0 / D`` (``inf``: Kolmogorov).
+
+    The phase spectrum ``0.023 r0^(-5/3) (k^2 + L0^-2)^(-11/6)`` against a mode
+    of radial order ``n``, whose transform is ``sqrt(n + 1) 2 J_{n+1}(pi D k) / (pi D k)``
+    (Noll 1976), integrated over the spatial frequencies::
+
+        <a_j^2> = 2 pi (n + 1) 0.023 pi^(5/3) (D/r0)^(5/3) int x (x^2 + x0^2)^(-11/6) (2 J_{n+1}(x) / x)^2 dx
+
+    with ``x0 = pi D / L0``: the same for every mode of one radial order.
+    Kolmogorov's tilt is 0.449 (D/r0)^(5/3) per axis; a finite outer scale
+    lowers the low orders most (tilt halves at L0 = 20 D). Piston (``n = 0``)
+    is infinite without an outer scale.
+    """
+    if not d_over_r0 > 0:
+        raise ValueError(f"d_over_r0: must be > 0, got {d_over_r0}")
+    if not l0_over_d > 0:
+        raise ValueError(f"l0_over_d: must be > 0, got {l0_over_d}")
+    from pipeline.basis.zernike import radial_order
+
+    n = radial_order(np.ravel(noll))
+    x0 = 0.0 if np.isinf(l0_over_d) else float(np.pi / l0_over_d)
+    per_order = {k: _order_variance(int(k), x0) for k in np.unique(n)}
+    return float(d_over_r0) ** (5 / 3) * np.array([per_order[k] for k in n]).reshape(np.shape(noll))
+
+
+@functools.lru_cache(maxsize=4096)
+def _order_variance(n: int, x0: float) -> float:
+    """``<a_j^2>`` of radial order ``n`` at ``D = r0`` (see :func:`zernike_variances`)."""
+    from scipy import integrate, special
+
+    if n == 0 and x0 == 0:
+        return np.inf
+
+    def f(x):
+        return x * (x * x + x0 * x0) ** (-11 / 6) * (2 * special.jv(n + 1, x) / x) ** 2 if x > 0 else (
+            0.0 if n > 0 else x * (x * x + x0 * x0) ** (-11 / 6))
+
+    # The Bessel function peaks near x ~ n and oscillates beyond: pieces of about a period up to top, relative
+    # tolerances (high orders' variances are ~1e-6 of tilt's); beyond, J^2 averages 1 / (pi x), so the tail is
+    # (4 / pi) int x^(-17/3) dx.
+    top = max(100.0, 10.0 * n)
+    edges = np.linspace(0.0, top, int(top / 4) + 1)
+    total = sum(integrate.quad(f, a, b, limit=200, epsabs=0, epsrel=1e-10)[0] for a, b in zip(edges[:-1], edges[1:]))
+    total += 4 / np.pi * top ** (-14 / 3) / (14 / 3)
+    return 2 * np.pi * (n + 1) * 0.023 * np.pi ** (5 / 3) * total

@@ -199,14 +199,17 @@ def _start_workers_early(cfg: DictConfig | None) -> None:
 
 
 #: ``python -m pipeline <command> key=value ...``: stages that read results (or the schemas), not Hydra runs.
-COMMANDS = {"report": ("results_dir", "readme", "publish", "compare"), "collect": ("results_dir",), "keys": ("out",)}
+COMMANDS = {"report": ("results_dir", "readme", "docs", "publish", "compare"), "collect": ("results_dir",),
+            "keys": ("out",)}
 #: The key a command cannot do without.
 REQUIRED = {"report": "results_dir", "collect": "results_dir"}
 #: What ``--help`` shows as each command key's value, and what each command does.
-_VALUES = {"results_dir": "PATH", "readme": "README.md", "publish": "DIR", "compare": "PATH2", "out": "PATH"}
+_VALUES = {"results_dir": "PATH", "readme": "README.md", "docs": "PAGE.md", "publish": "DIR", "compare": "PATH2",
+           "out": "PATH"}
 _WHAT = {
     "report": "report.html (one self-contained file) and report.md from what is stored under PATH (any depth); "
-              "readme= also rewrites the README's claims table, publish= copies report.md and its figures into DIR, "
+              "readme= also rewrites the README's claims table, docs= the generated tables of a page (docs/solvers.md's "
+              "'which solver when'), publish= copies report.md and its figures into DIR, "
               "compare= shows each claim's verdict beside its verdict in PATH2 (e.g. paper scale beside quick)",
     "collect": "a multirun's jobs (PATH: its multirun folder) combined into PATH/sweep.zarr, one dimension per "
                "swept key",
@@ -312,7 +315,8 @@ def _command(name: str, argv: list[str]) -> None:
             log.info("collected %s", out)
         else:
             html_path, md_path = build(root, Path(args["readme"]) if args.get("readme") else None,
-                                       Path(args["compare"]) if args.get("compare") else None)
+                                       Path(args["compare"]) if args.get("compare") else None,
+                                       Path(args["docs"]) if args.get("docs") else None)
             log.info("report: %s (open it in a browser: it is one self-contained file) and %s", html_path, md_path)
             if args.get("publish"):
                 log.info("published: %s (report.md and its PNG figures)", publish(root, Path(args["publish"])))

@@ -16,6 +16,7 @@ and caches them.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -31,15 +32,19 @@ from pipeline.optics.mask import build_mask, mask_payload
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
+from pipeline.reconstruct.crb import cramer_rao, fisher_information, image_jacobian
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers.certificate import model_floor
 from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
-from pipeline.reconstruct.solvers import build_solver
+from pipeline.reconstruct.solvers import SOLVERS, Solver, build_solver
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic
 
 UNWRAP_METHODS = ("wls", "wls_fast", "skimage", "none")
+#: The phases' rms [rad] at which :attr:`System.floor` calibrates the model's floor, and the screen's seed.
+FLOOR_RMS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0)
+FLOOR_SEED = 20_261_224
 DTYPES = {"complex64": np.complex64, "complex128": np.complex128}
 
 
@@ -94,17 +99,52 @@ class System:
     modulated_linear: LinearReconstructor | None = None
     analytic: ZernikeAnalytic | None = None      # the ZWFS's N'Diaye et al. formula (a zernike mask only)
     _solvers: dict = field(default_factory=dict, repr=False)
-    _floor: float | None = field(default=None, repr=False)
+    _floor: np.ndarray | None = field(default=None, repr=False)
+    _fisher: dict = field(default_factory=dict, repr=False)
 
     @property
-    def floor(self) -> float:
-        """The model's floor (:func:`~pipeline.reconstruct.solvers.certificate.model_floor`): the measuring
-        simulator's flat-wavefront image against the model's, as a bench calibrates it with its reference frame;
-        computed once."""
+    def floor(self) -> np.ndarray:
+        """The model's floor against the phase's rms (:func:`~pipeline.reconstruct.solvers.certificate.model_floor`),
+        (rms [rad], floor) pairs: the measuring simulator's image of known phases against the model's, as a
+        bench calibrates it with its reference frame and known shapes; computed once.
+
+        The phases: flat, and one von Kármán screen (D/r0 = 8 shape, fixed seed, on the modal basis: a phase
+        the model holds exactly) scaled to each of :data:`FLOOR_RMS`. The model's image is the one the
+        certificate compares with a frame: through GS's pupil amplitude (``system.pupil_edge``). A pyramid's
+        floor doubles from flat to 2 rad rms; a Zernike WFS's stays within 30 %.
+        """
         if self._floor is None:
-            ref = self.simulator.image(np.zeros((self.simulator.n_pupil,) * 2, np.float32))
-            self._floor = model_floor(ref, self.model.image(np.zeros(self.pupil.shape)))
+            a = self.gs.pupil_amplitude
+            a = np.asarray(a if self.gs.xp is np else self.gs.xp.asnumpy(a))
+            fine, truth = self.screens(8.0, [np.random.SeedSequence(FLOOR_SEED)], True)
+            k = 1.0 / float(np.sqrt(np.mean(truth[0][self.pupil > 0] ** 2)))
+            rows = []
+            for rms in FLOOR_RMS:
+                ref = self.simulator.image(fine[0] * np.float32(rms * k))
+                e = self.model.propagate(self.model.pupil_field(truth[0] * (rms * k), amplitude=a))
+                rows.append((rms, model_floor(ref, np.abs(e) ** 2)))
+            self._floor = np.asarray(rows)
         return self._floor
+
+    def crb(self, photons, phase_fine: np.ndarray | None = None) -> np.ndarray:
+        """Each mode's Cramér–Rao bound (n_photons, n_modes) [rad^2] for the simulator's Poisson frames.
+
+        Frames of ``photons`` photo-electrons (no read noise) of the fine-grid
+        ``phase_fine`` (None: flat), the bound on the modal coefficients of
+        :attr:`basis` (:mod:`pipeline.reconstruct.crb`), from the measuring
+        simulator's Fisher information: what made the frames, not the model.
+        The unit-flux Fisher matrix is kept per phase (a few: one Jacobian
+        costs ``n_modes`` propagations of the simulator).
+        """
+        key = None if phase_fine is None else hashlib.sha1(np.ascontiguousarray(phase_fine).tobytes()).hexdigest()
+        if key not in self._fisher:
+            phase = np.zeros((self.simulator.n_pupil,) * 2, np.float32) if phase_fine is None else phase_fine
+            jac = image_jacobian(self.simulator, self.basis_fine.modes, phase_fine)
+            if len(self._fisher) >= 4:
+                self._fisher.pop(next(iter(self._fisher)))
+            self._fisher[key] = fisher_information(jac, self.simulator.image(phase), 1.0)[0]
+        photons = np.atleast_1d(np.asarray(photons, float))
+        return cramer_rao(photons[:, None, None] * self._fisher[key])
 
     def noiseless(self, images: np.ndarray) -> Measurement:
         """The simulator's noiseless ``images`` (any scale) as a measurement, with the model's floor."""
@@ -117,9 +157,11 @@ class System:
 
     def solver(self, name: str, options: dict | None = None, unwrap: str | None = None):
         """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping
-        (or ``unwrap``) and modal basis, with ``options`` over its defaults; built once per (name, options,
-        unwrapping)."""
+        (or ``unwrap``) and modal basis, with ``options`` over its defaults (a turbulence prior's ``l0_over_d``:
+        the system's); built once per (name, options, unwrapping)."""
         unwrap = self.unwrap if unwrap is None else unwrap
+        if "l0_over_d" in SOLVERS.get(name, Solver).defaults:      # a turbulence prior: the system's outer scale
+            options = {"l0_over_d": self.l0_over_d, **(options or {})}
         key = (name, json.dumps(options or {}, sort_keys=True), unwrap)
         if key not in self._solvers:
             self._solvers[key] = build_solver(name, self.gs, unwrap=unwrap, basis=self.basis, options=options)

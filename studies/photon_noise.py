@@ -72,6 +72,14 @@ def variables(cfg) -> dict:
                                    description="variance of each modal coefficient over noise draws"),
         "noise_error": Variable(("case", "photons", "reconstructor"), units="rad",
                                 description="sqrt of the summed modal noise variances (rad rms over the modes)"),
+        "crb": Variable(("case", "photons", "mode"), units="rad2",
+                        description="Cramér–Rao bound of each modal coefficient: the least variance an unbiased "
+                        "estimator reaches from the simulator's Poisson frames at this flux (its Fisher "
+                        "information at the true phase; pipeline.reconstruct.crb)"),
+        "noise_over_crb": Variable(("case", "photons", "reconstructor"), units="1",
+                                   description="noise_variance summed over the modes over crb summed over them "
+                                   "(>= 1 for an unbiased estimator; the modulated PWFS's against the nPWFS's "
+                                   "bound, the study's mask)"),
         "bias_error": Variable(("case", "reconstructor"), units="rad",
                                description="noise-free modal error rms (the linear nPWFS's non-linearity offset)"),
     }
@@ -114,7 +122,9 @@ def compute(sys, cfg, region, seeds) -> dict:
     coeffs = _coefficients(sys, cfg, sys.counts(noisy), noisy_mod)             # (draw, reconstructor, mode)
     var = coeffs.var(axis=0, ddof=1)
     bias = _coefficients(sys, cfg, sys.noiseless(clean[None]), None if clean_mod is None else clean_mod[None])[0] - c
+    crb = sys.crb(photons, fine)[0]
     return {"noise_variance": var[None, None], "noise_error": np.sqrt(var.sum(-1))[None, None],
+            "crb": crb[None, None], "noise_over_crb": (var.sum(-1) / crb.sum())[None, None],
             "bias_error": np.sqrt((bias**2).sum(-1))[None]}
 
 
@@ -125,9 +135,15 @@ def _order(values: dict) -> list:
 def summary(ds) -> dict:
     ph = ds["photons"].values
     hi, lo = ph.max(), ph.min()
-    out = {"noise_error": {}, "ordering": {}, "bias_error": {}, "total_error": {}, "ordering_total": {}}
+    out = {"noise_error": {}, "ordering": {}, "bias_error": {}, "total_error": {}, "ordering_total": {},
+           "crb": {}, "noise_over_crb": {}}
     for case in ds["case"].values:
         ne = ds["noise_error"].sel(case=case)
+        out["crb"][str(case)] = {f"{p:g}": float(f"{float(ds['crb'].sel(case=case, photons=p).sum()):.4g}")
+                                 for p in ph}
+        out["noise_over_crb"][str(case)] = {
+            str(r): {f"{p:g}": round(float(ds["noise_over_crb"].sel(case=case, reconstructor=r, photons=p)), 3)
+                     for p in ph} for r in ds["reconstructor"].values}
         out["noise_error"][str(case)] = {str(r): {f"{p:g}": round(float(ne.sel(reconstructor=r, photons=p)), 5)
                                                   for p in ph} for r in ds["reconstructor"].values}
         at = {f: {str(r): float(ne.sel(reconstructor=r, photons=p)) for r in ds["reconstructor"].values}
@@ -157,6 +173,10 @@ def summary(ds) -> dict:
                           "noise_error": "sqrt(sum over modes of the coefficient variance over noise draws), rad",
                           "total_error": "sqrt(noise_error^2 + bias_error^2): the error against the true phase, rad",
                           "ordering_total": "reconstructors by total_error, smallest first",
+                          "crb": "Cramér–Rao bound summed over the modes, rad^2, per flux: the least modal noise "
+                                 "variance an unbiased reconstructor reaches (the simulator's Fisher information)",
+                          "noise_over_crb": "summed modal noise variance over crb (below 1 only for a biased "
+                                            "reconstructor; the modulated PWFS's against the nPWFS's bound)",
                           "low_order_noise": "flat wavefront, flux nearest 8000 photons: noise variance summed over "
                                              "Noll 2-11 (rad^2) and its fraction of the total"}
     out["paper"] = PAPER

@@ -100,6 +100,12 @@ def variables(cfg) -> dict:
         "noise_variance": Variable(("mask", "reconstructor", "photons"), units="rad2",
                                    description="flat wavefront with photon noise: variance over draws of each "
                                    "modal coefficient of the reconstructed phase, summed over the modes" + nan_note),
+        "crb": Variable(("mask", "photons"), units="rad2",
+                        description="Cramér–Rao bound on noise_variance at a flat wavefront: the least modal "
+                        "variance, summed over the modes, an unbiased estimator reaches from the simulator's Poisson "
+                        "frames (pipeline.reconstruct.crb)"),
+        "noise_over_crb": Variable(("mask", "reconstructor", "photons"), units="1",
+                                   description="noise_variance over crb (>= 1 for an unbiased estimator)" + nan_note),
     }
 
 
@@ -145,7 +151,9 @@ def compute(ctx, cfg, region, seeds) -> dict:
     if region["screen"].start == 0:
         out["measured_z19"] = _z19(sys, kind, names, a, n_iter)[None, :, None]
         if j == 0:
-            out["noise_variance"] = _noise(sys, kind, names, s, seeds.case.flat[0])[None]
+            noise = _noise(sys, kind, names, s, seeds.case.flat[0])
+            crb = sys.crb(np.asarray(s.photons, float)).sum(axis=-1)
+            out.update(noise_variance=noise[None], crb=crb[None], noise_over_crb=(noise / crb)[None])
     return out
 
 
@@ -189,10 +197,11 @@ def _mean_by_level(err):
 
 def summary(ds) -> dict:
     out = {"range": {}, "range_interior": {}, "gs_gain": {}, "z19_linear_range": {}, "noise_variance": {},
-           "mean_error": {}}
+           "noise_over_crb": {}, "crb": {}, "mean_error": {}}
     for kind in ds["mask"].values.tolist():
         d = ds.sel(mask=kind)
-        rows = {v: {} for v in ("range", "range_interior", "z19_linear_range", "noise_variance", "mean_error")}
+        rows = {v: {} for v in ("range", "range_interior", "z19_linear_range", "noise_variance", "noise_over_crb",
+                                "mean_error")}
         for r in ds["reconstructor"].values.tolist():
             e = d["error"].sel(reconstructor=r)
             if not np.any(np.isfinite(e.values)):
@@ -206,8 +215,11 @@ def summary(ds) -> dict:
                                                        d["measured_z19"].sel(reconstructor=r).values)
             rows["noise_variance"][r] = {f"{p:g}": float(f"{float(v):.4g}") for p, v in
                                          zip(ds["photons"].values, d["noise_variance"].sel(reconstructor=r).values)}
+            rows["noise_over_crb"][r] = {f"{p:g}": round(float(v), 3) for p, v in
+                                         zip(ds["photons"].values, d["noise_over_crb"].sel(reconstructor=r).values)}
         for v in rows:
             out[v][kind] = rows[v]
+        out["crb"][kind] = {f"{p:g}": float(f"{float(v):.4g}") for p, v in zip(ds["photons"].values, d["crb"].values)}
         gain = {}
         for base in ("linear", "analytic"):
             for which in ("range", "range_interior"):
@@ -221,6 +233,8 @@ def summary(ds) -> dict:
         "gs_gain": "range of gs_unwrap over the range of the linear (or analytic) reconstructor, same mask",
         "z19_linear_range": "largest A with |measured - a| <= 0.1 |a| for every tested |a| <= A",
         "noise_variance": "rad^2 at each flux (photons per frame), flat wavefront",
+        "crb": "Cramér–Rao bound on noise_variance, rad^2 at each flux: the least an unbiased estimator reaches",
+        "noise_over_crb": "noise_variance over crb at the same flux (the linear reconstructor: >= 1)",
     }
     out["paper"] = PAPER
     return out
@@ -235,7 +249,8 @@ def report_table(summary: dict) -> dict:
     """The report's table: per mask and reconstructor, the ranges, GS's gain, Z19's range and the noise."""
     fluxes = sorted({f for m in summary["noise_variance"].values() for r in m.values() for f in r}, key=float)
     header = (["mask", "reconstructor", "10 % range (rad rms)", "10 % range, interior", "GS + unwrap gain "
-               "(interior)", f"Z{Z19} linear range (rad)"] + [f"noise variance at {f} photons (rad²)" for f in fluxes])
+               "(interior)", f"Z{Z19} linear range (rad)"] + [f"noise variance at {f} photons (rad²)" for f in fluxes]
+              + [f"noise / CRB at {f} photons" for f in fluxes])
     rows = []
     for kind, by_rec in summary["range"].items():
         gain = summary["gs_gain"].get(kind, {})
@@ -247,7 +262,9 @@ def report_table(summary: dict) -> dict:
             noise = summary["noise_variance"][kind][r]
             rows.append([kind, r, f"{rng:g}", f"{summary['range_interior'][kind][r]:g}", g,
                          f"{summary['z19_linear_range'][kind][r]:g}"] + [f"{noise.get(f, float('nan')):.3g}"
-                                                                        for f in fluxes])
+                                                                        for f in fluxes]
+                        + [f"{summary.get('noise_over_crb', {}).get(kind, {}).get(r, {}).get(f, float('nan')):.3g}×"
+                           for f in fluxes])
     note = ("No verdicts: the paper makes no claim about these sensors (it applies GS to the nPWFS only and argues "
             "it holds for every Fourier-filtering WFS). For the 4-sided pyramid the paper's dynamic-range study "
             "reports GS + unwrap (25 it.) extending the linear 10 % range "

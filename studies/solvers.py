@@ -7,7 +7,10 @@ counted in iteration-equivalents (4 FFTs of the model = one GS iteration):
 von Kármán screens at several rms, measured by each mask's 4x finer binned
 simulator, reconstructed at every budget from one run per solver; and the
 noise each propagates on a screen at ``noise_rms`` at several fluxes, beside
-the linear reconstructor's. No paper claim is judged: the summary gives numbers.
+the linear reconstructor's and the Cramér–Rao bound. A mask may have its own
+amplitudes and noise screen (``mask_amplitudes``, ``mask_noise_rms``: the
+ZWFS's range is about ten times smaller than a pyramid's). No paper claim is
+judged: the summary gives numbers.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pipeline.config import StudyConfig
 from pipeline.figures import solvers as figures
 from pipeline.figures.common import threshold_range
 from pipeline.noise import photon_noise
+from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
 from pipeline.system import validate_system
@@ -44,12 +48,17 @@ class SolversConfig(StudyConfig):
     solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml", "certified"])
     budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # costs, iteration-equivalents
     amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # screens, rad rms
+    # per mask kind, its own amplitudes (rad rms) in place of study.amplitudes: the ZWFS's range is ~10x smaller
+    mask_amplitudes: Dict[str, List[float]] = field(
+        default_factory=lambda: {"zernike": [0.05, 0.1, 0.2, 0.3, 0.4, 0.5]})
     n_screens: int = 20             # screens per amplitude
     d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
     project_screens: bool = True    # project them on the modal basis (the linear reconstructor's space)
     photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])   # photons per frame, noise part
     noise_draws: int = 20           # photon-noise realisations per flux
     noise_rms: float = 0.75         # rad rms of the noise part's screen (the paper's turbulent case)
+    # per mask kind, its own noise_rms, rad rms (the ZWFS's: within its range)
+    mask_noise_rms: Dict[str, float] = field(default_factory=lambda: {"zernike": 0.2})
     noise_budget: int = 25          # iteration-equivalents of the noise part (the paper's 25 GS iterations)
     options: Dict[str, Any] = field(default_factory=dict)   # per solver: {gs_qn: {handoff: 20}, raar: {beta: 0.9}}
     batch_size: int = 2
@@ -73,9 +82,11 @@ def validate(cfg) -> None:
         raise ValueError(f"study.budgets: {str(exc).removeprefix('budget: ')}") from None
     if [int(b) for b in s.budgets] != budgets:
         raise ValueError(f"study.budgets: needs distinct increasing iteration-equivalents, got {list(s.budgets)}")
-    a = [float(v) for v in s.amplitudes]
-    if not a or min(a) <= 0 or len(set(a)) != len(a) or a != sorted(a):
-        raise ValueError("study.amplitudes: needs distinct increasing amplitudes > 0 (rad rms)")
+    _check_amplitudes(s.amplitudes, "study.amplitudes")
+    for kind, a in (s.get("mask_amplitudes") or {}).items():
+        if kind not in MASKS:
+            raise ValueError(f"study.mask_amplitudes.{kind}: unknown mask; choose from {sorted(MASKS)}")
+        _check_amplitudes(a, f"study.mask_amplitudes.{kind}")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
     if len(s.photons) < 1 or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
@@ -84,6 +95,11 @@ def validate(cfg) -> None:
         raise ValueError(f"study.noise_draws: must be >= 2 (a variance), got {s.noise_draws}")
     if not s.noise_rms >= 0:
         raise ValueError(f"study.noise_rms: must be >= 0 (rad rms), got {s.noise_rms}")
+    for kind, v in (s.get("mask_noise_rms") or {}).items():
+        if kind not in MASKS:
+            raise ValueError(f"study.mask_noise_rms.{kind}: unknown mask; choose from {sorted(MASKS)}")
+        if not float(v) >= 0:
+            raise ValueError(f"study.mask_noise_rms.{kind}: must be >= 0 (rad rms), got {v}")
     if int(s.noise_budget) != s.noise_budget or s.noise_budget < 1:
         raise ValueError(f"study.noise_budget: must be an integer >= 1, got {s.noise_budget}")
     # Options are checked by building each solver on a tiny model (a wrong name or value, in one line).
@@ -106,6 +122,25 @@ def _check_options(cfg) -> None:
             raise ValueError(f"study.options.{str(exc).removeprefix('solver.')}") from None
 
 
+def _check_amplitudes(values, key: str) -> None:
+    a = [float(v) for v in values] if values is not None else []
+    if not a or min(a) <= 0 or len(set(a)) != len(a) or a != sorted(a):
+        raise ValueError(f"{key}: needs distinct increasing amplitudes > 0 (rad rms)")
+
+
+def amplitudes_of(cfg, kind: str) -> list:
+    """The amplitudes (rad rms) mask ``kind`` is measured at: ``study.mask_amplitudes.<kind>``, else
+    ``study.amplitudes``."""
+    own = (cfg.study.get("mask_amplitudes") or {}).get(kind)
+    return [round(float(a), 6) for a in (cfg.study.amplitudes if own is None else own)]
+
+
+def noise_rms_of(cfg, kind: str) -> float:
+    """The noise part's screen rms (rad) for mask ``kind``: ``study.mask_noise_rms.<kind>``, else
+    ``study.noise_rms``."""
+    return float((cfg.study.get("mask_noise_rms") or {}).get(kind, cfg.study.noise_rms))
+
+
 def solver_options(cfg, name: str) -> dict:
     """``study.options.<name>`` as a plain dict (empty: the solver's defaults)."""
     o = cfg.study.options.get(name) if cfg.study.get("options") else None
@@ -118,7 +153,8 @@ def coords(cfg) -> dict:
     s = cfg.study
     return {"mask": np.asarray(list(s.masks)), "solver": np.asarray(list(s.solvers)),
             "budget": np.asarray(check_budgets(list(s.budgets)), np.int64),
-            "amplitude": np.round(np.asarray(list(s.amplitudes), float), 6),
+            # every mask's amplitudes; a mask's cases at another's are NaN
+            "amplitude": np.asarray(sorted({a for k in s.masks for a in amplitudes_of(cfg, str(k))}), float),
             "screen": np.arange(int(s.n_screens)), "photons": np.asarray(list(s.photons), float)}
 
 
@@ -140,12 +176,21 @@ def variables(cfg) -> dict:
                                         "(not reproducible: the machine's)", reproducible=False),
         "noise_variance": Variable(("mask", "solver", "photons"), units="rad2",
                                    description="variance over photon-noise draws of each modal coefficient of the "
-                                   "reconstructed phase (screen of noise_rms, noise_budget), summed over the modes"),
+                                   "reconstructed phase (screen of noise_rms or the mask's mask_noise_rms, noise_budget), "
+                                   "summed over the modes"),
         "bias": Variable(("mask", "solver", "photons"), units="rad",
                          description="rms over the modes of (mean over draws - true coefficient)"),
         "noise_variance_linear": Variable(("mask", "photons"), units="rad2",
                                           description="noise_variance of the linear reconstructor"),
         "bias_linear": Variable(("mask", "photons"), units="rad", description="bias of the linear reconstructor"),
+        "crb": Variable(("mask", "photons"), units="rad2",
+                        description="Cramér–Rao bound on noise_variance: the least modal variance, summed over the "
+                        "modes, an unbiased estimator reaches from the simulator's Poisson frames of the noise "
+                        "part's screen (pipeline.reconstruct.crb)"),
+        "noise_over_crb": Variable(("mask", "solver", "photons"), units="1",
+                                   description="noise_variance over crb (>= 1 for an unbiased estimator)"),
+        "noise_over_crb_linear": Variable(("mask", "photons"), units="1",
+                                          description="noise_variance_linear over crb"),
     }
 
 
@@ -165,6 +210,9 @@ def compute(ctx, cfg, region, seeds) -> dict:
     j = region["amplitude"].start
     a = float(coords(cfg)["amplitude"][j])
     budgets = check_budgets(list(s.budgets))
+    own = amplitudes_of(cfg, kind)
+    if a not in own:                                   # another mask's amplitude: nothing measured
+        return {}
     screen_seeds = list(seeds.shared["screen"].reshape(-1))
     fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens))
     scale = a / pupil_rms(truth, sys.pupil)
@@ -189,8 +237,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
         out["stagnated"][i] = sol.certificate.stagnated
     res = {k: v[None, :, :, None, :] for k, v in out.items()}
     res["seconds"] = seconds[None, :, None, :]
-    if region["screen"].start == 0 and j == 0:
-        res.update(_noise(sys, cfg, seeds.shared["noise"].flat[0]))
+    if region["screen"].start == 0 and a == own[0]:
+        res.update(_noise(sys, cfg, seeds.shared["noise"].flat[0], noise_rms_of(cfg, kind)))
     return res
 
 
@@ -199,13 +247,14 @@ def _child(seed: np.random.SeedSequence, i: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed.entropy, spawn_key=tuple(seed.spawn_key) + (i,))
 
 
-def _noise(sys, cfg, seed) -> dict:
-    """The noise part of one mask: variance and bias of the modal coefficients over photon-noise draws."""
+def _noise(sys, cfg, seed, rms: float) -> dict:
+    """The noise part of one mask: variance and bias of the modal coefficients over photon-noise draws of a
+    screen of ``rms`` rad."""
     s = cfg.study
     n_fine = sys.simulator.n_pupil
-    if s.noise_rms > 0:
+    if rms > 0:
         fine, truth = sys.screens(float(s.d_over_r0), [_child(seed, 0)], bool(s.project_screens))
-        k = float(s.noise_rms) / float(pupil_rms(truth, sys.pupil)[0])
+        k = rms / float(pupil_rms(truth, sys.pupil)[0])
         fine, truth = fine[0] * np.float32(k), truth[0] * k
     else:
         fine, truth = np.zeros((n_fine, n_fine), np.float32), np.zeros(sys.pupil.shape)
@@ -226,21 +275,23 @@ def _noise(sys, cfg, seed) -> dict:
         for i, name in enumerate(s.solvers):
             sol = _solve(sys, cfg, name, sys.counts(frames), [int(s.noise_budget)])
             var[i, f], bias[i, f] = stats(sys.basis.project(sol.phase[0]))
+    crb = sys.crb(np.asarray(s.photons, float), fine).sum(axis=-1)
     return {"noise_variance": var[None], "bias": bias[None], "noise_variance_linear": var_lin[None],
-            "bias_linear": bias_lin[None]}
+            "bias_linear": bias_lin[None], "crb": crb[None], "noise_over_crb": (var / crb)[None],
+            "noise_over_crb_linear": (var_lin / crb)[None]}
 
 
 # -- summary ------------------------------------------------------------------------------------
 
 def summary(ds) -> dict:
     budgets = [int(b) for b in ds["budget"].values]
-    amps = ds["amplitude"].values
     photons = [float(p) for p in ds["photons"].values]
     out = {k: {} for k in ("median_error_interior", "range_interior", "stagnation_fraction", "budget_to_match_gs",
-                           "noise_variance", "noise_ratio_to_linear", "bias", "mean_cost", "seconds_per_frame",
-                           "certificate")}
+                           "noise_variance", "noise_ratio_to_linear", "noise_over_crb", "crb", "bias", "mean_cost",
+                           "seconds_per_frame", "certificate")}
     for kind in ds["mask"].values.tolist():
-        d = ds.sel(mask=kind)
+        amps = figures.own_amplitudes(ds, kind)                       # the mask's own (study.mask_amplitudes)
+        d = ds.sel(mask=kind, amplitude=amps)
         e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
         best = e.sel(budget=budgets[-1]).min("solver")                 # per (amplitude, screen)
         gs_ref = (float(e.sel(solver="gs", budget=budgets[-1]).median()) if "gs" in d["solver"].values else None)
@@ -268,6 +319,7 @@ def summary(ds) -> dict:
             out["noise_variance"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, nv)}
             out["noise_ratio_to_linear"][kind][name] = {
                 f"{p:g}": (round(float(v / l), 3) if l > 0 else None) for p, v, l in zip(photons, nv, lin)}
+            out["noise_over_crb"][kind][name] = _per_flux(photons, d["noise_over_crb"].sel(solver=name).values, 3)
             out["bias"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in
                                       zip(photons, d["bias"].sel(solver=name).values)}
             out["mean_cost"][kind][name] = {str(b): round(float(d["cost"].sel(solver=name, budget=b).mean()), 2)
@@ -279,6 +331,8 @@ def summary(ds) -> dict:
         out["noise_variance"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in
                                                  zip(photons, d["noise_variance_linear"].values)}
         out["bias"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["bias_linear"].values)}
+        out["noise_over_crb"][kind]["linear"] = _per_flux(photons, d["noise_over_crb_linear"].values, 3)
+        out["crb"][kind] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["crb"].values)}
     out["definitions"] = {
         "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration",
         "median_error_interior": "median eps over screens on the eroded pupil, per budget and amplitude (rad rms)",
@@ -291,6 +345,10 @@ def summary(ds) -> dict:
         "noise_variance": "rad^2 at each flux (photons per frame), summed over the modes; linear: the linear "
                           "reconstructor's",
         "noise_ratio_to_linear": "noise_variance over the linear reconstructor's at the same flux",
+        "crb": "Cramér–Rao bound on noise_variance, rad^2 at each flux: the least an unbiased estimator reaches "
+               "(the simulator's Fisher information at the noise part's screen)",
+        "noise_over_crb": "noise_variance over crb at the same flux (below 1 only for a biased estimator: a prior, "
+                          "an iteration count); linear: the linear reconstructor's",
         "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
         "seconds_per_frame": "median wall time of one frame's run to every budget (this machine)",
         "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen): "
@@ -300,6 +358,10 @@ def summary(ds) -> dict:
     }
     out["paper"] = PAPER
     return out
+
+
+def _per_flux(photons, values, digits: int) -> dict:
+    return {f"{p:g}": (round(float(v), digits) if np.isfinite(v) else None) for p, v in zip(photons, values)}
 
 
 def verdicts(error_interior: np.ndarray, stagnated: np.ndarray) -> dict:
@@ -316,37 +378,110 @@ PAPER = {"claims": "none: the paper's conclusion names GS's cost and noise propa
                    "points to noise-robust phase retrieval"}
 
 
-def report_table(summary: dict) -> dict:
-    """The report's table: per mask and solver, median interior eps at each budget, range, stagnation, noise."""
+def report_table(summary: dict) -> list:
+    """The report's tables: per mask and solver, median interior eps at each budget, range, stagnation, noise
+    over the Cramér–Rao bound; then :func:`which_solver`."""
     first_mask = next(iter(summary["median_error_interior"].values()), {})
     first = next(iter(first_mask.values()), {})
     budgets = list(first)
     fluxes = sorted({f for m in summary["noise_ratio_to_linear"].values() for r in m.values() for f in r}, key=float)
+    to_crb = summary.get("noise_over_crb", {})
     header = (["mask", "solver"] + [f"median ε (interior) at {b}" for b in budgets]
               + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS",
                  f"flagged / missed / false at {budgets[-1]}" if budgets else "flagged / missed / false"]
-              + [f"noise / linear at {f} photons" for f in fluxes])
+              + [f"noise / CRB at {f} photons" for f in fluxes])
+
+    def crb_cells(kind, name):
+        r = to_crb.get(kind, {}).get(name, {})
+        return ["—" if r.get(f) is None else f"{r[f]:.3g}×" for f in fluxes]
+
     rows = []
     for kind, by in summary["median_error_interior"].items():
         for name, per_b in by.items():
             med = [np.median(list(per_b[b].values())) for b in budgets]
-            ratio = summary["noise_ratio_to_linear"][kind][name]
             match = summary["budget_to_match_gs"][kind][name]
             rows.append([kind, name] + [f"{m:.3g}" for m in med]
                         + [f"{summary['range_interior'][kind][name][budgets[-1]]:g}",
                            f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match),
                            _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(budgets[-1]))]
-                        + ["—" if ratio.get(f) is None else f"{ratio[f]:.3g}×" for f in fluxes])
+                        + crb_cells(kind, name))
+        rows.append([kind, "linear"] + ["—"] * (len(budgets) + 4) + crb_cells(kind, "linear"))
     note = ("No claim is judged: the paper has no solver beyond its GS. The certificate's column counts, at the "
             f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and "
             f"the solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
             "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
             "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
-            "median over every case reaches GS's at the largest budget; the noise ratio is the modal noise variance "
-            "over the linear reconstructor's at the same flux (screen of study.noise_rms, study.noise_budget "
-            "equivalents). See docs/solvers.md.")
-    return {"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows}
+            "median over every case reaches GS's at the largest budget; noise / CRB is the modal noise variance "
+            "over the Cramér–Rao bound at the same flux (screen of study.noise_rms or the mask's "
+            "study.mask_noise_rms, study.noise_budget equivalents; the linear reconstructor's row beside): 1 is the least an unbiased estimator reaches, "
+            "below 1 a bias (few iterations, a prior) buys. See docs/solvers.md.")
+    return [{"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows},
+            which_solver(summary)]
 
+
+
+#: The budget of the "tight budget" regime: the paper's 25 GS iterations (else the study's smallest budget).
+TIGHT_BUDGET = 25
+#: In the "low flux" regime a solver is a candidate when its bias is within this factor of the least.
+BIAS_SLACK = 2.0
+
+
+def which_solver(summary: dict) -> dict:
+    """'Which solver when': per mask and regime, the recommended solver (the best by the regime's measure) and
+    its number, with the runner-up, from the solvers study's summary (the report's second table, and
+    docs/solvers.md's block ``which-solver``, rewritten by ``report ... docs=docs/solvers.md``).
+
+    Regimes: small phase / large phase (the mask's smallest / largest amplitude, median interior eps at the
+    largest budget), tight budget (median over amplitudes of the median interior eps at TIGHT_BUDGET), low
+    flux (noise over the Cramér–Rao bound at the lowest flux, among the solvers and the linear reconstructor
+    whose bias there is within BIAS_SLACK of the least), every frame (the worst frame's interior eps at the
+    largest budget, among the solvers whose certificate missed no failed frame).
+    """
+    med = summary["median_error_interior"]
+    rows = []
+    for kind, by in med.items():
+        budgets = list(next(iter(by.values())))
+        last = budgets[-1]
+        tight = str(TIGHT_BUDGET) if str(TIGHT_BUDGET) in budgets else budgets[0]
+        amps = list(by[next(iter(by))][last])
+        regimes = [
+            (f"small phase ({amps[0]} rad rms)", f"median ε at {last}",
+             {n: v[last][amps[0]] for n, v in by.items()}),
+            (f"large phase ({amps[-1]} rad rms)", f"median ε at {last}",
+             {n: v[last][amps[-1]] for n, v in by.items()}),
+            (f"tight budget ({tight})", "median ε over amplitudes",
+             {n: float(np.median(list(v[tight].values()))) for n, v in by.items()}),
+        ]
+        to_crb, bias = summary.get("noise_over_crb", {}).get(kind, {}), summary.get("bias", {}).get(kind, {})
+        fluxes = sorted({f for r in to_crb.values() for f in r}, key=float)
+        if fluxes:
+            low = fluxes[0]
+            least = min(bias[n][low] for n in to_crb if bias.get(n, {}).get(low) is not None)
+            regimes.append((f"low flux ({float(low):g} photons)", "noise / CRB", {
+                n: r[low] for n, r in to_crb.items() if r.get(low) is not None
+                and bias.get(n, {}).get(low) is not None and bias[n][low] <= BIAS_SLACK * least}))
+        cert = summary.get("certificate", {}).get(kind, {})
+        if cert:
+            regimes.append(("every frame", f"worst ε at {last}, no failed frame missed", {
+                n: c[last]["worst"] for n, c in cert.items() if c.get(last) and c[last]["missed"] == 0}))
+        for regime, measure, values in regimes:
+            ranked = sorted(values.items(), key=lambda kv: kv[1])
+            best = ranked[0] if ranked else None
+            second = ranked[1] if len(ranked) > 1 else None
+            rows.append([kind, regime, measure, best[0] if best else "—", _num(best), second[0] if second else "—",
+                         _num(second)])
+    note = ("Generated from the solvers study's summary (not by hand). Each regime's measure is the study's: ε is "
+            "the interior ε over screens; noise / CRB the modal noise variance over the Cramér–Rao bound (the "
+            f"linear reconstructor a candidate too; only those whose bias is within {BIAS_SLACK:g}× the least); "
+            "'every frame' the worst frame of every amplitude and screen, among the solvers whose certificate "
+            "missed none of the failed frames. Lower is better in every row.")
+    return {"title": "Which solver when", "note": note, "block": "which-solver",
+            "header": ["mask", "regime", "measure", "recommended", "its number", "runner-up", "its number"],
+            "rows": rows}
+
+
+def _num(pair) -> str:
+    return "—" if pair is None else f"{pair[1]:.3g}"
 
 
 def _verdict_cell(v) -> str:

@@ -161,3 +161,43 @@ def test_frozen_flow_refuses_frames_past_its_periodic_layer():
         s(4)
     with pytest.raises(ValueError, match="wind_speed"):
         FrozenFlowScreen(32, 8.0, 25 / 8, 8.0, -1.0, 100.0)
+
+
+def test_zernike_variances_kolmogorov_closed_form_and_noll():
+    """Without an outer scale the integral has a closed form (Bessel's ``int x^-l J_v^2``, Gamma functions):
+    the quadrature agrees to 1e-5 up to radial order 30, and tilt is Noll's 0.449 (D/r0)^(5/3) (to 1 %)."""
+    from scipy.special import gamma
+
+    from pipeline.atmosphere import zernike_variances
+    from pipeline.basis.zernike import radial_order
+
+    noll = np.array([2, 4, 7, 11, 16, 56, 500])
+    got = zernike_variances(noll, 2.0)
+    lam = 14 / 3
+    for j, v in zip(noll, got):
+        n = int(radial_order(j))
+        nu = n + 1
+        bessel = gamma(lam) * gamma(nu + (1 - lam) / 2) / (2**lam * gamma((1 + lam) / 2) ** 2
+                                                              * gamma(nu + (1 + lam) / 2))
+        closed = 2 * np.pi * (n + 1) * 0.023 * np.pi ** (5 / 3) * 4 * bessel * 2.0 ** (5 / 3)
+        assert v == pytest.approx(closed, rel=1e-5), j
+    assert got[0] / 2.0 ** (5 / 3) == pytest.approx(0.449, rel=0.01)
+
+
+def test_zernike_variances_match_hcipy_screens():
+    """300 HCIpy von Karman screens (D/r0 = 4, L0 = 3.125 D) projected on the modes: each radial order's mean
+    coefficient variance is within [0.8, 1.1] of the integral's (0.88-0.98 measured: the finite screen's low
+    orders, and 300 draws' spread of 8 % / sqrt(n + 1)); the outer scale lowers tilt most."""
+    from pipeline.atmosphere import zernike_variances
+    from pipeline.basis.zernike import ZernikeBasis, radial_order
+    from pipeline.optics.pupil import circular_pupil
+
+    basis = ZernikeBasis(20, 32, pupil=circular_pupil(32))
+    c = np.array([basis.project(von_karman_screen(32, 4.0, 3.125, seed=s)) for s in range(300)])
+    theory = zernike_variances(basis.noll, 4.0, 3.125)
+    n = radial_order(basis.noll)
+    for k in range(1, 6):
+        assert 0.8 < c.var(axis=0)[n == k].mean() / theory[n == k].mean() < 1.1, k
+    kolmogorov = zernike_variances(basis.noll, 4.0)
+    assert np.all(theory < kolmogorov)
+    assert theory[0] / kolmogorov[0] < theory[-1] / kolmogorov[-1]

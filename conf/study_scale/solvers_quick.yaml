@@ -9,6 +9,8 @@ system:
 study:
   budgets: [5, 25, 100, 400]
   amplitudes: [0.5, 1.5, 2.5]
+  mask_amplitudes:
+    zernike: [0.1, 0.3, 0.5]
   n_screens: 3
   photons: [1.0e4, 1.0e8]
   noise_draws: 8

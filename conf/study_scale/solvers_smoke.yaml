@@ -13,3 +13,5 @@ study:
   noise_draws: 3
   noise_budget: 4
   batch_size: 2
+  mask_amplitudes:
+    zernike: [0.2]

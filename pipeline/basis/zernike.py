@@ -20,6 +20,18 @@ from pipeline.hcipy_import import hcipy as import_hcipy
 RCOND = 1e-6
 
 
+def radial_order(noll) -> np.ndarray:
+    """Radial order ``n`` of Noll indices ``j`` (>= 1): ``n (n + 1) / 2 < j <= (n + 1)(n + 2) / 2``."""
+    j = np.asarray(noll, dtype=np.int64)
+    n = np.ceil((-3 + np.sqrt(9 + 8 * (j - 1.0))) / 2).astype(np.int64)
+    n = np.maximum(n, 0)
+    # Guard the float square root at triangular numbers.
+    n -= ((n * (n + 1)) // 2 >= j).astype(np.int64)
+    n += (((n + 1) * (n + 2)) // 2 < j).astype(np.int64)
+    return n
+
+
+
 class ZernikeBasis:
     """Zernike modes on an ``n_px``-across pupil.
 

@@ -25,6 +25,9 @@ def versus_flux(ds, folder: Path) -> list[Path]:
             b = float(ds["bias_error"].sel(case=case, reconstructor=r))
             if b > 0:
                 ax.axhline(b, color=f"C{k}", ls=":", lw=1)
+        if "crb" in ds:
+            ax.loglog(ds["photons"].values, np.sqrt(ds["crb"].sel(case=case).sum("mode").values), "k--", lw=1,
+                      label="Cramér–Rao bound")
         ax.set_title(f"{case} wavefront (dotted: noise-free error)")
         ax.set_xlabel("photons in the frame")
         ax.set_ylabel("noise error (rad rms)")
@@ -41,6 +44,9 @@ def modal(ds, folder: Path) -> list[Path]:
     for k, r in enumerate(ds["reconstructor"].values):
         v = ds["noise_variance"].sel(case=ds["case"].values[0], photons=p, reconstructor=r).values
         ax.semilogy(modes, np.maximum(v, 1e-12), "-", lw=1, color=f"C{k}", label=LABELS.get(str(r), str(r)))
+    if "crb" in ds:
+        ax.semilogy(modes, ds["crb"].sel(case=ds["case"].values[0], photons=p).values, "k--", lw=1,
+                    label="Cramér–Rao bound")
     ax.set_xlabel("Noll index")
     ax.set_ylabel("noise variance (rad²)")
     ax.set_title(f"modal noise, {ds['case'].values[0]} wavefront, {p:g} photons")

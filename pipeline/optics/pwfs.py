@@ -185,6 +185,11 @@ class BinnedSensor:
         """The fine sensor's :meth:`~FourierFilterModel.image_derivative`, binned [per rad]."""
         return bin_image(self.sensor.image_derivative(direction), self.factor)
 
+    def image_jvp(self, directions: np.ndarray, phase: np.ndarray | None = None) -> np.ndarray:
+        """The fine sensor's :meth:`~FourierFilterModel.image_jvp` (fine-grid phase and directions), binned
+        [per rad]."""
+        return bin_image(self.sensor.image_jvp(directions, phase), self.factor)
+
 
 def seal_like_models(n_pupil: int = 106, q: float = 4.0, oversample: int = 4, separation: float = 1.2,
                      dtype=np.complex64, fft_backend: str = "auto", threads: int = 1):

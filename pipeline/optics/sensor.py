@@ -271,6 +271,38 @@ class FourierFilterModel:
         kernels().add_cross(out, e0, de)
         return out
 
+    def image_jvp(self, directions: np.ndarray, phase: np.ndarray | None = None) -> np.ndarray:
+        """``d image(phase + eps * d) / d eps`` at ``eps = 0`` for each direction ``d`` [per rad].
+
+        The image's Jacobian-vector products, shape (K, n_fft, n_fft) for
+        directions (K, n_pupil, n_pupil): ``2 Re(conj(E) dE)`` with ``E = D psi``,
+        ``psi = A exp(i phase)`` and ``dE = D(i psi d)`` (one propagation per
+        direction). ``phase=None`` is a flat wavefront: :meth:`image_derivative`.
+        """
+        directions = check_square(directions, self.n_pupil, "directions")
+        if phase is None:
+            return self.image_derivative(directions)
+        phase = check_square(phase, self.n_pupil)
+        if phase.ndim != 2:
+            raise ValueError(f"phase: expected one (n_pupil, n_pupil) phase, got shape {phase.shape}")
+        rd = self.real_dtype
+        psi = np.empty(phase.shape, self.dtype)
+        np.cos(phase, out=psi.real, dtype=rd)
+        np.sin(phase, out=psi.imag, dtype=rd)
+        psi *= self.pupil.astype(rd)
+        f = self.focal_of(psi.copy())
+        f *= self.mask_field
+        e = self.fft.inverse(f, out=f)
+        box = np.empty(directions.shape, self.dtype)       # i psi d
+        np.multiply(-psi.imag, directions, out=box.real, dtype=rd, casting="same_kind")
+        np.multiply(psi.real, directions, out=box.imag, dtype=rd, casting="same_kind")
+        f = self.focal_of(box)
+        f *= self.mask_field
+        de = self.fft.inverse(f, out=f)
+        out = np.zeros(de.shape, rd)
+        kernels().add_cross(out, e, de)
+        return out
+
     def image_vjp(self, phase: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """``d/dphi sum(weights * image(phase))`` [per rad], shape (..., n_pupil, n_pupil): the image's adjoint step.
 

@@ -47,10 +47,12 @@ class Measurement:
         The measured pixels (a camera smaller than the model's grid); elsewhere nothing is measured.
     read_noise : float
         Detector read noise [e- rms per pixel].
-    floor : float
-        The model's floor: the relative image residual (L2 over the support) that the reconstruction model
-        leaves on a frame it fits exactly in truth, measured at calibration (the reference frame against the
-        model's flat image). 0: a model without error.
+    floor : float, or sequence of (rms, floor) pairs
+        The model's floor (:func:`~pipeline.reconstruct.solvers.certificate.model_floor`): the image
+        difference the reconstruction model leaves on a frame whose phase it has exactly, measured at
+        calibration: on the reference frame (a float: the flat wavefront's, at every phase), or on frames
+        of known phases of increasing rms [rad] (pairs, rms increasing: a model's error grows with the
+        phase; :meth:`floor_at` interpolates, flat beyond the ends). 0: a model without error.
     """
 
     frames: np.ndarray
@@ -58,7 +60,7 @@ class Measurement:
     photons: np.ndarray | float | None = None
     support: np.ndarray | None = None
     read_noise: float = 0.0
-    floor: float = 0.0
+    floor: float | np.ndarray = 0.0
 
     def __post_init__(self):
         frames = np.asarray(self.frames)
@@ -96,8 +98,13 @@ class Measurement:
             raise ValueError("photons: must be > 0 photo-electrons per frame (numpy.inf: noiseless)")
         if not (np.isfinite(self.read_noise) and self.read_noise >= 0):
             raise ValueError(f"read_noise: must be >= 0 e- rms per pixel, got {self.read_noise}")
-        if not (np.isfinite(self.floor) and self.floor >= 0):
-            raise ValueError(f"floor: must be >= 0 (a relative image residual), got {self.floor}")
+        floor = np.atleast_2d(np.asarray(self.floor, np.float64))
+        if floor.shape == (1, 1):
+            floor = np.array([[0.0, floor[0, 0]]])
+        if (floor.ndim != 2 or floor.shape[1] != 2 or not np.all(np.isfinite(floor)) or np.any(floor < 0)
+                or np.any(np.diff(floor[:, 0]) <= 0)):
+            raise ValueError(f"floor: must be >= 0 (a relative image residual), or (rms, floor) pairs of "
+                             f"increasing rms, got {self.floor}")
         lit = frames if support is None else frames * support
         if np.any(lit.sum(axis=(-2, -1)) <= 0):
             raise ValueError("frames: a frame has no positive pixel" + (" on the support" if support is not None
@@ -106,18 +113,25 @@ class Measurement:
         object.__setattr__(self, "support", support)
         object.__setattr__(self, "photons", np.array(photons, np.float64))
         object.__setattr__(self, "read_noise", float(self.read_noise))
-        object.__setattr__(self, "floor", float(self.floor))
+        floor.flags.writeable = False
+        object.__setattr__(self, "floor", floor if floor.shape[0] > 1 else float(floor[0, 1]))
 
     # -- constructors -----------------------------------------------------------------------
     @classmethod
-    def noiseless(cls, frames, unit: str = "relative", support=None, floor: float = 0.0) -> "Measurement":
+    def noiseless(cls, frames, unit: str = "relative", support=None, floor=0.0) -> "Measurement":
         """Frames without noise (``photons = inf``)."""
         return cls(frames, unit, photons=np.inf, support=support, floor=floor)
 
     @classmethod
-    def counts(cls, frames, photons=None, support=None, read_noise: float = 0.0, floor: float = 0.0):
+    def counts(cls, frames, photons=None, support=None, read_noise: float = 0.0, floor=0.0):
         """Frames in photo-electrons."""
         return cls(frames, "photoelectrons", photons=photons, support=support, read_noise=read_noise, floor=floor)
+
+    def floor_at(self, rms) -> np.ndarray:
+        """The model's floor for phases of ``rms`` [rad]: the calibrated curve interpolated (see ``floor``)."""
+        if np.ndim(self.floor) == 0:
+            return np.full(np.shape(rms), float(self.floor))
+        return np.interp(rms, self.floor[:, 0], self.floor[:, 1])
 
     # -- views ----------------------------------------------------------------------------------
     @property

@@ -104,3 +104,33 @@ def test_a_converged_solver_on_noisy_frames_is_certified_by_the_noise_alone(hcip
     sol = build_solver("ml", gs, basis=basis).solve(meas, 100)
     assert not sol.certificate.stagnated.any()
     assert np.all(sol.certificate.score < 1.1)
+
+
+@pytest.mark.parametrize("kind", ["pyramid", "zernike"])
+def test_the_systems_floor_follows_the_phase_and_certifies_the_truth_at_every_amplitude(kind):
+    """The simulated system's floor is calibrated on known phases (flat to 3 rad rms): the truth of a frame at
+    any of those amplitudes (another screen than the calibration's) scores about 1 (0.8-1.3), where the flat
+    floor alone would give a right pyramid phase at 2 rad a score near 2 (a frame flagged for the model's
+    error, not the solver's)."""
+    from omegaconf import OmegaConf
+
+    from pipeline.atmosphere import pupil_rms
+    from pipeline.config import SystemConfig
+    from pipeline.reconstruct.solvers.certificate import certify_gs
+    from pipeline.system import FLOOR_RMS, build_system
+
+    cfg = OmegaConf.structured(SystemConfig)
+    cfg.pupil_px, cfg.oversample, cfg.n_modes, cfg.fft_backend = 32, 4, 40, "scipy"
+    cfg.mask.kind = kind
+    sys = build_system(cfg, with_linear=False)
+    curve = sys.floor
+    assert [r for r, _ in curve] == list(FLOOR_RMS) and np.all(curve[:, 1] > 0)
+    fine, truth = sys.screens(8.0, [np.random.SeedSequence(5)], True)
+    for rms in (0.25, 1.0, 2.0):
+        k = rms / float(pupil_rms(truth, sys.pupil)[0])
+        meas = sys.noiseless(sys.simulator.image(fine[0] * np.float32(k))[None])
+        score = float(certify_gs(sys.gs, (truth * k)[None].astype(np.float32), meas).score.ravel()[0])
+        assert 0.8 < score < 1.3, (rms, score)
+        if kind == "pyramid" and rms == 2.0:
+            flat = Measurement.noiseless(meas.frames, floor=float(curve[0, 1]))
+            assert float(certify_gs(sys.gs, (truth * k)[None].astype(np.float32), flat).score.ravel()[0]) > 1.5

@@ -117,3 +117,14 @@ def test_ml_refuses_no_frame_whose_flux_is_stated_and_needs_one_that_is(case):
     sol = build_solver("ml", gs, basis=basis).solve(Measurement(image / image.sum(), "relative", photons=np.inf),
                                                     100)
     assert relative_error(sol.phase[0], phase, model.pupil) <= 1e-3
+
+
+def test_floor_curve_is_interpolated_and_checked():
+    img = np.ones((8, 8))
+    m = Measurement.noiseless(img, floor=[[0.0, 0.02], [1.0, 0.04], [2.0, 0.05]])
+    np.testing.assert_allclose(m.floor_at([0.0, 0.5, 1.5, 9.0]), [0.02, 0.03, 0.045, 0.05])
+    assert Measurement.noiseless(img, floor=0.03).floor_at(2.0) == 0.03          # a float: every phase's
+    assert np.array_equal(m.flat().floor, m.floor) and np.array_equal(m.flat().frame(0).floor, m.floor)
+    for bad in ([[0.0, 0.02], [0.0, 0.03]], [[0.0, -0.1]], [[0.0, 0.1, 3.0]]):
+        with pytest.raises(ValueError, match="^floor: "):
+            Measurement.noiseless(img, floor=bad)

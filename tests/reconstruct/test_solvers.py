@@ -25,7 +25,7 @@ from pipeline.reconstruct.projectors import Propagation
 from pipeline.reconstruct.solvers.base import AmplitudeCost, PoissonCost, PupilPhaseObjective, detector_amplitude
 from pipeline.reconstruct.solvers.handoff import handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
-from pipeline.reconstruct.solvers.ml import _ModalObjective, kolmogorov_variances, radial_order
+from pipeline.reconstruct.solvers.ml import _ModalObjective, radial_order, turbulence_variances
 from pipeline.reconstruct.unwrap import unwrap_phase
 from tests.optics.hcipy_reference import HcipyPyramid, matching_mask
 
@@ -86,7 +86,7 @@ def test_modal_gradient_with_prior_matches_finite_differences(f64):
     img = model.image(basis.synthesize(rng.normal(size=20) * 0.2))
     obj = PupilPhaseObjective(Propagation(model, gs.fft), np.asarray(gs.pupil_amplitude),
                               PoissonCost(img * 1e4 / img.sum(), 1e4 / gs.energy))
-    modal = _ModalObjective(obj, basis.modes[:, obj.inside], 1 / kolmogorov_variances(basis.noll, 1.0))
+    modal = _ModalObjective(obj, basis.modes[:, obj.inside], 1 / turbulence_variances(basis.noll, 1.0))
     assert _fd_check(modal, rng.normal(size=20) * 0.1, rng) < 1e-4
 
 
@@ -322,8 +322,25 @@ def test_handoffs_share_runs():
 
 def test_radial_orders():
     assert radial_order(np.arange(1, 16)).tolist() == [0, 1, 1, 2, 2, 2, 3, 3, 3, 3, 4, 4, 4, 4, 4]
-    v = kolmogorov_variances(np.arange(2, 30), 2.0)
+    v = turbulence_variances(np.arange(2, 30), 2.0, 25.0)
     assert abs(v.sum() - 4.0) < 1e-12 and np.all(np.diff(v) <= 0)
+
+
+def test_ml_prior_scale_is_the_frames_or_given(crime):
+    """``prior_rms=None``: the prior's total variance is the start's coefficients' energy (at least
+    MIN_PRIOR_RMS squared: a flat frame's start holds only noise); a given prior_rms is used as it is."""
+    from pipeline.reconstruct.solvers.ml import MIN_PRIOR_RMS, prior_precision
+
+    model, gs, basis, phase = crime
+    noll = np.arange(2, 12)
+    c = np.zeros(10)
+    c[:2] = [0.3, 0.4]
+    shape = turbulence_variances(noll, 1.0, 25.0)
+    np.testing.assert_allclose(1 / prior_precision(noll, c, 1.0, None, 25.0), 0.25 * shape)
+    np.testing.assert_allclose(1 / prior_precision(noll, 0 * c, 2.0, None, 25.0), MIN_PRIOR_RMS**2 * shape / 2)
+    np.testing.assert_allclose(1 / prior_precision(noll, c, 1.0, 2.0, 25.0), 4.0 * shape)
+    with pytest.raises(ValueError, match=r"^solver\.ml\.l0_over_d: "):
+        build_solver("ml", gs, basis=basis, options={"l0_over_d": 0})
 
 
 @pytest.fixture(scope="module")
@@ -385,3 +402,60 @@ def test_refusals(crime):
         build_solver("raar", gs).solve(model.image(phase), 5)
     with pytest.raises(ValueError, match=r"^measurement.frames: "):
         build_solver("raar", gs).solve(Measurement.noiseless(np.ones((8, 8))), 5)
+
+
+# -- RAAR on a mask that is not unitary --------------------------------------------------------------
+
+def _area_dot(theta, diameter=1.06):
+    from pipeline.optics.mask import ZernikeDot
+
+    model = FourierFilterModel(circular_pupil(32), ZernikeDot(theta, diameter, "area"), 4, dtype=np.complex128,
+                               fft_backend="scipy")
+    return model, GerchbergSaxton(model)
+
+
+def test_raar_support_step_is_a_projection_through_the_area_dot_inverse():
+    """The area-sampled pi/2 dot passes |m| in [0.72, 1) on its rim's pixels: ``D P_A D^-1`` is still a
+    projection (idempotent: applied twice it moves nothing, to 1e-12 of the field), and its fixed points are the
+    fields a pupil of amplitude A makes (the model's own detector field is one)."""
+    model, gs = _area_dot(np.pi / 2)
+    power = np.abs(model.mask_field) ** 2
+    assert power.min() < 0.6 and power.min() > 0.5          # not unitary, above MASK_FLOOR**2
+    prop = Propagation(model, gs.fft)
+    from pipeline.reconstruct.projectors import AmplitudeConstraint
+    from pipeline.kernels import kernels
+
+    pupil_c = AmplitudeConstraint(gs.pupil_amplitude, kernels(), shape=(32, 32))
+
+    def p_s(x):
+        return prop.forward(pupil_c.project(prop.backward(x.copy()))).copy()
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(model.n_fft,) * 2) + 1j * rng.normal(size=(model.n_fft,) * 2)
+    once = p_s(x)
+    np.testing.assert_allclose(p_s(once), once, rtol=0, atol=1e-12 * np.abs(once).max())
+    e = model.detector_field(ZernikeBasis(10, 32, pupil=model.pupil).synthesize(rng.normal(0, 0.1, 10)))
+    np.testing.assert_allclose(p_s(e), e, rtol=0, atol=1e-12 * np.abs(e).max())
+
+
+def test_raar_recovers_the_area_dot_models_image():
+    """0.2 rad rms on the area-sampled dot, the model's own image (the algorithm's fixed point, not physics):
+    RAAR reaches eps < 1e-4 within 100 equivalents."""
+    model, gs = _area_dot(np.pi / 2)
+    basis = ZernikeBasis(30, 32, pupil=model.pupil)
+    c = np.random.default_rng(5).normal(size=30) / np.arange(2, 32)
+    phase = basis.synthesize(0.2 * c / np.sqrt(np.sum(c**2)))
+    sol = build_solver("raar", gs, unwrap="none").solve(Measurement.noiseless(model.image(phase)), [100],
+                                                      certify=False)
+    assert relative_error(sol.phase[0], phase, model.pupil) < 1e-4
+
+
+@pytest.mark.parametrize("name", ["raar", "certified"])
+def test_raar_is_refused_where_the_mask_inverse_is_floored(name):
+    """An area-sampled pi dot of 1.0 lambda/D: a rim pixel about half in the dot passes |1 - 1| / 2 ~ 0.04 of
+    the field, below MASK_FLOOR, where ``D^-1`` is no inverse: RAAR (and certified, which runs it) is refused in
+    one line."""
+    model, gs = _area_dot(np.pi, 1.0)
+    assert np.abs(model.mask_field).min() < 0.1
+    with pytest.raises(ValueError, match=r"^solver\.raar: the mask passes .* below MASK_FLOOR"):
+        build_solver(name, gs, basis=ZernikeBasis(5, 32, pupil=model.pupil))

@@ -31,6 +31,15 @@ def test_photon_noise(smoke_campaign, redraw):
     assert float(ds["bias_error"].sel(case="flat", reconstructor="linear")) < 1e-6
     assert float(ds["bias_error"].sel(case="turbulent", reconstructor="linear")) > 0.01
     assert set(s["ordering"]["flat"]) == {"high_flux", "low_flux"} and "paper" in s
+    # The Cramér-Rao bound: as 1 / photons without read noise, and the linear reconstructor (unbiased at a
+    # flat wavefront) above it and near it (1.2-1.3x on pyramids; the smoke run's 6 draws spread its
+    # summed variance by about sqrt(2/6) / sqrt(modes) ~ 10 %).
+    assert ds["crb"].dims == ("case", "photons", "mode")
+    crb = ds["crb"].sum("mode")
+    np.testing.assert_allclose(crb.sel(photons=1e3), 1e3 * crb.sel(photons=1e6), rtol=1e-6)
+    lin = ds["noise_over_crb"].sel(case="flat", reconstructor="linear").values
+    assert np.all(lin > 0.7) and np.all(lin < 2.0), lin
+    assert s["noise_over_crb"]["flat"]["linear"]["1e+06"] == pytest.approx(lin[-1], abs=1e-3)
     redraw("photon_noise")
 
 

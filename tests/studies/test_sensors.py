@@ -32,6 +32,12 @@ def test_dataset_contract(sensors_run):
         assert np.all(np.isfinite(v.sel(reconstructor=["linear", "gs", "gs_unwrap"]).values)), var
     low, high = ds["noise_variance"].sel(photons=1e4).values, ds["noise_variance"].sel(photons=1e6).values
     assert np.all((low > 30 * high) | np.isnan(low))          # variance ~ 1 / photons: 100x in theory
+    # The Cramér-Rao bound (float32 in the store): 1 / photons, and the linear reconstructor (unbiased at the flat wavefront)
+    # near it on every mask (1.2-1.3x measured; the smoke run's 3 draws spread the ratio by ~15 %).
+    assert ds["crb"].dims == ("mask", "photons") and ds["noise_over_crb"].dims == ds["noise_variance"].dims
+    np.testing.assert_allclose(ds["crb"].sel(photons=1e4), 100 * ds["crb"].sel(photons=1e6), rtol=1e-6)
+    lin = ds["noise_over_crb"].sel(reconstructor="linear").values
+    assert np.all(lin > 0.6) and np.all(lin < 2.5), lin
     # Z19 at 0.5 rad: every reconstructor of every mask measures it with the right sign, within 40 %
     z = ds["measured_z19"].sel(amplitude=0.5)
     assert np.all((np.abs(z - 0.5) < 0.2) | np.isnan(z)), z.values
@@ -43,6 +49,7 @@ def test_summary_and_report_table(sensors_run):
         assert set(s[key]) == {"pyramid", "pyramid3", "zernike"}, key
     assert "analytic" not in s["range"]["pyramid"] and "analytic" in s["range"]["zernike"]
     assert set(s["noise_variance"]["zernike"]["gs"]) == {"10000", "1e+06"}
+    assert set(s["noise_over_crb"]["zernike"]) == {"linear", "analytic", "gs", "gs_unwrap"}
     assert s["paper"]["pyramid_range_ratio_gs25_vs_linear"] == 3
     ds = xr.open_zarr(str(sensors_run / "data.zarr"), consolidated=store.CONSOLIDATED).load()
     levels, mean = _mean_by_level(ds["error"].sel(mask="zernike", reconstructor="gs_unwrap"))

@@ -10,7 +10,8 @@ length = 1 GS iteration, counted exactly), and a certificate of each frame
 (:mod:`~pipeline.reconstruct.solvers.certificate`), so solvers are compared
 at equal cost, never at equal iteration counts, and a frame that failed says
 so. Every solver works with every mask (they see the sensor only through its
-model).
+model), but ``raar`` and ``certified`` refuse a mask whose inverse would be
+floored (:data:`~pipeline.optics.sensor.MASK_FLOOR`: no projection there).
 
 =========  ==========================================  =========================  ==========
 name       method                                       variable                   unwrapped
@@ -18,9 +19,9 @@ name       method                                       variable                
 gs         the paper's GS                               wrapped pupil phase        yes
 gs_qn      GS, then L-BFGS on the amplitude cost        pupil-pixel phase          yes
 raar       RAAR (Luke 2005), pupil amplitude + modulus  detector field             yes
-ml         Poisson MAP, Kolmogorov prior, L-BFGS        modal coefficients         no
+ml         Poisson MAP, von Kármán prior, L-BFGS        modal coefficients         no
 certified  RAAR restarted where its certificate flags   detector field, then the   yes
-           it, then L-BFGS on the Poisson likelihood    pupil-pixel phase
+           it, then L-BFGS on the Poisson likelihood    modes or pupil pixels
 =========  ==========================================  =========================  ==========
 """
 

@@ -13,9 +13,12 @@ both on the model's intensity scale, over the measured pixels ``i``:
   (photons and read noise of the :class:`~pipeline.reconstruct.measurement.
   Measurement`; 0 for a noiseless frame);
 - ``floor``: the model's floor ``f``, measured at calibration
-  (:func:`model_floor`: the reference frame ``R`` against the model's flat
-  image ``M0``, ``f**2 = sum((R - M0)**2 / l) / sum(l)`` with ``l = max(R, M0,
-  L)`` the larger light, ``L`` = :data:`DARK_FRACTION` of the brightest pixel);
+  (:func:`model_floor`: a frame ``R`` of a known phase against the model's
+  image ``M0`` of it, ``f**2 = sum((R - M0)**2 / l) / sum(l)`` with ``l = max(R,
+  M0, L)`` the larger light, ``L`` = :data:`DARK_FRACTION` of the brightest
+  pixel): the reference frame's (flat), or a curve over the phase's rms
+  read at the returned phase's (:meth:`~pipeline.reconstruct.measurement.
+  Measurement.floor_at`);
 - ``score``: ``sqrt(mean((M - I)**2 / (var + f**2 l mean(l))))`` with
   ``l = max(M, I, L)``: each pixel's difference over what the noise and the
   model's floor allow there, so that a right phase scores about 1, or below
@@ -29,12 +32,13 @@ mean light: a dim pixel's share is its share of the light, not of the
 pixels); taking the larger of the model's and the frame's light forgives the
 faint light a simulator or a bench puts where the model puts none (halos,
 diffraction tails) as much as the converse. A right phase away from flat
-leaves somewhat more than the flat frame's floor (measured on the 4- and
-3-sided pyramids: scores up to 1.3, failed frames from 1.4 and 2.1 up; see
-docs/solvers.md); hence the limit. The flat frame's floor is not
-enough for a Zernike WFS, whose flat image is nearly uniform and whose
-model error grows with the phase: there a right phase scores up to 2.7 and
-is flagged. A phase that explains its frame as well as the model can is
+leaves more than the flat frame's floor: a model's error grows with the phase
+(a pyramid's doubles from flat to 2 rad rms, a Zernike WFS's stays within 30 %),
+hence the floor against the phase's rms that a simulated system calibrates
+(:attr:`pipeline.system.System.floor`): with it the right phases of the quick
+solvers study score at most 1.28 / 1.38 / 1.04 (4-sided, 3-sided pyramid,
+ZWFS), its failed frames from 1.73 / 1.77 up (docs/solvers.md); hence the limit.
+A phase that explains its frame as well as the model can is
 certified even when another phase explains it as well (a Zernike WFS beyond
 its range, a saturated pyramid): the certificate checks the data, not the
 uniqueness of the answer.
@@ -67,8 +71,8 @@ class Certificate:
         ``||M - I|| / ||I||`` over the measured pixels [1].
     noise : ndarray, float64, shape (n_budgets, ...)
         The part of ``residual`` the noise alone leaves [1].
-    floor : float
-        The model's floor the score allows for [1] (the measurement's).
+    floor : ndarray, float64, shape (n_budgets, ...)
+        The model's floor the score allows for [1]: the measurement's, at the returned phase's rms.
     score : ndarray, float64, shape (n_budgets, ...)
         Each pixel's difference over what the noise and the floor allow, rms [1]: ~1, or below, if right.
     stagnated : ndarray of bool, shape (n_budgets, ...)
@@ -77,12 +81,12 @@ class Certificate:
 
     residual: np.ndarray
     noise: np.ndarray
-    floor: float
+    floor: np.ndarray
     score: np.ndarray
     stagnated: np.ndarray
 
     def _map(self, f) -> "Certificate":
-        return Certificate(f(np.asarray(self.residual)), f(np.asarray(self.noise)), self.floor,
+        return Certificate(f(np.asarray(self.residual)), f(np.asarray(self.noise)), f(np.asarray(self.floor)),
                            f(np.asarray(self.score)), f(np.asarray(self.stagnated)))
 
     def reshape(self, shape) -> "Certificate":
@@ -148,15 +152,22 @@ def certify(propagation, pupil_amplitude: np.ndarray, phases: np.ndarray, measur
     a_dev = xp.asarray(a.astype(propagation.det.real.dtype))
     shape = phases.shape[:2]
     out = np.empty((3,) + shape)
+    floors = measurement.floor_at(phase_rms(phases, a > 0))
     for j in range(shape[0]):
         for f in range(shape[1]):
             ph = xp.asarray(np.asarray(phases[j, f], propagation.det.real.dtype))
             e = propagation.forward(a_dev * (xp.cos(ph) + 1j * xp.sin(ph)))
             image = host(xp.abs(e) ** 2)
             var = measurement.variance(image, energy, f)
-            out[:, j, f] = frame_certificate(image, on_model[f], var, measurement.floor, measurement.support)
-    return Certificate(residual=out[0], noise=out[1], floor=float(measurement.floor), score=out[2],
-                       stagnated=out[2] > SCORE_LIMIT)
+            out[:, j, f] = frame_certificate(image, on_model[f], var, floors[j, f], measurement.support)
+    return Certificate(residual=out[0], noise=out[1], floor=floors, score=out[2], stagnated=out[2] > SCORE_LIMIT)
+
+
+def phase_rms(phases: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """rms [rad] of phases (..., P, P) over the pixels ``inside``, piston removed: the scale a model's floor
+    is read at."""
+    v = np.asarray(phases, np.float64)[..., inside]
+    return np.sqrt(np.maximum(np.mean(v * v, axis=-1) - np.mean(v, axis=-1) ** 2, 0.0))
 
 
 def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
@@ -172,4 +183,5 @@ def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
         (phases.shape[0],) + lead)
 
 
-__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "certify_gs", "frame_certificate", "model_floor"]
+__all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "certify_gs", "frame_certificate",
+           "model_floor", "phase_rms"]

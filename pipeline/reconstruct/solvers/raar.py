@@ -6,7 +6,16 @@ Two constraint sets on the detector field ``x`` (N, N):
   (GS's step-4 projection; unmeasured pixels are left free);
 - ``S``: fields a pupil of amplitude ``A`` makes, ``P_S(x) = D P_A(D^H x)``
   with ``P_A(psi) = A psi / |psi|`` on the pupil box (GS's steps 2-3; ``D`` is
-  unitary, so this is the projection onto ``S``).
+  unitary, so this is the projection onto ``S``). A mask that is not unitary
+  (an area-sampled Zernike dot's rim passes ``|m| < 1`` on a few focal pixels)
+  goes back through ``D^-1`` (:func:`~pipeline.optics.sensor.mask_inverse`):
+  ``D P_A D^-1`` is then still a projection onto ``S`` (idempotent, the nearest
+  point in the norm ``||D^-1 x||``), as long as ``D^-1`` is the inverse, i.e.
+  ``|m| >= MASK_FLOOR`` everywhere; a mask below it (a pi-dot's rim, whose
+  sub-pixels' phasors cancel) is refused. The Euclidean projection, through the
+  unitary completion of ``m`` by the light it loses, was tried: it converges
+  more slowly (a 32-px area dot, model-made frames at 0.2 / 0.3 rad rms:
+  eps 0.006 / 0.18 at 400 equivalents, against < 1e-4 / 0.02 through ``D^-1``).
 
 RAAR iterates ``x <- beta/2 (R_S R_M + I) x + (1 - beta) P_M x`` with
 ``R = 2 P - I``, i.e. ``x <- beta (x + P_S(2 P_M x - x)) + (1 - 2 beta) P_M x``:
@@ -40,6 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.optics.sensor import MASK_FLOOR
 from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
 from pipeline.reconstruct.solvers.base import detector_amplitude
 from pipeline.reconstruct.solvers.solver import Solver
@@ -61,6 +71,11 @@ class RAAR(Solver):
             self._refuse("tolerance", "the modulus band must be >= 0 standard deviations")
         if int(o["polish"]) != o["polish"] or o["polish"] < 0:
             self._refuse("polish", "GS iterations after RAAR must be an integer >= 0")
+        least = float(np.sqrt(np.min(self.model.mask_field.real.astype(np.float64) ** 2
+                                     + self.model.mask_field.imag.astype(np.float64) ** 2)))
+        if least < MASK_FLOOR:
+            raise ValueError(f"solver.{self.name}: the mask passes {least:.3g} of the field on some focal pixel, "
+                             f"below MASK_FLOOR = {MASK_FLOOR}: D P_A D^-1 is no projection there; use gs or ml")
 
     def polish(self, budget: int) -> int:
         """GS iterations that end a run of ``budget`` equivalents."""
@@ -72,48 +87,23 @@ class RAAR(Solver):
         return budget - g if g else budget - 1
 
     def _solve(self, meas, budgets, starts):
-        m, gs = self.model, self.gs
-        n, p = m.n_fft, m.n_pupil
-        k, rd, xp = gs.kernels, m.real_dtype, gs.xp    # on GS's array module: NumPy, or CuPy with GS on the GPU
-        host = (lambda a: a) if xp is np else xp.asnumpy
-        beta = float(self.options["beta"])
-        prop = Propagation(m, gs.fft)
-        pupil_c = AmplitudeConstraint(gs.pupil_amplitude, k, shape=(p, p), xp=xp)    # GS's step 3
-        support = meas.support
-        frames = meas.for_gs(gs.energy)
-        amp = detector_amplitude(frames, gs.energy, rd, support)
-        gain = meas.gain(gs.energy)
         polish = [self.polish(b) for b in budgets]
         runs = [self.iterations(b) for b in budgets]
         order = np.argsort(runs, kind="stable")
-        y = xp.empty((n, n), m.dtype)
-        out = np.zeros((len(budgets), frames.shape[0], p, p), np.float32)
-        flat_phasor, flat_field = gs.flat_start()
-        for f in range(frames.shape[0]):
-            lo, hi = (xp.asarray(v) for v in self._band(amp[f], support, gain[f], meas.read_noise))
-            phasor = flat_phasor if starts is None else xp.asarray(np.exp(1j * starts[f]).astype(m.dtype))
-            x = (xp.asarray(amp[f]) * phasor).astype(m.dtype)
-            if support is not None:   # off the support the model's own field, as GS starts
-                x = xp.where(xp.asarray(support), x, xp.abs(flat_field) * phasor).astype(m.dtype)
-            done = 0
+        p = self.model.n_pupil
+        out = np.zeros((len(budgets), meas.frames.shape[0], p, p), np.float32)
+        for f in range(meas.frames.shape[0]):
+            run = self.begin(meas.frame(f), None if starts is None else starts[f])
             for i in order:
-                for _ in range(runs[i] - done):
-                    r = prop.det
-                    k.modulus_reflect(x, lo, hi, y, r)          # y = P_M x, r = R_M x
-                    box = prop.backward(r)                      # P_S(R_M x) = D P_A D^H (R_M x)
-                    k.relax(x, prop.forward(pupil_c.project(box)), y, beta)
-                done = max(done, runs[i])
-                r = prop.det
-                k.modulus_reflect(x, lo, hi, y, r)
-                if polish[i]:
-                    # From P_M x whole: off the support its own amplitude, not the flat wavefront's.
-                    out[i, f] = gs.reconstruct(frames[f], n_iter=polish[i], detector_support=support,
-                                               start=host(y) if support is not None else host(xp.angle(y)))
-                else:
-                    r[...] = y
-                    out[i, f] = host(gs.readout(prop.backward(r)))     # GS's readout: global phase removed
+                run.advance(runs[i] - run.iterations)
+                out[i, f] = run.estimate(polish[i])
         spent = np.asarray(budgets, float) - 0.5          # RAAR's iterations, then a GS run or a readout
         return self.unwrap(out), np.broadcast_to(spent[:, None], out.shape[:2])
+
+    def begin(self, one, start=None) -> "RaarRun":
+        """The iterate of a measurement of one frame ``one`` at GS's start (or the detector phase ``start``),
+        advanced and read on demand (:class:`RaarRun`)."""
+        return RaarRun(self, one, start)
 
     def _band(self, amp, sup, gain, read_noise):
         """``(lo, hi)``: the modulus band ``P_M`` projects into (the measured amplitude +- the tolerance)."""
@@ -130,4 +120,59 @@ class RAAR(Solver):
         return lo, hi
 
 
-__all__ = ["RAAR"]
+class RaarRun:
+    """One frame's RAAR iterate: :meth:`advance` it by iterations, read it at any point (:meth:`estimate`), then
+    advance it further; what ``raar`` does to every budget of one run, and what ``certified`` resumes.
+
+    Costs [iteration-equivalents]: an iteration is 1; an estimate ``polish - 1/2`` (its GS iterations, the last
+    without its propagation) or, without a polish, 1/2 (the readout's back-propagation). The iterate is left as
+    it was by an estimate.
+    """
+
+    def __init__(self, raar: RAAR, one, start=None):
+        m, gs = raar.model, raar.gs
+        n, p = m.n_fft, m.n_pupil
+        self.gs, self.k, self.xp = gs, gs.kernels, gs.xp   # on GS's array module: NumPy, or CuPy on the GPU
+        self.beta = float(raar.options["beta"])
+        self.prop = Propagation(m, gs.fft)
+        self.pupil_c = AmplitudeConstraint(gs.pupil_amplitude, self.k, shape=(p, p), xp=self.xp)   # GS's step 3
+        xp = self.xp
+        self.support = one.support
+        self.frame = one.for_gs(gs.energy)
+        amp = detector_amplitude(self.frame, gs.energy, m.real_dtype, self.support)
+        self.lo, self.hi = (xp.asarray(v) for v in raar._band(amp, self.support, float(one.gain(gs.energy)),
+                                                              one.read_noise))
+        flat_phasor, flat_field = gs.flat_start()
+        phasor = flat_phasor if start is None else xp.asarray(np.exp(1j * start).astype(m.dtype))
+        x = (xp.asarray(amp) * phasor).astype(m.dtype)
+        if self.support is not None:   # off the support the model's own field, as GS starts
+            x = xp.where(xp.asarray(self.support), x, xp.abs(flat_field) * phasor).astype(m.dtype)
+        self.x, self.y = x, xp.empty((n, n), m.dtype)
+        self.iterations = 0
+
+    def advance(self, n: int) -> None:
+        """``n`` RAAR iterations (``n`` equivalents)."""
+        k, prop, x, y = self.k, self.prop, self.x, self.y
+        for _ in range(int(n)):
+            r = prop.det
+            k.modulus_reflect(x, self.lo, self.hi, y, r)          # y = P_M x, r = R_M x
+            box = prop.backward(r)                                # P_S(R_M x) = D P_A D^H (R_M x)
+            k.relax(x, prop.forward(self.pupil_c.project(box)), y, self.beta)
+        self.iterations += int(max(n, 0))
+
+    def estimate(self, polish: int) -> np.ndarray:
+        """The wrapped pupil phase (P, P) of ``P_M x``: ``polish`` GS iterations from it, or (0) its readout."""
+        xp, gs = self.xp, self.gs
+        host = (lambda a: a) if xp is np else xp.asnumpy
+        r = self.prop.det
+        self.k.modulus_reflect(self.x, self.lo, self.hi, self.y, r)
+        if polish:
+            # From P_M x whole: off the support its own amplitude, not the flat wavefront's.
+            y = self.y
+            return gs.reconstruct(self.frame, n_iter=int(polish), detector_support=self.support,
+                                  start=host(y) if self.support is not None else host(xp.angle(y)))
+        r[...] = self.y
+        return host(gs.readout(self.prop.backward(r)))     # GS's readout: global phase removed
+
+
+__all__ = ["RAAR", "RaarRun"]
