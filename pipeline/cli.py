@@ -208,8 +208,8 @@ _VALUES = {"results_dir": "PATH", "readme": "README.md", "docs": "PAGE.md", "pub
            "out": "PATH"}
 _WHAT = {
     "report": "report.html (one self-contained file) and report.md from what is stored under PATH (any depth); "
-              "readme= also rewrites the README's claims table, docs= the generated tables of a page (docs/solvers.md's "
-              "'which solver when'), publish= copies report.md and its figures into DIR, "
+              "readme= also rewrites the README's claims table, docs= the generated tables of a page "
+              "(docs/solvers.md's 'which solver when'), publish= copies report.md and its figures into DIR, "
               "compare= shows each claim's verdict beside its verdict in PATH2 (e.g. paper scale beside quick)",
     "collect": "a multirun's jobs (PATH: its multirun folder) combined into PATH/sweep.zarr, one dimension per "
                "swept key",

@@ -176,8 +176,8 @@ def variables(cfg) -> dict:
                                         "(not reproducible: the machine's)", reproducible=False),
         "noise_variance": Variable(("mask", "solver", "photons"), units="rad2",
                                    description="variance over photon-noise draws of each modal coefficient of the "
-                                   "reconstructed phase (screen of noise_rms or the mask's mask_noise_rms, noise_budget), "
-                                   "summed over the modes"),
+                                   "reconstructed phase (screen of noise_rms or the mask's mask_noise_rms, "
+                                   "noise_budget), summed over the modes"),
         "bias": Variable(("mask", "solver", "photons"), units="rad",
                          description="rms over the modes of (mean over draws - true coefficient)"),
         "noise_variance_linear": Variable(("mask", "photons"), units="rad2",

@@ -32,8 +32,8 @@ def test_dataset_contract(sensors_run):
         assert np.all(np.isfinite(v.sel(reconstructor=["linear", "gs", "gs_unwrap"]).values)), var
     low, high = ds["noise_variance"].sel(photons=1e4).values, ds["noise_variance"].sel(photons=1e6).values
     assert np.all((low > 30 * high) | np.isnan(low))          # variance ~ 1 / photons: 100x in theory
-    # The Cramér-Rao bound (float32 in the store): 1 / photons, and the linear reconstructor (unbiased at the flat wavefront)
-    # near it on every mask (1.2-1.3x measured; the smoke run's 3 draws spread the ratio by ~15 %).
+    # The Cramér-Rao bound (float32 in the store): 1 / photons, and the linear reconstructor (unbiased at the flat
+    # wavefront) near it on every mask (1.2-1.3x measured; the smoke run's 3 draws spread the ratio by ~15 %).
     assert ds["crb"].dims == ("mask", "photons") and ds["noise_over_crb"].dims == ds["noise_variance"].dims
     np.testing.assert_allclose(ds["crb"].sel(photons=1e4), 100 * ds["crb"].sel(photons=1e6), rtol=1e-6)
     lin = ds["noise_over_crb"].sel(reconstructor="linear").values
