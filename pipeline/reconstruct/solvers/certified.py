@@ -29,9 +29,10 @@ Per frame, within a budget ``b`` (iteration-equivalents, every part counted):
    run is resumed to ``first * b`` (0.8 b), read with its polish and
    certified, and L-BFGS on the Poisson likelihood of the counts (read noise as
    a shifted Poisson) over the pupil pixels' phase refines it with the rest.
-   A refinement is kept where its certificate's score is no worse; a flagged
-   estimate is returned as it is (refined, it could fit its frame with the
-   wrong phase, and its certificate would vouch for it).
+   A refinement is kept where its certificate's score is no worse. A noisy
+   frame still flagged after the escape is not refined (refined, it could fit
+   its frame with the wrong phase, and its certificate would vouch for it): its
+   run is resumed to the whole budget, as a noiseless frame's.
 
 Its phase is continuous (RAAR's unwrapped), filled on unlit pixels as every
 solver's.
@@ -161,14 +162,16 @@ class Certified(Solver):
                 refined, used = self._refine_modal(one, c0, evaluations)
                 return self._kept(one, projected, float(cert.score[0]), refined, spent + used + CERTIFICATE_COST)
         # The kept run resumed: to the whole budget on a noiseless frame (no refinement: it would fit the model's
-        # own error), to first * b on a noisy one; read with RAAR's polish (its GS iterations, the last without
-        # its propagation: polish - 1/2) or its readout (1/2).
-        end = float(np.floor(o["first"] * budget)) if noisy else left
-        more = int(np.floor(end - spent - read - (CERTIFICATE_COST if noisy else 0)))
+        # own error) or a flagged one (no refinement from a flagged estimate: RAAR has it all), to first * b on a
+        # certified noisy one; read with RAAR's polish (its GS iterations, the last without its propagation:
+        # polish - 1/2) or its readout (1/2).
+        final = not noisy or flagged
+        end = left if final else float(np.floor(o["first"] * budget))
+        more = int(np.floor(end - spent - read - (0 if final else CERTIFICATE_COST)))
         if more >= 1 or (flagged and more >= 0):      # a flagged run is read again even unadvanced: polished
             best_run.advance(max(more, 0))
             spent += max(more, 0) + read
-            if not noisy:
+            if final:
                 return self.raar.unwrap(best_run.estimate(polish)[None])[0], spent
             best, cert = self._read(best_run, one, polish)
             spent += CERTIFICATE_COST
