@@ -183,6 +183,11 @@ def _factors(n: int) -> list[int]:
     return out + ([n] if n > 1 else [])
 
 
+def to_host(a, xp=np):
+    """``a`` as a NumPy array: itself where the array module ``xp`` is NumPy, copied off the device otherwise."""
+    return a if xp is np else xp.asnumpy(a)
+
+
 class FFT2:
     """Orthonormal 2-D FFT over the last two axes, and its pruned variants.
 

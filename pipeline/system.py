@@ -24,9 +24,9 @@ from typing import Callable
 
 import numpy as np
 
-from pipeline.atmosphere import von_karman_screen
+from pipeline.atmosphere import pupil_rms, von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length
+from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length, to_host
 from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
 from pipeline.optics.mask import build_mask, mask_payload
 from pipeline.optics.pupil import bin_image, circular_pupil, erode
@@ -114,10 +114,9 @@ class System:
         floor doubles from flat to 2 rad rms; a Zernike WFS's stays within 30 %.
         """
         if self._floor is None:
-            a = self.gs.pupil_amplitude
-            a = np.asarray(a if self.gs.xp is np else self.gs.xp.asnumpy(a))
+            a = to_host(self.gs.pupil_amplitude, self.gs.xp)
             fine, truth = self.screens(8.0, [np.random.SeedSequence(FLOOR_SEED)], True)
-            k = 1.0 / float(np.sqrt(np.mean(truth[0][self.pupil > 0] ** 2)))
+            k = 1.0 / float(pupil_rms(truth[0], self.pupil))
             rows = []
             for rms in FLOOR_RMS:
                 ref = self.simulator.image(fine[0] * np.float32(rms * k))

@@ -83,9 +83,7 @@ def validate(cfg) -> None:
     if [int(b) for b in s.budgets] != budgets:
         raise ValueError(f"study.budgets: needs distinct increasing iteration-equivalents, got {list(s.budgets)}")
     _check_amplitudes(s.amplitudes, "study.amplitudes")
-    for kind, a in (s.get("mask_amplitudes") or {}).items():
-        if kind not in MASKS:
-            raise ValueError(f"study.mask_amplitudes.{kind}: unknown mask; choose from {sorted(MASKS)}")
+    for kind, a in _per_mask(s, "mask_amplitudes").items():
         _check_amplitudes(a, f"study.mask_amplitudes.{kind}")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
@@ -95,9 +93,7 @@ def validate(cfg) -> None:
         raise ValueError(f"study.noise_draws: must be >= 2 (a variance), got {s.noise_draws}")
     if not s.noise_rms >= 0:
         raise ValueError(f"study.noise_rms: must be >= 0 (rad rms), got {s.noise_rms}")
-    for kind, v in (s.get("mask_noise_rms") or {}).items():
-        if kind not in MASKS:
-            raise ValueError(f"study.mask_noise_rms.{kind}: unknown mask; choose from {sorted(MASKS)}")
+    for kind, v in _per_mask(s, "mask_noise_rms").items():
         if not float(v) >= 0:
             raise ValueError(f"study.mask_noise_rms.{kind}: must be >= 0 (rad rms), got {v}")
     if int(s.noise_budget) != s.noise_budget or s.noise_budget < 1:
@@ -120,6 +116,15 @@ def _check_options(cfg) -> None:
             SOLVERS[name](gs, basis=basis, **solver_options(cfg, name))
         except ValueError as exc:
             raise ValueError(f"study.options.{str(exc).removeprefix('solver.')}") from None
+
+
+def _per_mask(s, key: str) -> dict:
+    """``study.<key>`` ({mask kind: value}), each kind a known mask (refused naming ``study.<key>.<kind>``)."""
+    out = dict(s.get(key) or {})
+    for kind in out:
+        if kind not in MASKS:
+            raise ValueError(f"study.{key}.{kind}: unknown mask; choose from {sorted(MASKS)}")
+    return out
 
 
 def _check_amplitudes(values, key: str) -> None:

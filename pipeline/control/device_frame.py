@@ -15,12 +15,9 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.control.controllers import GSController, LinearController
+from pipeline.fft import to_host
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.unwrap import pupil_links, pupil_regions, unwrap_phase
-
-
-def _host(xp, a) -> np.ndarray:
-    return a if xp is np else xp.asnumpy(a)
 
 
 class DeviceGSFrame:
@@ -71,7 +68,7 @@ class DeviceGSFrame:
     def frame(self, image: np.ndarray, n: int, start: np.ndarray | None = None) -> np.ndarray:
         """Commands (n_commands,) on the host of one frame at ``n`` GS iterations from ``start``."""
         wrapped = self.gs.reconstruct(image, n_iter=int(n), start=start)
-        return _host(self.xp, self._project(self._unwrapped(wrapped)))
+        return to_host(self._project(self._unwrapped(wrapped)), self.xp)
 
 
 class DeviceLinearFrame:
@@ -90,7 +87,7 @@ class DeviceLinearFrame:
         xp = self.xp
         flat = xp.asarray(image, dtype=np.float64).ravel()
         s = (flat if self._pixels is None else flat[self._pixels]) / flat.sum() - self._reference
-        return _host(xp, self._matrix @ s.astype(self._matrix.dtype))
+        return to_host(self._matrix @ s.astype(self._matrix.dtype), xp)
 
 
 __all__ = ["DeviceGSFrame", "DeviceLinearFrame"]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.fft import FFT2
+from pipeline.fft import FFT2, to_host
 from pipeline.kernels import NumpyKernels, kernels as _kernels
 from pipeline.optics.sensor import Sensor, check_square
 from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
@@ -240,7 +240,7 @@ class GerchbergSaxton:
             yb = prop.backward(det)                            # step 2 (only the pupil's box is computed)
             if it == record[k_rec]:
                 ph = self._phase(yb)
-                out[k_rec] = ph if xp is np else xp.asnumpy(ph)
+                out[k_rec] = to_host(ph, xp)
                 k_rec += 1
                 if it == last:
                     break
@@ -249,7 +249,7 @@ class GerchbergSaxton:
         out = out[0].reshape(lead + (p, p)) if n_iter is not None else out.reshape((len(record),) + lead + (p, p))
         if not return_start:
             return out
-        det_start = det_start if xp is np else xp.asnumpy(det_start)
+        det_start = to_host(det_start, xp)
         return out, det_start.astype(rd).reshape(lead + (n, n))
 
     def _frame_by_frame(self, images, n_iter, record_at, focal_amplitude, focal_support, detector_support, start,

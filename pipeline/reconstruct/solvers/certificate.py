@@ -50,6 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.atmosphere import pupil_rms
+from pipeline.fft import to_host
 from pipeline.reconstruct.projectors import Propagation
 
 #: A frame is flagged where its score exceeds this (about 1, or below, where the phase is right).
@@ -148,33 +150,25 @@ def certify(propagation, pupil_amplitude: np.ndarray, phases: np.ndarray, measur
     a = np.asarray(pupil_amplitude)
     on_model = measurement.on_model(energy)
     xp = propagation.fft.xp
-    host = (lambda x: x) if xp is np else xp.asnumpy
     a_dev = xp.asarray(a.astype(propagation.det.real.dtype))
     shape = phases.shape[:2]
     out = np.empty((3,) + shape)
-    floors = measurement.floor_at(phase_rms(phases, a > 0))
+    floors = measurement.floor_at(pupil_rms(phases, a > 0))
     for j in range(shape[0]):
         for f in range(shape[1]):
             ph = xp.asarray(np.asarray(phases[j, f], propagation.det.real.dtype))
             e = propagation.forward(a_dev * (xp.cos(ph) + 1j * xp.sin(ph)))
-            image = host(xp.abs(e) ** 2)
+            image = to_host(xp.abs(e) ** 2, xp)
             var = measurement.variance(image, energy, f)
             out[:, j, f] = frame_certificate(image, on_model[f], var, floors[j, f], measurement.support)
     return Certificate(residual=out[0], noise=out[1], floor=floors, score=out[2], stagnated=out[2] > SCORE_LIMIT)
-
-
-def phase_rms(phases: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """rms [rad] of phases (..., P, P) over the pixels ``inside``, piston removed: the scale a model's floor
-    is read at."""
-    v = np.asarray(phases, np.float64)[..., inside]
-    return np.sqrt(np.maximum(np.mean(v * v, axis=-1) - np.mean(v, axis=-1) ** 2, 0.0))
 
 
 def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
     """:func:`certify` through a :class:`~pipeline.reconstruct.gs.GerchbergSaxton`'s model, FFT plan and pupil
     amplitude: ``phases`` (n_budgets, ..., P, P) of ``measurement``'s frames (..., N, N), the certificate's arrays
     (n_budgets, ...)."""
-    a = gs.pupil_amplitude if gs.xp is np else gs.xp.asnumpy(gs.pupil_amplitude)
+    a = to_host(gs.pupil_amplitude, gs.xp)
     lead = measurement.lead
     p = gs.model.n_pupil
     phases = np.asarray(phases)
@@ -184,4 +178,4 @@ def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
 
 
 __all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "certify_gs", "frame_certificate",
-           "model_floor", "phase_rms"]
+           "model_floor"]

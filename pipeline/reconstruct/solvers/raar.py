@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.fft import to_host
 from pipeline.optics.sensor import MASK_FLOOR
 from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
 from pipeline.reconstruct.solvers.base import detector_amplitude
@@ -163,16 +164,15 @@ class RaarRun:
     def estimate(self, polish: int) -> np.ndarray:
         """The wrapped pupil phase (P, P) of ``P_M x``: ``polish`` GS iterations from it, or (0) its readout."""
         xp, gs = self.xp, self.gs
-        host = (lambda a: a) if xp is np else xp.asnumpy
         r = self.prop.det
         self.k.modulus_reflect(self.x, self.lo, self.hi, self.y, r)
         if polish:
             # From P_M x whole: off the support its own amplitude, not the flat wavefront's.
             y = self.y
             return gs.reconstruct(self.frame, n_iter=int(polish), detector_support=self.support,
-                                  start=host(y) if self.support is not None else host(xp.angle(y)))
+                                  start=to_host(y if self.support is not None else xp.angle(y), xp))
         r[...] = self.y
-        return host(gs.readout(self.prop.backward(r)))     # GS's readout: global phase removed
+        return to_host(gs.readout(self.prop.backward(r)), xp)     # GS's readout: global phase removed
 
 
 __all__ = ["RAAR", "RaarRun"]
