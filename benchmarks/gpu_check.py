@@ -139,20 +139,21 @@ def _loop_frame(model, gpu, cpu, p: int, sync, xp) -> dict:
     """Section 5: the closed-loop frame on the GPU (``gpu``'s GS, array module ``xp``) against the CPU
     controllers, and its rate."""
     from pipeline.atmosphere import scale_to_rms, von_karman_screen
-    from pipeline.control.controllers import GSController, LinearController
+    from pipeline.control.controllers import LinearController, SolverController
     from pipeline.control.device_frame import DeviceGSFrame, DeviceLinearFrame
     from pipeline.control.projection import CommandProjector
     from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
     from pipeline.reconstruct.linear import LinearReconstructor, interaction_columns
+    from pipeline.reconstruct.solvers import build_solver
 
     g = DMGeometry(n_across=32, pitch=1 / 24)
     dm = DeformableMirror(g, p, actuators_in_pupil(g))
-    ctrl = GSController(cpu, CommandProjector(dm, model.pupil), "wls_fast")
+    ctrl = SolverController(build_solver("gs", cpu, unwrap="wls_fast"), CommandProjector(dm, model.pupil))
     device = DeviceGSFrame(ctrl, gpu)
     image = model.image(scale_to_rms(von_karman_screen(p, 16.0, seed=3, pupil=model.pupil), model.pupil, 0.4))
     out, worst = {}, 0.0
     for k in (1, 2, 5, 25):
-        want = ctrl.frame(image, k)[0]
+        want = ctrl.frame(image, k).commands
         worst = max(worst, float(np.abs(device.frame(image, k) - want).max() / np.abs(want).max()))
         out[f"frame_hz_gpu_k{k}"] = 1.0 / _median_seconds(lambda k=k: device.frame(image, k), sync)
         out[f"frame_hz_cpu_k{k}"] = 1.0 / _median_seconds(lambda k=k: ctrl.frame(image, k), lambda: None, repeats=5)
@@ -160,7 +161,7 @@ def _loop_frame(model, gpu, cpu, p: int, sync, xp) -> dict:
         model.image(np.zeros((p, p))), interaction_columns(model, dm.influence_functions(), 0.05, "derivative"))
         .restricted(1e-6))
     lin_gpu = DeviceLinearFrame(lin, xp)
-    want = lin.frame(image)
+    want = lin.frame(image).commands
     lin_rel = float(np.abs(lin_gpu.frame(image) - want).max() / np.abs(want).max())
     out.update({"frame_relative_difference": worst, "frame_host_unwraps": device.host_unwraps,
                 "linear_relative_difference": lin_rel, "frame_agrees_to_1e-4": worst <= 1e-4 and lin_rel <= 1e-4,

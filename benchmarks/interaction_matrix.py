@@ -1,6 +1,6 @@
 """Interaction-matrix columns: the push-pull against its derivative limit, per sensor of the SEAL system.
 
-    python benchmarks/interaction_matrix.py [--modes 6] [--repeats 5]
+    python benchmarks/interaction_matrix.py [--modes 6] [--repeats 5] [--pupil 106]
 
 For the campaign's three matrix sensors (the 4x binned simulator, 1728² FFTs;
 the modulated PWFS, 432² with 152 points; the model, 432²), the median ms
@@ -27,8 +27,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", type=int, default=6)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--pupil", type=int, default=106, help="pixels across the model's pupil (SEAL: 106)")
     a = ap.parse_args()
     system = OmegaConf.structured(SystemConfig)
+    system.pupil_px = a.pupil
     system.n_modes = max(a.modes, 10)
     s = build_sensors(system, with_modulated=True)
     sensors = {"simulator": (s.simulator, s.basis_fine.modes), "modulated": (s.modulated, s.modulated_basis.modes),

@@ -36,7 +36,7 @@ import argparse
 import numpy as np
 
 from pipeline.atmosphere import FrozenFlowScreen
-from pipeline.control.controllers import GSController, SolverController
+from pipeline.control.controllers import SolverController
 from pipeline.control.loop import run_loop
 from pipeline.control.projection import CommandProjector
 from pipeline.fft import resolve_backend
@@ -69,13 +69,13 @@ def loop_frames(model, gs, dm, projector, d_over_r0: float, n_steps: int = 60, k
     """(wrapped GS phases, detector frames) of the last ``keep`` frames of a short GS loop on frozen flow."""
     captured = []
 
-    class Capture(GSController):
-        def frame(self, image, n, start=None, **kw):
-            captured.append((self.gs.reconstruct(image, n_iter=int(n), start=start), image))
-            return super().frame(image, n, start, **kw)
+    class Capture(SolverController):
+        def frame(self, image, n, start=None, *args, **kw):
+            captured.append((self.solver.gs.reconstruct(image, n_iter=int(n), start=start), image))
+            return super().frame(image, n, start, *args, **kw)
 
     screen = FrozenFlowScreen(model.n_pupil, d_over_r0, 1 / 3, 8.0, 30.0, 1000.0, seed=1, pupil=model.pupil)
-    ctrl = Capture(gs, projector, "wls_fast", schedule=(25,) * 10 + (5,), warm="predicted")
+    ctrl = Capture(build_solver("gs", gs, unwrap="wls_fast"), projector, schedule=(25,) * 10 + (5,), warm="predicted")
     run_loop(screen, dm, model, ctrl, n_steps, 0.5, lambda r: {})
     return [c[0] for c in captured[-keep:]], [c[1] for c in captured[-keep:]]
 

@@ -40,6 +40,14 @@ def photon_noise(image: np.ndarray, photons: float, rng: np.random.Generator,
     return frames
 
 
+def noisy_draws(image: np.ndarray, photons: float, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """``draws`` photon-noise frames (draws, H, W) [photo-electrons] of one noise-free ``image`` at ``photons`` a
+    frame: what a reconstructor's propagated noise is measured on (:func:`pipeline.reconstruct.metrics.
+    modal_noise`); the same draws as ``draws`` calls of :func:`photon_noise` in turn."""
+    image = np.asarray(image)
+    return photon_noise(np.broadcast_to(image, (int(draws),) + image.shape), float(photons), rng)
+
+
 class NoisySensor:
     """A sensor whose frames carry photon (and read) noise: ``photons`` per frame.
 

@@ -8,11 +8,15 @@ configuration alike; compare numbers from one run only (ratios).
 from __future__ import annotations
 
 import json
+import platform
+import subprocess
+import sys
 import time
 
 import numpy as np
 import scipy.fft
 
+from pipeline import kernels as gs_kernels
 from pipeline.fft import available_backends, fft_length
 from pipeline.optics.mask import build_mask
 from pipeline.optics.pupil import circular_pupil
@@ -21,6 +25,12 @@ from pipeline.reconstruct.gs import GerchbergSaxton
 
 #: FFT libraries the table times (more than the models run: numpy is the paper's, pyfftw FFTW's).
 FFT_LIBRARIES = ("numpy", "scipy", "ducc0", "mkl_fft", "pyfftw")
+#: The GS implementations timed: the paper's NumPy GS, the pipeline's at each FFT length policy.
+GS_IMPLS = ("naive_numpy_complex128", "pipeline", "pipeline_exact")
+#: ``system.fft_size`` of the pipeline and pipeline_exact GS.
+GS_POLICIES = ("fast", "exact")
+#: The GS iteration's elementwise steps (:mod:`pipeline.kernels`).
+GS_KERNELS = ("numba", "numpy")
 
 
 # -- the paper's implementation style, kept as the baseline ----------------------
@@ -135,3 +145,74 @@ def throughput_worker(p: int, seconds: float, threads: int, batch: int, backend:
         gs.reconstruct(images, n_iter=10)
         n += 10 * batch
     print(n / (time.perf_counter() - t0))
+
+
+def time_gs_table(p: int, q: float, mask: dict, iterations: int, repeats: int, batches: list,
+                  backends: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Median ms of one GS iteration, interleaved: (impl, batch, threads) of :data:`GS_IMPLS` (the pipeline's on
+    ``backends[impl]``, the FFT library its length runs on) and (policy, backend, kernels) of one frame, one
+    thread, on every installed library and kernel set (NaN: not installed). ``p`` px across the pupil, ``q``
+    samples per lambda/D, ``mask`` a ``system.mask`` mapping, ``iterations`` per sample."""
+    k = int(iterations)
+    phase = np.random.default_rng(1).normal(size=(max(batches), p, p)) * 0.3
+    runs = {}
+    for t_i, threads in enumerate((1, 2)):
+        for impl, policy in zip(GS_IMPLS[1:], GS_POLICIES):
+            model = timing_model(p, q, mask, policy, threads, backend=backends[impl])
+            gs = GerchbergSaxton(model)
+            images = model.image(phase)
+            for b_i, b in enumerate(batches):
+                runs[("impl", GS_IMPLS.index(impl), b_i, t_i)] = (
+                    lambda g=gs, im=images[:b]: g.reconstruct(im, n_iter=k))
+    for i, policy in enumerate(GS_POLICIES):
+        for j, backend in enumerate(FFT_LIBRARIES):
+            if backend not in available_backends():
+                continue
+            model = timing_model(p, q, mask, policy, 1, backend=backend)
+            image = model.image(phase[0])
+            for m, name in enumerate(GS_KERNELS):
+                if name in gs_kernels.available():
+                    gs = GerchbergSaxton(model, kernels=name)
+                    runs[("backend", i, j, m)] = (lambda g=gs, im=image: g.reconstruct(im, n_iter=k))
+    exact = timing_model(p, q, mask, "exact", 1, np.complex128)
+    image0 = exact.image(phase[0])
+    runs[("impl", 0, list(batches).index(1) if 1 in batches else 0, 0)] = \
+        lambda: naive_gs(image0, exact.pupil, exact.mask_field, k)
+    by_impl = np.full((len(GS_IMPLS), len(batches), 2), np.nan)
+    by_backend = np.full((len(GS_POLICIES), len(FFT_LIBRARIES), len(GS_KERNELS)), np.nan)
+    for key, ms in time_calls(runs, int(repeats), per_call=k).items():
+        (by_impl if key[0] == "impl" else by_backend)[key[1:]] = ms
+    return by_impl, by_backend
+
+
+def _spawn(p, seconds, threads, batch, backend, q, mask):
+    code = (f"from pipeline.timers import throughput_worker; "
+            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r}, {q!r}, {json.dumps(mask)!r})")
+    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+
+
+def measure_throughput(p: int, seconds: float, backend: str, q: float, mask: dict) -> np.ndarray:
+    """Measurement-iterations per second of GS (``p``, ``q``, ``mask`` as :func:`time_gs_table`), each rate over
+    ``seconds`` in child processes: one process, two processes, two threads (batch 1 and 8)."""
+    def rate(procs):
+        return sum(float(proc.communicate()[0].strip().splitlines()[-1]) for proc in procs)
+
+    def spawn(threads, batch):
+        return _spawn(p, seconds, threads, batch, backend, q, mask)
+
+    one = rate([spawn(1, 1)])
+    two_workers = rate([spawn(1, 1), spawn(1, 1)])
+    two_threads = rate([spawn(2, 1)])
+    two_threads_b8 = rate([spawn(2, 8)])
+    return np.array([one, two_workers, two_threads, two_threads_b8])
+
+
+def cpu_model() -> str:
+    """This machine's CPU, as ``/proc/cpuinfo`` names it."""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"

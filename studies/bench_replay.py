@@ -37,13 +37,15 @@ from pipeline.config import StudyConfig
 from pipeline.fft import fft_length
 from studies.fft_plan import study_hooks
 from pipeline.figures import bench_replay as figures
+from pipeline.figures.common import FAILED, SOLVED
 from pipeline.optics.pupil import erode
 from pipeline.reconstruct.linear import LinearReconstructor, interaction_chunk
 from pipeline.reconstruct.metrics import linear_range
 from pipeline.reconstruct.registry import SOLVER_NAMES, check_names
-from pipeline.report import claims as C
 from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
-from studies.common import CERTIFICATE_DESCRIPTION, FAILED, SOLVED, STAGNATED_DESCRIPTION
+from pipeline.claims.bench_replay import CLAIMS, PAPER
+from pipeline.figures.bench_replay import solvers_table
+from studies.common import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
 
 CALIBRATION = "calibration"
 log = logging.getLogger(__name__)
@@ -569,94 +571,6 @@ def summary(tree) -> dict:
     }
     out["paper"] = PAPER
     return out
-
-
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"model_from": "4 pupil frames (tip/tilt)",
-    "simulated_image_of_the_reconstruction_matches_the_measured_one": True,
-    "gs_dynamic_range_larger_than_linear_on_the_bench": True,
-    "gs_200_and_2000_iterations_highly_similar_on_the_bench": True}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _bench_image_matches(s):
-    sets = C.get(s, "sets")
-    res = {k: C.get(v, "image_residual") for k, v in sets.items() if "image_residual" in v}
-    if not res:
-        raise C.Missing("sets/*/image_residual")
-    best = min(res.values())
-    text = ", ".join(f"{k} {C.fmt(v)}" for k, v in res.items())
-    return C.banded(best, 0.1, 0.2), f"image residual (relative L2): {text}"
-
-
-def _bench_range(s):
-    lr = C.get(s, "sets", "z19", "linear_range")
-    g, lin = C.get(lr, "gs"), C.get(lr, "linear")
-    return (C.REPRODUCED if g >= 2 * lin else C.WITHIN if g > lin else C.NOT_REPRODUCED), (
-        f"Z19 range GS + unwrap {C.fmt(g)} rad, linear {C.fmt(lin)} rad")
-
-
-def _bench_200_vs_2000(s):
-    rows, worst = [], 0.0
-    for name, v in C.get(s, "sets").items():
-        it = v.get("error_gs_iter") or {}
-        if "200" in it and "2000" in it:
-            worst = max(worst, abs(it["200"] - it["2000"]))
-            rows.append(f"{name} {C.fmt(it['200'])} vs {C.fmt(it['2000'])}")
-    if not rows:
-        raise C.Missing("sets/*/error_gs_iter/200,2000")
-    return C.banded(worst, 0.02, 0.05), "ε at 200 vs 2000 it.: " + ", ".join(rows)
-
-
-def _pyramid_only(judge):
-    """The paper's bench is a 4-sided pyramid's: another sensor's recording does not judge its claims."""
-    def on_a_pyramid(s):
-        sensor = s.get("sensor", "pyramid")
-        if sensor != "pyramid":
-            return C.NOT_RUN, f"the recording is a {sensor}'s (the paper's claims are a 4-sided pyramid's)"
-        return judge(s)
-    return on_a_pyramid
-
-
-CLAIMS = (
-    C.Claim("bench_replay", "the model calibrated from 4 pupil frames reproduces the measured images",
-            "the simulated image of the reconstruction matches the measured one",
-            "✔ best set's relative L2 ≤ 0.1, ≈ ≤ 0.2", _pyramid_only(_bench_image_matches)),
-    C.Claim("bench_replay", "GS's dynamic range is larger than the linear reconstructor's on the bench",
-            "larger", "✔ at least 2× (Z19), ≈ larger", _pyramid_only(_bench_range)),
-    C.Claim("bench_replay", "200 and 2000 GS iterations give highly similar results on the bench",
-            "highly similar", "✔ |Δε| ≤ 0.02 on every set, ≈ ≤ 0.05", _pyramid_only(_bench_200_vs_2000)),
-)
-
-
-def solvers_table(summary: dict) -> dict | None:
-    """The report's table beyond the paper: per screen set, GS and each replayed solver's median error at each of
-    ``study.record_at`` (iteration-equivalents); None without solvers."""
-    rows, budgets = [], None
-    for name, s in summary.get("sets", {}).items():
-        if s.get("kind") != "phase" or "error_gs_iter" not in s:
-            continue
-        solvers = [k[len("error_"):-len("_iter")] for k in s
-                   if k.startswith("error_") and k.endswith("_iter") and k not in ("error_gs_iter", "error_fgs_iter")]
-        if not solvers:
-            continue
-        budgets = list(s["error_gs_iter"])
-        for sv in ["gs", *solvers]:
-            e = s[f"error_{sv}_iter"]
-            rows.append([name, sv] + ["—" if e.get(b) is None else f"{e[b]:.3g}" for b in budgets])
-    if not rows:
-        return None
-    sensor = summary.get("sensor", "pyramid")
-    mask = "" if sensor == "pyramid" else (f"The recording is a {sensor}'s: the paper's bench claims above are a "
-                                           "4-sided pyramid's and are not judged on it. ")
-    note = (mask + "The paper's claims above are judged on GS alone. Beside it, the solvers of docs/solvers.md "
-            "(study.solvers) on the same frames through the same fitted model, at equal cost: the columns are "
-            "budgets in iteration-equivalents (GS iterations for GS). Median eps over the set's frames, full pupil. "
-            "The paper's '200 and 2000 iterations give highly similar results' reads, for each solver, as its two "
-            "last columns.")
-    return {"title": "Beyond the paper: solvers on the bench", "note": note,
-            "header": ["set", "solver"] + [f"ε at {b}" for b in budgets], "rows": rows}
 
 
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,

@@ -21,8 +21,8 @@ from pipeline.figures import broadband as figures
 from pipeline.optics.polychromatic import PolychromaticSensor, flat_spectrum
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from pipeline.report import claims as C
 from pipeline.system import validate_system
+from pipeline.claims.broadband import CLAIMS, PAPER
 from studies.common import FFT_HOOKS, system_of
 
 BANDS = ("mono", "broad")
@@ -135,32 +135,6 @@ def summary(ds) -> dict:
                         "plateau_error": "median eps over screens at the last recorded iteration"},
         "paper": PAPER,
     }
-
-
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"z19": "limited impact of the broadband measurement", "plateau": "slightly above monochromatic"}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _z19_small_effect(s):
-    d = C.get(s, "z19_max_abs_diff_25")
-    return C.banded(d, 0.05, 0.1), f"max |mono − broad| {C.fmt(d)} rad"
-
-
-def _plateau_slightly_above(s):
-    m, b = C.get(s, "plateau_error", "mono"), C.get(s, "plateau_error", "broad")
-    if b < m:
-        return C.NOT_REPRODUCED, f"broad {C.fmt(b)} below mono {C.fmt(m)}"
-    return C.banded(b - m, 0.02, 0.05), f"broad {C.fmt(b)} vs mono {C.fmt(m)}"
-
-
-CLAIMS = (
-    C.Claim("broadband", "550–800 nm has a small effect on Z19's linearity", "small",
-            "✔ max |mono − broad| ≤ 0.05 rad, ≈ ≤ 0.1 (|a| ≤ 1 rad, 25 it.)", _z19_small_effect),
-    C.Claim("broadband", "the D/r0 = 4 plateau is slightly above the monochromatic one", "slightly above",
-            "✔ above by ≤ 0.02 in ε, ≈ ≤ 0.05", _plateau_slightly_above),
-)
 
 
 STUDY = Study(name="broadband", schema=BroadbandConfig, coords=coords, case_dims=("band", "part"),

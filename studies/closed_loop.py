@@ -45,13 +45,14 @@ from pipeline.atmosphere import von_karman_screen
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.control.loop import run_loop
+from pipeline.control.loop_system import ControllerConfig, DMConfig, RegistrationConfig, camera_axis, integrator
+from pipeline.control.loop_system import loop_checks, split_controller
 from pipeline.control.registration import PARAMETERS
 from pipeline.figures import closed_loop as figures
 from pipeline.noise import NoisySensor
-from pipeline.report import claims as C
 from pipeline.system import camera_amplitude, pupil_axis, validate_system
-import studies.ao_loop as L
-from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
+from pipeline.claims.closed_loop import CLAIMS, PAPER
+import studies.loop_calibration as calibration
 from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS
 
 #: The solvers beyond GS as controllers: each alone (gs's budget per frame) and warm (gs_warm's schedule).
@@ -93,7 +94,7 @@ class ClosedLoopConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    L.refuse(cfg, [
+    calibration.refuse(cfg, [
         ("d_over_r0", s.d_over_r0 > 0, "must be > 0"),
         ("n_screens", s.n_screens >= 1, "must be >= 1"),
         ("n_steps", s.n_steps >= 1, "must be >= 1"),
@@ -108,7 +109,7 @@ def validate(cfg) -> None:
         ("target_rms", s.target_rms > 0, "must be > 0"),
         ("warm_start", s.warm_start == "predicted" or not set(s.controllers) & set(WARM_SOLVER_CONTROLLERS),
          "a solver's warm controller (<solver>_warm) starts only from the predicted residual"),
-    ] + L.loop_checks(s))
+    ] + loop_checks(s))
 
 
 # -- the dataset ------------------------------------------------------------------------------
@@ -117,7 +118,7 @@ def validate(cfg) -> None:
 def coords(cfg) -> dict:
     p = int(cfg.system.pupil_px)
     return {"screen": np.arange(int(cfg.study.n_screens)), "controller": np.asarray(list(cfg.study.controllers)),
-            "step": np.arange(int(cfg.study.n_steps) + 1), "fy": L.camera_axis(cfg), "fx": L.camera_axis(cfg),
+            "step": np.arange(int(cfg.study.n_steps) + 1), "fy": camera_axis(cfg.study), "fx": camera_axis(cfg.study),
             "actuator": np.arange(int(cfg.study.dm.actuators_across) ** 2),
             "dm_param": np.asarray(PARAMETERS), "y": pupil_axis(p), "x": pupil_axis(p)}
 
@@ -146,46 +147,33 @@ def variables(cfg) -> dict:
         "psf": V(("controller", "step", "fy", "fx"), units="1",
                  description="focal-camera image of screen 0's residual, in units of the unaberrated peak"),
         "psf_best_flat": V(("fy", "fx"), units="1", description="focal-camera image of a flat wavefront"),
-        **L.registration_variables(),
+        **calibration.registration_variables(),
     }
 
 
 # -- the loops --------------------------------------------------------------------------------
 
 def setup(cfg, cache):
-    ctx = L.setup(cfg, cache)
+    ctx = calibration.loop_system(cfg, cache)
     if "fgs" in cfg.study.controllers:
         ctx.focal_support = camera_amplitude(ctx.sys, np.zeros(ctx.sys.simulator.pupil.shape),
                                              float(cfg.study.camera_sampling))[1]
     return ctx
 
 
+
 def _controller(ctx, cfg, name):
     s = cfg.study
-    if name == "linear":
-        return L.linear_controller(ctx)
-    if name == "gs":
-        return L.gs_controller(ctx, (int(s.gs_iterations),))
-    if name == "gs_warm":
-        return L.gs_controller(ctx, s.gs_warm_schedule, warm=str(s.warm_start))
-    if name in SOLVER_RECONSTRUCTORS:
-        return L.solver_controller(ctx, cfg, name, (int(s.gs_iterations),))
-    if name in WARM_SOLVER_CONTROLLERS:
-        return L.solver_controller(ctx, cfg, name.removesuffix("_warm"), s.gs_warm_schedule, warm=str(s.warm_start))
-    return L.gs_controller(ctx, (int(s.fgs_iterations),), focal_support=ctx.focal_support, kind="fgs")
+    base, warm = split_controller(name)
+    if warm:
+        return ctx.controller(base, s.gs_warm_schedule, warm=str(s.warm_start))
+    return ctx.controller(name, (int(s.fgs_iterations if name == "fgs" else s.gs_iterations),))
 
 
 def screen(cfg, sys, ss) -> np.ndarray:
     """A static screen on the fine grid from the engine's shared draw ``ss`` (the same for every controller)."""
     return von_karman_screen(sys.simulator.n_pupil, float(cfg.study.d_over_r0), sys.l0_over_d, ss,
                              pupil=sys.simulator.pupil)
-
-
-def grid_commands(ctx, commands: np.ndarray, n_actuators: int) -> np.ndarray:
-    """(..., n_actuators) of the driven actuators' commands on the whole grid, NaN elsewhere."""
-    out = np.full(commands.shape[:-1] + (n_actuators,), np.nan, np.float32)
-    out[..., ctx.act] = commands
-    return out
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
@@ -198,19 +186,19 @@ def compute(ctx, cfg, region, seeds) -> dict:
     sensor = sys.simulator
     if s.photons is not None:   # noise on the loop's frames; registration and matrix are high-SNR calibrations
         sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.flat[0]))
-    out = run_loop(fine, ctx.dm_true, sensor, _controller(ctx, cfg, name), int(s.n_steps), L.integrator(cfg),
-                   L.observer(ctx, cfg, keep_psf=j == 0), focal_amplitude=fa)
+    out = run_loop(fine, ctx.dm_true, sensor, _controller(ctx, cfg, name), int(s.n_steps), integrator(s),
+                   ctx.observer(keep_psf=j == 0), focal_amplitude=fa)
     values = {"residual_rms": out["rms"][None, None], "strehl": out["strehl"][None, None],
               "step_seconds": np.array([[out["seconds"][1:].mean()]]),
-              "commands": grid_commands(ctx, out["commands"], int(s.dm.actuators_across) ** 2)[None, None],
+              "commands": ctx.grid_commands(out["commands"])[None, None],
               "saturated_actuators": out["saturated"][None, None].astype(np.int32)}
     if j == 0:
         values["gs_iterations"] = out["iterations"][None].astype(np.int32)
         values["psf"] = out["psf"][None].astype(np.float32)
     if c_idx == 0:
-        values["fitting_rms"] = np.array([L.fitting_rms(ctx, fine)])
+        values["fitting_rms"] = np.array([ctx.fitting_rms(fine)])
         if j == 0:
-            values.update(L.registration_values(ctx, cfg), psf_best_flat=(ctx.flat_psf / ctx.peak).astype(np.float32))
+            values.update(ctx.registration_values(), psf_best_flat=(ctx.flat_psf / ctx.peak).astype(np.float32))
     return values
 
 
@@ -221,7 +209,7 @@ def _zeros_like(like):
     return like * 0
 
 
-_r = L.rounded
+_r = calibration.rounded
 
 
 #: "At the fitting limit": a residual within 10 % of the true DM's best fit of the screen.
@@ -271,8 +259,8 @@ def summary(ds) -> dict:
         out["linear_steps_to_divergence"] = int(above[0]) + 1 if above.size else None
         out["linear_best_step"] = int(np.argmin(med))
     out["fitting_rms"] = _r(ds["fitting_rms"].median())
-    out["registration"] = L.registration_summary(ds)
-    out["calibration"] = L.calibration_summary(study)
+    out["registration"] = calibration.registration_summary(ds)
+    out["calibration"] = calibration.calibration_summary(study)
     out["definitions"] = {
         "residual_rms_K": "median over screens of the rms residual (rad) after K steps; step 0 is uncorrected",
         "strehl_K": "median over screens of the focal-camera Strehl ratio after K steps",
@@ -295,52 +283,8 @@ def summary(ds) -> dict:
     return out
 
 
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"gs": "corrects the D/r0 = 32 screen in 12 steps (25 iterations + unwrap)",
-    "linear": "diverges after a few tens of steps"}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _loop_steps(s):
-    n = C.get(s, "controllers", "gs", "steps_to_fitting_limit")
-    r12 = C.get(s, "controllers", "gs", "residual_rms_12")
-    return (C.REPRODUCED if n <= 12 else C.WITHIN if n <= 18 else C.NOT_REPRODUCED), (
-        f"{C.fmt(n)} steps to the DM's fitting limit; {C.fmt(r12)} rad after 12")
-
-
-def _gs_beats_linear_loop(s):
-    g, lin = C.get(s, "controllers", "gs", "residual_rms_12"), C.get(s, "controllers", "linear", "residual_rms_12")
-    return (C.REPRODUCED if g <= 0.5 * lin else C.WITHIN if g < lin else C.NOT_REPRODUCED), (
-        f"after 12 steps GS {C.fmt(g)} rad, linear {C.fmt(lin)} rad")
-
-
-def _linear_diverges(s):
-    div = C.get(s, "linear_diverges")
-    last = C.get(s, "last_step")
-    r0, rl = C.get(s, "controllers", "linear", "residual_rms_0"), C.get(s, "controllers", "linear", "residual_rms_last")
-    cal = s.get("calibration") or {}
-    stroke, ph = cal.get("dm_stroke_rad"), cal.get("im_photons")
-    setup = (f"stroke ±{C.fmt(stroke)} rad" if stroke is not None else "unlimited stroke") + ", " + (
-        f"matrix at {ph:.0e} ph × {cal.get('im_frames')} frames" if ph is not None else "noise-free matrix")
-    when = s.get("linear_steps_to_divergence")
-    after = f", above it from step {when}" if when is not None else ""
-    return (C.REPRODUCED if div else C.NOT_REPRODUCED), (
-        f"linear residual {C.fmt(r0)} → {C.fmt(rl)} rad in {last} steps{after} ({setup})")
-
-
-CLAIMS = (
-    C.Claim("closed_loop", "the GS loop corrects the D/r0 = 32 screen in 12 steps", "12 steps",
-            "✔ at the DM's fitting limit (1.1×) within 12 steps, ≈ 18", _loop_steps),
-    C.Claim("closed_loop", "GS corrects far better than the linear loop after 12 steps", "GS ≪ linear",
-            "✔ GS residual ≤ half the linear one, ≈ below it", _gs_beats_linear_loop),
-    C.Claim("closed_loop", "the linear (zonal) loop diverges", "diverges",
-            "✔ median residual after the last step above the uncorrected one", _linear_diverges),
-)
-
-
 STUDY = Study(name="closed_loop", schema=ClosedLoopConfig, coords=coords, case_dims=("screen", "controller"),
               batch_dim="screen", variables=variables, setup=setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=L.shared,
+              figures=figures.make, validate=validate, shared=calibration.shared,
               **FFT_HOOKS,
               draws={"screen": ("screen",)}, paper=PAPER, claims=CLAIMS)

@@ -6,8 +6,8 @@ Kármán layer (``telescope.diameter``, ``loop.wind_speed``) moves across the
 pupil between frames (``loop.frame_rate``); each frame's correction reaches
 the DM ``loop.delay`` frames later. The DM, its registration, the zonal
 matrix and the integrator (stroke, leak, anti-windup) are those of
-``closed_loop`` (:mod:`studies.ao_loop`: the same cache keys, so one study's
-calibration serves the other). Controllers:
+``closed_loop`` (:mod:`pipeline.control.loop_system`; :mod:`studies.loop_calibration`
+caches the same keys, so one study's calibration serves the other). Controllers:
 
 - ``linear``: the zonal push-pull matrix's pseudo-inverse (it spends no GS
   iteration: its loop is run once and stored at every ``iterations_per_frame``);
@@ -37,19 +37,20 @@ from pipeline.atmosphere import FrozenFlowScreen, frozen_flow_reach, frozen_flow
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.control.loop import run_loop
+from pipeline.control.loop_system import ControllerConfig, DMConfig, RegistrationConfig, camera_axis, integrator
+from pipeline.control.loop_system import loop_checks
 from pipeline.control.registration import PARAMETERS
 from pipeline.control.timing import time_frame
 from pipeline.figures import closed_loop_dynamic as figures
 from pipeline.noise import NoisySensor
 from pipeline.system import pupil_axis, validate_system
-import studies.ao_loop as L
-from studies.ao_loop import ControllerConfig, DMConfig, RegistrationConfig
+from pipeline.claims.closed_loop_dynamic import PAPER
+from pipeline.figures.closed_loop_dynamic import KEEP_UP, report_table
+import studies.loop_calibration as calibration
 from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS
 
 CONTROLLERS = ("linear", "gs") + SOLVER_RECONSTRUCTORS
 WARM_STARTS = ("predicted", "detector", "none")
-#: Within this factor of the reference (most iterations) residual, fewer iterations per frame "keep up".
-KEEP_UP = 1.1
 #: Repeats of the reconstruction timing (the fastest is kept: the others met a busy core).
 TIMING_REPEATS = 5
 
@@ -124,7 +125,7 @@ def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
     ipf = list(s.gs.iterations_per_frame)
-    L.refuse(cfg, [
+    calibration.refuse(cfg, [
         ("d_over_r0", len(s.d_over_r0) > 0 and min(s.d_over_r0) > 0 and len(set(s.d_over_r0)) == len(s.d_over_r0),
          "needs distinct values > 0"),
         ("n_steps", s.n_steps >= 1, "must be >= 1"),
@@ -147,7 +148,7 @@ def validate(cfg) -> None:
          f"moves the screen {_travel(s, int(s.n_steps)):.2f} pupil diameters in n_steps frames, beyond the "
          f"{frozen_flow_reach():g} its layer holds before repeating (lower it, or n_steps, or raise "
          "loop.frame_rate)"),
-    ] + L.loop_checks(s))
+    ] + loop_checks(s))
 
 
 # -- the dataset ------------------------------------------------------------------------------
@@ -158,7 +159,7 @@ def coords(cfg) -> dict:
     return {"controller": np.asarray(list(s.controllers)),
             "iterations_per_frame": np.asarray(list(s.gs.iterations_per_frame), dtype=np.int32),
             "d_over_r0": np.asarray(list(s.d_over_r0), dtype=float), "step": np.arange(int(s.n_steps) + 1),
-            "fy": L.camera_axis(cfg), "fx": L.camera_axis(cfg), "dm_param": np.asarray(PARAMETERS),
+            "fy": camera_axis(s), "fx": camera_axis(s), "dm_param": np.asarray(PARAMETERS),
             "y": pupil_axis(p), "x": pupil_axis(p)}
 
 
@@ -199,7 +200,7 @@ def variables(cfg) -> dict:
                          description="residual of the true DM's least-squares fit of each frame's screen"),
         "open_loop_rms": V(("d_over_r0", "step"), units="rad",
                            description="rms of each frame's uncorrected screen"),
-        **L.registration_variables(),
+        **calibration.registration_variables(),
     }
 
 
@@ -211,12 +212,8 @@ def _schedule(cfg, n: int) -> tuple:
 
 
 def _controller(ctx, cfg, name, n):
-    if name == "linear":
-        return L.linear_controller(ctx)
     warm = cfg.study.gs.warm_start
-    if name in SOLVER_RECONSTRUCTORS:
-        return L.solver_controller(ctx, cfg, name, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
-    return L.gs_controller(ctx, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
+    return ctx.controller(name, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
 
 
 def frozen_flow(cfg, sys, d_over_r0: float, ss) -> FrozenFlowScreen:
@@ -231,19 +228,19 @@ def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
     """One loop on ``screen`` (frame index -> phase): (run_loop's output, long-exposure PSF, controller);
     ``floor`` (a list) receives each frame's (DM fitting residual, open-loop rms)."""
     s, sys = cfg.study, ctx.sys
-    observe = L.observer(ctx, cfg, settle=int(s.settle_steps))
+    observe = ctx.observer(settle=int(s.settle_steps))
 
     def disturbance(k):
         phase = screen(k)
         if floor is not None:
-            floor.append((L.fitting_rms(ctx, phase), float(pupil_rms(phase, sys.simulator.pupil))))
+            floor.append((ctx.fitting_rms(phase), float(pupil_rms(phase, sys.simulator.pupil))))
         return phase
 
     sensor = sys.simulator
     if s.photons is not None:   # the same photon draws for every iterations_per_frame of a controller
         sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.shared["noise"].flat[0]))
     controller = _controller(ctx, cfg, name, n)
-    out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), L.integrator(cfg), observe,
+    out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), integrator(s), observe,
                    delay=int(s.loop.delay))
     return out, observe.long_exposure(), controller
 
@@ -289,13 +286,13 @@ def compute(ctx, cfg, region, seeds) -> dict:
         values["fitting_rms"] = np.array([[f for f, _ in floor]])
         values["open_loop_rms"] = np.array([[o for _, o in floor]])
         if di == 0:
-            values.update(L.registration_values(ctx, cfg))
+            values.update(ctx.registration_values())
     return values
 
 
 # -- summary ----------------------------------------------------------------------------------
 
-_r = L.rounded
+_r = calibration.rounded
 
 
 def summary(ds) -> dict:
@@ -310,7 +307,7 @@ def summary(ds) -> dict:
            "shift_per_frame_m": _r(lp["wind_speed"] / lp["frame_rate"], 6),
            "shift_per_frame_px": _r(travel[0] * ds.sizes["x"], 4), "travel_pupils": _r(travel[1], 4),
            "bootstrap": {"iterations": study["gs"]["bootstrap_iterations"], "steps": study["gs"]["bootstrap_steps"]},
-           "calibration": L.calibration_summary(study), "rows": [], "fewest_iterations_per_frame": {},
+           "calibration": calibration.calibration_summary(study), "rows": [], "fewest_iterations_per_frame": {},
            "reconstruction_seconds": {}, "gs_seconds": {}, "sustainable_frame_rate_hz": {}}
     ipf = [int(v) for v in ds["iterations_per_frame"].values]
     for c in ds["controller"].values:
@@ -367,12 +364,6 @@ def summary(ds) -> dict:
     return out
 
 
-#: What the paper says of a loop on moving turbulence: a suggestion and an estimate, no measured claim.
-PAPER = {"iterations": "the number of GS iterations could be reduced once in the residual phases regime",
-         "cost": "a few iterations within a millisecond (FFTW, 212 px; cuFFT an order of magnitude further) would "
-                 "open the path to closed-loop operation"}
-
-
 _NOT_RUN = object()
 
 
@@ -388,33 +379,8 @@ def _fewest(rows, controller: str, d: float):
     return ok[0] if ok else None
 
 
-def report_table(summary: dict) -> dict:
-    """The report's section: the iterations-per-frame table."""
-    rows = [[r["controller"], "" if r["iterations_per_frame"] is None else str(r["iterations_per_frame"]),
-             f"{r['d_over_r0']:g}", _cell(r["long_exposure_strehl"]), _cell(r["residual_rms"]),
-             _cell(r["beyond_fitting_rms"]), _cell(r["fitting_rms"]), _ms(r["reconstruction_seconds"])]
-            for r in summary["rows"]]
-    fewest = ", ".join(f"D/r0 {d}: {n}" for d, n in summary["fewest_iterations_per_frame"].items())
-    return {"title": "closed_loop_dynamic — beyond the paper",
-            "note": (f"Frozen flow at {summary['wind_speed_m_s']:g} m/s on a {summary['diameter_m']:g} m telescope, "
-                     f"{summary['frame_rate_hz']:g} Hz, {summary['delay_frames']} frame(s) of delay; GS warm-started, "
-                     f"{summary['bootstrap']['iterations']} iterations for the first {summary['bootstrap']['steps']} "
-                     f"frames. Fewest GS iterations per frame within {KEEP_UP}x of the most: {fewest or 'none'}."),
-            "header": ["controller", "GS it./frame", "D/r0", "long-exposure Strehl", "residual (rad)",
-                       "beyond DM fitting (rad)", "DM fitting (rad)", "reconstruction (ms)"],
-            "rows": rows}
-
-
-def _cell(v) -> str:
-    return "" if v is None else f"{v:.3g}"
-
-
-def _ms(v) -> str:
-    return "" if v is None else f"{1e3 * v:.3g}"
-
-
 STUDY = Study(name="closed_loop_dynamic", schema=ClosedLoopDynamicConfig, coords=coords, case_dims=_CASE,
-              batch_dim="iterations_per_frame", variables=variables, setup=L.setup, compute=compute, summary=summary,
-              figures=figures.make, validate=validate, shared=L.shared, **FFT_HOOKS,
+              batch_dim="iterations_per_frame", variables=variables, setup=calibration.loop_system, compute=compute, summary=summary,
+              figures=figures.make, validate=validate, shared=calibration.shared, **FFT_HOOKS,
               draws={"screen": ("d_over_r0",), "noise": ("controller", "d_over_r0")}, paper=PAPER,
               report=report_table)

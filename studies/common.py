@@ -24,8 +24,6 @@ from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks,
 #: default list (the paper's sets are unchanged).
 SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
-#: Interior eps below which a frame counts as solved, and above which as failed, in judging the certificates.
-SOLVED, FAILED = 0.05, 0.20
 
 #: The stored certificate of a frame (``certificate_<solver>`` / ``certificate``) and its verdict.
 CERTIFICATE_DESCRIPTION = ("the certificate's score of {}: its model image's rms relative difference from the frame "

@@ -19,8 +19,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import dynamic_range as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.registry import reconstruct
-from pipeline.report import claims as C
 from pipeline.system import validate_system
+from pipeline.claims.dynamic_range import CLAIMS, PAPER
 from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
 
@@ -156,25 +156,6 @@ def summary(ds) -> dict:
         },
         "paper": PAPER,
     }
-
-
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"range_ratio": 3, "gs_matches_modulated_up_to": {"25": 1.5, "200": 2.3}}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-_UP_TO = PAPER["gs_matches_modulated_up_to"]
-CLAIMS = (
-    C.Claim("dynamic_range", "GS + unwrap (25 it.) extends the linear nPWFS's 10 % range", "≈ 3×",
-            "✔ within ±15 %, ≈ ±35 %", C.ratio(("range_ratio_gs25_vs_linear",), PAPER["range_ratio"], unit="×")),
-    C.Claim("dynamic_range", "GS (25 it.) matches the 3 λ/D modulated PWFS up to", "1.5 rad rms",
-            "✔ within one amplitude step (0.25 rad), ≈ two",
-            C.amplitude_within(("gs_matches_modulated_up_to", "25"), _UP_TO["25"])),
-    C.Claim("dynamic_range", "GS (200 it.) matches the 3 λ/D modulated PWFS up to", "2.3 rad rms",
-            "✔ within one amplitude step (0.25 rad), ≈ two",
-            C.amplitude_within(("gs_matches_modulated_up_to", "200"), _UP_TO["200"])),
-)
 
 
 STUDY = Study(name="dynamic_range", schema=DynamicRangeConfig, coords=coords, case_dims=("input_rms", "screen"),

@@ -20,8 +20,8 @@ from pipeline.config import StudyConfig
 from pipeline.figures import fgs as figures
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.unwrap import unwrap_phase
-from pipeline.report import claims as C
 from pipeline.system import camera_amplitude, pupil_axis, validate_system
+from pipeline.claims.fgs import CLAIMS, PAPER
 from studies.common import FFT_HOOKS, system_of, validate_screen_study
 
 METHODS = ("gs", "fgs")
@@ -124,29 +124,6 @@ def summary(ds) -> dict:
     }
     out["paper"] = PAPER
     return out
-
-
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"first_iteration_ratio": 3.0, "fgs_1_vs_gs_4000": "<= 0", "D_over_r0": 32}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _fgs_1_vs_gs_last(s):
-    d, last = C.get(s, "fgs_1_vs_gs_last", "32"), int(C.get(s, "last_iteration"))
-    v = C.banded(max(d, 0.0), 0.0, 0.05)
-    if v == C.REPRODUCED and last < 4000:
-        v = C.WITHIN   # shown at the iterations this scale ran, not at the paper's 4000
-    return v, f"ε_fGS(1) − ε_GS({last}) = {d:+.3f}"
-
-
-CLAIMS = (
-    C.Claim("fgs", "after 1 iteration f-GS's error is lower than GS's (D/r0 = 32)", "≈ 3× lower",
-            "✔ ratio within ±15 %, ≈ ±35 %",
-            C.ratio(("first_iteration_ratio", "32"), PAPER["first_iteration_ratio"], unit="×")),
-    C.Claim("fgs", "GS after 4000 iterations is no better than f-GS after 1", "ε_fGS(1) ≤ ε_GS(4000)",
-            "✔ difference ≤ 0 at 4000 it., ≈ ≤ 0.05 (or ≤ 0 at fewer iterations)", _fgs_1_vs_gs_last),
-)
 
 
 STUDY = Study(name="fgs", schema=FgsConfig, coords=coords, case_dims=("D_over_r0", "screen"), batch_dim="screen",

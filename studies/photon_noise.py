@@ -18,20 +18,16 @@ from pipeline.atmosphere import scale_to_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import photon_noise as figures
-from pipeline.noise import photon_noise
-from pipeline.report import claims as C
+from pipeline.noise import noisy_draws
 from pipeline.system import validate_system
 from pipeline.reconstruct.registry import reconstruct
+from pipeline.claims.photon_noise import CLAIMS, PAPER
 from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
 
 CASES = ("flat", "turbulent")
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
 RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
-#: The paper's orderings of noise_error, smallest first.
-PAPER_ORDER = {"flat": {"high_flux": ["linear", "modulated", "gs", "gs_unwrap"],
-                        "low_flux": ["linear", "gs", "modulated", "gs_unwrap"]},
-               "turbulent": {"note": "the same trend, with an offset for the linear nPWFS (non-linearity)"}}
 
 
 @dataclass
@@ -117,8 +113,8 @@ def compute(sys, cfg, region, seeds) -> dict:
                  if modulated else None)
     rng = np.random.default_rng(seeds[0, 0])
     n = int(cfg.study.n_realizations)
-    noisy = photon_noise(np.broadcast_to(clean, (n,) + clean.shape), photons, rng)
-    noisy_mod = photon_noise(np.broadcast_to(clean_mod, (n,) + clean_mod.shape), photons, rng) if modulated else None
+    noisy = noisy_draws(clean, photons, n, rng)
+    noisy_mod = noisy_draws(clean_mod, photons, n, rng) if modulated else None
     coeffs = _coefficients(sys, cfg, sys.counts(noisy), noisy_mod)             # (draw, reconstructor, mode)
     var = coeffs.var(axis=0, ddof=1)
     bias = _coefficients(sys, cfg, sys.noiseless(clean[None]), None if clean_mod is None else clean_mod[None])[0] - c
@@ -181,43 +177,6 @@ def summary(ds) -> dict:
                                              "Noll 2-11 (rad^2) and its fraction of the total"}
     out["paper"] = PAPER
     return out
-
-
-#: What the paper reports for this study: the summary's ``paper`` block, and the claims' targets.
-PAPER = {"ordering": PAPER_ORDER, "unwrapping_moves_noise_to_low_orders": True}
-
-
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _linear_below_modulated(s):
-    ne = C.get(s, "noise_error", "flat")
-    flux = list(C.get(ne, "linear"))
-    below = [C.get(ne, "linear", f) < C.get(ne, "modulated", f) for f in flux]
-    v = C.REPRODUCED if all(below) else C.WITHIN if 2 * sum(below) > len(below) else C.NOT_REPRODUCED
-    return v, f"linear < modulated at {sum(below)} of {len(below)} fluxes"
-
-
-def _noise_to_low_orders(s):
-    lo = C.get(s, "low_order_noise")
-    g, u = C.get(lo, "gs", "fraction"), C.get(lo, "gs_unwrap", "fraction")
-    v = C.REPRODUCED if u >= 2 * g else C.WITHIN if u > g else C.NOT_REPRODUCED
-    return v, (f"Noll 2–11 hold {100 * u:.0f} % of the noise with unwrapping, {100 * g:.0f} % without "
-               f"({C.fmt(C.get(lo, 'photons'))} photons)")
-
-
-CLAIMS = (
-    C.Claim("photon_noise", "flat wavefront, high flux: noise ordering", "linear < modulated < gs < gs_unwrap",
-            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "high_flux")),
-    C.Claim("photon_noise", "flat wavefront, low flux: noise ordering", "linear < gs < modulated < gs_unwrap",
-            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "low_flux")),
-    C.Claim("photon_noise", "flat wavefront, high flux: ordering of the error against the true phase "
-            "(noise and each reconstructor's noise-free bias)", "linear < modulated < gs < gs_unwrap",
-            "✔ the same order, ≈ one adjacent swap", C.ordering("flat", "high_flux", "ordering_total")),
-    C.Claim("photon_noise", "the linear nPWFS propagates less noise than the modulated PWFS", "at every flux",
-            "✔ every flux, ≈ most", _linear_below_modulated),
-    C.Claim("photon_noise", "unwrapping moves noise into the low orders", "modal plot at 8000 photons",
-            "✔ Noll 2–11's share at least doubles, ≈ grows", _noise_to_low_orders),
-)
 
 
 STUDY = Study(name="photon_noise", schema=PhotonNoiseConfig, coords=coords, case_dims=("case", "photons"),

@@ -21,16 +21,17 @@ from pipeline.atmosphere import pupil_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import sensors as figures
-from pipeline.noise import photon_noise
+from pipeline.noise import noisy_draws
 from pipeline.figures.common import threshold_range
-from pipeline.reconstruct.metrics import linear_range, relative_error
+from pipeline.reconstruct.metrics import linear_range, modal_noise, relative_error
 from pipeline.reconstruct.registry import check_names, reconstruct
 from pipeline.system import has_reconstructor, validate_system
+from pipeline.claims.sensors import PAPER
+from pipeline.figures.sensors import Z19, report_table
 from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, validate_masks
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
 THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
-Z19 = 19           # Noll index of the linearity mode
 
 
 @dataclass
@@ -77,8 +78,6 @@ def validate(cfg) -> None:
                          f"got {cfg.system.n_modes}")
 
 
-
-
 def coords(cfg) -> dict:
     s = cfg.study
     return {"mask": np.asarray(list(s.masks)), "amplitude": np.round(np.asarray(list(s.amplitudes), float), 6),
@@ -107,7 +106,6 @@ def variables(cfg) -> dict:
         "noise_over_crb": Variable(("mask", "reconstructor", "photons"), units="1",
                                    description="noise_variance over crb (>= 1 for an unbiased estimator)" + nan_note),
     }
-
 
 
 def setup(cfg, cache):
@@ -179,11 +177,11 @@ def _noise(sys, kind, names, s, seed) -> np.ndarray:
     rngs = [np.random.default_rng(q) for q in seed.spawn(len(s.photons))]
     out = np.full((len(names), len(s.photons)), np.nan)
     for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
-        frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
+        frames = noisy_draws(clean, photons, s.noise_draws, rng)
         rec = _reconstruct(sys, kind, names, sys.counts(frames), int(s.gs_iterations))   # (draw, rec, P, P)
         for i in range(len(names)):
             if np.all(np.isfinite(rec[:, i])):
-                out[i, f] = float(sys.basis.project(rec[:, i]).var(axis=0, ddof=1).sum())
+                out[i, f] = modal_noise(sys.basis.project(rec[:, i]))[0]
     return out
 
 
@@ -238,42 +236,6 @@ def summary(ds) -> dict:
     }
     out["paper"] = PAPER
     return out
-
-
-#: The paper has no claim about these sensors; its pyramid range ratio is shown beside our pyramid row.
-PAPER = {"claims": "none: the paper applies GS to the nPWFS only and argues it holds for every Fourier-filtering "
-                   "WFS", "pyramid_range_ratio_gs25_vs_linear": 3}
-
-
-def report_table(summary: dict) -> dict:
-    """The report's table: per mask and reconstructor, the ranges, GS's gain, Z19's range and the noise."""
-    fluxes = sorted({f for m in summary["noise_variance"].values() for r in m.values() for f in r}, key=float)
-    header = (["mask", "reconstructor", "10 % range (rad rms)", "10 % range, interior", "GS + unwrap gain "
-               "(interior)", f"Z{Z19} linear range (rad)"] + [f"noise variance at {f} photons (rad²)" for f in fluxes]
-              + [f"noise / CRB at {f} photons" for f in fluxes])
-    rows = []
-    for kind, by_rec in summary["range"].items():
-        gain = summary["gs_gain"].get(kind, {})
-        for r, rng in by_rec.items():
-            g = ""
-            if r in ("linear", "analytic"):
-                v = gain.get(f"range_interior_vs_{r}")
-                g = "—" if v is None else f"{v:g}× over {r}"
-            noise = summary["noise_variance"][kind][r]
-            rows.append([kind, r, f"{rng:g}", f"{summary['range_interior'][kind][r]:g}", g,
-                         f"{summary['z19_linear_range'][kind][r]:g}"] + [f"{noise.get(f, float('nan')):.3g}"
-                                                                        for f in fluxes]
-                        + [f"{summary.get('noise_over_crb', {}).get(kind, {}).get(r, {}).get(f, float('nan')):.3g}×"
-                           for f in fluxes])
-    note = ("No verdicts: the paper makes no claim about these sensors (it applies GS to the nPWFS only and argues "
-            "it holds for every Fourier-filtering WFS). For the 4-sided pyramid the paper's dynamic-range study "
-            "reports GS + unwrap (25 it.) extending the linear 10 % range "
-            f"{PAPER['pyramid_range_ratio_gs25_vs_linear']}× (full pupil): compare our pyramid row. Ranges: largest "
-            "|amplitude| up to which the mean eps over screens and both signs stays <= 10 %; 'interior': on the pupil eroded by system.error_erosion_px, "
-            "where the binned simulator's edge floor does not dominate. A gain '—' is a zero baseline range.")
-    return {"title": "Beyond the paper: GS across the Fourier-filtering family", "note": note, "header": header,
-            "rows": rows}
-
 
 
 STUDY = Study(name="sensors", schema=SensorsConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),

@@ -26,13 +26,15 @@ from pipeline.atmosphere import pupil_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import solvers as figures
-from pipeline.figures.common import threshold_range
-from pipeline.noise import photon_noise
+from pipeline.figures.common import FAILED, SOLVED, threshold_range
+from pipeline.noise import noisy_draws
 from pipeline.optics.mask import MASKS
-from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.metrics import modal_noise, relative_error
 from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
 from pipeline.system import validate_system
-from studies.common import (CERTIFICATE_DESCRIPTION, FAILED, FFT_HOOKS, SOLVED, STAGNATED_DESCRIPTION, MaskSystems,
+from pipeline.claims.solvers import PAPER
+from pipeline.figures.solvers import report_table
+from studies.common import (CERTIFICATE_DESCRIPTION, FFT_HOOKS, STAGNATED_DESCRIPTION, MaskSystems,
                             mask_matrices, validate_masks)
 
 THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
@@ -152,8 +154,6 @@ def solver_options(cfg, name: str) -> dict:
     return {} if o is None else dict(OmegaConf.to_container(o) if OmegaConf.is_config(o) else o)
 
 
-
-
 def coords(cfg) -> dict:
     s = cfg.study
     return {"mask": np.asarray(list(s.masks)), "solver": np.asarray(list(s.solvers)),
@@ -197,7 +197,6 @@ def variables(cfg) -> dict:
         "noise_over_crb_linear": Variable(("mask", "photons"), units="1",
                                           description="noise_variance_linear over crb"),
     }
-
 
 
 def setup(cfg, cache):
@@ -270,16 +269,12 @@ def _noise(sys, cfg, seed, rms: float) -> dict:
     bias = np.full_like(var, np.nan)
     var_lin = np.full(len(s.photons), np.nan)
     bias_lin = np.full_like(var_lin, np.nan)
-
-    def stats(c):
-        return float(c.var(axis=0, ddof=1).sum()), float(np.sqrt(np.mean((c.mean(axis=0) - c_true) ** 2)))
-
     for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
-        frames = np.stack([photon_noise(clean, float(photons), rng) for _ in range(int(s.noise_draws))])
-        var_lin[f], bias_lin[f] = stats(sys.linear.reconstruct(frames))
+        frames = noisy_draws(clean, photons, s.noise_draws, rng)
+        var_lin[f], bias_lin[f] = modal_noise(sys.linear.reconstruct(frames), c_true)
         for i, name in enumerate(s.solvers):
             sol = _solve(sys, cfg, name, sys.counts(frames), [int(s.noise_budget)])
-            var[i, f], bias[i, f] = stats(sys.basis.project(sol.phase[0]))
+            var[i, f], bias[i, f] = modal_noise(sys.basis.project(sol.phase[0]), c_true)
     crb = sys.crb(np.asarray(s.photons, float), fine).sum(axis=-1)
     return {"noise_variance": var[None], "bias": bias[None], "noise_variance_linear": var_lin[None],
             "bias_linear": bias_lin[None], "crb": crb[None], "noise_over_crb": (var / crb)[None],
@@ -376,121 +371,6 @@ def verdicts(error_interior: np.ndarray, stagnated: np.ndarray) -> dict:
     return {"frames": int(e.size), "flagged": int(flagged.sum()), "failed": int(failed.sum()),
             "missed": int((failed & ~flagged).sum()), "solved": int(solved.sum()),
             "false_flags": int((solved & flagged).sum()), "worst": round(float(np.max(e)), 4)}
-
-
-#: The paper has no solver beyond GS; its conclusion names what the others address.
-PAPER = {"claims": "none: the paper's conclusion names GS's cost and noise propagation as its drawbacks and "
-                   "points to noise-robust phase retrieval"}
-
-
-def report_table(summary: dict) -> list:
-    """The report's tables: per mask and solver, median interior eps at each budget, range, stagnation, noise
-    over the Cramér–Rao bound; then :func:`which_solver`."""
-    first_mask = next(iter(summary["median_error_interior"].values()), {})
-    first = next(iter(first_mask.values()), {})
-    budgets = list(first)
-    fluxes = sorted({f for m in summary["noise_ratio_to_linear"].values() for r in m.values() for f in r}, key=float)
-    to_crb = summary.get("noise_over_crb", {})
-    header = (["mask", "solver"] + [f"median ε (interior) at {b}" for b in budgets]
-              + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS",
-                 f"flagged / missed / false at {budgets[-1]}" if budgets else "flagged / missed / false"]
-              + [f"noise / CRB at {f} photons" for f in fluxes])
-
-    def crb_cells(kind, name):
-        r = to_crb.get(kind, {}).get(name, {})
-        return ["—" if r.get(f) is None else f"{r[f]:.3g}×" for f in fluxes]
-
-    rows = []
-    for kind, by in summary["median_error_interior"].items():
-        for name, per_b in by.items():
-            med = [np.median(list(per_b[b].values())) for b in budgets]
-            match = summary["budget_to_match_gs"][kind][name]
-            rows.append([kind, name] + [f"{m:.3g}" for m in med]
-                        + [f"{summary['range_interior'][kind][name][budgets[-1]]:g}",
-                           f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match),
-                           _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(budgets[-1]))]
-                        + crb_cells(kind, name))
-        rows.append([kind, "linear"] + ["—"] * (len(budgets) + 4) + crb_cells(kind, "linear"))
-    note = ("No claim is judged: the paper has no solver beyond its GS. The certificate's column counts, at the "
-            f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and "
-            f"the solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
-            "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
-            "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
-            "median over every case reaches GS's at the largest budget; noise / CRB is the modal noise variance "
-            "over the Cramér–Rao bound at the same flux (screen of study.noise_rms or the mask's "
-            "study.mask_noise_rms, study.noise_budget equivalents; the linear reconstructor's row beside): 1 is the least an unbiased estimator reaches, "
-            "below 1 a bias (few iterations, a prior) buys. See docs/solvers.md.")
-    return [{"title": "Beyond the paper: solvers at equal cost", "note": note, "header": header, "rows": rows},
-            which_solver(summary)]
-
-
-
-#: The budget of the "tight budget" regime: the paper's 25 GS iterations (else the study's smallest budget).
-TIGHT_BUDGET = 25
-#: In the "low flux" regime a solver is a candidate when its bias is within this factor of the least.
-BIAS_SLACK = 2.0
-
-
-def which_solver(summary: dict) -> dict:
-    """'Which solver when': per mask and regime, the recommended solver (the best by the regime's measure) and
-    its number, with the runner-up, from the solvers study's summary (the report's second table, and
-    docs/solvers.md's block ``which-solver``, rewritten by ``report ... docs=docs/solvers.md``).
-
-    Regimes: small phase / large phase (the mask's smallest / largest amplitude, median interior eps at the
-    largest budget), tight budget (median over amplitudes of the median interior eps at TIGHT_BUDGET), low
-    flux (noise over the Cramér–Rao bound at the lowest flux, among the solvers and the linear reconstructor
-    whose bias there is within BIAS_SLACK of the least), every frame (the worst frame's interior eps at the
-    largest budget, among the solvers whose certificate missed no failed frame).
-    """
-    med = summary["median_error_interior"]
-    rows = []
-    for kind, by in med.items():
-        budgets = list(next(iter(by.values())))
-        last = budgets[-1]
-        tight = str(TIGHT_BUDGET) if str(TIGHT_BUDGET) in budgets else budgets[0]
-        amps = list(by[next(iter(by))][last])
-        regimes = [
-            (f"small phase ({amps[0]} rad rms)", f"median ε at {last}",
-             {n: v[last][amps[0]] for n, v in by.items()}),
-            (f"large phase ({amps[-1]} rad rms)", f"median ε at {last}",
-             {n: v[last][amps[-1]] for n, v in by.items()}),
-            (f"tight budget ({tight})", "median ε over amplitudes",
-             {n: float(np.median(list(v[tight].values()))) for n, v in by.items()}),
-        ]
-        to_crb, bias = summary.get("noise_over_crb", {}).get(kind, {}), summary.get("bias", {}).get(kind, {})
-        fluxes = sorted({f for r in to_crb.values() for f in r}, key=float)
-        if fluxes:
-            low = fluxes[0]
-            least = min(bias[n][low] for n in to_crb if bias.get(n, {}).get(low) is not None)
-            regimes.append((f"low flux ({float(low):g} photons)", "noise / CRB", {
-                n: r[low] for n, r in to_crb.items() if r.get(low) is not None
-                and bias.get(n, {}).get(low) is not None and bias[n][low] <= BIAS_SLACK * least}))
-        cert = summary.get("certificate", {}).get(kind, {})
-        if cert:
-            regimes.append(("every frame", f"worst ε at {last}, no failed frame missed", {
-                n: c[last]["worst"] for n, c in cert.items() if c.get(last) and c[last]["missed"] == 0}))
-        for regime, measure, values in regimes:
-            ranked = sorted(values.items(), key=lambda kv: kv[1])
-            best = ranked[0] if ranked else None
-            second = ranked[1] if len(ranked) > 1 else None
-            rows.append([kind, regime, measure, best[0] if best else "—", _num(best), second[0] if second else "—",
-                         _num(second)])
-    note = ("Generated from the solvers study's summary (not by hand). Each regime's measure is the study's: ε is "
-            "the interior ε over screens; noise / CRB the modal noise variance over the Cramér–Rao bound (the "
-            f"linear reconstructor a candidate too; only those whose bias is within {BIAS_SLACK:g}× the least); "
-            "'every frame' the worst frame of every amplitude and screen, among the solvers whose certificate "
-            "missed none of the failed frames. Lower is better in every row.")
-    return {"title": "Which solver when", "note": note, "block": "which-solver",
-            "header": ["mask", "regime", "measure", "recommended", "its number", "runner-up", "its number"],
-            "rows": rows}
-
-
-def _num(pair) -> str:
-    return "—" if pair is None else f"{pair[1]:.3g}"
-
-
-def _verdict_cell(v) -> str:
-    return "—" if not v else f"{v['flagged']} / {v['missed']} of {v['failed']} / {v['false_flags']} of {v['solved']}"
 
 
 STUDY = Study(name="solvers", schema=SolversConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),

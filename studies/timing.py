@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from typing import List
 
@@ -25,22 +22,19 @@ import numpy as np
 
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.fft import FFT2, available_backends, fft_length, resolve_backend
+from pipeline.fft import FFT2, fft_length, resolve_backend
 from pipeline.figures import timing as figures
 from pipeline import kernels as gs_kernels
-from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.report import claims as C
 from pipeline.system import plain_config
 from pipeline.timers import FFT_LIBRARIES as FFT_BACKENDS
-from pipeline.timers import naive_gs, time_calls, time_fft_table, timing_model
+from pipeline.timers import GS_IMPLS as IMPLS
+from pipeline.timers import GS_KERNELS as KERNELS
+from pipeline.timers import GS_POLICIES as POLICIES
+from pipeline.timers import cpu_model, measure_throughput, time_fft_table, time_gs_table
+from pipeline.claims.timing import CLAIMS, PAPER
 from studies.fft_plan import study_hooks
 
 DTYPES = ("complex64", "complex128")
-IMPLS = ("naive_numpy_complex128", "pipeline", "pipeline_exact")
-POLICIES = ("fast", "exact")                  # fft_size of the pipeline and pipeline_exact GS
-KERNELS = ("numba", "numpy")                  # the GS iteration's elementwise steps (pipeline.kernels)
-PAPER = {"fft_ms": {"424": {"numpy": 7.1}, "448": {"numpy": 3.2}, "212": {"fftw": 0.64}},
-         "machine": "SEAL control computer"}
 
 
 @dataclass
@@ -128,81 +122,19 @@ def gs_backends(cfg) -> dict:
     return {impl: FFT2(resolve_backend(plan, n)).backend for impl, n in fft_lengths(cfg).items()}
 
 
-def time_gs(cfg, backends) -> tuple[np.ndarray, np.ndarray]:
-    """``gs_iteration_ms`` (impl, batch, threads) and ``gs_backend_iteration_ms`` (policy, backend, kernels)."""
-    s = cfg.study
-    k, p, (q, mask) = int(s.gs_iterations), int(s.pupil_px), _model_args(cfg)
-    phase = np.random.default_rng(1).normal(size=(max(s.batches), p, p)) * 0.3
-    runs = {}
-    for t_i, threads in enumerate((1, 2)):
-        for impl, policy in zip(IMPLS[1:], POLICIES):
-            model = timing_model(p, q, mask, policy, threads, backend=backends[impl])
-            gs = GerchbergSaxton(model)
-            images = model.image(phase)
-            for b_i, b in enumerate(s.batches):
-                runs[("impl", IMPLS.index(impl), b_i, t_i)] = (lambda g=gs, im=images[:b]: g.reconstruct(im, n_iter=k))
-    for i, policy in enumerate(POLICIES):
-        for j, backend in enumerate(FFT_BACKENDS):
-            if backend not in available_backends():
-                continue
-            model = timing_model(p, q, mask, policy, 1, backend=backend)
-            image = model.image(phase[0])
-            for m, name in enumerate(KERNELS):
-                if name in gs_kernels.available():
-                    gs = GerchbergSaxton(model, kernels=name)
-                    runs[("backend", i, j, m)] = (lambda g=gs, im=image: g.reconstruct(im, n_iter=k))
-    exact = timing_model(p, q, mask, "exact", 1, np.complex128)
-    image0 = exact.image(phase[0])
-    runs[("impl", 0, list(s.batches).index(1) if 1 in s.batches else 0, 0)] = \
-        lambda: naive_gs(image0, exact.pupil, exact.mask_field, k)
-    by_impl = np.full((len(IMPLS), len(s.batches), 2), np.nan)
-    by_backend = np.full((len(POLICIES), len(FFT_BACKENDS), len(KERNELS)), np.nan)
-    for key, ms in time_calls(runs, int(s.gs_repeats), per_call=k).items():
-        (by_impl if key[0] == "impl" else by_backend)[key[1:]] = ms
-    return by_impl, by_backend
-
-
-def _spawn(cfg, p, seconds, threads, batch, backend):
-    q, mask = _model_args(cfg)
-    code = (f"from pipeline.timers import throughput_worker; "
-            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r}, {q!r}, {json.dumps(mask)!r})")
-    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-
-
-def measure_throughput(cfg, backend) -> np.ndarray:
-    """Measurement-iterations per second: one process, two processes, two threads (batch 1 and 8)."""
-    sec, p = float(cfg.study.throughput_seconds), int(cfg.study.pupil_px)
-
-    def rate(procs):
-        return sum(float(proc.communicate()[0].strip().splitlines()[-1]) for proc in procs)
-
-    one = rate([_spawn(cfg, p, sec, 1, 1, backend)])
-    two_workers = rate([_spawn(cfg, p, sec, 1, 1, backend), _spawn(cfg, p, sec, 1, 1, backend)])
-    two_threads = rate([_spawn(cfg, p, sec, 2, 1, backend)])
-    two_threads_b8 = rate([_spawn(cfg, p, sec, 2, 8, backend)])
-    return np.array([one, two_workers, two_threads, two_threads_b8])
-
-
 def compute(ctx, cfg, region, seeds) -> dict:
     p, (q, _), s = int(cfg.study.pupil_px), _model_args(cfg), cfg.study
     sizes = [fft_length(p, q, "exact"), fft_length(p, q, "fast"), fft_length(p, q, "exact")]
     backends = gs_backends(cfg)
     fft_ms = time_fft_table(list(s.sizes), list(DTYPES), (1, 2), int(s.fft_repeats), int(s.fft_calls))
-    by_impl, by_backend = time_gs(cfg, backends)
+    q, mask = _model_args(cfg)
+    by_impl, by_backend = time_gs_table(p, q, mask, int(s.gs_iterations), int(s.gs_repeats), list(s.batches),
+                                        backends)
     return {"fft_ms": fft_ms, "gs_iteration_ms": by_impl, "gs_backend_iteration_ms": by_backend,
-            "throughput": measure_throughput(cfg, backends["pipeline"]), "gs_fft_size": np.asarray(sizes),
+            "throughput": measure_throughput(p, float(s.throughput_seconds), backends["pipeline"], q, mask),
+            "gs_fft_size": np.asarray(sizes),
             "gs_backend": np.asarray([FFT_BACKENDS.index(b) for b in ("numpy", backends["pipeline"],
                                                                       backends["pipeline_exact"])])}
-
-
-def _cpu_model() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def summary(ds) -> dict:
@@ -265,25 +197,8 @@ def _num(v):
     return round(v, 4) if np.isfinite(v) else None
 
 
-# -- the paper's claims, judged on the summary -------------------------------------------------------
-
-def _fft_448_vs_424(s):
-    a = C.get(s, "fft_ms", "424", "numpy", "complex128", "workers_1")
-    b = C.get(s, "fft_ms", "448", "numpy", "complex128", "workers_1")
-    r = a / b
-    if r <= 1:
-        return C.NOT_REPRODUCED, f"424² {C.fmt(a)} ms, 448² {C.fmt(b)} ms"
-    return C.banded(r / (PAPER["fft_ms"]["424"]["numpy"] / PAPER["fft_ms"]["448"]["numpy"]) - 1.0, 0.3, 0.6), f"424² {C.fmt(a)} ms / 448² {C.fmt(b)} ms = {C.fmt(r)}×"
-
-
-CLAIMS = (
-    C.Claim("timing", "a 448² FFT is faster than a 424² one (numpy)", "7.1 / 3.2 ms = 2.2×",
-            "✔ ratio within ±30 %, ≈ ±60 % (absolute times are the machine's)", _fft_448_vs_424),
-)
-
-
 STUDY = Study(name="timing", schema=TimingConfig, coords=coords, case_dims=("run",), batch_dim="run",
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
-              attrs={"cpu": _cpu_model(), "cores": os.cpu_count(), "gs_kernels": gs_kernels.kernels().name},
+              attrs={"cpu": cpu_model(), "cores": os.cpu_count(), "gs_kernels": gs_kernels.kernels().name},
               paper=PAPER, claims=CLAIMS, **study_hooks(fft_lengths))

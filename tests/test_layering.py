@@ -4,7 +4,7 @@
   the studies, the report, the command line, the config, nor Hydra, OmegaConf,
   dask, xarray or zarr;
 - the campaign engine imports neither the studies nor the core;
-- figures and the report read stored data: they import no core module;
+- figures, the report and the claims read stored data: they import no core module;
 - the bench and the closed-loop control are core: they import no campaign module.
 """
 
@@ -22,7 +22,7 @@ CORE = ("pipeline.optics", "pipeline.reconstruct", "pipeline.basis", "pipeline.b
         "pipeline.atmosphere", "pipeline.noise", "pipeline.fft", "pipeline.kernels", "pipeline.system",
         "pipeline.timers", "pipeline.hcipy_import")
 CAMPAIGN = ("pipeline.campaign",)
-READERS = ("pipeline.figures", "pipeline.report")
+READERS = ("pipeline.figures", "pipeline.report", "pipeline.claims")
 THIRD_PARTY_OFF_CORE = ("hydra", "omegaconf", "dask", "distributed", "xarray", "zarr")
 
 #: (layer, imports it must not make, why)
@@ -84,8 +84,15 @@ def violations(root: Path) -> list[str]:
     return found
 
 
-def cycles(root: Path) -> list[list[str]]:
-    """Circles in the graph of the package's own modules (every import, function-level ones too)."""
+def package_of(name: str) -> str:
+    """The package a module belongs to, for the package graph: ``pipeline.<pkg>`` (a module of ``pipeline``'s
+    own, e.g. ``pipeline.claims``, is its own node), or ``studies``."""
+    return "studies" if name.split(".")[0] == "studies" else ".".join(name.split(".")[:2])
+
+
+def cycles(root: Path, packages: bool = False) -> list[list[str]]:
+    """Circles in the graph of the package's own modules (every import, function-level ones too); with
+    ``packages``, in the graph of the packages they belong to (:func:`package_of`)."""
     mods = modules(root)
     graph = {}
     for name, path in mods.items():
@@ -99,7 +106,12 @@ def cycles(root: Path) -> list[list[str]]:
                     deps.add(cand)
                     break
         # a package's __init__ imported on the way to a submodule is not a dependency of note
-        graph[name] = {d for d in deps if not (mods[d].name == "__init__.py" and mods[d].stat().st_size < 400)}
+        deps = {d for d in deps if not (mods[d].name == "__init__.py" and mods[d].stat().st_size < 400)}
+        if packages:
+            graph.setdefault(package_of(name), set()).update(package_of(d) for d in deps
+                                                            if package_of(d) != package_of(name))
+        else:
+            graph[name] = deps
     found, state = [], {}
 
     def visit(n, stack):
@@ -126,6 +138,13 @@ def test_the_layers_hold():
 
 def test_the_import_graph_has_no_circle():
     found = cycles(ROOT)
+    assert not found, "\n".join(" -> ".join(c) for c in found)
+
+
+def test_the_package_graph_has_no_circle():
+    """No two packages import each other, even through different modules (the report reads the studies'
+    registry; the studies judge claims with :mod:`pipeline.claims`, not the report's)."""
+    found = cycles(ROOT, packages=True)
     assert not found, "\n".join(" -> ".join(c) for c in found)
 
 
@@ -158,3 +177,16 @@ def test_a_planted_circle_is_found(tmp_path):
     cfg = tmp_path / "pipeline" / "config.py"
     cfg.write_text(cfg.read_text() + "\n\ndef _planted():\n    from studies import REGISTRY\n")
     assert any("pipeline.config" in c and "studies" in c for c in cycles(tmp_path))
+
+
+def test_a_planted_package_circle_is_found(tmp_path):
+    for top in ("pipeline", "studies"):
+        for p in (ROOT / top).rglob("*.py"):
+            dest = tmp_path / p.relative_to(ROOT)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_text(p.read_text())
+    # the circle the report once made: it reads the registry, and a study imported its claims helpers
+    study = tmp_path / "studies" / "fgs.py"
+    study.write_text(study.read_text() + "\n\ndef _planted():\n    from pipeline.report import provenance\n")
+    assert not cycles(tmp_path)
+    assert ["pipeline.report", "studies", "pipeline.report"] in cycles(tmp_path, packages=True)

@@ -268,15 +268,6 @@ class Calibration:
         return float(flat.sum() / self.reference.sum())
 
 
-def relative_residual(model_images: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """``||I_m / sum I_m - I / sum I|| / ||I / sum I||`` per frame (relative L2 over the detector)."""
-    m = np.asarray(model_images, float)
-    f = np.asarray(frames, float)
-    m = m / m.sum(axis=(-2, -1), keepdims=True)
-    f = f / f.sum(axis=(-2, -1), keepdims=True)
-    return np.sqrt(((m - f) ** 2).sum(axis=(-2, -1)) / (f**2).sum(axis=(-2, -1)))
-
-
 def recentred_mean(frames, centres, levels, n_pupil: int) -> np.ndarray:
     """Mean of pupil images cut ``n_pupil`` wide around their centres (cubic spline), each / its level."""
     c = np.arange(n_pupil) - (n_pupil - 1) / 2

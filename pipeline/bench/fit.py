@@ -27,7 +27,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import least_squares
 
-from pipeline.bench.calibration import BenchGeometry, Calibration, recording_pushes, relative_residual
+from pipeline.bench.calibration import BenchGeometry, Calibration, recording_pushes
+from pipeline.reconstruct.metrics import relative_residual
 
 
 def scales(n_faces: int) -> np.ndarray:

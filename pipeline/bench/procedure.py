@@ -14,9 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, BenchGeometry, Calibration, _grid_size,
-                                        calibrate, face_pushes, kept_of, nominal, pupil_images, relative_residual)
+                                        calibrate, face_pushes, kept_of, nominal, pupil_images)
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
+from pipeline.reconstruct.metrics import relative_residual
 from pipeline.bench.zernike_calibration import (calibrate_and_fit_zernike, calibrate_zernike, clear_pupil_image,
                                                 kept_zernike_model)
 

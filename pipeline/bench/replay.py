@@ -16,13 +16,13 @@ import numpy as np
 from scipy import ndimage
 
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.bench.calibration import Calibration, relative_residual
+from pipeline.bench.calibration import Calibration
 from pipeline.optics.focal_camera import psf_on_model_grid
 from pipeline.reconstruct.fill import fill_unlit, footprint
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers.certificate import certify_gs, model_floor
-from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.metrics import relative_error, relative_residual
 from pipeline.reconstruct.solvers import build_solver
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.reconstruct.zernike_analytic import ZernikeAnalytic

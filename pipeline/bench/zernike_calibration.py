@@ -43,9 +43,10 @@ from scipy import ndimage
 from scipy.optimize import least_squares
 
 from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, Calibration, _check_reference, _grid_size,
-                                        grey_disk, kept_of, located_image, relative_residual)
+                                        grey_disk, kept_of, located_image)
 from pipeline.optics.mask import ZernikeDot
 from pipeline.optics.sensor import FourierFilterModel
+from pipeline.reconstruct.metrics import relative_residual
 
 #: Parameter scales of the fit vector: log diameter, phase (rad), dot offset x, y (lambda/D).
 DOT_SCALES = np.array([0.01, 0.01, 0.01, 0.01])

@@ -182,7 +182,7 @@ class Study:
         the report's experiments read.
     claims : tuple
         The paper's claims the report judges on the study's ``summary.json``
-        (:class:`pipeline.report.claims.Claim`).
+        (:class:`pipeline.claims.Claim`).
     report : callable(summary) -> dict, optional
         What the report shows of a study that has numbers but no paper claim
         to judge (a study beyond the paper): ``{"title", "note", "header",

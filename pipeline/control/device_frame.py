@@ -14,53 +14,47 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.control.controllers import GSController, LinearController
+from pipeline.control.controllers import LinearController, SolverController
 from pipeline.fft import to_host
 from pipeline.reconstruct.gs import GerchbergSaxton
-from pipeline.reconstruct.unwrap import pupil_links, pupil_regions, unwrap_phase
+from pipeline.reconstruct.linear import restricted_product
+from pipeline.reconstruct.unwrap import no_solve_unwrapping, pupil_links, pupil_regions, unwrap_phase
 
 
 class DeviceGSFrame:
-    """A :class:`GSController`'s frame with GS, the wrap check and the projection on ``gs``'s array module.
+    """A GS :class:`SolverController`'s frame with GS, the wrap check and the projection on ``gs``'s array module.
 
     Parameters
     ----------
-    controller : GSController
-        The host controller (its projector, its pupil); its ``unwrap`` must be ``wls_fast`` (the one whose
-        shortcut is what the device does).
+    controller : SolverController
+        The host controller over the ``gs`` solver (its projector, its pupil); its unwrapping must be
+        ``wls_fast`` (the one whose shortcut is what the device does).
     gs : GerchbergSaxton
         The same model's GS on the device (``backend="cupy"``), or the controller's own (NumPy: the check).
     """
 
-    def __init__(self, controller: GSController, gs: GerchbergSaxton | None = None):
-        if controller.unwrap != "wls_fast":
-            raise ValueError(f"controller.unwrap: the device frame does wls_fast's shortcut, got {controller.unwrap!r}")
+    def __init__(self, controller: SolverController, gs: GerchbergSaxton | None = None):
+        solver = controller.solver
+        if solver.name != "gs":
+            raise ValueError(f"controller.solver: the device frame runs GS, got {solver.name!r}")
+        if solver.unwrap_method != "wls_fast":
+            raise ValueError(f"controller.unwrap: the device frame does wls_fast's shortcut, got "
+                             f"{solver.unwrap_method!r}")
         self.controller = controller
-        self.gs = controller.gs if gs is None else gs
+        self.gs = solver.gs if gs is None else gs
         xp = self.xp = self.gs.xp
-        pupil = controller.gs.model.pupil
-        self._pupil = pupil
-        self._i, self._j = (xp.asarray(v) for v in pupil_links(pupil))
-        self._inside = xp.asarray(np.flatnonzero(pupil.ravel() > 0))
-        self._weights = xp.asarray(pupil.ravel()[pupil.ravel() > 0].astype(np.float64))
-        self._one_region = pupil_regions(pupil) == 1
+        self._pupil = solver.model.pupil
+        self._links = tuple(xp.asarray(v) for v in pupil_links(self._pupil))
+        self._one_region = pupil_regions(self._pupil) == 1
         self._project = controller.projector.on(xp)
         self.host_unwraps = 0   # frames whose unwrapping went back to the host
-
-    def _no_cliff(self, p) -> bool:
-        return not bool(self.xp.any(self.xp.abs(p[self._j] - p[self._i]) > np.pi))
 
     def _unwrapped(self, wrapped: np.ndarray):
         """The unwrapped phase, flat, on the device (piston left: the projection removes it)."""
         xp = self.xp
         if self._one_region:
-            p = xp.asarray(wrapped, dtype=np.float64).ravel()
-            if self._no_cliff(p):
-                return p
-            q = p[self._inside]
-            c = xp.arctan2(self._weights @ xp.sin(q), self._weights @ xp.cos(q))
-            p = xp.angle(xp.exp(1j * (p - c)))
-            if self._no_cliff(p):
+            p = no_solve_unwrapping(xp.asarray(wrapped, dtype=np.float64).ravel(), *self._links, xp=xp)
+            if p is not None:
                 return p
         self.host_unwraps += 1
         return xp.asarray(unwrap_phase(wrapped, self._pupil, "wls_fast")).ravel()
@@ -77,17 +71,15 @@ class DeviceLinearFrame:
     def __init__(self, controller: LinearController, xp=np):
         lin = controller.reconstructor
         self.xp = xp
-        self._pixels = None if lin.pixels is None else xp.asarray(lin.pixels)
+        pixels = np.arange(lin.reference.size) if lin.pixels is None else lin.pixels
+        self._pixels = xp.asarray(pixels)
         self._matrix = xp.asarray(lin.command_matrix)
-        ref = lin.reference.ravel() / lin.reference.sum()
-        self._reference = xp.asarray(ref if lin.pixels is None else ref[lin.pixels])
+        self._reference = xp.asarray(lin.reference.ravel()[pixels] / lin.reference.sum())
 
     def frame(self, image: np.ndarray, n: int = 0) -> np.ndarray:
         """Commands (n_commands,) on the host of one detector frame."""
         xp = self.xp
-        flat = xp.asarray(image, dtype=np.float64).ravel()
-        s = (flat if self._pixels is None else flat[self._pixels]) / flat.sum() - self._reference
-        return to_host(self._matrix @ s.astype(self._matrix.dtype), xp)
+        return to_host(restricted_product(xp.asarray(image), self._pixels, self._reference, self._matrix, xp), xp)
 
 
 __all__ = ["DeviceGSFrame", "DeviceLinearFrame"]

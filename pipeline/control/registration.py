@@ -71,6 +71,12 @@ def geometry_vector(g: DMGeometry) -> np.ndarray:
     return np.array([g.pitch, g.shift[0], g.shift[1], g.rotation, g.coupling, g.gain], float)
 
 
+def geometry_from_vector(v, n_across: int) -> DMGeometry:
+    """The geometry of a :func:`geometry_vector` (its inverse) on an ``n_across`` grid."""
+    return DMGeometry(n_across=int(n_across), pitch=float(v[0]), shift=(float(v[1]), float(v[2])),
+                      rotation=float(v[3]), coupling=float(v[4]), gain=float(v[5]))
+
+
 def position_errors(registered: DMGeometry, true: DMGeometry, actuators=None) -> np.ndarray:
     """Distance between registered and true actuator centres, in true pitches, per actuator."""
     sel = slice(None) if actuators is None else np.asarray(actuators)

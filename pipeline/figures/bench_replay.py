@@ -153,3 +153,32 @@ def linear_vs_gs(name: str, ds, folder: Path) -> list[Path]:
     fig.colorbar(im, ax=axes.tolist(), shrink=0.8, label="rad")
     fig.suptitle(name)
     return save(fig, folder, f"bench_{name}_linear_vs_gs")
+
+
+def solvers_table(summary: dict) -> dict | None:
+    """The report's table beyond the paper: per screen set, GS and each replayed solver's median error at each of
+    ``study.record_at`` (iteration-equivalents); None without solvers."""
+    rows, budgets = [], None
+    for name, s in summary.get("sets", {}).items():
+        if s.get("kind") != "phase" or "error_gs_iter" not in s:
+            continue
+        solvers = [k[len("error_"):-len("_iter")] for k in s
+                   if k.startswith("error_") and k.endswith("_iter") and k not in ("error_gs_iter", "error_fgs_iter")]
+        if not solvers:
+            continue
+        budgets = list(s["error_gs_iter"])
+        for sv in ["gs", *solvers]:
+            e = s[f"error_{sv}_iter"]
+            rows.append([name, sv] + ["—" if e.get(b) is None else f"{e[b]:.3g}" for b in budgets])
+    if not rows:
+        return None
+    sensor = summary.get("sensor", "pyramid")
+    mask = "" if sensor == "pyramid" else (f"The recording is a {sensor}'s: the paper's bench claims above are a "
+                                           "4-sided pyramid's and are not judged on it. ")
+    note = (mask + "The paper's claims above are judged on GS alone. Beside it, the solvers of docs/solvers.md "
+            "(study.solvers) on the same frames through the same fitted model, at equal cost: the columns are "
+            "budgets in iteration-equivalents (GS iterations for GS). Median eps over the set's frames, full pupil. "
+            "The paper's '200 and 2000 iterations give highly similar results' reads, for each solver, as its two "
+            "last columns.")
+    return {"title": "Beyond the paper: solvers on the bench", "note": note,
+            "header": ["set", "solver"] + [f"ε at {b}" for b in budgets], "rows": rows}

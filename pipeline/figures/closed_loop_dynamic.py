@@ -97,3 +97,32 @@ def psfs(ds, folder: Path) -> list[Path]:
     fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.7, label="log10 (unaberrated peak = 1)")
     fig.suptitle(f"long exposure, D/r0 = {dv:g}", fontsize=10)
     return save(fig, folder, "closed_loop_dynamic_psfs")
+
+
+#: Within this factor of the reference (most iterations) residual, fewer iterations per frame "keep up".
+KEEP_UP = 1.1
+
+
+def report_table(summary: dict) -> dict:
+    """The report's section: the iterations-per-frame table."""
+    rows = [[r["controller"], "" if r["iterations_per_frame"] is None else str(r["iterations_per_frame"]),
+             f"{r['d_over_r0']:g}", _cell(r["long_exposure_strehl"]), _cell(r["residual_rms"]),
+             _cell(r["beyond_fitting_rms"]), _cell(r["fitting_rms"]), _ms(r["reconstruction_seconds"])]
+            for r in summary["rows"]]
+    fewest = ", ".join(f"D/r0 {d}: {n}" for d, n in summary["fewest_iterations_per_frame"].items())
+    return {"title": "closed_loop_dynamic — beyond the paper",
+            "note": (f"Frozen flow at {summary['wind_speed_m_s']:g} m/s on a {summary['diameter_m']:g} m telescope, "
+                     f"{summary['frame_rate_hz']:g} Hz, {summary['delay_frames']} frame(s) of delay; GS warm-started, "
+                     f"{summary['bootstrap']['iterations']} iterations for the first {summary['bootstrap']['steps']} "
+                     f"frames. Fewest GS iterations per frame within {KEEP_UP}x of the most: {fewest or 'none'}."),
+            "header": ["controller", "GS it./frame", "D/r0", "long-exposure Strehl", "residual (rad)",
+                       "beyond DM fitting (rad)", "DM fitting (rad)", "reconstruction (ms)"],
+            "rows": rows}
+
+
+def _cell(v) -> str:
+    return "" if v is None else f"{v:.3g}"
+
+
+def _ms(v) -> str:
+    return "" if v is None else f"{1e3 * v:.3g}"

@@ -10,6 +10,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+#: Interior eps below which a frame counts as solved, and above which as failed, in judging the certificates.
+SOLVED, FAILED = 0.05, 0.20
+
 
 def _imported_on_use(name: str):
     """Module ``name``, executed on its first attribute access (the standard library's LazyLoader).

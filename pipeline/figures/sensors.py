@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.claims.sensors import PAPER
 from pipeline.figures.common import plt, save, threshold_range
 
 LABELS = {"linear": "linear", "analytic": "analytic (N'Diaye 2013)", "gs": "GS, wrapped", "gs_unwrap": "GS + unwrap"}
@@ -88,3 +89,36 @@ def make(ds, folder: Path) -> list[Path]:
     fig.tight_layout()
     paths += save(fig, folder, "sensors_z19")
     return paths
+
+
+Z19 = 19           # Noll index of the linearity mode
+
+
+def report_table(summary: dict) -> dict:
+    """The report's table: per mask and reconstructor, the ranges, GS's gain, Z19's range and the noise."""
+    fluxes = sorted({f for m in summary["noise_variance"].values() for r in m.values() for f in r}, key=float)
+    header = (["mask", "reconstructor", "10 % range (rad rms)", "10 % range, interior", "GS + unwrap gain "
+               "(interior)", f"Z{Z19} linear range (rad)"] + [f"noise variance at {f} photons (rad²)" for f in fluxes]
+              + [f"noise / CRB at {f} photons" for f in fluxes])
+    rows = []
+    for kind, by_rec in summary["range"].items():
+        gain = summary["gs_gain"].get(kind, {})
+        for r, rng in by_rec.items():
+            g = ""
+            if r in ("linear", "analytic"):
+                v = gain.get(f"range_interior_vs_{r}")
+                g = "—" if v is None else f"{v:g}× over {r}"
+            noise = summary["noise_variance"][kind][r]
+            rows.append([kind, r, f"{rng:g}", f"{summary['range_interior'][kind][r]:g}", g,
+                         f"{summary['z19_linear_range'][kind][r]:g}"] + [f"{noise.get(f, float('nan')):.3g}"
+                                                                        for f in fluxes]
+                        + [f"{summary.get('noise_over_crb', {}).get(kind, {}).get(r, {}).get(f, float('nan')):.3g}×"
+                           for f in fluxes])
+    note = ("No verdicts: the paper makes no claim about these sensors (it applies GS to the nPWFS only and argues "
+            "it holds for every Fourier-filtering WFS). For the 4-sided pyramid the paper's dynamic-range study "
+            "reports GS + unwrap (25 it.) extending the linear 10 % range "
+            f"{PAPER['pyramid_range_ratio_gs25_vs_linear']}× (full pupil): compare our pyramid row. Ranges: largest "
+            "|amplitude| up to which the mean eps over screens and both signs stays <= 10 %; 'interior': on the pupil eroded by system.error_erosion_px, "
+            "where the binned simulator's edge floor does not dominate. A gain '—' is a zero baseline range.")
+    return {"title": "Beyond the paper: GS across the Fourier-filtering family", "note": note, "header": header,
+            "rows": rows}

@@ -162,6 +162,18 @@ def tall_pinv(d: np.ndarray, dtype=None, block: int = 8192) -> np.ndarray:
     return out
 
 
+def restricted_product(images, pixels, reference_signal, command_matrix, xp=np):
+    """Commands (..., K) of frames (..., H, W) read on the flat ``pixels`` only (any array module ``xp``): each
+    frame's share of its flux there less the reference's (``reference_signal``), by ``command_matrix`` (K, n).
+
+    The difference in float64 (two near-equal fluxes), the product in the matrix's precision.
+    """
+    flat = images.reshape(images.shape[:-2] + (-1,))
+    total = flat.sum(axis=-1, keepdims=True, dtype=np.float64)
+    s = flat[..., pixels] / total - reference_signal
+    return s.astype(command_matrix.dtype) @ command_matrix.T
+
+
 class LinearReconstructor:
     """An interaction matrix (push-pull, or its derivative limit) and its pseudo-inverse.
 
@@ -279,13 +291,9 @@ class LinearReconstructor:
         if not np.all(np.isfinite(images)):
             raise ValueError("images: contains NaN or infinite values")
         if self.pixels is not None:
-            flat = images.reshape(images.shape[:-2] + (-1,))
-            total = flat.sum(axis=-1, keepdims=True, dtype=np.float64)
-            if np.any(total <= 0):
+            if np.any(images.sum(axis=(-2, -1), dtype=np.float64) <= 0):
                 raise ValueError("images: a frame has no flux")
-            # the difference in float64 (two near-equal fluxes), the product in the matrix's precision
-            s = flat[..., self.pixels] / total - self._reference_signal
-            return s.astype(self.command_matrix.dtype) @ self.command_matrix.T
+            return restricted_product(images, self.pixels, self._reference_signal, self.command_matrix)
         s = normalised_signal(images, self.reference)
         # In the command matrix's precision: a float64 signal would make NumPy cast the
         # whole (K, H*W) matrix to float64 on every call (28x slower at SEAL scale).

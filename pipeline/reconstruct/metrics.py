@@ -1,4 +1,4 @@
-"""Reconstruction error metrics."""
+"""Reconstruction metrics: phase errors, image residuals, the noise a reconstructor propagates, the linear range."""
 
 from __future__ import annotations
 
@@ -56,3 +56,23 @@ def linear_range(a, measured) -> float:
         else:
             break
     return round(best, 6)
+
+
+def relative_residual(model_images: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``||I_m / sum I_m - I / sum I|| / ||I / sum I||`` per frame (relative L2 over the detector, 1): how far a
+    model's images (..., H, W) of a reconstruction are from the measured frames, whatever either's unit."""
+    m = np.asarray(model_images, float)
+    f = np.asarray(frames, float)
+    m = m / m.sum(axis=(-2, -1), keepdims=True)
+    f = f / f.sum(axis=(-2, -1), keepdims=True)
+    return np.sqrt(((m - f) ** 2).sum(axis=(-2, -1)) / (f**2).sum(axis=(-2, -1)))
+
+
+def modal_noise(coefficients: np.ndarray, truth: np.ndarray | None = None) -> tuple[float, float]:
+    """The noise a reconstructor propagates, from its modal coefficients (draw, mode) [rad] of photon-noise draws
+    of one frame: (the variance over draws summed over the modes [rad^2], the rms over the modes of the draws'
+    mean less ``truth`` [rad]; NaN without ``truth``)."""
+    c = np.asarray(coefficients)
+    var = float(c.var(axis=0, ddof=1).sum())
+    bias = np.nan if truth is None else float(np.sqrt(np.mean((c.mean(axis=0) - truth) ** 2)))
+    return var, bias

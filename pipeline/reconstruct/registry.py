@@ -40,7 +40,7 @@ import numpy as np
 from pipeline.reconstruct.fill import fill_unlit
 from pipeline.reconstruct.measurement import Measurement, as_measurement
 from pipeline.reconstruct.solvers import SOLVERS
-from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, gs_run_cost
+from pipeline.reconstruct.solvers.costs import CERTIFICATE_COST, gs_run_cost
 from pipeline.reconstruct.solvers.certificate import Certificate, certify_gs
 from pipeline.reconstruct.unwrap import unwrap_phase
 

@@ -25,7 +25,7 @@ from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 from skimage.restoration import unwrap_phase as _sk_unwrap_phase
 
-__all__ = ["unwrap_phase", "pupil_links", "pupil_regions"]
+__all__ = ["unwrap_phase", "no_solve_unwrapping", "pupil_links", "pupil_regions"]
 
 _METHODS = ("wls", "wls_fast", "skimage", "none")
 #: Pixels below this fraction of the largest weight do not connect regions of the pupil.
@@ -164,11 +164,12 @@ def unwrap_phase(wrapped, pupil, method="wls", *, tol=1e-9, max_iter=500, return
     return (phi, info) if return_info else phi
 
 
-def pupil_links(pupil) -> tuple[np.ndarray, np.ndarray]:
-    """Flat pixel indices ``(i, j)`` of the neighbouring pairs the unwrapping weighs (both weights > 0):
-    where a wrapped map's differences must stay in (-pi, pi] for it to be its own unwrapping."""
+def pupil_links(pupil) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`no_solve_unwrapping` reads of a pupil: the flat pixel indices ``(i, j)`` of the neighbouring
+    pairs the unwrapping weighs (both weights > 0), where a wrapped map's differences must stay in (-pi, pi] for
+    it to be its own unwrapping, and the flat indices and weights of the pupil's lit pixels."""
     plan = _per_pupil(_DirectPlan, _check_inputs(np.zeros(np.shape(pupil)), pupil)[1])
-    return plan.i, plan.j
+    return plan.i, plan.j, plan.inside, plan.weights
 
 
 def pupil_regions(pupil) -> int:
@@ -212,15 +213,30 @@ def _check_inputs(wrapped, pupil):
     return wrapped, pupil
 
 
-def _wrap(x):
-    """Wrap radians to (-pi, pi]; values already in range are kept bit-exact."""
+def _wrap(x, xp=np):
+    """Wrap radians to (-pi, pi]; values already in range are kept bit-exact (``xp``: the array module)."""
     in_range = (x > -np.pi) & (x <= np.pi)
     if in_range.all():
         return x
-    out = np.pi - np.mod(np.pi - x, 2 * np.pi)
-    # np.mod can round up to exactly 2 pi, which would give -pi.
-    out = np.where(out <= -np.pi, out + 2 * np.pi, out)
-    return np.where(in_range, x, out)
+    out = np.pi - xp.mod(np.pi - x, 2 * np.pi)
+    # mod can round up to exactly 2 pi, which would give -pi.
+    out = xp.where(out <= -np.pi, out + 2 * np.pi, out)
+    return xp.where(in_range, x, out)
+
+
+def no_solve_unwrapping(p, i, j, inside, weights, xp=np):
+    """``"wls_fast"``'s shortcut on one flat wrapped map ``p`` (any array module ``xp``): the map itself where no
+    link ``(i, j)`` is wrapped, else the map recentred on its weighted circular mean (over the pixels ``inside``,
+    ``weights``) where that leaves none wrapped (a residual rarely wraps around its own mean); None where a
+    solve is needed."""
+    def wrapped_link(q):
+        return bool(xp.any(xp.abs(q[j] - q[i]) > np.pi))
+
+    if not wrapped_link(p):
+        return p
+    q = p[inside]
+    q = _wrap(p - float(xp.arctan2(weights @ xp.sin(q), weights @ xp.cos(q))), xp)
+    return None if wrapped_link(q) else q
 
 
 def _remove_piston(phi, w, inside):
@@ -266,11 +282,8 @@ def _unwrap_direct(psi, w, inside, residual=True):
     out = np.zeros(flat.shape)
     want, residual = residual, np.zeros(flat.shape[0])
     for k, p in enumerate(flat):
-        if not plan.has_cliff(p):
-            out[k] = p
-            continue
-        q = _wrap(p - plan.circular_mean(p))   # a residual rarely wraps around its own mean
-        if not plan.has_cliff(q):
+        q = no_solve_unwrapping(p, plan.i, plan.j, plan.inside, plan.weights)
+        if q is not None:
             out[k] = q
             continue
         out[k], residual[k] = plan.solve(p, want)
@@ -315,15 +328,6 @@ class _DirectPlan:
         # symmetric positive definite once pinned: no pivoting, the ordering kept symmetric (half the fill's cost)
         self.lu = scipy.sparse.linalg.splu(sub[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A",
                                            diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-
-    def has_cliff(self, p) -> bool:
-        """A link whose wrapped difference is not the difference itself (|d| > pi)."""
-        return bool(np.any(np.abs(p[self.j] - p[self.i]) > np.pi))
-
-    def circular_mean(self, p) -> float:
-        """The weighted circular mean of a flat wrapped map, rad."""
-        q = p[self.inside]
-        return float(np.arctan2(self.weights @ np.sin(q), self.weights @ np.cos(q)))
 
     def solve(self, p, residual=True):
         """(minimiser, relative residual of the normal equations, or 0 without ``residual``) of one wrapped map,

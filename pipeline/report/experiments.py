@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
-from pipeline.report.claims import Missing, get
+from pipeline.claims import Missing, get
 from studies import REGISTRY
 
 

@@ -3,7 +3,7 @@
 The report reads only what runs stored: each study folder's
 ``summary.json``, ``data.zarr`` attrs, ``config.yaml`` and ``figures/``, and
 each collected ``sweep.zarr``. Verdicts come from
-:mod:`pipeline.report.claims`; figures are embedded in the HTML as base64
+:mod:`pipeline.claims`; figures are embedded in the HTML as base64
 PNG (no network, no file beside it needed); ``report.md`` links them by
 relative path.
 """
@@ -21,7 +21,7 @@ from collections import Counter
 from pathlib import Path
 
 from pipeline.campaign import store
-from pipeline.report import claims as C
+from pipeline import claims as C
 from pipeline.report import provenance
 from pipeline.report.experiments import EXPERIMENTS, value
 from pipeline.report.sweep import SWEEP, job_points, open_sweep

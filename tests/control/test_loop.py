@@ -5,7 +5,7 @@ import pytest
 
 from pipeline.atmosphere import FrozenFlowScreen, von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.control.controllers import GSController, LinearController, SolverController
+from pipeline.control.controllers import LinearController, SolverController
 from pipeline.control.loop import Integrator, run_loop
 from pipeline.control.projection import CommandProjector
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
@@ -96,7 +96,8 @@ def test_linear_loop_corrects_a_small_dm_made_disturbance():
 def test_gs_loop_residual_falls_on_a_strong_disturbance(warm):
     model, sim, dm_fine, dm_model = _loop_setup()
     disturbance = dm_fine.phase(1.5 * np.random.default_rng(5).normal(size=dm_fine.n_commands))
-    ctrl = GSController(GerchbergSaxton(model), CommandProjector(dm_model, model.pupil), schedule=(25, 10), warm=warm)
+    ctrl = SolverController(build_solver("gs", GerchbergSaxton(model)), CommandProjector(dm_model, model.pupil),
+                            schedule=(25, 10), warm=warm)
     out = run_loop(disturbance, dm_fine, sim, ctrl, 5, 0.5, lambda r: {"rms": residual_rms(r, 0, sim.pupil)})
     assert out["rms"][0] > 1.0
     assert np.all(np.diff(out["rms"][:4]) < 0)          # falls step after step
@@ -141,6 +142,10 @@ def test_a_solver_controller_refuses_what_it_cannot_do():
         SolverController(gs, proj)
     with pytest.raises(ValueError, match="focal_amplitude"):
         SolverController(raar, proj).measure(model.image(np.zeros((32, 32))), np.ones((128, 128)))
+    with pytest.raises(ValueError, match="^focal_support: the raar solver"):
+        SolverController(raar, proj, focal_support=np.ones((128, 128), bool))
+    with pytest.raises(ValueError, match="^warm: a gs controller takes False or 'detector' or 'predicted'"):
+        SolverController(build_solver("gs", gs), proj, warm="flat")
 
 
 # -- the DM's stroke, the leaky integrator, anti-windup, the loop delay --------------------------------
@@ -269,8 +274,8 @@ def test_warm_gs_on_a_windless_frozen_flow_screen_is_the_static_loop():
     np.testing.assert_array_equal(frozen(0), static)
 
     def loop(disturbance):
-        ctrl = GSController(GerchbergSaxton(model), CommandProjector(dm_model, model.pupil), schedule=(25,),
-                            warm="predicted")
+        ctrl = SolverController(build_solver("gs", GerchbergSaxton(model)), CommandProjector(dm_model, model.pupil),
+                                schedule=(25,), warm="predicted")
         return run_loop(disturbance, dm_fine, sim, ctrl, 4, 0.5, _rms_of(sim.pupil))
 
     a, b = loop(static), loop(frozen)

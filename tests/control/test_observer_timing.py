@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.atmosphere import pupil_rms, scale_to_rms, von_karman_screen
-from pipeline.control.controllers import PARTS, GSController, LinearController
+from pipeline.control.controllers import PARTS, LinearController, SolverController
 from pipeline.control.observer import LoopObserver
 from pipeline.control.projection import CommandProjector
 from pipeline.control.timing import time_frame
@@ -16,6 +16,8 @@ from pipeline.optics.pupil import circular_pupil
 from pipeline.optics.pwfs import seal_like_models
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import LinearReconstructor
+from pipeline.reconstruct.solvers import build_solver
+from pipeline.reconstruct.unwrap import unwrap_phase
 
 
 def test_observer_records_rms_strehl_and_the_long_exposure_after_settle():
@@ -52,18 +54,25 @@ def controllers():
     proj = CommandProjector(dm, model.pupil)
     lin = LinearReconstructor(model, dm.influence_functions(), amplitude=0.02, batch=8)
     image = model.image(0.2 * dm.influence_functions()[3])
-    return GSController(GerchbergSaxton(model), proj, "wls_fast"), LinearController(lin), image
+    return (SolverController(build_solver("gs", GerchbergSaxton(model), unwrap="wls_fast"), proj),
+            LinearController(lin), image)
 
 
 def test_a_frame_is_the_measurement_without_state_and_its_clock_has_every_part(controllers):
     gs, lin, image = controllers
     clock = {}
-    commands, phase, _ = gs.frame(image, 5, clock=clock)
+    commands, phase, spent5, end = gs.frame(image, 5, clock=clock)
     gs.reset()
     measured, spent = gs.measure(image)      # schedule (25,): 25 iterations from a flat start
-    np.testing.assert_array_equal(gs.frame(image, 25)[0], measured)
-    assert spent == 25 and set(clock) == set(PARTS) and all(t > 0 for t in clock.values())
-    assert commands.shape == (gs.projector.n_commands,) and phase.shape == gs.gs.model.pupil.shape
+    np.testing.assert_array_equal(gs.frame(image, 25).commands, measured)
+    assert spent == 25 and spent5 == 5 and end is None
+    assert set(clock) == set(PARTS) and all(t > 0 for t in clock.values())
+    assert commands.shape == (gs.projector.n_commands,) and phase.shape == gs.solver.model.pupil.shape
+    # the frame is GS's iterations, the unwrapping and the projection, written out independently
+    model = gs.solver.model
+    wrapped = GerchbergSaxton(model).reconstruct(image, n_iter=5)
+    np.testing.assert_array_equal(commands, gs.projector(unwrap_phase(wrapped, model.pupil, "wls_fast")))
+    assert lin.frame(image).phase is None and lin.frame(image).spent == 0
 
 
 def test_time_frame_gives_the_fastest_whole_and_parts(controllers):

@@ -22,7 +22,7 @@ from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers import SOLVERS, build_solver, check_budgets, check_solver
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import AmplitudeCost, PoissonCost, PupilPhaseObjective, detector_amplitude
+from pipeline.reconstruct.solvers.costs import AmplitudeCost, PoissonCost, PupilPhaseObjective, detector_amplitude
 from pipeline.reconstruct.solvers.handoff import handoffs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.ml import _ModalObjective, radial_order, turbulence_variances

@@ -49,7 +49,7 @@ def test_the_solvers_replay_beside_gs(default_run):
     """study.solvers (default raar, ml): each solver's phase, errors per budget (study.record_at), costs
     and certificates sit beside GS's, on the same frames; no solver spends more than its budget; the report shows
     them in a table."""
-    from studies.bench_replay import solvers_table
+    from pipeline.figures.bench_replay import solvers_table
 
     p = xr.open_zarr(str(default_run / "data.zarr"), group="turbulence_dr0_4", consolidated=store.CONSOLIDATED).load()
     for sv in ("gs", "raar", "ml"):
@@ -243,8 +243,8 @@ def test_a_pyramid3_recording_replays_face_by_face(other_masks):
 
 
 def test_the_paper_claims_are_judged_on_a_pyramid_only(other_masks):
-    from pipeline.report.claims import NOT_RUN, judge
-    from studies.bench_replay import CLAIMS
+    from pipeline.claims import NOT_RUN, judge
+    from pipeline.claims.bench_replay import CLAIMS
 
     for kind in ("zernike", "pyramid3"):
         s = json.loads((other_masks[kind] / "summary.json").read_text())

@@ -8,7 +8,8 @@ import xarray as xr
 
 from pipeline.campaign import store
 from pipeline.figures.common import threshold_range
-from studies.sensors import _mean_by_level, report_table
+from pipeline.figures.sensors import report_table
+from studies.sensors import _mean_by_level
 
 
 @pytest.fixture(scope="module")

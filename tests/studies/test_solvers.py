@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 
 from pipeline.campaign import store
-from studies.solvers import report_table
+from pipeline.figures.solvers import report_table
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +90,7 @@ def test_figures_only_rebuilds_the_figures(redraw):
 def test_which_solver_when_is_each_regimes_best(solvers_run):
     """The generated table: per mask five regimes, the recommended solver the least of the regime's measure in
     the summary (recomputed here from the summary's own blocks), the runner-up the next."""
-    from studies.solvers import which_solver
+    from pipeline.figures.solvers import which_solver
 
     s = json.loads((solvers_run / "summary.json").read_text())
     t = which_solver(s)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers.certified import Certified
-from pipeline.reconstruct.solvers.base import FFTS_PER_EQUIVALENT, Solution, check_budgets
+from pipeline.reconstruct.solvers.costs import FFTS_PER_EQUIVALENT, Solution, check_budgets
 from pipeline.reconstruct.solvers.certificate import Certificate
 from pipeline.reconstruct.solvers.gs import GS
 from pipeline.reconstruct.solvers.gs_qn import GSQuasiNewton

@@ -44,7 +44,7 @@ import numpy as np
 
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, PoissonCost, PupilPhaseObjective
+from pipeline.reconstruct.solvers.costs import CERTIFICATE_COST, PoissonCost, PupilPhaseObjective
 from pipeline.reconstruct.solvers.certificate import certify_gs
 from pipeline.reconstruct.solvers.lbfgs import minimize_within
 from pipeline.reconstruct.solvers.ml import _ModalObjective, prior_precision

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import AmplitudeCost, PupilPhaseObjective, detector_amplitude, gs_run_cost
+from pipeline.reconstruct.solvers.costs import AmplitudeCost, PupilPhaseObjective, detector_amplitude, gs_run_cost
 from pipeline.reconstruct.solvers.handoff import check_handoff, handoffs, refine
 from pipeline.reconstruct.solvers.solver import Solver
 

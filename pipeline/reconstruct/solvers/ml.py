@@ -6,7 +6,7 @@ continuous and needs no unwrapping: noise cannot be spread by an unwrapper,
 and none lands outside the modes a modal reconstructor can carry.
 
 Cost: the Poisson negative log-likelihood of the counts (read noise as a
-shifted Poisson, :class:`~pipeline.reconstruct.solvers.base.PoissonCost`) plus
+shifted Poisson, :class:`~pipeline.reconstruct.solvers.costs.PoissonCost`) plus
 a Gaussian prior on the coefficients::
 
     C(c) = NLL(n | k |D A e^{i Z c}|**2) + regularisation / 2 * sum_j c_j**2 / s_j**2
@@ -42,7 +42,7 @@ import numpy as np
 from pipeline.atmosphere import zernike_variances
 from pipeline.basis.zernike import radial_order  # noqa: F401 (re-exported)
 from pipeline.reconstruct.projectors import Propagation
-from pipeline.reconstruct.solvers.base import PoissonCost, PupilPhaseObjective, gs_run_cost
+from pipeline.reconstruct.solvers.costs import PoissonCost, PupilPhaseObjective, gs_run_cost
 from pipeline.reconstruct.solvers.handoff import check_handoff, handoffs, refine
 from pipeline.reconstruct.solvers.solver import Solver
 

@@ -52,7 +52,7 @@ import numpy as np
 from pipeline.fft import to_host
 from pipeline.optics.sensor import MASK_FLOOR
 from pipeline.reconstruct.projectors import AmplitudeConstraint, Propagation
-from pipeline.reconstruct.solvers.base import detector_amplitude
+from pipeline.reconstruct.solvers.costs import detector_amplitude
 from pipeline.reconstruct.solvers.solver import Solver
 
 

@@ -6,10 +6,13 @@ flux and noise), the sensor model (through a
 model, the pupil amplitude, the FFT plan and the elementwise kernels) and
 budgets in iteration-equivalents, and returns the pupil phase at each budget
 with the cost it spent and a certificate of each frame
-(:class:`~pipeline.reconstruct.solvers.base.Solution`).
+(:class:`~pipeline.reconstruct.solvers.costs.Solution`).
 """
 
 from __future__ import annotations
+
+import math
+import time
 
 import numpy as np
 
@@ -17,9 +20,17 @@ from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement, as_measurement
 from pipeline.reconstruct.fill import fill_unlit
 from pipeline.reconstruct.solvers.certificate import certify_gs
-from pipeline.reconstruct.solvers.base import CERTIFICATE_COST, Solution, check_budgets
+from pipeline.reconstruct.solvers.costs import CERTIFICATE_COST, Solution, check_budgets
 from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.optics.sensor import check_square
+
+
+def tick(clock: dict | None, part: str, t0: float) -> float:
+    """Add the seconds since ``t0`` (``time.perf_counter``) to ``clock[part]`` (no clock: nothing); the time now."""
+    t = time.perf_counter()
+    if clock is not None:
+        clock[part] = clock.get(part, 0.0) + t - t0
+    return t
 
 
 class Solver:
@@ -42,11 +53,19 @@ class Solver:
         What the solver optimises.
     unwraps : bool
         Whether its phase goes through unwrapping.
+    warm_starts : tuple
+        The warm starts a loop's :meth:`frame` takes (:class:`pipeline.control.controllers.SolverController`):
+        ``False`` (none), ``"predicted"`` (a detector phase given as ``start``), and, for a solver whose frame
+        can return the detector phase it ended with, ``"detector"``.
+    focal_plane : bool
+        Whether :meth:`frame` takes a focal camera's amplitude (f-GS).
     """
 
     name = ""
     variable = ""
     unwraps = True
+    warm_starts: tuple = (False, "predicted")
+    focal_plane = False
     #: Options and their defaults (``SOLVERS[name](gs, ..., **options)``); subclasses extend it.
     defaults: dict = {}
 
@@ -112,6 +131,40 @@ class Solver:
         p = self.model.n_pupil
         return Solution(phase=phase.reshape((len(b),) + lead + (p, p)), cost=cost.reshape((len(b),) + lead),
                         budgets=tuple(b), certificate=cert)
+
+    def frame(self, measurement: Measurement, budget: int, start=None, clock: dict | None = None,
+              return_start: bool = False, focal_amplitude=None, focal_support=None):
+        """One closed-loop frame: the whole budget on the solve, no certificate.
+
+        Parameters
+        ----------
+        measurement : Measurement
+            One frame (N, N).
+        budget : int
+            Iteration-equivalents.
+        start : ndarray (N, N), optional
+            The first detector phase (a warm start).
+        clock : dict, optional
+            Receives the seconds of each part (``"reconstruction"``; GS also ``"unwrap"``).
+        return_start, focal_amplitude, focal_support
+            The detector warm start's and f-GS's options, where the solver has them (:attr:`warm_starts`,
+            :attr:`focal_plane`).
+
+        Returns
+        -------
+        tuple
+            (pupil phase (P, P) [rad], iteration-equivalents spent rounded up, the detector phase the solve
+            ended with or None).
+        """
+        if focal_amplitude is not None:
+            raise ValueError(f"focal_amplitude: the {self.name} solver has no focal-plane constraint (f-GS is "
+                             "GS's)")
+        if return_start:
+            raise ValueError(f"return_start: the {self.name} solver does not keep its last detector phase")
+        t0 = time.perf_counter()
+        sol = self.solve(measurement, int(budget), start=start, certify=False)
+        tick(clock, "reconstruction", t0)
+        return sol.phase[0], int(math.ceil(float(sol.cost[0]))), None
 
     def _solve(self, meas: Measurement, budgets, starts):
         """(phase (n_budgets, B, P, P), cost (n_budgets, B)) of a flat measurement (B frames), the cost

@@ -2,9 +2,10 @@
 
 A claim names the summary numbers it reads, states its tolerance in words
 and computes its verdict from those numbers: nothing is typed by hand after
-a run. Each study declares its claims beside its paper targets
-(``Study(paper=..., claims=...)`` in ``studies/<name>.py``); this module holds
-what they share. Verdicts:
+a run. A study's claims and the paper's targets for it are
+``pipeline/claims/<study>.py``'s ``CLAIMS`` and ``PAPER`` (its declaration
+passes them on: ``Study(paper=..., claims=...)``); this module holds what they
+share. Like the figures, they read stored data only (a summary). Verdicts:
 
 - ``✔`` reproduced: within the tight tolerance;
 - ``≈`` within tolerance: the looser one (or reproduced only at a reduced

@@ -4,7 +4,7 @@ import copy
 
 import pytest
 
-from pipeline.report import claims as C
+from pipeline import claims as C
 from studies import REGISTRY
 
 
