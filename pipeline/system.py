@@ -35,7 +35,9 @@ from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.crb import cramer_rao, fisher_information, image_jacobian
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.linear import IM_METHODS, LinearReconstructor, interaction_chunk, tall_pinv
+from pipeline.noise import noisy_draws
 from pipeline.reconstruct.measurement import Measurement
+from pipeline.reconstruct.metrics import modal_noise
 from pipeline.reconstruct.solvers.certificate import model_floor
 from pipeline.reconstruct.registry import RECONSTRUCTORS, check_names, parse
 from pipeline.reconstruct.solvers import SOLVERS, Solver, build_solver
@@ -153,6 +155,29 @@ class System:
         """Noisy frames in photo-electrons (every photon on the model's grid) as a measurement, with the
         model's floor."""
         return Measurement.counts(frames, read_noise=read_noise, floor=self.floor)
+
+    def propagated_noise(self, fine: np.ndarray, truth: np.ndarray, photons, draws: int, rngs, reconstructors: dict
+                         ) -> dict:
+        """The noise reconstructors propagate from one phase's photon noise, in the modal basis.
+
+        At each flux of ``photons`` (photo-electrons a frame; ``rngs``: a generator each), ``draws`` Poisson
+        frames of the simulator's image of ``fine`` (the fine grid's phase, rad) are reconstructed by the linear
+        reconstructor and by each of ``reconstructors`` (name -> callable(Measurement) -> phase (draws, P, P)
+        [rad]); each one's modal coefficients give (:func:`~pipeline.reconstruct.metrics.modal_noise`) their
+        variance over the draws summed over the modes [rad^2] and the rms of their mean's bias against
+        ``truth``'s coefficients [rad]. Returns ``variance``, ``bias`` (reconstructor, flux) and
+        ``variance_linear``, ``bias_linear`` (flux,).
+        """
+        c_true, clean = self.basis.project(truth), self.simulator.image(fine)
+        var = np.full((len(reconstructors), len(photons)), np.nan)
+        bias = np.full_like(var, np.nan)
+        var_lin, bias_lin = np.full(len(photons), np.nan), np.full(len(photons), np.nan)
+        for f, (flux, rng) in enumerate(zip(photons, rngs)):
+            frames = noisy_draws(clean, flux, draws, rng)
+            var_lin[f], bias_lin[f] = modal_noise(self.linear.reconstruct(frames), c_true)
+            for i, reconstruct in enumerate(reconstructors.values()):
+                var[i, f], bias[i, f] = modal_noise(self.basis.project(reconstruct(self.counts(frames))), c_true)
+        return {"variance": var, "bias": bias, "variance_linear": var_lin, "bias_linear": bias_lin}
 
     def solver(self, name: str, options: dict | None = None, unwrap: str | None = None):
         """The solver ``name`` (:data:`pipeline.reconstruct.solvers.SOLVERS`) over this system's GS, unwrapping

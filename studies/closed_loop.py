@@ -44,12 +44,10 @@ import yaml
 from pipeline.atmosphere import von_karman_screen
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.control.loop import run_loop
-from pipeline.control.loop_system import ControllerConfig, DMConfig, RegistrationConfig, camera_axis, integrator
-from pipeline.control.loop_system import loop_checks, split_controller
+from pipeline.control.loop_system import (ControllerConfig, DMConfig, RegistrationConfig, camera_axis, loop_checks,
+                                          split_controller)
 from pipeline.control.registration import PARAMETERS
 from pipeline.figures import closed_loop as figures
-from pipeline.noise import NoisySensor
 from pipeline.system import camera_amplitude, pupil_axis, validate_system
 from pipeline.claims.closed_loop import CLAIMS, PAPER
 import studies.loop_calibration as calibration
@@ -183,11 +181,8 @@ def compute(ctx, cfg, region, seeds) -> dict:
     name = str(s.controllers[c_idx])
     fine = screen(cfg, sys, seeds.shared["screen"].flat[0])
     fa = (lambda res: camera_amplitude(sys, res, float(s.camera_sampling))[0]) if name == "fgs" else None
-    sensor = sys.simulator
-    if s.photons is not None:   # noise on the loop's frames; registration and matrix are high-SNR calibrations
-        sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.flat[0]))
-    out = run_loop(fine, ctx.dm_true, sensor, _controller(ctx, cfg, name), int(s.n_steps), integrator(s),
-                   ctx.observer(keep_psf=j == 0), focal_amplitude=fa)
+    # noise on the loop's frames (study.photons); registration and matrix are high-SNR calibrations
+    out = ctx.run(fine, _controller(ctx, cfg, name), ctx.observer(keep_psf=j == 0), seeds.flat[0], focal_amplitude=fa)
     values = {"residual_rms": out["rms"][None, None], "strehl": out["strehl"][None, None],
               "step_seconds": np.array([[out["seconds"][1:].mean()]]),
               "commands": ctx.grid_commands(out["commands"])[None, None],

@@ -33,16 +33,14 @@ from typing import List, Optional
 import numpy as np
 import yaml
 
-from pipeline.atmosphere import FrozenFlowScreen, frozen_flow_reach, frozen_flow_travel, pupil_rms
+from pipeline.atmosphere import frozen_flow_reach, frozen_flow_travel
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.control.loop import run_loop
-from pipeline.control.loop_system import ControllerConfig, DMConfig, RegistrationConfig, camera_axis, integrator
-from pipeline.control.loop_system import loop_checks
+from pipeline.control.loop_system import (ControllerConfig, DMConfig, LoopConfig, RegistrationConfig, TelescopeConfig,
+                                          camera_axis, loop_checks, travel)
 from pipeline.control.registration import PARAMETERS
 from pipeline.control.timing import time_frame
 from pipeline.figures import closed_loop_dynamic as figures
-from pipeline.noise import NoisySensor
 from pipeline.system import pupil_axis, validate_system
 from pipeline.claims.closed_loop_dynamic import PAPER
 from pipeline.figures.closed_loop_dynamic import KEEP_UP, report_table
@@ -59,23 +57,6 @@ def _frame_controller() -> ControllerConfig:
     """The loop at the cost of its GS iterations: ``wls_fast`` unwrapping, the linear controller's command matrix
     over the pixels it reads, in float32 (``closed_loop``, on a static screen, keeps the paper's frame)."""
     return ControllerConfig(unwrap="wls_fast", linear_energy=1e-6)
-
-
-@dataclass
-class LoopConfig:
-    """The loop's clock and the wind."""
-
-    frame_rate: float = 1000.0        # loop frame rate, Hz
-    wind_speed: float = 10.0          # the layer's frozen-flow speed, m/s
-    wind_direction: float = 0.0       # degrees, from +x towards +y
-    delay: int = 1                    # frames from a measurement to its correction on the DM (1 or 2)
-
-
-@dataclass
-class TelescopeConfig:
-    """The telescope the turbulence is scaled to."""
-
-    diameter: float = 8.0             # m: with r0 = D / (D/r0) and the wind, sets the temporal error
 
 
 @dataclass
@@ -114,13 +95,6 @@ class ClosedLoopDynamicConfig(StudyConfig):
     batch_size: int = 5               # iterations_per_frame values per task (one linear loop serves them all)
 
 
-def _travel(s, frames) -> float:
-    """Pupil diameters the screen moves in ``frames`` (0 where the clock or the diameter is refused anyway)."""
-    if not (s.loop.frame_rate > 0 and s.telescope.diameter > 0):
-        return 0.0
-    return frozen_flow_travel(s.loop.wind_speed, s.loop.frame_rate, s.telescope.diameter, frames)
-
-
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
@@ -144,8 +118,8 @@ def validate(cfg) -> None:
         ("loop.wind_speed", s.loop.wind_speed >= 0, "must be >= 0 (m/s)"),
         ("loop.delay", s.loop.delay in (1, 2), "must be 1 or 2 (frames)"),
         ("telescope.diameter", s.telescope.diameter > 0, "must be > 0 (m)"),
-        ("loop.wind_speed", _travel(s, int(s.n_steps)) <= frozen_flow_reach(),
-         f"moves the screen {_travel(s, int(s.n_steps)):.2f} pupil diameters in n_steps frames, beyond the "
+        ("loop.wind_speed", travel(s, int(s.n_steps)) <= frozen_flow_reach(),
+         f"moves the screen {travel(s, int(s.n_steps)):.2f} pupil diameters in n_steps frames, beyond the "
          f"{frozen_flow_reach():g} its layer holds before repeating (lower it, or n_steps, or raise "
          "loop.frame_rate)"),
     ] + loop_checks(s))
@@ -216,32 +190,12 @@ def _controller(ctx, cfg, name, n):
     return ctx.controller(name, _schedule(cfg, n), warm=False if warm == "none" else str(warm))
 
 
-def frozen_flow(cfg, sys, d_over_r0: float, ss) -> FrozenFlowScreen:
-    """The moving screen every controller of one D/r0 sees (the engine's shared draw ``ss``)."""
-    s = cfg.study
-    return FrozenFlowScreen(sys.simulator.n_pupil, float(d_over_r0), sys.l0_over_d, float(s.telescope.diameter),
-                            float(s.loop.wind_speed), float(s.loop.frame_rate), ss,
-                            direction=float(s.loop.wind_direction), pupil=sys.simulator.pupil)
-
-
 def _loop(ctx, cfg, name, n, screen, seeds, floor=None):
     """One loop on ``screen`` (frame index -> phase): (run_loop's output, long-exposure PSF, controller);
     ``floor`` (a list) receives each frame's (DM fitting residual, open-loop rms)."""
-    s, sys = cfg.study, ctx.sys
-    observe = ctx.observer(settle=int(s.settle_steps))
-
-    def disturbance(k):
-        phase = screen(k)
-        if floor is not None:
-            floor.append((ctx.fitting_rms(phase), float(pupil_rms(phase, sys.simulator.pupil))))
-        return phase
-
-    sensor = sys.simulator
-    if s.photons is not None:   # the same photon draws for every iterations_per_frame of a controller
-        sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(seeds.shared["noise"].flat[0]))
-    controller = _controller(ctx, cfg, name, n)
-    out = run_loop(disturbance, ctx.dm_true, sensor, controller, int(s.n_steps), integrator(s), observe,
-                   delay=int(s.loop.delay))
+    observe, controller = ctx.observer(settle=int(cfg.study.settle_steps)), _controller(ctx, cfg, name, n)
+    # the same photon draws for every iterations_per_frame of a controller
+    out = ctx.run(screen, controller, observe, seeds.shared["noise"].flat[0], int(cfg.study.loop.delay), floor=floor)
     return out, observe.long_exposure(), controller
 
 
@@ -251,7 +205,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     ki = [int(k) for k in np.arange(len(s.gs.iterations_per_frame))[region["iterations_per_frame"]]]
     di = int(np.arange(len(s.d_over_r0))[region["d_over_r0"]][0])
     name, d_over_r0 = str(s.controllers[ci]), float(s.d_over_r0[di])
-    flow = frozen_flow(cfg, sys, d_over_r0, seeds.shared["screen"].flat[0])
+    flow = ctx.frozen_flow(d_over_r0, seeds.shared["screen"].flat[0])
     frames = {}   # every loop of the batch sees the same frames: made once
 
     def screen(k):
@@ -380,7 +334,8 @@ def _fewest(rows, controller: str, d: float):
 
 
 STUDY = Study(name="closed_loop_dynamic", schema=ClosedLoopDynamicConfig, coords=coords, case_dims=_CASE,
-              batch_dim="iterations_per_frame", variables=variables, setup=calibration.loop_system, compute=compute, summary=summary,
+              batch_dim="iterations_per_frame", variables=variables, setup=calibration.loop_system, compute=compute,
+              summary=summary,
               figures=figures.make, validate=validate, shared=calibration.shared, **FFT_HOOKS,
               draws={"screen": ("d_over_r0",), "noise": ("controller", "d_over_r0")}, paper=PAPER,
               report=report_table)

@@ -25,12 +25,6 @@ from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks,
 SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
 
-#: The stored certificate of a frame (``certificate_<solver>`` / ``certificate``) and its verdict.
-CERTIFICATE_DESCRIPTION = ("the certificate's score of {}: its model image's rms relative difference from the frame "
-                           "over what the noise and the model's floor leave (about 1, or below, where the phase is "
-                           "right; pipeline.reconstruct.solvers.certificate)")
-STAGNATED_DESCRIPTION = ("the certificate's verdict: score above SCORE_LIMIT "
-                         "(pipeline.reconstruct.solvers.certificate): a frame the solver did not solve")
 
 
 def validate_screen_study(s) -> None:

@@ -27,15 +27,14 @@ from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import solvers as figures
 from pipeline.figures.common import FAILED, SOLVED, threshold_range
-from pipeline.noise import noisy_draws
 from pipeline.optics.mask import MASKS
-from pipeline.reconstruct.metrics import modal_noise, relative_error
-from pipeline.reconstruct.solvers import SOLVERS, check_budgets, check_solver
+from pipeline.reconstruct.metrics import relative_error
+from pipeline.reconstruct.solvers import check_budgets, check_options, check_solver
 from pipeline.system import validate_system
 from pipeline.claims.solvers import PAPER
 from pipeline.figures.solvers import report_table
-from studies.common import (CERTIFICATE_DESCRIPTION, FFT_HOOKS, STAGNATED_DESCRIPTION, MaskSystems,
-                            mask_matrices, validate_masks)
+from pipeline.reconstruct.solvers.certificate import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
+from studies.common import FFT_HOOKS, MaskSystems, mask_matrices, validate_masks
 
 THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
 STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver's, STAGNATION)
@@ -105,17 +104,9 @@ def validate(cfg) -> None:
 
 
 def _check_options(cfg) -> None:
-    from pipeline.optics.mask import FocalMask
-    from pipeline.optics.pupil import circular_pupil
-    from pipeline.optics.sensor import FourierFilterModel
-    from pipeline.basis.zernike import ZernikeBasis
-    from pipeline.reconstruct.gs import GerchbergSaxton
-
-    model = FourierFilterModel(circular_pupil(8), FocalMask.pyramid(1.2), 4, fft_backend="scipy")
-    gs, basis = GerchbergSaxton(model), ZernikeBasis(3, 8, pupil=model.pupil)
     for name in cfg.study.solvers:
         try:
-            SOLVERS[name](gs, basis=basis, **solver_options(cfg, name))
+            check_options(name, solver_options(cfg, name))
         except ValueError as exc:
             raise ValueError(f"study.options.{str(exc).removeprefix('solver.')}") from None
 
@@ -262,23 +253,15 @@ def _noise(sys, cfg, seed, rms: float) -> dict:
         fine, truth = fine[0] * np.float32(k), truth[0] * k
     else:
         fine, truth = np.zeros((n_fine, n_fine), np.float32), np.zeros(sys.pupil.shape)
-    c_true = sys.basis.project(truth)
-    clean = sys.simulator.image(fine)
     rngs = [np.random.default_rng(_child(seed, 1 + f)) for f in range(len(s.photons))]
-    var = np.full((len(s.solvers), len(s.photons)), np.nan)
-    bias = np.full_like(var, np.nan)
-    var_lin = np.full(len(s.photons), np.nan)
-    bias_lin = np.full_like(var_lin, np.nan)
-    for f, (photons, rng) in enumerate(zip(s.photons, rngs)):
-        frames = noisy_draws(clean, photons, s.noise_draws, rng)
-        var_lin[f], bias_lin[f] = modal_noise(sys.linear.reconstruct(frames), c_true)
-        for i, name in enumerate(s.solvers):
-            sol = _solve(sys, cfg, name, sys.counts(frames), [int(s.noise_budget)])
-            var[i, f], bias[i, f] = modal_noise(sys.basis.project(sol.phase[0]), c_true)
+    solve = {name: (lambda m, name=name: _solve(sys, cfg, name, m, [int(s.noise_budget)]).phase[0])
+             for name in s.solvers}
+    n = sys.propagated_noise(fine, truth, list(s.photons), int(s.noise_draws), rngs, solve)
     crb = sys.crb(np.asarray(s.photons, float), fine).sum(axis=-1)
-    return {"noise_variance": var[None], "bias": bias[None], "noise_variance_linear": var_lin[None],
-            "bias_linear": bias_lin[None], "crb": crb[None], "noise_over_crb": (var / crb)[None],
-            "noise_over_crb_linear": (var_lin / crb)[None]}
+    return {"noise_variance": n["variance"][None], "bias": n["bias"][None],
+            "noise_variance_linear": n["variance_linear"][None], "bias_linear": n["bias_linear"][None],
+            "crb": crb[None], "noise_over_crb": (n["variance"] / crb)[None],
+            "noise_over_crb_linear": (n["variance_linear"] / crb)[None]}
 
 
 # -- summary ------------------------------------------------------------------------------------

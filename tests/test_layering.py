@@ -148,6 +148,15 @@ def test_the_package_graph_has_no_circle():
     assert not found, "\n".join(" -> ".join(c) for c in found)
 
 
+def _copy_tree(tmp_path) -> None:
+    """The package's modules (pipeline, studies) copied under ``tmp_path``, to plant a violation in."""
+    for top in ("pipeline", "studies"):
+        for p in (ROOT / top).rglob("*.py"):
+            dest = tmp_path / p.relative_to(ROOT)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_text(p.read_text())
+
+
 @pytest.mark.parametrize("where, source, expected", [
     ("pipeline/optics/planted.py", "from pipeline.campaign.cache import DiskCache\n", "pipeline.campaign.cache"),
     ("pipeline/reconstruct/planted.py", "def f():\n    import xarray\n", "xarray"),
@@ -157,22 +166,14 @@ def test_the_package_graph_has_no_circle():
     ("pipeline/bench/planted.py", "from ..campaign import store\n", "pipeline.campaign"),
 ])
 def test_a_planted_violation_is_found(tmp_path, where, source, expected):
-    for top in ("pipeline", "studies"):
-        for p in (ROOT / top).rglob("*.py"):
-            dest = tmp_path / p.relative_to(ROOT)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_text(p.read_text())
+    _copy_tree(tmp_path)
     (tmp_path / where).write_text(source)
     bad = violations(tmp_path)
     assert any(b.startswith(module_name(tmp_path / where, tmp_path) + " imports " + expected) for b in bad), bad
 
 
 def test_a_planted_circle_is_found(tmp_path):
-    for top in ("pipeline", "studies"):
-        for p in (ROOT / top).rglob("*.py"):
-            dest = tmp_path / p.relative_to(ROOT)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_text(p.read_text())
+    _copy_tree(tmp_path)
     # the circle the engine once had: the config looked studies up, every study imports the config
     cfg = tmp_path / "pipeline" / "config.py"
     cfg.write_text(cfg.read_text() + "\n\ndef _planted():\n    from studies import REGISTRY\n")
@@ -180,11 +181,7 @@ def test_a_planted_circle_is_found(tmp_path):
 
 
 def test_a_planted_package_circle_is_found(tmp_path):
-    for top in ("pipeline", "studies"):
-        for p in (ROOT / top).rglob("*.py"):
-            dest = tmp_path / p.relative_to(ROOT)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_text(p.read_text())
+    _copy_tree(tmp_path)
     # the circle the report once made: it reads the registry, and a study imported its claims helpers
     study = tmp_path / "studies" / "fgs.py"
     study.write_text(study.read_text() + "\n\ndef _planted():\n    from pipeline.report import provenance\n")

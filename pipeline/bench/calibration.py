@@ -91,14 +91,14 @@ class BenchGeometry:
 
 
 def face_pushes(recording) -> tuple:
-    """The calibration pushes in face order: the quadrant labels of a pyramid (:data:`QUADRANTS`), the
-    directions (degrees) of a 3-sided one (its faces are in the recording's order)."""
-    return QUADRANTS if recording.sensor == "pyramid" else tuple(recording.pupil_directions)
+    """The calibration pushes in face order: frames labelled by quadrant (a 4-sided pyramid's) in
+    :data:`QUADRANTS` order, frames labelled by direction (degrees: a 3-sided one's) in the recording's."""
+    return QUADRANTS if recording.pupil_quadrants else tuple(recording.pupil_directions)
 
 
 def recording_pushes(recording) -> tuple:
     """The calibration pushes in the recording's frame order (quadrant labels or directions, degrees)."""
-    return tuple(recording.pupil_quadrants) if recording.sensor == "pyramid" else tuple(recording.pupil_directions)
+    return tuple(recording.pupil_quadrants) or tuple(recording.pupil_directions)
 
 
 @dataclass
@@ -313,7 +313,7 @@ def edge_bias(clear: list, diameter: float) -> float:
     return float(np.mean([im.diameter for im in clear]) - diameter)
 
 
-def _grid_size(located_diameter: float) -> int:
+def model_grid_size(located_diameter: float) -> int:
     """Pixels across the model pupil: the located diameter, 5 % for its bias, 2 for the grey edge."""
     return int(np.ceil(located_diameter * 1.05)) + 2
 
@@ -348,7 +348,7 @@ def pupil_images(recording, diameter_tolerance: float = DIAMETER_TOLERANCE) -> l
     for k, label in enumerate(recording_pushes(recording)):
         where = f"calibration.pupil_frames[{k}] ({label if isinstance(label, str) else f'{label:g} deg'})"
         out.append(located_image(recording, recording.pupil_frames[k], where, diameter_tolerance))
-    if recording.sensor == "pyramid":
+    if recording.pupil_quadrants:
         check_layout([im.centre for im in out], recording.pupil_quadrants, [im.diameter for im in out])
     else:
         check_triangle_layout([im.centre for im in out], recording.pupil_directions, [im.diameter for im in out])
@@ -379,7 +379,7 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     for k, im in zip(face, images):
         centres[k], levels[k] = im.centre, im.level
     located = float(np.mean([im.diameter for im in images]))
-    n_pupil = _grid_size(located)
+    n_pupil = model_grid_size(located)
     if 2 * n_pupil > n_fft:
         raise ValueError(f"pupil.diameter_px: the calibrated pupil ({located:.1f} px) does not fit an "
                          f"n_fft = {n_fft} grid (needs n_fft >= {2 * n_pupil})")
@@ -389,7 +389,7 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     origin = tuple(int(v) for v in np.round(grid_centre - centres.mean(axis=0)))
     tilts = centres + np.asarray(origin) - grid_centre
     ref = recording.reference - (0 if dark is None else dark)
-    _check_reference(ref, images)
+    check_reference(ref, images)
     cal = Calibration(n_fft=int(n_fft), structure=np.ones((n_pupil, n_pupil)), diameter=located, centres=centres,
                       levels=levels / levels.mean(), origin=origin, detector_shape=tuple(recording.detector_shape),
                       geometry=BenchGeometry(tilts_px=tilts), reference=ref, dark=dark, dtype=dtype,
@@ -401,13 +401,13 @@ def calibrate(recording, n_fft: int, dtype=np.complex64, fft_backend: str = "aut
     deblurred = measured_structure(intensity, model, pushes, [im.centre for im in clear],
                                    [im.level for im in clear], cal.diameter)
     # A pupil mask is opaque or clear: a pixel passing under half the light is taken as opaque. Grey
-    # transmissions left by the deblurring trap GS on some screens (at SEAL scale, an obstructed pupil:
-    # median eps 0.32 -> 0.17 at D/r0 = 8); the fit's gap_depth can still make the structure shallower.
+    # transmissions left by the deblurring trap GS on some screens (docs/bench-replay.md); the fit's gap_depth
+    # can still make the structure shallower.
     cal.structure = (deblurred >= STRUCTURE_LEVEL).astype(float)
     return cal
 
 
-def _check_reference(ref: np.ndarray, images: list) -> None:
+def check_reference(ref: np.ndarray, images: list) -> None:
     """Refuse a reference that shows no light where the pupil images are (any exposure is fine).
 
     The noise is the rms of the dark-subtracted frame's negative pixels: only noise about zero

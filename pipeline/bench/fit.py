@@ -118,6 +118,52 @@ def fit(cal: Calibration, recording, pupil_weight: float = 0.5, max_nfev: int = 
         return _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, pool.map)
 
 
+def search_and_fit(score, grid: list, start: np.ndarray, before: float, residuals, step: np.ndarray, max_nfev: int,
+                   workers=map, bounds: tuple | None = None, vector=None):
+    """The fit every bench sensor kind shares: a coarse grid, then a trust-region least-squares fit from its best.
+
+    Parameters
+    ----------
+    score : callable
+        A grid point -> the reference residual it leaves (the residual has local minima the grid steps over).
+    grid : list
+        The coarse grid's points, scored in turn by ``workers``; the first of the lowest score is the fit's start
+        when it is below ``before`` (the calibrated model's), else ``start`` is.
+    start : ndarray
+        The calibrated model's parameter vector.
+    residuals : callable
+        A parameter vector -> the residuals whose squares the fit minimises.
+    step : ndarray
+        The parameters' scales: the fit moves ``start + x * step``.
+    max_nfev : int
+        The fit's evaluation limit (``result.status == 0``: reached).
+    workers : callable
+        ``map`` or a pool's ``map``: the grid's scores and the Jacobian's columns (the result does not depend on
+        it: each evaluation is independent and taken in order).
+    bounds : (lo, hi), optional
+        Bounds of the parameters (widened to hold the start).
+    vector : callable, optional
+        A grid point -> its parameter vector (default: the point is one).
+
+    Returns
+    -------
+    (ndarray, scipy.optimize.OptimizeResult)
+        The fitted parameter vector and the least squares' result. Whether the fitted model is kept (only where it
+        is better than the calibrated one on the reference) is the caller's.
+    """
+    scores = list(workers(score, grid))
+    best = min(range(len(grid)), key=lambda k: (scores[k], k))
+    if scores[best] < before:
+        start = grid[best] if vector is None else vector(grid[best])
+    kw = {}
+    if bounds is not None:
+        lo, hi = np.minimum(bounds[0], start), np.maximum(bounds[1], start)
+        kw["bounds"] = ((lo - start) / step, (hi - start) / step)
+    sol = least_squares(lambda x: residuals(start + x * step), np.zeros(np.size(start)), method="trf",
+                        diff_step=0.05, x_scale="jac", max_nfev=max_nfev, workers=workers, **kw)
+    return start + sol.x * step, sol
+
+
 def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, workers) -> FitResult:
     work = replace(cal, dtype=np.complex128)   # finite differences need more than complex64's 7 digits
     data = _frames(cal, recording)
@@ -142,21 +188,15 @@ def _fit(cal, recording, pupil_weight, max_nfev, apex_search, apex_steps, worker
             v = v0.copy()
             v[apex] = ax, ay
             grid.append(v)
-    best, best_r = v0.copy(), before[0]
-    for v, r in zip(grid, workers(lambda v: reference_residual(BenchGeometry.from_vector(v, gap)), grid)):
-        if r < best_r:
-            best, best_r = v, r
-    start = best
 
-    def fun(x):
-        g = BenchGeometry.from_vector(start + x * step, gap)
-        m = model_frames(work, recording, g)
+    def frames_residual(v):
+        m = model_frames(work, recording, BenchGeometry.from_vector(v, gap))
         m = m / m.sum(axis=(-2, -1), keepdims=True)
         return (np.sqrt(weights)[:, None, None] * (m - norm) / scale[:, None, None]).ravel()
 
-    sol = least_squares(fun, np.zeros(v0.size), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev,
-                        workers=workers)
-    geometry = BenchGeometry.from_vector(start + sol.x * step, gap)
+    v, sol = search_and_fit(lambda v: reference_residual(BenchGeometry.from_vector(v, gap)), grid, v0, before[0],
+                            frames_residual, step, max_nfev, workers)
+    geometry = BenchGeometry.from_vector(v, gap)
     depth = min(GAP_DEPTHS, key=lambda d: reference_residual(replace(geometry, gap_depth=d)))
     fitted = replace(cal, geometry=replace(geometry, gap_depth=float(depth)))
     after = residuals(fitted, recording)

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pipeline.bench.sensors import BENCH_SENSORS
 from pipeline.optics.mask import QUADRANTS
 
 FORMAT = "bench-recording/1"
@@ -33,7 +34,7 @@ FORMAT_2 = "bench-recording/2"
 #: The format strings a reader takes, by version.
 FORMATS = {FORMAT: 1, FORMAT_2: 2}
 #: ``sensor.kind`` of a version-2 recording (the mask kinds of ``system.mask.kind`` a bench can record).
-SENSORS = ("pyramid", "pyramid3", "zernike")
+SENSORS = tuple(BENCH_SENSORS)
 MANIFEST = "recording.yaml"
 #: The quadrant labels of ``calibration.pupil_quadrants`` (x = columns, y = rows): the mask's face order.
 QUADRANT_LABELS = QUADRANTS
@@ -281,16 +282,31 @@ def read_recording(folder) -> Recording:
     diameter = r.number(r.get(r.get(m, "pupil", "pupil"), "diameter_px", "pupil.diameter_px"), "pupil.diameter_px")
 
     cal = r.get(m, "calibration", "calibration")
-    frames_cal = _calibration_frames(r, cal, sensor["kind"], shape)
+    frames_cal = BENCH_SENSORS[sensor["kind"]].read_calibration(r, cal, shape)
     offset = r.get(cal, "offset_lambda_over_d", "calibration.offset_lambda_over_d", required=False)
     offset = 20.0 if offset is None else r.number(offset, "calibration.offset_lambda_over_d")
     ref_name = r.get(cal, "reference", "calibration.reference")
     reference = r.detector(r.fits(ref_name, "calibration.reference", 2), "calibration.reference", ref_name, shape)
 
+    sets = _sets(r, m, int(round(diameter)), shape)
+    sampling = _focal_camera(r, m, sets)
+
+    digest = hashlib.sha256(text.encode())
+    for f in r.files:
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    return Recording(path=folder, name=str(m.get("name") or folder.name), wavelength=wavelength,
+                     detector_shape=shape, dark=dark, diameter_px=diameter, offset_lambda_over_d=offset,
+                     reference=reference, sets=sets, focal_sampling=sampling, digest=digest.hexdigest(),
+                     version=version, sensor=sensor["kind"], dot_diameter=sensor.get("dot_diameter"),
+                     dot_phase=sensor.get("dot_phase"), **frames_cal)
+
+
+def _sets(r: _Reader, m: dict, p: int, shape) -> list:
+    """The ``sets`` list, every refusal of the format's (``p``: pixels across the truth's pupil)."""
     raw_sets = r.get(m, "sets", "sets")
     if not isinstance(raw_sets, list) or not raw_sets:
         r.fail("sets", "expected a list of one or more measurement sets")
-    p = int(round(diameter))
     sets, names = [], set()
     for i, s in enumerate(raw_sets):
         key = f"sets[{i}]"
@@ -325,36 +341,31 @@ def read_recording(folder) -> Recording:
                                        f"got {truth.shape}", r.resolve(truth_name, f"{key}.truth"))
             ms.truth = truth
         sets.append(ms)
+    return sets
 
-    sampling = None
+
+def _focal_camera(r: _Reader, m: dict, sets: list):
+    """The ``focal_camera`` block's sampling (None: no block), its PSF cubes attached to their sets."""
     fc = m.get("focal_camera")
-    if fc is not None:
-        sampling = r.number(r.get(fc, "sampling", "focal_camera.sampling"), "focal_camera.sampling")
-        ff = r.get(fc, "frames", "focal_camera.frames")
-        if not isinstance(ff, dict) or not ff:
-            r.fail("focal_camera.frames", "expected a mapping set name -> PSF cube")
-        for set_name, fname in ff.items():
-            key = f"focal_camera.frames.{set_name}"
-            if set_name not in names:
-                r.fail(key, f"no set named {set_name!r} in sets")
-            ms = next(s for s in sets if s.name == set_name)
-            cube = r.fits(fname, key, 3)
-            r.count(cube, key, fname, ms.frames.shape[0], f"set {set_name!r}")
-            ms.focal_frames = cube
-
-    digest = hashlib.sha256(text.encode())
-    for f in r.files:
-        digest.update(f.name.encode())
-        digest.update(f.read_bytes())
-    return Recording(path=folder, name=str(m.get("name") or folder.name), wavelength=wavelength,
-                     detector_shape=shape, dark=dark, diameter_px=diameter, offset_lambda_over_d=offset,
-                     reference=reference, sets=sets, focal_sampling=sampling, digest=digest.hexdigest(),
-                     version=version, sensor=sensor["kind"], dot_diameter=sensor.get("dot_diameter"),
-                     dot_phase=sensor.get("dot_phase"), **frames_cal)
+    if fc is None:
+        return None
+    sampling = r.number(r.get(fc, "sampling", "focal_camera.sampling"), "focal_camera.sampling")
+    ff = r.get(fc, "frames", "focal_camera.frames")
+    if not isinstance(ff, dict) or not ff:
+        r.fail("focal_camera.frames", "expected a mapping set name -> PSF cube")
+    by_name = {s.name: s for s in sets}
+    for set_name, fname in ff.items():
+        key = f"focal_camera.frames.{set_name}"
+        if set_name not in by_name:
+            r.fail(key, f"no set named {set_name!r} in sets")
+        cube = r.fits(fname, key, 3)
+        r.count(cube, key, fname, by_name[set_name].frames.shape[0], f"set {set_name!r}")
+        by_name[set_name].focal_frames = cube
+    return sampling
 
 
 def _sensor(r: _Reader, m: dict, version: int) -> dict:
-    """The ``sensor`` block: ``{"kind": ...}`` (and the dot's nominal parameters for a Zernike WFS)."""
+    """The ``sensor`` block: ``{"kind": ...}`` and the kind's own keys (a Zernike WFS's dot)."""
     if version == 1:
         if "sensor" in m:
             r.fail("sensor", "a bench-recording/1 has no sensor block (it is a pyramid's): use format "
@@ -362,66 +373,9 @@ def _sensor(r: _Reader, m: dict, version: int) -> dict:
         return {"kind": "pyramid"}
     block = r.get(m, "sensor", "sensor")
     kind = r.get(block, "kind", "sensor.kind")
-    if kind not in SENSORS:
-        r.fail("sensor.kind", f"unknown sensor {kind!r} (expected one of {list(SENSORS)})")
-    out = {"kind": kind}
-    dot_keys = ("dot_diameter", "dot_phase")
-    if kind != "zernike":
-        for key in dot_keys:
-            if key in block:
-                r.fail(f"sensor.{key}", f"only a zernike sensor has a dot, this one is a {kind!r}")
-        return out
-    d = r.number(r.get(block, "dot_diameter", "sensor.dot_diameter"), "sensor.dot_diameter", positive=False)
-    if not d > 0:
-        r.fail("sensor.dot_diameter", f"must be > 0 lambda/D, got {d:g}")
-    theta = r.number(r.get(block, "dot_phase", "sensor.dot_phase"), "sensor.dot_phase", positive=False)
-    if not 0 < theta < 2 * math.pi:
-        r.fail("sensor.dot_phase", f"must be in (0, 2 pi) radians, got {theta:g}")
-    return {**out, "dot_diameter": d, "dot_phase": theta}
-
-
-def _calibration_frames(r: _Reader, cal: dict, kind: str, shape) -> dict:
-    """The calibration frames of ``kind`` (Recording's ``pupil_frames``, ``pupil_quadrants``,
-    ``pupil_directions``, ``clear_pupil``), every refusal of the format's list."""
-    key_q, key_d, key_f = "calibration.pupil_quadrants", "calibration.pupil_directions", "calibration.pupil_frames"
-    if kind == "zernike":
-        for key in ("pupil_frames", "pupil_quadrants", "pupil_directions"):
-            if isinstance(cal, dict) and key in cal:
-                r.fail(f"calibration.{key}", "a zernike recording has no pushed pupil frames: its pupil is "
-                                             "calibration.clear_pupil")
-        name = r.get(cal, "clear_pupil", "calibration.clear_pupil")
-        clear = r.detector(r.fits(name, "calibration.clear_pupil", 2), "calibration.clear_pupil", name, shape)
-        return {"pupil_frames": None, "pupil_quadrants": (), "clear_pupil": clear}
-    if isinstance(cal, dict) and "clear_pupil" in cal:
-        r.fail("calibration.clear_pupil", f"only a zernike recording has a clear pupil frame, this is a {kind!r}")
-    n_faces = 4 if kind == "pyramid" else 3
-    pf_name = r.get(cal, "pupil_frames", key_f)
-    frames = r.detector(r.fits(pf_name, key_f, 3), key_f, pf_name, shape)
-    if frames.shape[0] != n_faces:
-        r.fail(key_f, f"expected {n_faces} frames (one per face of the {kind!r}), got {frames.shape[0]}",
-               r.resolve(pf_name, key_f))
-    if kind == "pyramid":
-        if "pupil_directions" in cal:
-            r.fail(key_d, "a 4-sided pyramid's frames are labelled by calibration.pupil_quadrants")
-        quadrants = r.get(cal, "pupil_quadrants", key_q)
-        if not isinstance(quadrants, list) or len(quadrants) != 4:
-            r.fail(key_q, f"expected 4 labels, one per pupil frame, got {quadrants!r}")
-        for q in quadrants:
-            if q not in QUADRANT_LABELS:
-                r.fail(key_q, f"unknown label {q!r} (expected one of {list(QUADRANT_LABELS)})")
-        if len(set(quadrants)) != 4:
-            r.fail(key_q, f"repeated label in {quadrants!r}")
-        return {"pupil_frames": frames, "pupil_quadrants": tuple(quadrants), "clear_pupil": None}
-    if "pupil_quadrants" in cal:
-        r.fail(key_q, "a 3-sided pyramid's frames are labelled by calibration.pupil_directions (degrees)")
-    directions = r.get(cal, "pupil_directions", key_d)
-    if not isinstance(directions, list) or len(directions) != 3:
-        r.fail(key_d, f"expected 3 directions (degrees), one per pupil frame, got {directions!r}")
-    directions = [r.number(v, key_d, positive=False) for v in directions]
-    if not all(0 <= v < 360 for v in directions) or len(set(directions)) != 3:
-        r.fail(key_d, f"expected 3 distinct directions in [0, 360) degrees, got {directions}")
-    return {"pupil_frames": frames, "pupil_quadrants": (), "pupil_directions": tuple(directions),
-            "clear_pupil": None}
+    if kind not in BENCH_SENSORS:
+        r.fail("sensor.kind", f"unknown sensor {kind!r} (expected one of {list(BENCH_SENSORS)})")
+    return {"kind": kind, **BENCH_SENSORS[kind].read_sensor_block(r, block)}
 
 
 def write_recording(folder, manifest: dict, arrays: dict) -> Path:

@@ -44,7 +44,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
+from typing import List, Optional
 
 from pathlib import Path
 
@@ -53,20 +54,18 @@ import yaml
 
 from pipeline.atmosphere import von_karman_screen
 from pipeline.basis.zernike import ZernikeBasis
-from pipeline.bench.recording import FORMAT, FORMAT_2, QUADRANT_LABELS, write_recording
+from pipeline.bench.recording import FORMAT, FORMAT_2, write_recording
+from pipeline.bench.sensors import BENCH_SENSORS
 from pipeline.hcipy_import import hcipy as import_hcipy
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
-from pipeline.optics.mask import QUADRANT_SIGNS as SIGNS
-from pipeline.optics.mask import FacetedPyramid, pyramid_of_tilts
+from pipeline.optics.mask import pyramid_of_tilts
 from pipeline.optics.pupil import bin_image
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.optics.zernike_mft import ZernikeMFT
 
 #: ``sensor`` of a synthetic bench.
-SENSORS = ("pyramid", "pyramid3", "zernike")
-#: Push directions of a 3-sided pyramid's calibration frames, degrees from +x towards +y (its faces').
-PYRAMID3_DIRECTIONS = (90.0, 210.0, 330.0)
+SENSORS = tuple(BENCH_SENSORS)
 
 
 @dataclass
@@ -148,20 +147,11 @@ class BenchSpec:
             raise ValueError(f"orientation: must be 'normal' or 'mirrored', got {self.orientation!r}")
         if self.simulator not in ("ours", "hcipy"):
             raise ValueError(f"simulator: must be 'ours' or 'hcipy', got {self.simulator!r}")
-        if self.sensor not in SENSORS:
-            raise ValueError(f"sensor: must be one of {list(SENSORS)}, got {self.sensor!r}")
-        if self.sensor == "pyramid3" and self.orientation != "normal":
-            raise ValueError("orientation: a 3-sided pyramid is simulated in the normal orientation only")
-        if self.sensor == "zernike":
-            if not (self.dot_diameter > 0 and 0 < self.dot_phase < 2 * np.pi):
-                raise ValueError(f"dot_diameter, dot_phase: must be > 0 and in (0, 2 pi), got {self.dot_diameter}, "
-                                 f"{self.dot_phase}")
-            for key in ("dot_diameter_error", "dot_phase_error"):
-                if not 0 <= getattr(self, key) < 0.5:
-                    raise ValueError(f"{key}: must be in [0, 0.5), got {getattr(self, key)}")
-            if self.dot_offset < 0:
-                raise ValueError(f"dot_offset: must be >= 0, got {self.dot_offset}")
-        span = _span(self)
+        if self.sensor not in BENCH_SENSORS:
+            raise ValueError(f"sensor: must be one of {list(BENCH_SENSORS)}, got {self.sensor!r}")
+        kind = BENCH_SENSORS[self.sensor]
+        kind.check_synthesis(self)
+        span = kind.span(self)
         if self.detector_px < span:
             raise ValueError(f"detector_px: {self.detector_px} cannot hold the {self.sensor}'s pupil images "
                              f"({span:.0f} px)")
@@ -181,21 +171,6 @@ class BenchSpec:
         if self.n_modes > np.pi * self.pupil_px**2 / 8:
             raise ValueError(f"n_modes: {self.n_modes} modes are not sampled by a {self.pupil_px}-px pupil "
                              f"(at most {int(np.pi * self.pupil_px**2 / 8)})")
-
-
-def _nominal_tilts(spec) -> np.ndarray:
-    """Per face, the image displacement in pupil diameters of a perfect mask (the 4- or 3-sided one)."""
-    if spec.sensor == "pyramid3":
-        return np.asarray(FacetedPyramid.three_sided(spec.separation).tilts)
-    return SIGNS * spec.separation / 2
-
-
-def _span(spec) -> float:
-    """Detector pixels a window centred on the optical axis needs to hold every pupil image."""
-    if spec.sensor == "zernike":
-        return spec.pupil_px + 8
-    reach = np.abs(_nominal_tilts(spec)).max() * (1 + spec.face_error)
-    return spec.pupil_px * (2 * reach + 1) + 4
 
 
 def _hex_cells(x, y, pitch):
@@ -433,6 +408,109 @@ def synthesized(path, spec: BenchSpec, seed: int = 0) -> Path:
     return path
 
 
+@dataclass
+class SyntheticConfig:
+    """The keys of a synthetic recording a study sets (``study.synthetic``; sizes from ``system``): the rest of a
+    :class:`BenchSpec` (:func:`spec_from`)."""
+
+    simulator: str = "ours"            # ours | hcipy
+    orientation: str = "normal"        # normal | mirrored
+    sensor: Optional[str] = None       # pyramid | pyramid3 | zernike; none: system.mask.kind's
+    detector_px: Optional[int] = None  # square detector window, px; none: 240/106 of the pupil (300/106 for pyramid3)
+    n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
+    focal_screens: int = 2             # screens of the set with PSF-camera frames
+    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # one turbulence set each
+    screen_rms: List[float] = field(default_factory=list)   # also sets of D/r0 = 8 screens at these rms, rad
+    focal_camera_set: float = 32.0     # D/r0 of the set that also has PSF-camera frames (0: none)
+    # Z19 coefficients of the linearity set, rad rms
+    z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
+    pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, missing segments, vanes, obstruction, ...
+    photons: float = 1e9               # photo-electrons per frame
+
+
+
+def spec_from(system, synthetic) -> BenchSpec:
+    """The :class:`BenchSpec` of a ``system`` config (the pupil's sampling, the mask's separation, dot diameter
+    and delay, the modes) and a :class:`SyntheticConfig` (``study.synthetic``), both read by attribute."""
+    s, sy = system, synthetic
+    sensor = getattr(sy, "sensor", None) or s.mask.kind
+    detector = getattr(sy, "detector_px", None)
+    if not detector:   # the kind's default window (an unknown kind: refused by BenchSpec.check)
+        kind = BENCH_SENSORS.get(sensor)
+        detector = 0 if kind is None else int(round(s.pupil_px * kind.detector_over_pupil))
+    mask = {"separation": float(s.mask.separation), "dot_diameter": float(s.mask.dot_diameter),
+            "dot_phase": float(s.mask.theta)}
+    pupil = PupilSpec(**{f.name: getattr(sy.pupil, f.name) for f in fields(PupilSpec)})
+    return BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
+                     wavelength=float(s.wavelength), sensor=sensor, **mask, simulator=sy.simulator,
+                     orientation=sy.orientation, detector_px=int(detector), n_screens=int(sy.n_screens),
+                     focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
+                     focal_camera_set=float(sy.focal_camera_set),
+                     screen_rms=[float(v) for v in getattr(sy, "screen_rms", None) or []],
+                     pupil=pupil, photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
+
+
+def _true_geometry(spec, kind, r_geom, r_pupil) -> tuple:
+    """The synthesised bench's errors, drawn in a fixed order: (diameter [px], the pupil centre off the pixel
+    grid [px], the faces' tilts [px], the PSF's offset [lambda/D], the window's shift [px], the dot or None, the
+    missing segments)."""
+    diameter = spec.pupil_px * (1 + spec.diameter_error)
+    delta = r_geom.uniform(-0.4, 0.4, 2)
+    errors = 1 + r_geom.uniform(-1, 1, (kind.n_faces, 2)) * spec.face_error
+    tilts = kind.synthetic_tilts(spec, diameter, errors)
+    if spec.orientation == "mirrored":
+        tilts = -tilts
+    angle = r_geom.uniform(0, 2 * np.pi)
+    psf_off = spec.psf_offset * np.array([np.cos(angle), np.sin(angle)])
+    shift = r_geom.integers(-2, 3, 2)
+    dot = kind.synthetic_dot(spec, r_geom)
+    if dot is not None:   # its offset from the PSF is the ZWFS's tip/tilt error (no separate psf_offset)
+        psf_off = np.zeros(2)
+    missing = []
+    if spec.pupil.missing_segments:
+        cand = segment_candidates(spec.pupil, diameter)
+        if spec.pupil.missing_segments > len(cand):
+            raise ValueError(f"pupil.missing_segments: at most {len(cand)} for {spec.pupil.segments_across} "
+                             f"segments across, got {spec.pupil.missing_segments}")
+        missing = [cand[k] for k in r_pupil.choice(len(cand), spec.pupil.missing_segments, replace=False)]
+    return diameter, delta, tilts, psf_off, shift, dot, missing
+
+
+def _optics(spec, diameter, delta, tilts, shift, dot, missing) -> tuple:
+    """(the bench's optics, the undeviated pupil's centre on the detector, the detector window's origin in the
+    simulation or None, the pupil's centre off the pixel grid [detector px])."""
+    det, o = spec.detector_px, spec.oversample
+    if dot is not None:                                               # a focal dot: one pupil image
+        axis = (det - 1) / 2 + shift + delta
+        bench = _ZernikeBench(spec, diameter, axis, dot, (det, det), missing)
+        return bench, axis, None, bench.delta_fine / o                # the pupil's centre in its box
+    if spec.simulator == "ours":
+        bench = _OurBench(spec, diameter, delta, tilts, missing)
+        origin = np.round(bench.axis - (det - 1) / 2).astype(int) + shift
+        return bench, bench.axis - origin, origin, delta
+    optical_axis = (det - 1) / 2 - shift
+    bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det), missing)
+    return bench, optical_axis + delta, None, delta
+
+
+def _manifest(spec, kind, seed: int, offset: float, sets: list, focal: dict) -> dict:
+    """The recording's manifest (``recording.yaml``)."""
+    manifest = {
+        "format": FORMAT if kind.format_version == 1 else FORMAT_2,
+        "name": kind.recording_name(spec, seed),
+        "wavelength": spec.wavelength,
+        "detector": {"shape": [spec.detector_px, spec.detector_px], "dark": "dark.fits"},
+        "pupil": {"diameter_px": spec.pupil_px},
+        "calibration": kind.calibration_manifest(offset),
+        "sets": sets,
+    }
+    if kind.format_version > 1:
+        manifest = {"format": manifest.pop("format"), "sensor": kind.sensor_manifest(spec), **manifest}
+    if focal:
+        manifest["focal_camera"] = {"sampling": spec.focal_sampling, "frames": focal}
+    return manifest
+
+
 def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     """Write a synthetic recording to the directory ``out``; returns the bench's ground truth.
 
@@ -452,49 +530,10 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
     ss = np.random.SeedSequence([int(seed), 0xBE4C])
     r_geom, r_screen, r_noise, r_pupil = (np.random.default_rng(s) for s in ss.spawn(4))
     p, o, det = spec.pupil_px, spec.oversample, spec.detector_px
-    diameter = p * (1 + spec.diameter_error)
-    delta = r_geom.uniform(-0.4, 0.4, 2)                              # pupil centre off the pixel grid
-    n_faces = {"pyramid": 4, "pyramid3": 3, "zernike": 0}[spec.sensor]
-    errors = 1 + r_geom.uniform(-1, 1, (n_faces, 2)) * spec.face_error
-    if spec.sensor == "pyramid":   # written as it always was: the same numbers, bit for bit
-        tilts = SIGNS * spec.separation * diameter / 2 * errors
-    else:
-        tilts = _nominal_tilts(spec)[:n_faces] * diameter * errors
-    if spec.orientation == "mirrored":
-        tilts = -tilts
-    angle = r_geom.uniform(0, 2 * np.pi)
-    psf_off = spec.psf_offset * np.array([np.cos(angle), np.sin(angle)])
+    kind = BENCH_SENSORS[spec.sensor]
+    diameter, delta, tilts, psf_off, shift, dot, missing = _true_geometry(spec, kind, r_geom, r_pupil)
     n_grid = int(round(spec.q * p))
-    shift = r_geom.integers(-2, 3, 2)                                 # window off the optical axis
-    dot = None
-    if spec.sensor == "zernike":
-        # The dot's errors; its offset from the PSF is the ZWFS's tip/tilt error (no separate psf_offset).
-        psf_off = np.zeros(2)
-        size, depth = 1 + r_geom.uniform(-1, 1, 2) * [spec.dot_diameter_error, spec.dot_phase_error]
-        r_off, a_off = spec.dot_offset * np.sqrt(r_geom.uniform()), r_geom.uniform(0, 2 * np.pi)
-        dot = (float(spec.dot_phase * depth), float(spec.dot_diameter * size),
-               (float(r_off * np.cos(a_off)), float(r_off * np.sin(a_off))))
-    missing = []
-    if spec.pupil.missing_segments:
-        cand = segment_candidates(spec.pupil, diameter)
-        if spec.pupil.missing_segments > len(cand):
-            raise ValueError(f"pupil.missing_segments: at most {len(cand)} for {spec.pupil.segments_across} "
-                             f"segments across, got {spec.pupil.missing_segments}")
-        missing = [cand[k] for k in r_pupil.choice(len(cand), spec.pupil.missing_segments, replace=False)]
-
-    origin = None
-    if spec.sensor == "zernike":
-        axis = (det - 1) / 2 + shift + delta                          # the pupil image's centre
-        bench = _ZernikeBench(spec, diameter, axis, dot, (det, det), missing)
-        delta = bench.delta_fine / o                                  # the pupil's centre in its box, det px
-    elif spec.simulator == "ours":
-        bench = _OurBench(spec, diameter, delta, tilts, missing)
-        origin = np.round(bench.axis - (det - 1) / 2).astype(int) + shift
-        axis = bench.axis - origin
-    else:
-        optical_axis = (det - 1) / 2 - shift
-        bench = _HcipyBench(spec, diameter, delta, tilts, optical_axis, (det, det), missing)
-        axis = optical_axis + delta
+    bench, axis, origin, delta = _optics(spec, diameter, delta, tilts, shift, dot, missing)
     p_win = bench.p_win
     centre = (p_win * o - 1) / 2
     c = np.arange(p_win * o) - centre
@@ -516,15 +555,11 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
 
     arrays, sets = {}, []
     offset = spec.offset_lambda_over_d or min(20.0, p / 5)
-    if spec.sensor == "zernike":
+    if dot is not None:
         arrays["clear_pupil.fits"] = record(bench.clear())[0]
     else:
         # Calibration: the PSF pushed offset lambda/D off the tip, towards each face.
-        if spec.sensor == "pyramid":
-            push = offset / np.sqrt(2)
-            pushes = [(push * sx, push * sy) for sx, sy in SIGNS]
-        else:
-            pushes = [(offset * np.cos(np.deg2rad(a)), offset * np.sin(np.deg2rad(a))) for a in PYRAMID3_DIRECTIONS]
+        pushes = kind.calibration_pushes(offset)
         pupil_frames = np.stack([detect(2 * np.pi * (px * fx + py * fy) / (o * diameter)) for px, py in pushes])
         arrays["pupil_calibration.fits"] = record(pupil_frames)
     arrays["reference.fits"] = record(detect(np.zeros_like(fx)))[0]
@@ -555,34 +590,11 @@ def synthesize(out, spec: BenchSpec | None = None, seed: int = 0) -> dict:
             half_fov = n_grid / (2 * spec.q)
             n_cam = int(2 * np.ceil(half_fov * 2 * spec.focal_sampling)) + 1
             # psf_camera's lambda/D is that of the whole array: rescale to the pupil's.
-            pupil_box = bench.pupil_box if spec.sensor == "zernike" else bench.pupil
+            pupil_box = bench.pupil_box if dot is not None else bench.pupil
             psf = psf_camera(pupil_box, fine, spec.focal_sampling * o * diameter / (o * p_win), n_cam)
             arrays[f"{name}_psf.fits"] = photon_noise(psf, spec.photons, r_noise, 1.0) + 10.0
             focal[name] = f"{name}_psf.fits"
-    calibration = {"pupil_frames": "pupil_calibration.fits", "pupil_quadrants": list(QUADRANT_LABELS),
-                   "offset_lambda_over_d": float(offset), "reference": "reference.fits"}
-    if spec.sensor == "pyramid3":
-        calibration = {"pupil_frames": "pupil_calibration.fits", "pupil_directions": list(PYRAMID3_DIRECTIONS),
-                       "offset_lambda_over_d": float(offset), "reference": "reference.fits"}
-    elif spec.sensor == "zernike":
-        calibration = {"clear_pupil": "clear_pupil.fits", "reference": "reference.fits"}
-    manifest = {
-        "format": FORMAT if spec.sensor == "pyramid" else FORMAT_2,
-        "name": (f"synthetic-{spec.simulator}-{spec.orientation}-seed{seed}" if spec.sensor == "pyramid"
-                 else f"synthetic-{spec.sensor}-{spec.simulator}-seed{seed}"),
-        "wavelength": spec.wavelength,
-        "detector": {"shape": [det, det], "dark": "dark.fits"},
-        "pupil": {"diameter_px": p},
-        "calibration": calibration,
-        "sets": sets,
-    }
-    if spec.sensor != "pyramid":
-        sensor = {"kind": spec.sensor}
-        if spec.sensor == "zernike":
-            sensor.update(dot_diameter=float(spec.dot_diameter), dot_phase=float(spec.dot_phase))
-        manifest = {"format": manifest.pop("format"), "sensor": sensor, **manifest}
-    if focal:
-        manifest["focal_camera"] = {"sampling": spec.focal_sampling, "frames": focal}
+    manifest = _manifest(spec, kind, seed, offset, sets, focal)
     truth = {"diameter_px": float(diameter), "axis": [float(v) for v in axis],
              "tilts_px": tilts.tolist(), "pupil_centres": (axis + tilts).tolist(),
              "psf_offset": psf_off.tolist(), "missing_segments": [[int(i), int(j)] for i, j in missing],

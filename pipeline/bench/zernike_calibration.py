@@ -18,9 +18,9 @@ the model's pupil amplitude is the mean ``f sqrt(L)`` (``L`` the lit level
 around the pixel, the clear frame's 3 x 3 maximum) and the variance
 ``I_clear - (f sqrt(L))^2`` is an incoherent image the model adds
 (:meth:`ZernikeCalibration.incoherent_grid`) and a reconstruction subtracts
-from the frames before it takes their square root. On a segmented SEAL-like
-pupil (HCIpy-made recording, q = 4) this takes the reference residual at the
-true dot from 0.148 (amplitude ``sqrt(I_clear)``) to 0.036. The dot is what a bench does
+from the frames before it takes their square root (on a segmented pupil it
+divides the reference residual at the true dot by about four:
+docs/bench-replay.md). The dot is what a bench does
 not know well: its diameter, its phase delay and its centre on the PSF (a few
 per cent and tenths of lambda/D off the nominal ones change the reference image
 by tens of per cent). :func:`fit_dot` fits those four numbers to the reference
@@ -40,10 +40,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
-from scipy.optimize import least_squares
 
-from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, Calibration, _check_reference, _grid_size,
+from pipeline.bench.calibration import (DIAMETER_TOLERANCE, MODELS, Calibration, check_reference, model_grid_size,
                                         grey_disk, kept_of, located_image)
+from pipeline.bench.fit import search_and_fit
 from pipeline.optics.mask import ZernikeDot
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.metrics import relative_residual
@@ -143,7 +143,7 @@ def calibrate_zernike(recording, n_fft: int, dtype=np.complex64, fft_backend="au
     im = clear_pupil_image(recording, diameter_tolerance)
     dark = recording.dark
     clear = recording.clear_pupil - (0 if dark is None else dark)
-    n = _grid_size(im.diameter)
+    n = model_grid_size(im.diameter)
     if 2 * n > n_fft:
         raise ValueError(f"pupil.diameter_px: the calibrated pupil ({im.diameter:.1f} px) does not fit an "
                          f"n_fft = {n_fft} grid (needs n_fft >= {2 * n})")
@@ -161,7 +161,7 @@ def calibrate_zernike(recording, n_fft: int, dtype=np.complex64, fft_backend="au
     lit = np.where(level > 0, np.clip(intensity / np.maximum(level, 1e-12), 0, 1), 0.0)
     amplitude = lit * np.sqrt(level)
     ref = recording.reference - (0 if dark is None else dark)
-    _check_reference(ref, [im])
+    check_reference(ref, [im])
     start = (n_fft - n) // 2
     cal = ZernikeCalibration(
         n_fft=int(n_fft), structure=amplitude, diameter=float(im.diameter), centres=np.array([im.centre]),
@@ -251,24 +251,18 @@ def fit_dot(cal: ZernikeCalibration, max_nfev: int = 150, offset_search: float =
     scale = float(np.sqrt((norm**2).sum()))
     flat = np.zeros((cal.n_pupil,) * 2)
     g0 = cal.geometry
+    grid = [g0.from_vector([np.log(g0.diameter), g0.phase, ox, oy])
+            for ox in np.linspace(-offset_search, offset_search, offset_steps)
+            for oy in np.linspace(-offset_search, offset_search, offset_steps)]
+
+    def image_residual(v):
+        m = work.to_detector(work.model_image(work.model(g0.from_vector(v)), flat))
+        return ((m / m.sum() - norm) / scale).ravel()
+
     with ThreadPoolExecutor(int(threads)) as pool:
-        grid = [g0.from_vector([np.log(g0.diameter), g0.phase, ox, oy])
-                for ox in np.linspace(-offset_search, offset_search, offset_steps)
-                for oy in np.linspace(-offset_search, offset_search, offset_steps)]
-        scores = list(pool.map(lambda g: reference_residual(work, g), grid))
-        best = min(range(len(grid)), key=lambda k: (scores[k], k))
-        start = grid[best].vector() if scores[best] < before else g0.vector()
-
-        def fun(x):
-            g = g0.from_vector(start + x * DOT_SCALES)
-            m = work.to_detector(work.model_image(work.model(g), flat))
-            return ((m / m.sum() - norm) / scale).ravel()
-
-        lo, hi = _bounds(cal, g0)
-        lo, hi = np.minimum(lo, start), np.maximum(hi, start)
-        sol = least_squares(fun, np.zeros(4), method="trf", diff_step=0.05, x_scale="jac", max_nfev=max_nfev,
-                            workers=pool.map, bounds=((lo - start) / DOT_SCALES, (hi - start) / DOT_SCALES))
-    fitted = replace(cal, geometry=g0.from_vector(start + sol.x * DOT_SCALES))
+        v, sol = search_and_fit(lambda g: reference_residual(work, g), grid, g0.vector(), before, image_residual,
+                                DOT_SCALES, max_nfev, pool.map, bounds=_bounds(cal, g0), vector=lambda g: g.vector())
+    fitted = replace(cal, geometry=g0.from_vector(v))
     after = reference_residual(fitted)
     kept, reference_fitted = "fitted", after
     if after > before:   # never hand back a model worse on the reference than the calibrated one

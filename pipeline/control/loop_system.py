@@ -15,8 +15,9 @@ from typing import List, Optional
 
 import numpy as np
 
+from pipeline.atmosphere import FrozenFlowScreen, frozen_flow_travel, pupil_rms
 from pipeline.control.controllers import LinearController, SolverController
-from pipeline.control.loop import Integrator
+from pipeline.control.loop import Integrator, run_loop
 from pipeline.control.observer import LoopObserver
 from pipeline.control.projection import CommandProjector, FittingError
 from pipeline.control.registration import geometry_from_vector, geometry_vector, position_errors
@@ -75,6 +76,32 @@ class ControllerConfig:
     # the linear controller reads the pixels holding all but this share of its command matrix's squared norm,
     # in float32; null: every pixel, float64
     linear_energy: Optional[float] = None
+
+
+@dataclass
+class LoopConfig:
+    """The loop's clock and the wind (a loop on moving turbulence)."""
+
+    frame_rate: float = 1000.0        # loop frame rate, Hz
+    wind_speed: float = 10.0          # the layer's frozen-flow speed, m/s
+    wind_direction: float = 0.0       # degrees, from +x towards +y
+    delay: int = 1                    # frames from a measurement to its correction on the DM (1 or 2)
+
+
+@dataclass
+class TelescopeConfig:
+    """The telescope the turbulence is scaled to."""
+
+    diameter: float = 8.0             # m: with r0 = D / (D/r0) and the wind, sets the temporal error
+
+
+def travel(study, frames: int) -> float:
+    """Pupil diameters the frozen-flow screen moves in ``frames`` (``study.loop``, ``study.telescope``; 0 where
+    the clock or the diameter is not positive: refused anyway)."""
+    s = study
+    if not (s.loop.frame_rate > 0 and s.telescope.diameter > 0):
+        return 0.0
+    return frozen_flow_travel(s.loop.wind_speed, s.loop.frame_rate, s.telescope.diameter, frames)
 
 
 def loop_checks(s) -> list:
@@ -230,6 +257,30 @@ class LoopSystem:
         return SolverController(self.sys.solver(name, unwrap=self.unwrap), self.projector,
                                 schedule=tuple(schedule), warm=warm, unit=unit, photons=photons)
 
+    def frozen_flow(self, d_over_r0: float, seed) -> FrozenFlowScreen:
+        """The moving screen (``study.loop``, ``study.telescope``) on the simulator's grid, drawn from ``seed``."""
+        s, sys = self.study, self.sys
+        return FrozenFlowScreen(sys.simulator.n_pupil, float(d_over_r0), sys.l0_over_d, float(s.telescope.diameter),
+                                float(s.loop.wind_speed), float(s.loop.frame_rate), seed,
+                                direction=float(s.loop.wind_direction), pupil=sys.simulator.pupil)
+
+    def run(self, disturbance, controller, observe, noise_seed=None, delay: int = 1, focal_amplitude=None,
+            floor: list | None = None) -> dict:
+        """:func:`~pipeline.control.loop.run_loop` of ``study.n_steps`` on the true DM, measured by the simulator
+        (with ``study.photons``' Poisson noise drawn from ``noise_seed``), through the study's integrator;
+        ``floor`` (a list, for an evolving disturbance) receives each frame's (DM fitting residual, open-loop
+        rms) [rad]."""
+        sensor, s = self.sys.simulator, self.study
+        if s.photons is not None:
+            sensor = NoisySensor(sensor, float(s.photons), np.random.default_rng(noise_seed))
+        def recorded(k):
+            phase = disturbance(k)
+            floor.append((self.fitting_rms(phase), float(pupil_rms(phase, self.sys.simulator.pupil))))
+            return phase
+
+        return run_loop(disturbance if floor is None else recorded, self.dm_true, sensor, controller, int(s.n_steps), integrator(s), observe,
+                        focal_amplitude=focal_amplitude, delay=int(delay))
+
     def fitting_rms(self, fine: np.ndarray) -> float:
         """Residual of the true DM's best fit of a screen (fit on the model grid, residual on the fine one)."""
         if self._fitting is None:   # one pseudo-inverse per worker, not per screen
@@ -261,6 +312,7 @@ class LoopSystem:
                 "influence_registered": DeformableMirror(reg, self.sys.model.n_pupil).phase(central) * pupil}
 
 
-__all__ = ["SEAL_STROKE", "DMConfig", "RegistrationConfig", "ControllerConfig", "LoopSystem", "camera_axis",
+__all__ = ["SEAL_STROKE", "DMConfig", "RegistrationConfig", "ControllerConfig", "LoopConfig", "TelescopeConfig",
+           "LoopSystem", "camera_axis", "travel",
            "controlled_actuators", "integrator", "interaction_sensor", "loop_checks", "nominal_geometry",
            "registered_geometry", "split_controller", "true_geometry"]

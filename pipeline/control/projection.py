@@ -19,8 +19,8 @@ import scipy.sparse
 from pipeline.atmosphere import pupil_rms
 from pipeline.optics.dm import DeformableMirror
 
-#: Influence values below this fraction of the largest are left out of the per-frame product: the commands
-#: move by about this much relative (2e-9 at 1e-10 on SEAL's 484 actuators, whose Gram matrix has condition 1.3e3).
+#: Influence values below this fraction of the largest are left out of the per-frame product: the commands move
+#: by about this much relative, times the Gram matrix's condition number.
 INFLUENCE_CUT = 1e-10
 
 

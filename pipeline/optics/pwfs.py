@@ -82,8 +82,8 @@ class ModulatedPyramid:
         out = np.zeros(flat.shape, dtype=m.real_dtype)
         buf = np.empty((n, n), dtype=m.dtype)
         k = kernels()
-        # One frame at a time through all the points: its few MB stay in cache (2.3x faster
-        # accumulation at 432^2 than whole batches), and no temporary is allocated per point.
+        # One frame at a time through all the points: its few MB stay in cache, and no temporary is allocated
+        # per point.
         # Masks too large to keep are made once per point instead, for every frame.
         pairs = ([(b, i) for b in range(flat.shape[0]) for i in range(self.n_points)] if self._masks is not None
                  else [(b, i) for i in range(self.n_points) for b in range(flat.shape[0])])

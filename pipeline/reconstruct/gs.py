@@ -94,7 +94,6 @@ class GerchbergSaxton:
         self.pupil_amplitude = xp.asarray(a.astype(rd))
         self._inside = xp.asarray(self.inside)
         self._mask = xp.asarray(model.mask_field)
-        self._mask_conj = xp.asarray(model.mask_inverse)
         self._flat_phasor = xp.asarray(flat_phasor)
         self._flat_field = xp.asarray(flat.astype(model.dtype))
 
@@ -155,24 +154,16 @@ class GerchbergSaxton:
             raise ValueError("n_iter: give exactly one of n_iter or record_at")
         images = np.asarray(images)
         if self.xp is np and images.ndim > 2 and int(np.prod(images.shape[:-2])) > 1:
-            # On the CPU one frame at a time: its buffers stay in cache (a batch of 8 cost 8.6x one
-            # frame). The frames are independent: the same numbers to float32 rounding (ducc0 vectorises
-            # a stacked transform across frames: 5e-7 rad; scipy and mkl_fft bit for bit).
+            # On the CPU one frame at a time, so that its buffers stay in cache; the frames are independent (a
+            # stacked transform may round differently, to float32 rounding: ducc0 vectorises across frames).
             return self._frame_by_frame(images, n_iter, record_at, focal_amplitude, focal_support,
                                         detector_support, start, return_start)
-        if n_iter is not None:
-            if int(n_iter) != n_iter or n_iter < 1:
-                raise ValueError(f"n_iter: must be an integer >= 1, got {n_iter}")
-            record = [int(n_iter)]
-        else:
-            record = sorted({int(k) for k in record_at})
-            if not record or record[0] < 1:
-                raise ValueError(f"record_at: iterations must be integers >= 1, got {record_at}")
+        record = _recorded(n_iter, record_at)
         images = check_square(images, n, "images")
         lead = images.shape[:-2]
         imgs = images.reshape((-1, n, n))
         b = imgs.shape[0]
-        cd, rd = m.dtype, m.real_dtype
+        rd = m.real_dtype
         xp, fft, k = self.xp, self.fft, self.kernels
         if detector_support is None:
             amp_d = detector_amplitudes(imgs, self.energy, rd)
@@ -184,46 +175,14 @@ class GerchbergSaxton:
             amp_d = detector_amplitudes(imgs, self.energy, rd, ds)
             detector = xp.asarray(ds)
 
-        focal = None
-        if focal_amplitude is not None:
-            fa = check_square(focal_amplitude, n, "focal_amplitude").reshape((-1, n, n))
-            if fa.shape[0] not in (1, b):
-                raise ValueError(f"focal_amplitude: {fa.shape[0]} frames for {b} images")
-            if np.any(fa < 0):
-                raise ValueError("focal_amplitude: must be >= 0 (an amplitude, not an intensity)")
-            support = np.ones((n, n), bool) if focal_support is None else np.asarray(focal_support, bool)
-            if support.shape[-2:] != (n, n):
-                raise ValueError(f"focal_support: expected shape (..., {n}, {n}), got {support.shape}")
-            fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
-            s = np.ascontiguousarray(np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)))
-            # Scale the measured amplitude so the focal plane holds the pupil's energy. With a camera over part
-            # of the plane this puts all of it on the support: neither keeping the estimate's energy there nor a
-            # least-squares scale per projection does better at every D/r0 (docs/solvers.md, f-GS with a
-            # partial camera).
-            focal_energy = (fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True)
-            if np.any(focal_energy <= 0):
-                raise ValueError("focal_amplitude: a frame has no light on focal_support")
-            scale = np.sqrt(self.energy / focal_energy)
-            focal = tuple(xp.asarray(v) for v in ((fa * scale).astype(rd), s))
-
+        focal = None if focal_amplitude is None else self._focal(focal_amplitude, focal_support, b)
         amp_d = xp.asarray(amp_d)
         focal_c = (None if focal is None
                    else AmplitudeConstraint(focal[0], k, support=focal[1], shape=(b, n, n), xp=xp))
         prop = Propagation(m, fft, frames=b, focal=focal_c)
         pupil_c = AmplitudeConstraint(self.pupil_amplitude, k, shape=(b, p, p), xp=xp)       # step 3
         detector_c = AmplitudeConstraint(amp_d, k, support=detector, xp=xp)                 # step 4
-        phasor, field = self._flat_phasor, self._flat_field
-        if start is not None:
-            st = check_square(start, n, "start")
-            if st.shape != images.shape and st.shape != (n, n):
-                raise ValueError(f"start: expected shape {images.shape} or ({n}, {n}), got {st.shape}")
-            st = np.broadcast_to(st, images.shape).reshape((-1, n, n))
-            if np.iscomplexobj(st):      # a whole detector field: its phase, and off the support its amplitude
-                field = xp.asarray(st.astype(cd))
-                phasor = field / xp.maximum(xp.abs(field), np.finfo(rd).tiny)
-            else:
-                phasor = xp.asarray(np.exp(1j * st).astype(cd))
-                field = xp.abs(self._flat_field) * phasor
+        phasor, field = (self._flat_phasor, self._flat_field) if start is None else self._start(start, images.shape)
         det = prop.det
         if detector is None:
             xp.multiply(amp_d, phasor, out=det)        # step 1, first iteration
@@ -251,6 +210,43 @@ class GerchbergSaxton:
             return out
         det_start = to_host(det_start, xp)
         return out, det_start.astype(rd).reshape(lead + (n, n))
+
+    def _focal(self, focal_amplitude, focal_support, b: int) -> tuple:
+        """f-GS's (amplitude, support) on the focal grid in FFT order, on GS's array module: the measured
+        amplitude scaled so that the focal plane holds the pupil's energy."""
+        n, rd = self.model.n_fft, self.model.real_dtype
+        fa = check_square(focal_amplitude, n, "focal_amplitude").reshape((-1, n, n))
+        if fa.shape[0] not in (1, b):
+            raise ValueError(f"focal_amplitude: {fa.shape[0]} frames for {b} images")
+        if np.any(fa < 0):
+            raise ValueError("focal_amplitude: must be >= 0 (an amplitude, not an intensity)")
+        support = np.ones((n, n), bool) if focal_support is None else np.asarray(focal_support, bool)
+        if support.shape[-2:] != (n, n):
+            raise ValueError(f"focal_support: expected shape (..., {n}, {n}), got {support.shape}")
+        fa = np.fft.ifftshift(fa * support, axes=(-2, -1))
+        s = np.ascontiguousarray(np.fft.ifftshift(np.broadcast_to(support, fa.shape), axes=(-2, -1)))
+        # With a camera over part of the plane this puts all the pupil's energy on the support: neither keeping
+        # the estimate's energy there nor a least-squares scale per projection does better at every D/r0
+        # (docs/solvers.md, f-GS with a partial camera).
+        focal_energy = (fa.astype(np.float64) ** 2).sum(axis=(-2, -1), keepdims=True)
+        if np.any(focal_energy <= 0):
+            raise ValueError("focal_amplitude: a frame has no light on focal_support")
+        scale = np.sqrt(self.energy / focal_energy)
+        return tuple(self.xp.asarray(v) for v in ((fa * scale).astype(rd), s))
+
+    def _start(self, start, shape) -> tuple:
+        """Step 1's (phasor, field) of a warm start: a detector phase, or a whole complex detector field (its
+        phase, and off the detector support its amplitude)."""
+        n, cd, rd, xp = self.model.n_fft, self.model.dtype, self.model.real_dtype, self.xp
+        st = check_square(start, n, "start")
+        if st.shape != shape and st.shape != (n, n):
+            raise ValueError(f"start: expected shape {shape} or ({n}, {n}), got {st.shape}")
+        st = np.broadcast_to(st, shape).reshape((-1, n, n))
+        if np.iscomplexobj(st):
+            field = xp.asarray(st.astype(cd))
+            return field / xp.maximum(xp.abs(field), np.finfo(rd).tiny), field
+        phasor = xp.asarray(np.exp(1j * st).astype(cd))
+        return phasor, xp.abs(self._flat_field) * phasor
 
     def _frame_by_frame(self, images, n_iter, record_at, focal_amplitude, focal_support, detector_support, start,
                         return_start):
@@ -295,6 +291,18 @@ class GerchbergSaxton:
         mean = xp.sum(field_box * w, axis=(-2, -1), keepdims=True)
         rot = xp.conj(mean) / xp.maximum(xp.abs(mean), np.finfo(w.dtype).tiny)
         return xp.angle(field_box * rot) * self._inside
+
+
+def _recorded(n_iter, record_at) -> list:
+    """The iterations a run records: ``[n_iter]``, or ``record_at`` sorted and distinct."""
+    if n_iter is not None:
+        if int(n_iter) != n_iter or n_iter < 1:
+            raise ValueError(f"n_iter: must be an integer >= 1, got {n_iter}")
+        return [int(n_iter)]
+    record = sorted({int(k) for k in record_at})
+    if not record or record[0] < 1:
+        raise ValueError(f"record_at: iterations must be integers >= 1, got {record_at}")
+    return record
 
 
 __all__ = ["GerchbergSaxton", "detector_amplitudes"]

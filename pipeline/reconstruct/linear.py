@@ -117,8 +117,8 @@ def interaction_chunk(sensor, modes, n_modes: int, i: int, n_chunks: int, amplit
     sel = np.array_split(np.arange(int(n_modes)), int(n_chunks))[i]
     maps = modes(sel) if callable(modes) else np.asarray(modes)[sel]
     flat = np.zeros(maps.shape[1:])
-    # A push-pull's chunk 0 takes its reference after its columns, as it always did: a noisy
-    # sensor's draws follow the frames' order.
+    # A push-pull's chunk 0 takes its reference after its columns: a noisy sensor's draws follow the frames'
+    # order, so the matrix's numbers depend on it.
     own = sensor.image(flat) if method == "derivative" else None
     out = {"columns": interaction_columns(sensor, maps, amplitude, method, reference=own)}
     if i == 0:

@@ -88,10 +88,10 @@ class Propagation:
         xp = fft.xp
         lead = () if frames is None else (int(frames),)
         self.mask = xp.asarray(model.mask_field)
-        self.mask_conj = xp.asarray(model.mask_inverse)
+        self.mask_inverse = xp.asarray(model.mask_inverse)
         conj = np.conj(model.mask_field)
         # A phase mask's inverse is its adjoint (the same array); a gradient needs the adjoint of any mask.
-        self.mask_adjoint = self.mask_conj if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
+        self.mask_adjoint = self.mask_inverse if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
 
@@ -107,7 +107,7 @@ class Propagation:
         """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
         needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
         x = self.fft.forward(det, out=det)
-        x *= self.mask_adjoint if adjoint else self.mask_conj
+        x *= self.mask_adjoint if adjoint else self.mask_inverse
         if self.focal is not None:
             self.focal.project(x)
         return self.fft.inverse_cropped(x, self.p, out=self.rows)

@@ -55,7 +55,7 @@ def test_identical_stores_tells_a_moved_number(smoke_copy):
     import zarr
 
     a = smoke_copy("fgs")
-    b = a.parent / "fgs_moved"
+    b = a.parent / "moved" / "fgs"         # stores pair by their folder's name
     shutil.copytree(a, b)
     same = run("identical_stores", a, b)
     assert same.returncode == 0 and "identical" in same.stdout, same.stdout + same.stderr

@@ -73,7 +73,7 @@ def test_pixel_gradient_through_a_grey_mask_matches_finite_differences():
     rng = np.random.default_rng(2)
     img = model.image(rng.normal(size=(16, 16)) * 0.3)
     prop = Propagation(model, gs.fft)
-    assert prop.mask_adjoint is not prop.mask_conj
+    assert prop.mask_adjoint is not prop.mask_inverse
     obj = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude), AmplitudeCost(detector_amplitude(img, gs.energy,
                                                                                                       np.float64)))
     x = rng.normal(size=int(obj.inside.sum())) * 0.3

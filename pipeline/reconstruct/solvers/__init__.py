@@ -27,6 +27,11 @@ certified  RAAR restarted where its certificate flags   detector field, then the
 
 from __future__ import annotations
 
+from pipeline.basis.zernike import ZernikeBasis
+from pipeline.optics.mask import FocalMask
+from pipeline.optics.pupil import circular_pupil
+from pipeline.optics.sensor import FourierFilterModel
+from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.reconstruct.measurement import Measurement
 from pipeline.reconstruct.solvers.certified import Certified
 from pipeline.reconstruct.solvers.costs import FFTS_PER_EQUIVALENT, Solution, check_budgets
@@ -47,6 +52,14 @@ def check_solver(name: str, key: str = "solver") -> None:
         raise ValueError(f"{key}: unknown solver {name!r}; choose from {sorted(SOLVERS)}")
 
 
+def check_options(name: str, options: dict | None = None) -> None:
+    """Refuse an unknown option of the solver ``name``, or an impossible value, in one line naming
+    ``solver.<name>.<option>``: the solver is built on a tiny model (8 px, a pyramid) with them."""
+    check_solver(name)
+    model = FourierFilterModel(circular_pupil(8), FocalMask.pyramid(1.2), 4, fft_backend="scipy")
+    SOLVERS[name](GerchbergSaxton(model), basis=ZernikeBasis(3, 8, pupil=model.pupil), **dict(options or {}))
+
+
 def build_solver(name: str, gs, unwrap: str = "wls", basis=None, options: dict | None = None) -> Solver:
     """The solver ``name`` over ``gs`` (see :class:`Solver`); ``options`` override its defaults."""
     check_solver(name)
@@ -54,4 +67,4 @@ def build_solver(name: str, gs, unwrap: str = "wls", basis=None, options: dict |
 
 
 __all__ = ["Certificate", "FFTS_PER_EQUIVALENT", "Measurement", "SOLVERS", "Solution", "Solver", "build_solver",
-           "check_budgets", "check_solver"]
+           "check_budgets", "check_options", "check_solver"]

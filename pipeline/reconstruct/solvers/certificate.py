@@ -62,6 +62,14 @@ DARK_FRACTION = 1e-3
 #: measuring its own frames, noiseless, would otherwise flag its float rounding).
 MIN_FLOOR = 1e-3
 
+#: What a store says of a frame's certificate score (``certificate_<solver>``; ``{}``: the phase scored) and of
+#: its verdict (``stagnated_<solver>``).
+CERTIFICATE_DESCRIPTION = ("the certificate's score of {}: its model image's rms relative difference from the frame "
+                           "over what the noise and the model's floor leave (about 1, or below, where the phase is "
+                           "right; pipeline.reconstruct.solvers.certificate)")
+STAGNATED_DESCRIPTION = ("the certificate's verdict: score above SCORE_LIMIT "
+                         "(pipeline.reconstruct.solvers.certificate): a frame the solver did not solve")
+
 
 @dataclass(frozen=True)
 class Certificate:

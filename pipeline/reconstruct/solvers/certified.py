@@ -180,8 +180,8 @@ class Certified(Solver):
         if evaluations < 2 or flagged or not noisy:
             # A flagged estimate is returned as it is: a refinement could fit the frame with the wrong phase
             # (many pixel phases explain one image), and its certificate would then vouch for it. A noiseless
-            # frame has no noise to refine for: there a refinement fits the model's own error (a Zernike WFS at
-            # 0.1 rad rms: interior eps 0.011 -> 0.060 at 25 equivalents, its score lower).
+            # frame has no noise to refine for: there a refinement fits the model's own error, lowering the score
+            # while the phase moves away (docs/solvers.md).
             return best, spent
         refined, used = self._refine(one, best, evaluations)
         return self._kept(one, best, score, refined, spent + used + CERTIFICATE_COST)

@@ -13,8 +13,8 @@ none ends the run (repeating it would spend the same evaluations again).
 Written for this use rather than taken from scipy's L-BFGS-B: every
 evaluation is counted against the budget (a line search's too), and the
 recursion costs ``4 memory n`` multiply-adds, small beside one evaluation
-(scipy's bounded version adds a fixed cost per call of the same order as an
-evaluation at the pupil's size). The point
+(scipy's bounded version adds a fixed cost per call, of an evaluation's
+order at a pupil's size). The point
 recorded at budget ``k`` is exactly what a run stopped after ``k``
 evaluations returns, so one run serves every budget.
 """

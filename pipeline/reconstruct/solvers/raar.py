@@ -13,9 +13,8 @@ Two constraint sets on the detector field ``x`` (N, N):
   point in the norm ``||D^-1 x||``), as long as ``D^-1`` is the inverse, i.e.
   ``|m| >= MASK_FLOOR`` everywhere; a mask below it (a pi-dot's rim, whose
   sub-pixels' phasors cancel) is refused. The Euclidean projection, through the
-  unitary completion of ``m`` by the light it loses, was tried: it converges
-  more slowly (a 32-px area dot, model-made frames at 0.2 / 0.3 rad rms:
-  eps 0.006 / 0.18 at 400 equivalents, against < 1e-4 / 0.02 through ``D^-1``).
+  unitary completion of ``m`` by the light it loses, converges more slowly
+  (docs/solvers.md).
 
 RAAR iterates ``x <- beta/2 (R_S R_M + I) x + (1 - beta) P_M x`` with
 ``R = 2 P - I``, i.e. ``x <- beta (x + P_S(2 P_M x - x)) + (1 - 2 beta) P_M x``:
