@@ -159,7 +159,6 @@ def setup(cfg, cache):
     return ctx
 
 
-
 def _controller(ctx, cfg, name):
     s = cfg.study
     base, warm = split_controller(name)

@@ -25,8 +25,6 @@ from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks,
 SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
 
-
-
 def validate_screen_study(s) -> None:
     """Refuse impossible ``d_over_r0`` / ``n_screens`` / ``record_at`` of a screen study's config."""
     if not s.d_over_r0 or min(s.d_over_r0) <= 0 or len(set(s.d_over_r0)) != len(s.d_over_r0):

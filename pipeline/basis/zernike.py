@@ -31,7 +31,6 @@ def radial_order(noll) -> np.ndarray:
     return n
 
 
-
 class ZernikeBasis:
     """Zernike modes on an ``n_px``-across pupil.
 

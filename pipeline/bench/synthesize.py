@@ -428,7 +428,6 @@ class SyntheticConfig:
     photons: float = 1e9               # photo-electrons per frame
 
 
-
 def spec_from(system, synthetic) -> BenchSpec:
     """The :class:`BenchSpec` of a ``system`` config (the pupil's sampling, the mask's separation, dot diameter
     and delay, the modes) and a :class:`SyntheticConfig` (``study.synthetic``), both read by attribute."""

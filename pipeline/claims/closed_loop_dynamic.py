@@ -7,7 +7,6 @@ alone (:mod:`pipeline.claims`).
 from __future__ import annotations
 
 
-
 #: What the paper says of a loop on moving turbulence: a suggestion and an estimate, no measured claim.
 PAPER = {"iterations": "the number of GS iterations could be reduced once in the residual phases regime",
          "cost": "a few iterations within a millisecond (FFTW, 212 px; cuFFT an order of magnitude further) would "

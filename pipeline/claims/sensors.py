@@ -7,7 +7,6 @@ alone (:mod:`pipeline.claims`).
 from __future__ import annotations
 
 
-
 #: The paper has no claim about these sensors; its pyramid range ratio is shown beside our pyramid row.
 PAPER = {"claims": "none: the paper applies GS to the nPWFS only and argues it holds for every Fourier-filtering "
                    "WFS", "pyramid_range_ratio_gs25_vs_linear": 3}

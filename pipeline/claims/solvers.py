@@ -7,7 +7,6 @@ alone (:mod:`pipeline.claims`).
 from __future__ import annotations
 
 
-
 #: The paper has no solver beyond GS; its conclusion names what the others address.
 PAPER = {"claims": "none: the paper's conclusion names GS's cost and noise propagation as its drawbacks and "
                    "points to noise-robust phase retrieval"}

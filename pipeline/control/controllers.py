@@ -21,7 +21,7 @@ import numpy as np
 
 from pipeline.control.projection import CommandProjector
 from pipeline.reconstruct.linear import LinearReconstructor
-from pipeline.reconstruct.measurement import UNITS, Measurement
+from pipeline.reconstruct.measurement import UNITS
 from pipeline.reconstruct.solvers import Solver
 from pipeline.reconstruct.solvers.solver import tick
 
@@ -148,10 +148,9 @@ class SolverController:
               return_start: bool = False) -> Frame:
         """One frame at budget ``n`` from the detector phase ``start`` (None: a flat wavefront's); no state.
         ``return_start``: with the detector phase the solve ended with (the detector warm start's)."""
-        meas = Measurement(image, self.unit, photons=self.photons, read_noise=self.read_noise)
         kw = {} if focal_amplitude is None else dict(focal_amplitude=focal_amplitude, focal_support=self.focal_support)
-        phase, spent, end = self.solver.frame(meas, int(n), start=start, clock=clock, return_start=return_start,
-                                              **kw)
+        phase, spent, end = self.solver.frame(image, int(n), self.unit, self.photons, self.read_noise, start=start,
+                                              clock=clock, return_start=return_start, **kw)
         t0 = time.perf_counter()
         commands = self.projector(phase)
         tick(clock, "projection", t0)

@@ -31,15 +31,15 @@ class GS(Solver):
         cost = np.broadcast_to(np.array([gs_run_cost(b) for b in budgets])[:, None], wrapped.shape[:2])
         return self.unwrap(wrapped), cost
 
-    def frame(self, measurement, budget, start=None, clock=None, return_start=False, focal_amplitude=None,
-              focal_support=None):
+    def frame(self, image, budget, unit="relative", photons=np.inf, read_noise=0.0, start=None, clock=None,
+              return_start=False, focal_amplitude=None, focal_support=None):
         """One loop frame (:meth:`Solver.frame`): ``budget`` GS iterations (f-GS with ``focal_amplitude``, the
         focal camera's sqrt intensity on ``focal_support``), then the unwrapping, timed apart; the phase in
-        float64 as the unwrapping gives it, GS's iterations as the cost."""
+        float64 as the unwrapping gives it, GS's iterations as the cost. GS scales each frame to the pupil's
+        energy itself: the frame's unit and flux do not enter."""
         kw = {} if focal_amplitude is None else dict(focal_amplitude=focal_amplitude, focal_support=focal_support)
         t0 = time.perf_counter()
-        out = self.gs.reconstruct(measurement.for_gs(self.gs.energy), n_iter=int(budget), start=start,
-                                  return_start=return_start, **kw)
+        out = self.gs.reconstruct(image, n_iter=int(budget), start=start, return_start=return_start, **kw)
         wrapped, end = out if return_start else (out, None)
         t0 = tick(clock, "reconstruction", t0)
         phase = unwrap_phase(wrapped, self.model.pupil, self.unwrap_method)

@@ -132,16 +132,19 @@ class Solver:
         return Solution(phase=phase.reshape((len(b),) + lead + (p, p)), cost=cost.reshape((len(b),) + lead),
                         budgets=tuple(b), certificate=cert)
 
-    def frame(self, measurement: Measurement, budget: int, start=None, clock: dict | None = None,
-              return_start: bool = False, focal_amplitude=None, focal_support=None):
+    def frame(self, image: np.ndarray, budget: int, unit: str = "relative", photons=np.inf, read_noise: float = 0.0,
+              start=None, clock: dict | None = None, return_start: bool = False, focal_amplitude=None,
+              focal_support=None):
         """One closed-loop frame: the whole budget on the solve, no certificate.
 
         Parameters
         ----------
-        measurement : Measurement
-            One frame (N, N).
+        image : ndarray (N, N)
+            The frame on the model's grid.
         budget : int
             Iteration-equivalents.
+        unit, photons, read_noise
+            What the frame is (:class:`~pipeline.reconstruct.measurement.Measurement`'s).
         start : ndarray (N, N), optional
             The first detector phase (a warm start).
         clock : dict, optional
@@ -162,7 +165,8 @@ class Solver:
         if return_start:
             raise ValueError(f"return_start: the {self.name} solver does not keep its last detector phase")
         t0 = time.perf_counter()
-        sol = self.solve(measurement, int(budget), start=start, certify=False)
+        meas = Measurement(image, unit, photons=photons, read_noise=read_noise)
+        sol = self.solve(meas, int(budget), start=start, certify=False)
         tick(clock, "reconstruction", t0)
         return sol.phase[0], int(math.ceil(float(sol.cost[0]))), None
 
