@@ -185,12 +185,6 @@ def time_gs_table(p: int, q: float, mask: dict, iterations: int, repeats: int, b
     return by_impl, by_backend
 
 
-def _spawn(p, seconds, threads, batch, backend, q, mask):
-    code = (f"from pipeline.timers import throughput_worker; "
-            f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r}, {q!r}, {json.dumps(mask)!r})")
-    return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-
-
 def measure_throughput(p: int, seconds: float, backend: str, q: float, mask: dict) -> np.ndarray:
     """Measurement-iterations per second of GS (``p``, ``q``, ``mask`` as :func:`time_gs_table`), each rate over
     ``seconds`` in child processes: one process, two processes, two threads (batch 1 and 8)."""
@@ -198,7 +192,9 @@ def measure_throughput(p: int, seconds: float, backend: str, q: float, mask: dic
         return sum(float(proc.communicate()[0].strip().splitlines()[-1]) for proc in procs)
 
     def spawn(threads, batch):
-        return _spawn(p, seconds, threads, batch, backend, q, mask)
+        code = (f"from pipeline.timers import throughput_worker; "
+                f"throughput_worker({p}, {seconds}, {threads}, {batch}, {backend!r}, {q!r}, {json.dumps(mask)!r})")
+        return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
 
     one = rate([spawn(1, 1)])
     two_workers = rate([spawn(1, 1), spawn(1, 1)])

@@ -13,6 +13,7 @@ import numpy as np
 
 from pipeline.bench.calibration import MODELS
 from pipeline.bench.sensors import stored_sensor
+from pipeline.bench.sensors.base import rounded
 from pipeline.bench.sensors.base import variable as v
 from pipeline.reconstruct.metrics import linear_range
 from pipeline.reconstruct.solvers.certificate import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
@@ -129,31 +130,26 @@ def certificate_summary(ds, name: str, solved: float, failed: float) -> dict:
     below ``solved``)."""
     flagged = ds[f"stagnated_{name}"].values.astype(bool)
     out = {f"stagnated_{name}": int(flagged.sum()),
-           f"certificate_{name}": _r(np.median(ds[f"certificate_{name}"].values))}
+           f"certificate_{name}": rounded(np.median(ds[f"certificate_{name}"].values))}
     if f"error_{name}_interior" in ds:
         e = ds[f"error_{name}_interior"].values
-        out.update({f"worst_error_{name}_interior": _r(np.max(e)),
+        out.update({f"worst_error_{name}_interior": rounded(np.max(e)),
                     f"missed_{name}": int(np.sum((e > failed) & ~flagged)),
                     f"false_flags_{name}": int(np.sum((e < solved) & flagged))})
     return out
 
 
-def _r(x, nd=4):
-    x = float(x)
-    return round(x, nd) if np.isfinite(x) else None
-
-
 def _calibration_summary(c) -> dict:
     """The summary's ``calibration`` block, from the stored group (its sensor kind's entries included)."""
     cal = {
-        "reference_residual_nominal": _r(c["reference_residual_nominal"]),
-        "reference_residual_before": _r(c["reference_residual_before"]),
-        "reference_residual_after": _r(c["reference_residual_after"]),
-        "pupil_diameter": _r(c["pupil_diameter"], 3),
-        "pupil_diameter_calibrated": _r(c["pupil_diameter_calibrated"], 3),
+        "reference_residual_nominal": rounded(c["reference_residual_nominal"]),
+        "reference_residual_before": rounded(c["reference_residual_before"]),
+        "reference_residual_after": rounded(c["reference_residual_after"]),
+        "pupil_diameter": rounded(c["pupil_diameter"], 3),
+        "pupil_diameter_calibrated": rounded(c["pupil_diameter_calibrated"], 3),
         **stored_sensor(c).calibration_summary(c),
         "fit_evaluations": int(c["fit_evaluations"]),
-        "reference_residual_fitted": _r(c["reference_residual_fitted"]),
+        "reference_residual_fitted": rounded(c["reference_residual_fitted"]),
         "model_kept": MODELS[int(c["model_kept"])],
         "fit_limit_reached": bool(int(c["fit_limit_reached"])),
         "n_modes_supported": int(c["n_modes_supported"]),
@@ -167,7 +163,7 @@ def _ramp_summary(ds) -> dict:
         "gs": linear_range(a, ds["measured_gs"].values),
         "gs_wrapped": linear_range(a, ds["measured_gs_wrapped"].values),
         "linear": linear_range(a, ds["measured_linear"].values)},
-        "image_residual": _r(np.median(ds["image_residual"].values))}
+        "image_residual": rounded(np.median(ds["image_residual"].values))}
     if "measured_analytic" in ds:
         out["linear_range"]["analytic"] = linear_range(a, ds["measured_analytic"].values)
         out["clipped_analytic"] = int(ds["clipped_analytic"].values.max())
@@ -179,7 +175,7 @@ def _phase_set_summary(ds, solved, failed) -> dict:
     for key in ("error_gs", "error_linear", "error_gs_interior", "error_linear_interior", "image_residual",
                 "error_fgs", "error_fgs_interior", "image_residual_fgs", "error_analytic", "error_analytic_interior"):
         if key in ds:
-            s[key] = _r(np.median(ds[key].values))
+            s[key] = rounded(np.median(ds[key].values))
     if "clipped_analytic" in ds:
         s["clipped_analytic"] = int(np.median(ds["clipped_analytic"].values))
     solvers = sorted(str(key)[len("phase_"):] for key in ds.data_vars if str(key).startswith("phase_")
@@ -187,14 +183,14 @@ def _phase_set_summary(ds, solved, failed) -> dict:
     for sv in solvers:
         for key in (f"error_{sv}", f"error_{sv}_interior", f"image_residual_{sv}"):
             if key in ds:
-                s[key] = _r(np.median(ds[key].values))
+                s[key] = rounded(np.median(ds[key].values))
     for sv in ["gs", *solvers]:
         if f"stagnated_{sv}" in ds:
             s.update(certificate_summary(ds, sv, solved, failed))
     for key in ("error_gs_iter", "error_fgs_iter", *(f"error_{sv}_iter" for sv in solvers),
                 *(f"error_{sv}_iter_interior" for sv in solvers)):
         if key in ds:
-            s[key] = {str(int(i)): _r(np.median(ds[key].sel(iteration=i).values)) for i in ds["iteration"].values}
+            s[key] = {str(int(i)): rounded(np.median(ds[key].sel(iteration=i).values)) for i in ds["iteration"].values}
     return s
 
 

@@ -71,10 +71,10 @@ class DeviceLinearFrame:
     def __init__(self, controller: LinearController, xp=np):
         lin = controller.reconstructor
         self.xp = xp
-        pixels = np.arange(lin.reference.size) if lin.pixels is None else lin.pixels
-        self._pixels = xp.asarray(pixels)
+        ref = lin.reference.ravel() / lin.reference.sum()
+        self._pixels = None if lin.pixels is None else xp.asarray(lin.pixels)
         self._matrix = xp.asarray(lin.command_matrix)
-        self._reference = xp.asarray(lin.reference.ravel()[pixels] / lin.reference.sum())
+        self._reference = xp.asarray(ref if lin.pixels is None else ref[lin.pixels])
 
     def frame(self, image: np.ndarray, n: int = 0) -> np.ndarray:
         """Commands (n_commands,) on the host of one detector frame."""

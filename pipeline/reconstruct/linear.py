@@ -163,14 +163,15 @@ def tall_pinv(d: np.ndarray, dtype=None, block: int = 8192) -> np.ndarray:
 
 
 def restricted_product(images, pixels, reference_signal, command_matrix, xp=np):
-    """Commands (..., K) of frames (..., H, W) read on the flat ``pixels`` only (any array module ``xp``): each
-    frame's share of its flux there less the reference's (``reference_signal``), by ``command_matrix`` (K, n).
+    """Commands (..., K) of frames (..., H, W) read on the flat ``pixels`` only (None: every pixel; any array
+    module ``xp``): each frame's share of its flux there less the reference's (``reference_signal``), by
+    ``command_matrix`` (K, n).
 
     The difference in float64 (two near-equal fluxes), the product in the matrix's precision.
     """
     flat = images.reshape(images.shape[:-2] + (-1,))
     total = flat.sum(axis=-1, keepdims=True, dtype=np.float64)
-    s = flat[..., pixels] / total - reference_signal
+    s = (flat if pixels is None else flat[..., pixels]) / total - reference_signal
     return s.astype(command_matrix.dtype) @ command_matrix.T
 
 

@@ -5,6 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 
+def rounded(x, nd: int = 4):
+    """``x`` rounded to ``nd`` digits for ``summary.json`` (None where not finite)."""
+    x = float(x)
+    return round(x, nd) if np.isfinite(x) else None
+
+
 def variable(dims=(), units: str = "", description: str = "", dtype=None) -> dict:
     """A stored variable's declaration as plain data (the replay study makes its store's variables of them;
     ``dtype`` None: the store's default, float32)."""
@@ -23,11 +29,14 @@ class BenchSensor:
         The recording format the synthesiser writes for it (1: ``bench-recording/1``, a 4-sided pyramid's).
     detector_over_pupil : float
         The synthesiser's default square detector, in pupil diameters.
+    n_faces : int
+        Pupil images of pushed calibration frames (0: a clear-pupil frame instead).
     """
 
     kind = ""
     format_version = 2
     detector_over_pupil = 240 / 106
+    n_faces = 0
 
     # -- reading and checking a recording (pipeline.bench.recording) -----------------------------------
     def read_sensor_block(self, reader, block: dict) -> dict:
@@ -97,8 +106,6 @@ class BenchSensor:
         return {}
 
     # -- what the synthesiser writes (pipeline.bench.synthesize) --------------------------------------------
-    n_faces = 0
-
     def check_synthesis(self, spec) -> None:
         """Refuse a :class:`~pipeline.bench.synthesize.BenchSpec` this kind cannot be synthesised at."""
 
@@ -136,4 +143,4 @@ class BenchSensor:
         return f"synthetic-{self.kind}-{spec.simulator}-seed{seed}"
 
 
-__all__ = ["BenchSensor", "variable"]
+__all__ = ["BenchSensor", "rounded", "variable"]

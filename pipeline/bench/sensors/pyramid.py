@@ -15,7 +15,7 @@ from pipeline.bench.calibration import (MODELS, QUADRANTS, BenchGeometry, Calibr
                                         face_pushes, kept_of, nominal, pupil_images, recording_pushes)
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
-from pipeline.bench.sensors.base import BenchSensor, variable
+from pipeline.bench.sensors.base import BenchSensor, rounded, variable
 from pipeline.optics.mask import QUADRANT_SIGNS, FacetedPyramid
 from pipeline.reconstruct.metrics import relative_residual
 
@@ -155,13 +155,13 @@ class FourSidedPyramid(BenchSensor):
     def calibration_summary(self, c):
         faces = [str(f) for f in c["face"].values]
         return {
-            "pupil_scale": _r(c["pupil_scale"], 5), "gap_depth": _r(c["gap_depth"], 3),
-            "face_tilts": {f: [_r(v, 3) for v in c["face_tilts"].values[i]] for i, f in enumerate(faces)},
-            "pupil_centres": {f: [_r(v, 3) for v in c["pupil_centres"].values[i]] for i, f in enumerate(faces)},
-            "apex_offset": [_r(v, 4) for v in c["apex_offset"].values],
-            "face_levels": {f: _r(c["face_levels"].values[i]) for i, f in enumerate(faces)},
-            "pupil_residual_before": _r(np.mean(c["pupil_residual_before"].values)),
-            "pupil_residual_after": _r(np.mean(c["pupil_residual_after"].values))}
+            "pupil_scale": rounded(c["pupil_scale"], 5), "gap_depth": rounded(c["gap_depth"], 3),
+            "face_tilts": {f: [rounded(v, 3) for v in c["face_tilts"].values[i]] for i, f in enumerate(faces)},
+            "pupil_centres": {f: [rounded(v, 3) for v in c["pupil_centres"].values[i]] for i, f in enumerate(faces)},
+            "apex_offset": [rounded(v, 4) for v in c["apex_offset"].values],
+            "face_levels": {f: rounded(c["face_levels"].values[i]) for i, f in enumerate(faces)},
+            "pupil_residual_before": rounded(np.mean(c["pupil_residual_before"].values)),
+            "pupil_residual_after": rounded(np.mean(c["pupil_residual_after"].values))}
 
     # -- the synthesiser -------------------------------------------------------------------------------
     def span(self, spec):
@@ -172,6 +172,7 @@ class FourSidedPyramid(BenchSensor):
         return QUADRANT_SIGNS * spec.separation / 2
 
     def synthetic_tilts(self, spec, diameter, errors):
+        # this product's order is the one the 4-sided recordings were always written with (their bits)
         return QUADRANT_SIGNS * spec.separation * diameter / 2 * errors
 
     def calibration_pushes(self, offset):
@@ -225,11 +226,6 @@ class ThreeSidedPyramid(FourSidedPyramid):
 
     def recording_name(self, spec, seed):
         return BenchSensor.recording_name(self, spec, seed)
-
-
-def _r(v, nd=4):
-    v = float(v)
-    return round(v, nd) if np.isfinite(v) else None
 
 
 __all__ = ["FourSidedPyramid", "ThreeSidedPyramid", "PYRAMID3_DIRECTIONS"]

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from pipeline.bench.calibration import model_grid_size
-from pipeline.bench.sensors.base import BenchSensor, variable
+from pipeline.bench.sensors.base import BenchSensor, rounded, variable
 from pipeline.bench.zernike_calibration import (calibrate_and_fit_zernike, calibrate_zernike, clear_pupil_image,
                                                 kept_zernike_model)
 
@@ -82,11 +82,11 @@ class ZernikeSensor(BenchSensor):
         return "dot_diameter" in calibration
 
     def calibration_summary(self, c):
-        return {"pupil_centre": [_r(v, 3) for v in c["pupil_centre"].values],
-                "dot_diameter": _r(c["dot_diameter"]), "dot_phase": _r(c["dot_phase"]),
-                "dot_offset": [_r(v, 4) for v in c["dot_offset"].values],
-                "dot_diameter_nominal": _r(c["dot_diameter_nominal"]),
-                "dot_phase_nominal": _r(c["dot_phase_nominal"])}
+        return {"pupil_centre": [rounded(v, 3) for v in c["pupil_centre"].values],
+                "dot_diameter": rounded(c["dot_diameter"]), "dot_phase": rounded(c["dot_phase"]),
+                "dot_offset": [rounded(v, 4) for v in c["dot_offset"].values],
+                "dot_diameter_nominal": rounded(c["dot_diameter_nominal"]),
+                "dot_phase_nominal": rounded(c["dot_phase_nominal"])}
 
     def phase_set_variables(self, with_truth):
         v = variable
@@ -129,11 +129,6 @@ class ZernikeSensor(BenchSensor):
 
     def sensor_manifest(self, spec):
         return {"kind": self.kind, "dot_diameter": float(spec.dot_diameter), "dot_phase": float(spec.dot_phase)}
-
-
-def _r(v, nd=4):
-    v = float(v)
-    return round(v, nd) if np.isfinite(v) else None
 
 
 __all__ = ["ZernikeSensor"]
