@@ -207,20 +207,28 @@ class System:
         """Pupil-weighted block mean of fine-grid phases onto the model grid (radians)."""
         return self._block_mean(phase_fine, self.oversample) * (self.pupil > 0)
 
-    def screens(self, d_over_r0: float, seeds, project: bool) -> tuple[np.ndarray, np.ndarray]:
+    def screens(self, d_over_r0: float, seeds, project: bool, rms: float | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
         """von Kármán screens on the fine grid and their model-grid truth.
 
         With ``project`` the screens are projected on the modal basis first
         (the convergence study: no aliasing), and both grids are synthesised
-        from the same coefficients.
+        from the same coefficients. With ``rms`` (rad) each pair is rescaled
+        so that its truth has rms ``|rms|`` over the model's pupil, its sign
+        that of ``rms``; ``d_over_r0`` then sets only the screens' shape.
         """
         n_fine = self.simulator.n_pupil
         fine = np.stack([von_karman_screen(n_fine, d_over_r0, self.l0_over_d, s, pupil=self.simulator.pupil)
                          for s in seeds])
         if project:
             c = self.basis_fine.project(fine)
-            return self.basis_fine.synthesize(c.astype(self.basis_fine.modes.dtype)), self.basis.synthesize(c)
-        return fine, self.fine_to_model(fine)
+            fine, truth = self.basis_fine.synthesize(c.astype(self.basis_fine.modes.dtype)), self.basis.synthesize(c)
+        else:
+            truth = self.fine_to_model(fine)
+        if rms is None:
+            return fine, truth
+        scale = rms / pupil_rms(truth, self.pupil)
+        return fine * scale[:, None, None].astype(fine.dtype), truth * scale[:, None, None]
 
 
 @dataclass

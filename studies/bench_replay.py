@@ -8,16 +8,14 @@ recording is synthesised into ``results_dir/recording`` (:mod:`pipeline.bench.sy
 by ``system`` and ``study.synthetic``) and replayed.
 
 The store is a DataTree: ``calibration`` plus one group per set (frames are the cases, batched).
-Calibration and fit run once, before the batches, as the engine's shared arrays (then cached);
+Calibration and fit run once, before the batches, as the engine's shared arrays (then cached:
+:mod:`studies.bench_calibration`);
 so does the interaction matrix, in parallel chunks of modes.
 """
 
 from __future__ import annotations
 
-import logging
-import os
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 from typing import List, Optional
@@ -26,28 +24,25 @@ import numpy as np
 from omegaconf import open_dict
 
 from pipeline.bench.calibration import DIAMETER_TOLERANCE
-from pipeline.bench.procedure import PROCEDURE_VERSION, calibrate_and_fit, calibrate_only, kept_model, pupil_grid_size
-from pipeline.bench.recording import read_recording_once
-from pipeline.bench.replay import BenchReplay
+from pipeline.bench.procedure import calibrate_only, pupil_grid_size
 from pipeline.bench import stored
+from pipeline.bench.stored import CALIBRATION_GROUP
 from pipeline.bench.sensors import bench_sensor
 from pipeline.bench.synthesize import SynthesisMismatch, SyntheticConfig, spec_from, synthesized
 from pipeline.campaign.cache import worker_cached
-from pipeline.campaign.study import GROUP, Group, SharedArrays, Study, Variable
+from pipeline.campaign.study import GROUP, Group, Study, Variable
 from pipeline.config import StudyConfig
-from pipeline.fft import fft_length
 from studies.fft_plan import study_hooks
+from studies.bench_calibration import calibration, load, matrix_spec, n_fft, replay, shared
 from pipeline.figures import bench_replay as figures
-from pipeline.figures.common import FAILED, SOLVED
 from pipeline.optics.pupil import erode
-from pipeline.reconstruct.linear import LinearReconstructor, interaction_chunk
+from pipeline.reconstruct.linear import LinearReconstructor
 from pipeline.reconstruct.registry import SOLVER_NAMES, check_names
-from pipeline.system import DTYPES, MATRIX_CHUNKS, combine_matrix_chunks, cpu_backend, pupil_axis, validate_system
+from pipeline.system import pupil_axis, validate_system
 from pipeline.claims.bench_replay import CLAIMS, PAPER
 from pipeline.figures.bench_replay import solvers_table
+from pipeline.summaries.bench_replay import summary
 
-CALIBRATION = "calibration"
-log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -84,11 +79,6 @@ def prepare(cfg):
     return cfg
 
 
-def load(cfg):
-    """The recording of ``cfg``, read once per process (re-read when any of its files changes)."""
-    return read_recording_once(cfg.study.recording)
-
-
 def fingerprint(cfg) -> dict:
     return {"recording": load(cfg).digest}
 
@@ -113,25 +103,22 @@ def validate(cfg) -> None:
     _validate_keys(cfg)
     rec = load(cfg)
     for ms in rec.sets:
-        if ms.name == CALIBRATION:
-            raise ValueError(f"study.recording: set name {CALIBRATION!r} is taken by the store's calibration group")
+        if ms.name == CALIBRATION_GROUP:
+            raise ValueError(f"study.recording: set name {CALIBRATION_GROUP!r} is taken by the store's calibration "
+                             "group")
         if ms.kind == "zernike" and not 2 <= ms.noll <= int(cfg.system.n_modes) + 1:
             raise ValueError(f"study.recording: set {ms.name!r} has noll {ms.noll}, outside the reconstructor's "
                              f"Noll 2..{int(cfg.system.n_modes) + 1} (system.n_modes)")
-    n = _n_fft(cfg, rec)
+    n = n_fft(cfg, rec)
     if n < 2 * pupil_grid_size(rec, float(cfg.study.diameter_tolerance)):
         raise ValueError(f"system.q: an FFT grid of {n} px cannot hold the {rec.diameter_px:g}-px pupil twice over")
     # Every refusal of the calibration happens here, before anything is written (about a second).
     calibrate_only(rec, n, diameter_tolerance=float(cfg.study.diameter_tolerance))
 
 
-def _n_fft(cfg, rec) -> int:
-    return fft_length(rec.pupil_px, cfg.system.q, cfg.system.fft_size)
-
-
 def fft_lengths(cfg) -> dict:
     """The calibrated model's FFT length (the recording's pupil sampling at ``system.q``)."""
-    return {"model": _n_fft(cfg, load(cfg))}
+    return {"model": n_fft(cfg, load(cfg))}
 
 
 def _iterations(cfg) -> list:
@@ -150,8 +137,8 @@ def groups(cfg) -> dict:
     cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
     detector = {"row": np.arange(rows), "col": np.arange(cols)}
     coords = {**kind.calibration_coords(rec), "axis": np.asarray(["x", "y"]), "y": cal_axis, "x": cal_axis, **detector}
-    out = {CALIBRATION: Group(coords=coords, case_dims=(), batch_dim=None,
-                              variables=_variables({**stored.CALIBRATION, **kind.calibration_variables()}))}
+    out = {CALIBRATION_GROUP: Group(coords=coords, case_dims=(), batch_dim=None,
+                                    variables=_variables({**stored.CALIBRATION, **kind.calibration_variables()}))}
     its = np.asarray(_iterations(cfg))
     for ms in rec.sets:
         if ms.kind == "zernike":   # a Zernike ramp: one mode at several amplitudes
@@ -175,72 +162,10 @@ def _variables(declared: dict) -> dict:
     return {name: Variable(**d) for name, d in declared.items()}
 
 
-# -- calibration and matrices (built once, before the batches) -------------------------------
-
-def _cal_payload(cfg) -> dict:
-    s = cfg.system
-    return {"kind": "bench-calibration", "recording": load(cfg).digest, "q": s.q, "fft_size": s.fft_size,
-            "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev),
-            "diameter_tolerance": float(cfg.study.diameter_tolerance), "procedure": PROCEDURE_VERSION}
-
-
-def _calibration_chunk(cfg, i, cache=None):
-    rec = load(cfg)
-    return calibrate_and_fit(rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system),
-                             fit=bool(cfg.study.fit), max_nfev=int(cfg.study.fit_max_nfev),
-                             diameter_tolerance=float(cfg.study.diameter_tolerance), threads=_cores())
-
-
-def _cores() -> int:
-    # The calibration is one task that the batches wait for: its fit may use every core this process has.
-    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 16)
-
-
-def calibration(cfg, cache) -> tuple:
-    """(the kept :class:`Calibration` of the recording, the stored arrays)."""
-    a = cache.shared(_calibration_spec(cfg), cfg)
-    rec = load(cfg)
-    return kept_model(a, rec, _n_fft(cfg, rec), dtype=DTYPES[cfg.system.dtype], fft_backend=cpu_backend(cfg.system)), a
-
-
-def _im_payload(cfg) -> dict:
-    return {**_cal_payload(cfg), "kind": "bench-interaction-matrix", "n_modes": int(cfg.system.n_modes),
-            "push_pull": cfg.system.push_pull}
-
-
-def _replay(cfg, cache) -> BenchReplay:
-    kept, _ = calibration(cfg, cache)
-    rec = load(cfg)
-    return worker_cached(("bench-replay", _im_payload(cfg), cfg.system.unwrap),
-                         lambda: BenchReplay(kept, rec.pupil_px, int(cfg.system.n_modes), cfg.system.unwrap))
-
-
-def _matrix_chunk(cfg, i, cache, n_chunks):
-    rp = _replay(cfg, cache)
-    # A bench's linear reconstructor uses its measured reference.
-    return interaction_chunk(rp.sensor(), rp.basis.modes, len(rp.basis), i, n_chunks, cfg.system.push_pull,
-                           reference=rp.cal.reference)
-
-
-def _calibration_spec(cfg) -> SharedArrays:
-    return SharedArrays.whole("bench-calibration", _cal_payload(cfg), _calibration_chunk)
-
-
-def _im_spec(cfg) -> SharedArrays:
-    n = min(MATRIX_CHUNKS, int(cfg.system.n_modes))
-    return SharedArrays(name="interaction-matrix", payload=_im_payload(cfg), n_chunks=n,
-                        chunk=partial(_matrix_chunk, n_chunks=n), combine=combine_matrix_chunks)
-
-
-def shared(cfg) -> list:
-    """The calibration, then (it reads the calibration) the bench model's interaction matrix."""
-    return [_calibration_spec(cfg), _im_spec(cfg)]
-
-
 def setup(cfg, cache):
     _, arrays = calibration(cfg, cache)
-    rp = _replay(cfg, cache)
-    m = cache.shared(_im_spec(cfg), cfg)
+    rp = replay(cfg, cache)
+    m = cache.shared(matrix_spec(cfg), cfg)
     linear = LinearReconstructor.from_matrices(m["reference"], m["interaction_matrix"], m.get("command_matrix"))
     return SimpleNamespace(recording=load(cfg), replay=rp, linear=linear, calibration=arrays,
                            interior=erode(rp.truth_pupil, int(cfg.system.error_erosion_px)).astype(float))
@@ -250,7 +175,7 @@ def setup(cfg, cache):
 
 def compute(ctx, cfg, region, seeds) -> dict:
     name = region[GROUP]
-    if name == CALIBRATION:
+    if name == CALIBRATION_GROUP:
         return stored.calibration_values(ctx.calibration, ctx.replay.cal.reference, ctx.replay.basis.n_supported,
                                          bench_sensor(ctx.recording.sensor), ctx.recording)
     ms = ctx.recording.set(name)
@@ -265,17 +190,6 @@ def compute(ctx, cfg, region, seeds) -> dict:
     for sv in cfg.study.get("solvers") or ():
         out.update(ctx.replay.replay_solver(sv, ms.frames[sel], _iterations(cfg), int(cfg.study.n_iter), truth=truth,
                                             interior=ctx.interior))
-    return out
-
-
-def summary(tree) -> dict:
-    out = stored.summary(tree, CALIBRATION, SOLVED, FAILED)
-    cal = out["calibration"]
-    if cal["fit_limit_reached"]:
-        log.warning("bench_replay: the model fit stopped at its evaluation limit (%d evaluations, "
-                    "study.fit_max_nfev), not at a minimum; the %s model is kept (reference residual %s)",
-                    cal["fit_evaluations"], cal["model_kept"], cal["reference_residual_after"])
-    out["paper"] = PAPER
     return out
 
 

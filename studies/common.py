@@ -150,7 +150,38 @@ def system_of(cfg, cache, with_linear: bool = True, with_modulated: bool = False
     return build_system(cfg.system, matrices, with_linear=with_linear, with_modulated=with_modulated)
 
 
+# -- a mask's own values of a study key (study.mask_<key>: {kind: value}) -----------------------------
+
+def per_mask(s, key: str) -> dict:
+    """``study.<key>`` ({mask kind: value}), each kind a known mask (refused naming ``study.<key>.<kind>``)."""
+    out = dict(s.get(key) or {})
+    for kind in out:
+        if kind not in MASKS:
+            raise ValueError(f"study.{key}.{kind}: unknown mask; choose from {sorted(MASKS)}")
+    return out
+
+
+def check_amplitudes(values, key: str) -> None:
+    """Refuse, naming ``key``, amplitudes (rad rms) that are not distinct, increasing and > 0."""
+    a = [float(v) for v in values] if values is not None else []
+    if not a or min(a) <= 0 or len(set(a)) != len(a) or a != sorted(a):
+        raise ValueError(f"{key}: needs distinct increasing amplitudes > 0 (rad rms)")
+
+
+def amplitudes_of(cfg, kind: str) -> list:
+    """The amplitudes (rad rms) mask ``kind`` is measured at: ``study.mask_amplitudes.<kind>``, else
+    ``study.amplitudes``."""
+    own = (cfg.study.get("mask_amplitudes") or {}).get(kind)
+    return [round(float(a), 6) for a in (cfg.study.amplitudes if own is None else own)]
+
+
+def noise_rms_of(cfg, kind: str) -> float:
+    """The noise part's screen rms (rad) for mask ``kind``: ``study.mask_noise_rms.<kind>``, else
+    ``study.noise_rms``."""
+    return float((cfg.study.get("mask_noise_rms") or {}).get(kind, cfg.study.noise_rms))
+
+
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
            "linear_matrix_kind", "reconstructors", "uses_modulated", "validate_reconstructors", "with_mask",
            "SOLVER_RECONSTRUCTORS", "validate_masks", "mask_system", "mask_cfg", "MaskSystems",
-           "mask_matrices"]
+           "mask_matrices", "per_mask", "check_amplitudes", "amplitudes_of", "noise_rms_of"]

@@ -18,10 +18,10 @@ import numpy as np
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import linearity as figures
-from pipeline.reconstruct.metrics import EXEMPT, TOLERANCE, linear_range
 from pipeline.reconstruct.registry import reconstruct
 from pipeline.system import validate_system
 from pipeline.claims.linearity import CLAIMS, PAPER
+from pipeline.summaries.linearity import summary
 from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
 
@@ -121,34 +121,6 @@ def compute(sys, cfg, region, seeds) -> dict:
         proj = sys.basis.project(unwrapped[[record.index(int(i)) for i in want]])[..., k]   # (n_iter, amplitude)
         out["measured_iter"] = proj.T
     return out
-
-
-def summary(ds) -> dict:
-    a = ds["amplitude"].values
-    out = {"linear_range": {}, "linear_range_iter": {}}
-    for m in ds["mode"].values:
-        out["linear_range"][str(int(m))] = {
-            str(r): linear_range(a, ds["measured"].sel(mode=m, reconstructor=r).values)
-            for r in ds["reconstructor"].values}
-    for n in ds["n_iter"].values:
-        out["linear_range_iter"][str(int(n))] = linear_range(a, ds["measured_iter"].sel(n_iter=n).values)
-    small = np.abs(a) <= 0.25
-    small &= np.abs(a) >= EXEMPT
-    out["small_phase_gain_iter"] = {
-        str(int(n)): _num(np.median(ds["measured_iter"].sel(n_iter=n).values[small] / a[small]))
-        for n in ds["n_iter"].values} if small.any() else {}
-    out["definitions"] = {
-        "linear_range": f"largest A (rad rms) with |measured - a| <= {TOLERANCE}|a| for every tested |a| <= A "
-                        f"(|a| < {EXEMPT} exempt)",
-        "small_phase_gain_iter": "median measured/a of GS + unwrap over 0.02 <= |a| <= 0.25 rad (1 = on y = x)",
-    }
-    out["paper"] = PAPER
-    return out
-
-
-def _num(v):
-    v = float(v)
-    return round(v, 4) if np.isfinite(v) else None
 
 
 STUDY = Study(name="linearity", schema=LinearityConfig, coords=coords, case_dims=("mode", "amplitude"),

@@ -4,12 +4,12 @@
 :class:`pipeline.control.loop_system.LoopSystem`; its two calibrations are
 shared arrays with the same cache keys in both, so one study's calibration
 serves the other. This module ties them to the configs and the disk cache,
-and declares the registration's stored variables and summary.
+and declares the registration's stored variables (their summary:
+:mod:`pipeline.summaries.closed_loop`).
 """
 
 from __future__ import annotations
 
-import math
 from functools import partial
 
 import numpy as np
@@ -119,28 +119,3 @@ def registration_variables() -> dict:
     }
 
 
-def rounded(v, nd=4):
-    """``v`` rounded for ``summary.json`` (None where not finite)."""
-    v = float(v)
-    return None if not math.isfinite(v) else round(v, nd)
-
-
-def registration_summary(ds) -> dict:
-    return {
-        "true": {str(p): rounded(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_true"].values)},
-        "registered": {str(p): rounded(v, 6) for p, v in zip(ds["dm_param"].values, ds["dm_registered"].values)},
-        "pitch_error": rounded(float(ds["dm_registered"].sel(dm_param="pitch")
-                                     / ds["dm_true"].sel(dm_param="pitch")) - 1, 5),
-        "offset_error_pitch": rounded(ds["registration_offset_error"], 4),
-        "max_position_error_pitch": rounded(ds["registration_max_position_error"], 4),
-        "fit_residual": rounded(ds["registration_residual"], 4),
-        "n_controlled": int(ds["n_controlled"]),
-    }
-
-
-def calibration_summary(study: dict) -> dict:
-    """The stroke and the zonal matrix's noise a run used (what its linear loop's fate depends on)."""
-    c = study.get("controller", {})   # a store written before these keys existed: the paper's loop
-    return {"dm_stroke_rad": study["dm"].get("stroke"), "im_photons": study.get("im_photons"),
-            "im_frames": study.get("im_frames") if study.get("im_photons") is not None else None,
-            "leak": c.get("leak", 0.0), "clip_integrator": c.get("clip_integrator", False)}

@@ -17,21 +17,19 @@ from typing import List
 
 import numpy as np
 
-from pipeline.atmosphere import pupil_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import sensors as figures
 from pipeline.noise import noisy_draws
-from pipeline.figures.common import threshold_range
-from pipeline.reconstruct.metrics import linear_range, modal_noise, relative_error
+from pipeline.reconstruct.metrics import modal_noise, relative_error
 from pipeline.reconstruct.registry import check_names, reconstruct
 from pipeline.system import has_reconstructor, validate_system
 from pipeline.claims.sensors import PAPER
 from pipeline.figures.sensors import Z19, report_table
+from pipeline.summaries.sensors import summary
 from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, validate_masks
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
-THRESHOLD = figures.THRESHOLD   # the 10 % range, as dynamic_range (the figures draw the same)
 
 
 @dataclass
@@ -136,10 +134,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     n_iter = int(s.gs_iterations)
 
     screen_seeds = list(seeds.shared["screen"].reshape(-1))
-    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens))
-    scale = a / pupil_rms(truth, sys.pupil)                  # the model-grid truth gets rms |a|, sign a
-    fine = fine * scale[:, None, None].astype(fine.dtype)
-    truth = truth * scale[:, None, None]
+    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens), rms=a)   # rms |a|, sign a
     rec = _reconstruct(sys, kind, names, sys.noiseless(sys.simulator.image(fine)), n_iter)  # (screen, rec, P, P)
     del fine
     t = truth[:, None]
@@ -182,59 +177,6 @@ def _noise(sys, kind, names, s, seed) -> np.ndarray:
         for i in range(len(names)):
             if np.all(np.isfinite(rec[:, i])):
                 out[i, f] = modal_noise(sys.basis.project(rec[:, i]))[0]
-    return out
-
-
-# -- summary ------------------------------------------------------------------------------------
-
-def _mean_by_level(err):
-    """Mean eps over screens and the amplitude's two signs, per |amplitude| (sorted)."""
-    by = figures.by_level(err).mean(...)
-    return by["level"].values, by.values
-
-
-def summary(ds) -> dict:
-    out = {"range": {}, "range_interior": {}, "gs_gain": {}, "z19_linear_range": {}, "noise_variance": {},
-           "noise_over_crb": {}, "crb": {}, "mean_error": {}}
-    for kind in ds["mask"].values.tolist():
-        d = ds.sel(mask=kind)
-        rows = {v: {} for v in ("range", "range_interior", "z19_linear_range", "noise_variance", "noise_over_crb",
-                                "mean_error")}
-        for r in ds["reconstructor"].values.tolist():
-            e = d["error"].sel(reconstructor=r)
-            if not np.any(np.isfinite(e.values)):
-                continue
-            levels, mean = _mean_by_level(e)
-            rows["range"][r] = threshold_range(levels, mean, THRESHOLD)
-            rows["range_interior"][r] = threshold_range(
-                *_mean_by_level(d["error_interior"].sel(reconstructor=r)), THRESHOLD)
-            rows["mean_error"][r] = {f"{v:g}": round(float(m), 4) for v, m in zip(levels, mean)}
-            rows["z19_linear_range"][r] = linear_range(d["amplitude"].values,
-                                                       d["measured_z19"].sel(reconstructor=r).values)
-            rows["noise_variance"][r] = {f"{p:g}": float(f"{float(v):.4g}") for p, v in
-                                         zip(ds["photons"].values, d["noise_variance"].sel(reconstructor=r).values)}
-            rows["noise_over_crb"][r] = {f"{p:g}": round(float(v), 3) for p, v in
-                                         zip(ds["photons"].values, d["noise_over_crb"].sel(reconstructor=r).values)}
-        for v in rows:
-            out[v][kind] = rows[v]
-        out["crb"][kind] = {f"{p:g}": float(f"{float(v):.4g}") for p, v in zip(ds["photons"].values, d["crb"].values)}
-        gain = {}
-        for base in ("linear", "analytic"):
-            for which in ("range", "range_interior"):
-                g, b = rows[which].get("gs_unwrap"), rows[which].get(base)
-                if g is not None and b is not None:
-                    gain[f"{which}_vs_{base}"] = round(g / b, 3) if b > 0 else None
-        out["gs_gain"][kind] = gain
-    out["definitions"] = {
-        "range": f"largest |amplitude| (rad rms) up to which the mean eps over screens and both signs stays <= "
-                 f"{THRESHOLD} (full pupil); range_interior: the same on the eroded pupil",
-        "gs_gain": "range of gs_unwrap over the range of the linear (or analytic) reconstructor, same mask",
-        "z19_linear_range": "largest A with |measured - a| <= 0.1 |a| for every tested |a| <= A",
-        "noise_variance": "rad^2 at each flux (photons per frame), flat wavefront",
-        "crb": "Cramér–Rao bound on noise_variance, rad^2 at each flux: the least an unbiased estimator reaches",
-        "noise_over_crb": "noise_variance over crb at the same flux (the linear reconstructor: >= 1)",
-    }
-    out["paper"] = PAPER
     return out
 
 

@@ -22,22 +22,18 @@ from typing import Any, Dict, List
 import numpy as np
 from omegaconf import OmegaConf
 
-from pipeline.atmosphere import pupil_rms
 from pipeline.campaign.study import Study, Variable
 from pipeline.config import StudyConfig
 from pipeline.figures import solvers as figures
-from pipeline.figures.common import FAILED, SOLVED, threshold_range
-from pipeline.optics.mask import MASKS
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.reconstruct.solvers import check_budgets, check_options, check_solver
 from pipeline.system import validate_system
 from pipeline.claims.solvers import PAPER
 from pipeline.figures.solvers import report_table
 from pipeline.reconstruct.solvers.certificate import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
-from studies.common import FFT_HOOKS, MaskSystems, mask_matrices, validate_masks
-
-THRESHOLD = 0.10        # the 10 % range, as dynamic_range and sensors
-STAGNATION = 0.05       # a screen stagnates where eps > max(2 x the best solver's, STAGNATION)
+from pipeline.summaries.solvers import summary
+from studies.common import (FFT_HOOKS, MaskSystems, amplitudes_of, check_amplitudes, mask_matrices, noise_rms_of,
+                            per_mask, validate_masks)
 
 
 @dataclass
@@ -83,9 +79,9 @@ def validate(cfg) -> None:
         raise ValueError(f"study.budgets: {str(exc).removeprefix('budget: ')}") from None
     if [int(b) for b in s.budgets] != budgets:
         raise ValueError(f"study.budgets: needs distinct increasing iteration-equivalents, got {list(s.budgets)}")
-    _check_amplitudes(s.amplitudes, "study.amplitudes")
-    for kind, a in _per_mask(s, "mask_amplitudes").items():
-        _check_amplitudes(a, f"study.mask_amplitudes.{kind}")
+    check_amplitudes(s.amplitudes, "study.amplitudes")
+    for kind, a in per_mask(s, "mask_amplitudes").items():
+        check_amplitudes(a, f"study.mask_amplitudes.{kind}")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
     if len(s.photons) < 1 or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
@@ -94,7 +90,7 @@ def validate(cfg) -> None:
         raise ValueError(f"study.noise_draws: must be >= 2 (a variance), got {s.noise_draws}")
     if not s.noise_rms >= 0:
         raise ValueError(f"study.noise_rms: must be >= 0 (rad rms), got {s.noise_rms}")
-    for kind, v in _per_mask(s, "mask_noise_rms").items():
+    for kind, v in per_mask(s, "mask_noise_rms").items():
         if not float(v) >= 0:
             raise ValueError(f"study.mask_noise_rms.{kind}: must be >= 0 (rad rms), got {v}")
     if int(s.noise_budget) != s.noise_budget or s.noise_budget < 1:
@@ -109,34 +105,6 @@ def _check_options(cfg) -> None:
             check_options(name, solver_options(cfg, name))
         except ValueError as exc:
             raise ValueError(f"study.options.{str(exc).removeprefix('solver.')}") from None
-
-
-def _per_mask(s, key: str) -> dict:
-    """``study.<key>`` ({mask kind: value}), each kind a known mask (refused naming ``study.<key>.<kind>``)."""
-    out = dict(s.get(key) or {})
-    for kind in out:
-        if kind not in MASKS:
-            raise ValueError(f"study.{key}.{kind}: unknown mask; choose from {sorted(MASKS)}")
-    return out
-
-
-def _check_amplitudes(values, key: str) -> None:
-    a = [float(v) for v in values] if values is not None else []
-    if not a or min(a) <= 0 or len(set(a)) != len(a) or a != sorted(a):
-        raise ValueError(f"{key}: needs distinct increasing amplitudes > 0 (rad rms)")
-
-
-def amplitudes_of(cfg, kind: str) -> list:
-    """The amplitudes (rad rms) mask ``kind`` is measured at: ``study.mask_amplitudes.<kind>``, else
-    ``study.amplitudes``."""
-    own = (cfg.study.get("mask_amplitudes") or {}).get(kind)
-    return [round(float(a), 6) for a in (cfg.study.amplitudes if own is None else own)]
-
-
-def noise_rms_of(cfg, kind: str) -> float:
-    """The noise part's screen rms (rad) for mask ``kind``: ``study.mask_noise_rms.<kind>``, else
-    ``study.noise_rms``."""
-    return float((cfg.study.get("mask_noise_rms") or {}).get(kind, cfg.study.noise_rms))
 
 
 def solver_options(cfg, name: str) -> dict:
@@ -209,10 +177,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
     if a not in own:                                   # another mask's amplitude: nothing measured
         return {}
     screen_seeds = list(seeds.shared["screen"].reshape(-1))
-    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens))
-    scale = a / pupil_rms(truth, sys.pupil)
-    fine = fine * scale[:, None, None].astype(fine.dtype)
-    truth = truth * scale[:, None, None]
+    fine, truth = sys.screens(float(s.d_over_r0), screen_seeds, bool(s.project_screens), rms=a)
     images = sys.simulator.image(fine).astype(np.float64)
     del fine
     n_s, n_b, n_scr = len(s.solvers), len(budgets), truth.shape[0]
@@ -248,9 +213,8 @@ def _noise(sys, cfg, seed, rms: float) -> dict:
     s = cfg.study
     n_fine = sys.simulator.n_pupil
     if rms > 0:
-        fine, truth = sys.screens(float(s.d_over_r0), [_child(seed, 0)], bool(s.project_screens))
-        k = rms / float(pupil_rms(truth, sys.pupil)[0])
-        fine, truth = fine[0] * np.float32(k), truth[0] * k
+        fine, truth = sys.screens(float(s.d_over_r0), [_child(seed, 0)], bool(s.project_screens), rms=rms)
+        fine, truth = fine[0], truth[0]
     else:
         fine, truth = np.zeros((n_fine, n_fine), np.float32), np.zeros(sys.pupil.shape)
     rngs = [np.random.default_rng(_child(seed, 1 + f)) for f in range(len(s.photons))]
@@ -262,98 +226,6 @@ def _noise(sys, cfg, seed, rms: float) -> dict:
             "noise_variance_linear": n["variance_linear"][None], "bias_linear": n["bias_linear"][None],
             "crb": crb[None], "noise_over_crb": (n["variance"] / crb)[None],
             "noise_over_crb_linear": (n["variance_linear"] / crb)[None]}
-
-
-# -- summary ------------------------------------------------------------------------------------
-
-def summary(ds) -> dict:
-    budgets = [int(b) for b in ds["budget"].values]
-    photons = [float(p) for p in ds["photons"].values]
-    out = {k: {} for k in ("median_error_interior", "range_interior", "stagnation_fraction", "budget_to_match_gs",
-                           "noise_variance", "noise_ratio_to_linear", "noise_over_crb", "crb", "bias", "mean_cost",
-                           "seconds_per_frame", "certificate")}
-    for kind in ds["mask"].values.tolist():
-        amps = figures.own_amplitudes(ds, kind)                       # the mask's own (study.mask_amplitudes)
-        d = ds.sel(mask=kind, amplitude=amps)
-        e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
-        best = e.sel(budget=budgets[-1]).min("solver")                 # per (amplitude, screen)
-        gs_ref = (float(e.sel(solver="gs", budget=budgets[-1]).median()) if "gs" in d["solver"].values else None)
-        for v in out:
-            out[v][kind] = {}
-        for name in d["solver"].values.tolist():
-            es = e.sel(solver=name)
-            out["median_error_interior"][kind][name] = {
-                str(b): {f"{a:g}": round(float(es.sel(budget=b, amplitude=a).median()), 4) for a in amps}
-                for b in budgets}
-            out["range_interior"][kind][name] = {
-                str(b): threshold_range(amps, es.sel(budget=b).mean("screen").values, THRESHOLD) for b in budgets}
-            last = es.sel(budget=budgets[-1])
-            stuck = (last > 2 * best) & (last > STAGNATION)
-            out["stagnation_fraction"][kind][name] = round(float(stuck.mean()), 4)
-            match = None
-            if gs_ref is not None:
-                for b in budgets:
-                    if float(es.sel(budget=b).median()) <= gs_ref:
-                        match = b
-                        break
-            out["budget_to_match_gs"][kind][name] = match
-            nv = d["noise_variance"].sel(solver=name).values
-            lin = d["noise_variance_linear"].values
-            out["noise_variance"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, nv)}
-            out["noise_ratio_to_linear"][kind][name] = {
-                f"{p:g}": (round(float(v / l), 3) if l > 0 else None) for p, v, l in zip(photons, nv, lin)}
-            out["noise_over_crb"][kind][name] = _per_flux(photons, d["noise_over_crb"].sel(solver=name).values, 3)
-            out["bias"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in
-                                      zip(photons, d["bias"].sel(solver=name).values)}
-            out["mean_cost"][kind][name] = {str(b): round(float(d["cost"].sel(solver=name, budget=b).mean()), 2)
-                                            for b in budgets}
-            out["seconds_per_frame"][kind][name] = round(float(d["seconds"].sel(solver=name).median()), 4)
-            out["certificate"][kind][name] = {str(b): verdicts(es.sel(budget=b).values,
-                                                               d["stagnated"].sel(solver=name, budget=b).values)
-                                              for b in budgets}
-        out["noise_variance"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in
-                                                 zip(photons, d["noise_variance_linear"].values)}
-        out["bias"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["bias_linear"].values)}
-        out["noise_over_crb"][kind]["linear"] = _per_flux(photons, d["noise_over_crb_linear"].values, 3)
-        out["crb"][kind] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["crb"].values)}
-    out["definitions"] = {
-        "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration",
-        "median_error_interior": "median eps over screens on the eroded pupil, per budget and amplitude (rad rms)",
-        "range_interior": f"largest amplitude (rad rms) up to which the mean interior eps over screens stays <= "
-                          f"{THRESHOLD}, per budget",
-        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the largest budget "
-                               f"exceeds twice the best solver's on that case and {STAGNATION}",
-        "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at the "
-                              "largest budget (null: never)",
-        "noise_variance": "rad^2 at each flux (photons per frame), summed over the modes; linear: the linear "
-                          "reconstructor's",
-        "noise_ratio_to_linear": "noise_variance over the linear reconstructor's at the same flux",
-        "crb": "Cramér–Rao bound on noise_variance, rad^2 at each flux: the least an unbiased estimator reaches "
-               "(the simulator's Fisher information at the noise part's screen)",
-        "noise_over_crb": "noise_variance over crb at the same flux (below 1 only for a biased estimator: a prior, "
-                          "an iteration count); linear: the linear reconstructor's",
-        "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
-        "seconds_per_frame": "median wall time of one frame's run to every budget (this machine)",
-        "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen): "
-                       f"flagged (frames the certificate flags), failed (interior eps > {FAILED}), missed (failed "
-                       f"and not flagged), solved (eps < {SOLVED}), false_flags (solved and flagged), worst (the "
-                       f"largest interior eps)",
-    }
-    out["paper"] = PAPER
-    return out
-
-
-def _per_flux(photons, values, digits: int) -> dict:
-    return {f"{p:g}": (round(float(v), digits) if np.isfinite(v) else None) for p, v in zip(photons, values)}
-
-
-def verdicts(error_interior: np.ndarray, stagnated: np.ndarray) -> dict:
-    """How a set of frames' certificates follow their interior eps (counts; see the summary's definitions)."""
-    e, flagged = np.asarray(error_interior, float).ravel(), np.asarray(stagnated, bool).ravel()
-    failed, solved = e > FAILED, e < SOLVED
-    return {"frames": int(e.size), "flagged": int(flagged.sum()), "failed": int(failed.sum()),
-            "missed": int((failed & ~flagged).sum()), "solved": int(solved.sum()),
-            "false_flags": int((solved & flagged).sum()), "worst": round(float(np.max(e)), 4)}
 
 
 STUDY = Study(name="solvers", schema=SolversConfig, coords=coords, case_dims=("mask", "amplitude", "screen"),

@@ -5,6 +5,7 @@
   dask, xarray or zarr;
 - the campaign engine imports neither the studies nor the core;
 - figures, the report and the claims read stored data: they import no core module;
+- a study's summary reads its stored Dataset: no engine, no study, no config;
 - the bench and the closed-loop control are core: they import no campaign module.
 """
 
@@ -20,9 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Modules of the numerical core (a package name covers its submodules).
 CORE = ("pipeline.optics", "pipeline.reconstruct", "pipeline.basis", "pipeline.bench", "pipeline.control",
         "pipeline.atmosphere", "pipeline.noise", "pipeline.fft", "pipeline.kernels", "pipeline.system",
-        "pipeline.timers", "pipeline.hcipy_import")
+        "pipeline.timers", "pipeline.hcipy_import", "pipeline.rounding")
 CAMPAIGN = ("pipeline.campaign",)
 READERS = ("pipeline.figures", "pipeline.report", "pipeline.claims")
+#: A study's summary.json from its stored Dataset: it may use the core's pure functions on stored numbers.
+SUMMARIES = ("pipeline.summaries",)
 THIRD_PARTY_OFF_CORE = ("hydra", "omegaconf", "dask", "distributed", "xarray", "zarr")
 
 #: (layer, imports it must not make, why)
@@ -32,6 +35,9 @@ RULES = [
      "the core is arrays in, arrays out"),
     (CAMPAIGN, ("studies",) + CORE, "the engine is generic: it knows no study and no physics"),
     (READERS, CORE, "figures and the report read stored data only"),
+    (SUMMARIES, CAMPAIGN + ("studies", "pipeline.report", "pipeline.cli", "pipeline.config", "hydra", "omegaconf",
+                            "dask", "distributed", "zarr"),
+     "a summary reads a stored Dataset: no engine, no study, no config"),
 ]
 
 
@@ -164,6 +170,7 @@ def _copy_tree(tmp_path) -> None:
     ("pipeline/campaign/planted.py", "from pipeline.fft import FFT2\n", "pipeline.fft"),
     ("pipeline/figures/planted.py", "from pipeline.optics.pwfs import PyramidModel\n", "pipeline.optics.pwfs"),
     ("pipeline/bench/planted.py", "from ..campaign import store\n", "pipeline.campaign"),
+    ("pipeline/summaries/planted.py", "from studies.common import SOLVER_RECONSTRUCTORS\n", "studies.common"),
 ])
 def test_a_planted_violation_is_found(tmp_path, where, source, expected):
     _copy_tree(tmp_path)

@@ -13,9 +13,9 @@ import numpy as np
 
 from pipeline.bench.calibration import MODELS
 from pipeline.bench.sensors import stored_sensor
-from pipeline.bench.sensors.base import rounded
 from pipeline.bench.sensors.base import variable as v
 from pipeline.reconstruct.metrics import linear_range
+from pipeline.rounding import rounded
 from pipeline.reconstruct.solvers.certificate import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
 
 #: Every kind's calibration variables.
@@ -47,6 +47,10 @@ RAMP_SET = {
     "measured_linear": v(("amplitude",), "rad", "linear reconstructor"),
     "image_residual": v(("amplitude",), description="fitted model's image of GS vs frame"),
 }
+
+
+#: The store's group of the calibration (a measurement set may not take the name).
+CALIBRATION_GROUP = "calibration"
 
 
 def phase_set(n_iter: int, last_iteration: int, with_truth: bool) -> dict:

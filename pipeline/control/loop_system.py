@@ -21,6 +21,7 @@ from pipeline.control.loop import Integrator, run_loop
 from pipeline.control.observer import LoopObserver
 from pipeline.control.projection import CommandProjector, FittingError
 from pipeline.control.registration import geometry_from_vector, geometry_vector, position_errors
+from pipeline.control.timing import time_frame
 from pipeline.noise import NoisySensor
 from pipeline.optics.dm import DeformableMirror, DMGeometry, actuators_in_pupil
 from pipeline.optics.focal_camera import psf_camera
@@ -287,6 +288,15 @@ class LoopSystem:
             sys = self.sys
             self._fitting = FittingError(self.dm_true, sys.fine_to_model, sys.pupil, sys.simulator.pupil)
         return self._fitting(fine)
+
+    def frame_seconds(self, controller, disturbance: np.ndarray, commands: np.ndarray, n: int,
+                      repeats: int) -> tuple[float, float]:
+        """(the whole frame, its reconstruction alone; NaN for the linear controller) seconds of ``controller``'s
+        frame of ``disturbance`` (fine grid, rad) corrected by ``commands`` on the true DM, fastest of ``repeats``
+        (:func:`pipeline.control.timing.time_frame`)."""
+        image = self.sys.simulator.image(disturbance + self.dm_true.phase(commands))
+        t = time_frame(controller, image, n, repeats)
+        return t["total"], (t["reconstruction"] if controller.kind != "linear" else np.nan)
 
     def observer(self, settle=None, keep_psf=False) -> LoopObserver:
         """The focal camera's record of a loop's residuals (on the simulator's grid)."""

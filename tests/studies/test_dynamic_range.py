@@ -30,7 +30,7 @@ def test_dynamic_range_smoke(smoke_campaign, redraw):
 
 
 def test_range_and_match_definitions():
-    from studies.dynamic_range import _match, _match_from_zero, _range
+    from pipeline.summaries.dynamic_range import _match, _match_from_zero, _range
 
     x = np.array([0.5, 1.0, 1.5, 2.0])
     assert _range(x, [0.05, 0.09, 0.2, 0.05]) == 1.0          # stays <= 10% up to 1.0

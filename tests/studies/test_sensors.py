@@ -9,7 +9,7 @@ import xarray as xr
 from pipeline.campaign import store
 from pipeline.figures.common import threshold_range
 from pipeline.figures.sensors import report_table
-from studies.sensors import _mean_by_level
+from pipeline.summaries.sensors import _mean_by_level
 
 
 @pytest.fixture(scope="module")

@@ -5,12 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 
-def rounded(x, nd: int = 4):
-    """``x`` rounded to ``nd`` digits for ``summary.json`` (None where not finite)."""
-    x = float(x)
-    return round(x, nd) if np.isfinite(x) else None
-
-
 def variable(dims=(), units: str = "", description: str = "", dtype=None) -> dict:
     """A stored variable's declaration as plain data (the replay study makes its store's variables of them;
     ``dtype`` None: the store's default, float32)."""
@@ -143,4 +137,4 @@ class BenchSensor:
         return f"synthetic-{self.kind}-{spec.simulator}-seed{seed}"
 
 
-__all__ = ["BenchSensor", "rounded", "variable"]
+__all__ = ["BenchSensor", "variable"]

@@ -15,7 +15,8 @@ from pipeline.bench.calibration import (MODELS, QUADRANTS, BenchGeometry, Calibr
                                         face_pushes, kept_of, nominal, pupil_images, recording_pushes)
 from pipeline.bench.fit import fit as fit_model
 from pipeline.bench.fit import model_frames
-from pipeline.bench.sensors.base import BenchSensor, rounded, variable
+from pipeline.bench.sensors.base import BenchSensor, variable
+from pipeline.rounding import rounded
 from pipeline.optics.mask import QUADRANT_SIGNS, FacetedPyramid
 from pipeline.reconstruct.metrics import relative_residual
 

@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from pipeline.bench.calibration import model_grid_size
-from pipeline.bench.sensors.base import BenchSensor, rounded, variable
+from pipeline.bench.sensors.base import BenchSensor, variable
+from pipeline.rounding import rounded
 from pipeline.bench.zernike_calibration import (calibrate_and_fit_zernike, calibrate_zernike, clear_pupil_image,
                                                 kept_zernike_model)
 
