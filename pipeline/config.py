@@ -75,7 +75,7 @@ class ExecutorConfig:
 
     name: str = "local"             # local | distributed | slurm (executor=<name> sets it)
     address: Optional[str] = None   # tcp://HOST:PORT of an existing scheduler (distributed)
-    n_workers: int = 2              # local cluster: one single-threaded process per core
+    n_workers: int = 2              # local cluster: worker processes (2: these machines' cores; set yours)
     threads_per_worker: int = 1     # threads of each local worker process
     memory_limit: str = "auto"      # per local worker: auto (RAM / n_workers) or a size, e.g. 4GiB
     start_method: str = "forkserver"  # local workers: forked from one process that imported the core once, or spawn

@@ -88,3 +88,21 @@ def test_every_study_has_claims_with_stated_tolerances():
         assert s.claims or s.report is not None, study
         for c in s.claims:
             assert c.study == study and c.claim and c.paper and c.tolerance
+
+
+@pytest.mark.parametrize("a, b, verdict", [(2.0, 1.0, C.REPRODUCED), (1.5, 1.0, C.WITHIN), (1.0, 1.0, C.NOT_REPRODUCED),
+                                           (0.4, 0.0, C.REPRODUCED), (0.0, 0.3, C.NOT_REPRODUCED)])
+def test_at_least_twice(a, b, verdict):
+    assert C.at_least_twice(a, b, "x") == verdict
+
+
+def test_two_zeros_are_nothing_measured_not_a_reproduced_claim():
+    """``0 >= 2 × 0`` once read ✔ (a smoke replay's Z19 ranges, both 0 on its few amplitudes)."""
+    with pytest.raises(C.NothingMeasured, match="x: both 0"):
+        C.at_least_twice(0.0, 0.0, "x")
+    s = {"low_order_noise": {"photons": 1e3, "gs": {"fraction": 0.0}, "gs_unwrap": {"fraction": 0.0}}}
+    row = next(r for r in judge("photon_noise", s) if "low orders" in r.claim)
+    assert row.verdict == C.NOT_RUN and row.ours.startswith("nothing measured (low_order_noise: both 0")
+    s["low_order_noise"]["gs_unwrap"]["fraction"] = 0.5
+    row = next(r for r in judge("photon_noise", s) if "low orders" in r.claim)
+    assert row.verdict == C.REPRODUCED

@@ -1,4 +1,4 @@
-# A dask LocalCluster on this machine: one single-threaded worker process per core.
+# A dask LocalCluster on this machine: n_workers single-threaded worker processes (2 by default: set your cores).
 defaults:
   - executor_schema
   - _self_

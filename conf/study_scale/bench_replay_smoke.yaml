@@ -9,7 +9,6 @@ study:
   record_at: [1, 5, 20]
   fit_max_nfev: 40
   synthetic:
-    detector_px: 60
     n_screens: 2
     focal_screens: 2
     d_over_r0: [4.0, 16.0]

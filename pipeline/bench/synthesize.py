@@ -416,7 +416,8 @@ class SyntheticConfig:
     simulator: str = "ours"            # ours | hcipy
     orientation: str = "normal"        # normal | mirrored
     sensor: Optional[str] = None       # pyramid | pyramid3 | zernike; none: system.mask.kind's
-    detector_px: Optional[int] = None  # square detector window, px; none: 240/106 of the pupil (300/106 for pyramid3)
+    # square detector window, px; none: 240/106 of the pupil (300/106 for pyramid3), at least its pupil images' span
+    detector_px: Optional[int] = None
     n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
     focal_screens: int = 2             # screens of the set with PSF-camera frames
     d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # one turbulence set each
@@ -433,20 +434,27 @@ def spec_from(system, synthetic) -> BenchSpec:
     and delay, the modes) and a :class:`SyntheticConfig` (``study.synthetic``), both read by attribute."""
     s, sy = system, synthetic
     sensor = getattr(sy, "sensor", None) or s.mask.kind
-    detector = getattr(sy, "detector_px", None)
-    if not detector:   # the kind's default window (an unknown kind: refused by BenchSpec.check)
-        kind = BENCH_SENSORS.get(sensor)
-        detector = 0 if kind is None else int(round(s.pupil_px * kind.detector_over_pupil))
     mask = {"separation": float(s.mask.separation), "dot_diameter": float(s.mask.dot_diameter),
             "dot_phase": float(s.mask.theta)}
     pupil = PupilSpec(**{f.name: getattr(sy.pupil, f.name) for f in fields(PupilSpec)})
-    return BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
+    spec = BenchSpec(pupil_px=int(s.pupil_px), q=float(s.q), oversample=int(s.oversample), n_modes=int(s.n_modes),
                      wavelength=float(s.wavelength), sensor=sensor, **mask, simulator=sy.simulator,
-                     orientation=sy.orientation, detector_px=int(detector), n_screens=int(sy.n_screens),
-                     focal_screens=int(sy.focal_screens), d_over_r0=[float(v) for v in sy.d_over_r0],
-                     focal_camera_set=float(sy.focal_camera_set),
+                     orientation=sy.orientation, detector_px=int(getattr(sy, "detector_px", None) or 0),
+                     n_screens=int(sy.n_screens), focal_screens=int(sy.focal_screens),
+                     d_over_r0=[float(v) for v in sy.d_over_r0], focal_camera_set=float(sy.focal_camera_set),
                      screen_rms=[float(v) for v in getattr(sy, "screen_rms", None) or []],
                      pupil=pupil, photons=float(sy.photons), z_amplitudes=[float(v) for v in sy.z_amplitudes])
+    kind = BENCH_SENSORS.get(sensor)
+    if not spec.detector_px and kind is not None:   # an unknown kind: refused by BenchSpec.check
+        spec.detector_px = default_detector_px(spec, kind)
+    return spec
+
+
+def default_detector_px(spec: BenchSpec, kind) -> int:
+    """The synthesiser's detector window for ``spec``, px: the kind's (``detector_over_pupil`` pupil diameters),
+    or the smallest even window holding its pupil images where that is larger (a small pupil: the images' margins
+    do not shrink with it)."""
+    return max(int(round(spec.pupil_px * kind.detector_over_pupil)), 2 * int(np.ceil(kind.span(spec) / 2)))
 
 
 def _true_geometry(spec, kind, r_geom, r_pupil) -> tuple:

@@ -98,6 +98,24 @@ def _plain(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+def check_seed(seed) -> None:
+    """Refuse a ``seed`` NumPy's ``SeedSequence`` cannot take (before anything is built or written)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed: must be an integer >= 0 (the root of every random draw), got {seed!r}")
+
+
+def differing_keys(stored: dict, current: dict, prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two plain configs (a key only one of them has included)."""
+    out = []
+    for key in sorted(set(stored) | set(current), key=str):
+        a, b, name = stored.get(key, "<absent>"), current.get(key, "<absent>"), f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += differing_keys(a, b, name + ".")
+        elif a != b:
+            out.append(f"{name}: {a!r} there, {b!r} here")
+    return out
+
+
 def computation_payload(cfg: DictConfig, study=None) -> dict:
     """The part of the config that determines the numbers (not where or how they run).
 
@@ -287,6 +305,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     """
     if cfg.study.name != study.name:
         raise ValueError(f"study: the config is study {cfg.study.name!r}'s, the study {study.name!r}")
+    check_seed(cfg.seed)
     out = Path(cfg.results_dir)
     path = out / "data.zarr"
     if cfg.figures_only:
@@ -308,7 +327,8 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     executor.check(cfg.executor)
     layout = study.layout(cfg)
     _check_draws(study, layout)
-    digest = store.config_hash(computation_payload(cfg, study))
+    payload = computation_payload(cfg, study)
+    digest = store.config_hash(payload)
     todo = _todo(layout, batch_size)
 
     fresh = fresh_dirs(out)
@@ -316,7 +336,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     try:
         with ResultsLock(out):
             if path.exists():
-                todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)))
+                todo = _resumable(path, digest, layout, todo, batch_size, bool(cfg.get("repair", False)), payload)
             started = store.now()
             own = None
             if todo and client is None:
@@ -368,15 +388,16 @@ def _plan(study, cfg, path: Path) -> dict:
     return attrs
 
 
-def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool) -> list:
+def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: int, repair: bool,
+               payload: dict) -> list:
     """The batches of ``todo`` an existing store still lacks, once it is known to be this run's and sound."""
     try:
         attrs = store.read_attrs(path)
     except Exception as exc:  # noqa: BLE001 -- an unreadable store is refused, not overwritten
         raise _unreadable(path, exc) from None
     if attrs.get("config_hash") != digest:
-        raise CampaignError(f"results_dir: {path} holds a different configuration "
-                            f"(hash {attrs.get('config_hash')} != {digest}); use another results_dir or delete it")
+        raise CampaignError(f"results_dir: {path} holds a different configuration ({_what_differs(attrs, payload)}); "
+                            "use another results_dir or delete it")
     _checked_store(path, layout, batch_size, repair)
     store.unconsolidate(path)   # sound and ours: it is about to change (a refused store is left as it was)
     n = store.remove_partial_writes(path)
@@ -389,11 +410,26 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
     return todo
 
 
+def _what_differs(attrs: dict, payload: dict) -> str:
+    """The keys that make a store another configuration's, as far as its recorded payload tells."""
+    try:
+        stored = json.loads(attrs["computation"])
+    except (KeyError, TypeError, ValueError):   # a store written before the payload was recorded
+        return f"hash {attrs.get('config_hash')} != {store.config_hash(payload)}"
+    keys = differing_keys(stored, json.loads(json.dumps(payload, default=str)))
+    if not keys:
+        return f"hash {attrs.get('config_hash')} != {store.config_hash(payload)}"
+    more = f"; and {len(keys) - 3} more" if len(keys) > 3 else ""
+    return "; ".join(keys[:3]) + more
+
+
 def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int,
             planned: dict) -> None:
     """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
     attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
-    attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs))
+    # the payload itself too: a rerun of another configuration is told which keys differ
+    attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs),
+                 computation=json.dumps(computation_payload(cfg, study), sort_keys=True, default=str))
     attrs.update(planned)
     tmp = out / "data.zarr.tmp"
     shutil.rmtree(tmp, ignore_errors=True)

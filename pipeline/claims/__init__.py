@@ -33,6 +33,18 @@ class Missing(LookupError):
     """A number a claim reads is not in the summary."""
 
 
+class NothingMeasured(Missing):
+    """The numbers a claim compares are all zero: the run measured nothing to judge (e.g. a range on one level)."""
+
+
+def at_least_twice(a: float, b: float, what: str) -> str:
+    """``✔`` where ``a >= 2 b``, ``≈`` where ``a > b``, else ``✘``, for two non-negative numbers (ranges,
+    fractions); :class:`NothingMeasured`, naming ``what``, where both are 0 (``0 >= 2 × 0`` proves nothing)."""
+    if a == 0 and b == 0:
+        raise NothingMeasured(f"{what}: both 0")
+    return REPRODUCED if a >= 2 * b else WITHIN if a > b else NOT_REPRODUCED
+
+
 @dataclass(frozen=True)
 class Claim:
     """One claim of the paper.
@@ -134,6 +146,8 @@ def judge(claims, summary: dict | None) -> list[Row]:
         else:
             try:
                 verdict, ours = c.judge(summary)
+            except NothingMeasured as exc:
+                verdict, ours = NOT_RUN, f"nothing measured ({exc})"
             except Missing as exc:
                 verdict, ours = NOT_RUN, f"not in summary.json ({exc})"
         rows.append(Row(c.study, c.claim, c.paper, ours, c.tolerance, verdict))

@@ -29,7 +29,7 @@ def _bench_image_matches(s):
 def _bench_range(s):
     lr = C.get(s, "sets", "z19", "linear_range")
     g, lin = C.get(lr, "gs"), C.get(lr, "linear")
-    return (C.REPRODUCED if g >= 2 * lin else C.WITHIN if g > lin else C.NOT_REPRODUCED), (
+    return C.at_least_twice(g, lin, "sets/z19/linear_range"), (
         f"Z19 range GS + unwrap {C.fmt(g)} rad, linear {C.fmt(lin)} rad")
 
 

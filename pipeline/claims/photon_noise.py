@@ -30,7 +30,7 @@ def _linear_below_modulated(s):
 def _noise_to_low_orders(s):
     lo = C.get(s, "low_order_noise")
     g, u = C.get(lo, "gs", "fraction"), C.get(lo, "gs_unwrap", "fraction")
-    v = C.REPRODUCED if u >= 2 * g else C.WITHIN if u > g else C.NOT_REPRODUCED
+    v = C.at_least_twice(u, g, "low_order_noise")
     return v, (f"Noll 2–11 hold {100 * u:.0f} % of the noise with unwrapping, {100 * g:.0f} % without "
                f"({C.fmt(C.get(lo, 'photons'))} photons)")
 

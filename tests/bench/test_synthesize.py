@@ -4,9 +4,11 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 import yaml
 
 from pipeline.bench.recording import read_recording
+from tests.campaign.conftest import make_cfg  # noqa: F401 (the fixture)
 
 
 def _cli(*args):
@@ -46,3 +48,23 @@ def test_cli_refuses_a_detector_too_small(tmp_path):
     res = _cli(str(tmp_path / "rec"), "--pupil-px", "20", "--detector-px", "30", "--n-modes", "20")
     assert res.returncode == 2 and "detector_px" in res.stderr
     assert not (tmp_path / "rec").exists()
+
+
+@pytest.mark.parametrize("scale, pupil_px", [("smoke", 24), ("quick", 106)])
+def test_the_default_detector_holds_every_kinds_pupil_images(make_cfg, scale, pupil_px):
+    """``study.synthetic.detector_px`` null: each kind's window, widened where a small pupil's images need more
+    (the smoke scale once refused the 3-sided pyramid: 60 px for its 69-px span); SEAL's 240 / 300 px kept."""
+    from pipeline.bench.sensors import BENCH_SENSORS
+    from pipeline.bench.synthesize import spec_from
+
+    for kind in BENCH_SENSORS:
+        cfg = make_cfg("study=bench_replay", f"scale={scale}", f"system.mask.kind={kind}")
+        assert cfg.study.synthetic.detector_px is None and cfg.system.pupil_px == pupil_px
+        spec = spec_from(cfg.system, cfg.study.synthetic)
+        spec.check()                                   # the window holds the images
+        span = BENCH_SENSORS[kind].span(spec)
+        assert span <= spec.detector_px and spec.detector_px % 2 == 0
+        if pupil_px == 106:
+            assert spec.detector_px == {"pyramid3": 300}.get(kind, 240)
+        else:
+            assert spec.detector_px <= max(round(24 * BENCH_SENSORS[kind].detector_over_pupil), span + 2)

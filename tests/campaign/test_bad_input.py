@@ -60,6 +60,8 @@ CONFIG_CASES = [
     ("d-over-r0-zero", ["study.d_over_r0=[0,8]"], "study.d_over_r0"),
     ("d-over-r0-negative", ["study=closed_loop", "study.d_over_r0=-4"], "study.d_over_r0"),
     ("batch-size-zero", ["study.batch_size=0"], "study.batch_size"),
+    ("seed-negative", ["seed=-1"], "seed: must be an integer >= 0"),
+    ("seed-negative-bench", ["study=bench_replay", "seed=-1"], "seed: must be an integer >= 0"),
     ("n-screens-zero", ["study.n_screens=0"], "study.n_screens"),
     ("n-screens-zero-dynamic-range", ["study=dynamic_range", "study.n_screens=0"], "study.n_screens"),
     ("n-workers-zero", ["executor.n_workers=0"], "executor.n_workers"),
@@ -239,8 +241,19 @@ def test_repair_recomputes_exactly_what_was_lost(sound_store, store_copy, damage
     assert runs[:-1] == before and runs[-1]["batches"] == again and kept["end_time"] == runs[-1]["end"]
 
 
-def test_store_of_another_configuration_is_refused(store_copy):
-    _refused_untouched(store_copy, "holds a different configuration", "seed=7")
+def test_store_of_another_configuration_is_refused_naming_the_keys_that_differ(store_copy):
+    res = _refused_untouched(store_copy, "holds a different configuration", "seed=7", "study.n_screens=1")
+    assert "seed: 0 there, 7 here" in res.stderr and "study.n_screens: 2 there, 1 here" in res.stderr
+
+
+def test_differing_keys_walks_nested_configs():
+    from pipeline.campaign.engine import differing_keys
+    a = {"seed": 0, "study": {"n": 2, "levels": [1, 2], "gone": 1}, "system": {"mask": {"kind": "pyramid"}}}
+    b = {"seed": 0, "study": {"n": 2, "levels": [1, 3], "new": 5}, "system": {"mask": {"kind": "zernike"}}}
+    assert differing_keys(a, b) == ["study.gone: 1 there, '<absent>' here", "study.levels: [1, 2] there, [1, 3] here",
+                                    "study.new: '<absent>' there, 5 here",
+                                    "system.mask.kind: 'pyramid' there, 'zernike' here"]
+    assert differing_keys(a, a) == []
 
 
 # -- the lock ----------------------------------------------------------------------------------
