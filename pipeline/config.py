@@ -32,6 +32,27 @@ class MaskConfig:
 
 
 @dataclass
+class PupilConfig:
+    """The telescope pupil the simulated system images: a disk of ``system.obstruction`` by default.
+
+    Segments, their gaps, missing segments, spider vanes and an illumination gradient combine freely; ``file``
+    (a FITS image of the transmission, the pupil filling it) replaces them. Lengths are fractions of the
+    pupil's diameter D, angles degrees from +x towards +y.
+    """
+
+    segments_across: int = 0       # hexagonal segments across the pupil (0: monolithic)
+    gap: float = 0.0               # segment gap width, pupil diameters
+    missing_segments: int = 0      # segments removed (never the central one), drawn by missing_seed
+    missing_seed: int = 0          # which segments are missing (the same on every grid and in every run)
+    vanes: int = 0                 # spider vanes, evenly spaced, from the centre out (2: one bar across)
+    vane_width: float = 0.0        # width of each vane, pupil diameters
+    vane_angle_deg: float = 0.0    # direction of the first vane, degrees
+    gradient: float = 0.0          # illumination: intensity 1 -+ gradient from one edge to the other
+    gradient_angle_deg: float = 0.0   # direction in which the illumination grows, degrees
+    file: Optional[str] = None     # a FITS image of the pupil's transmission (resampled to every grid)
+
+
+@dataclass
 class SystemConfig:
     """The sensor and its simulation (SEAL by default).
 
@@ -45,6 +66,7 @@ class SystemConfig:
     n_modes: int = 500             # Zernike modes of the modal basis (Noll 2 .. n_modes + 1)
     mask: MaskConfig = field(default_factory=MaskConfig)
     obstruction: float = 0.0       # central obstruction, fraction of the diameter
+    pupil: PupilConfig = field(default_factory=PupilConfig)   # segments, gaps, vanes, ... (default: the disk)
     wavelength: float = 635e-9     # the reference wavelength, metres
     l0_over_d: float = 3.125       # von Karman outer scale, telescope diameters (25 m / 8 m)
     dtype: str = "complex64"       # complex64 | complex128

@@ -11,7 +11,11 @@ with the mask ``system.mask`` names (:data:`pipeline.optics.mask.MASKS`).
 Pure: ``system`` is any mapping with attribute access (the ``system``
 config); interaction matrices come from the caller (``matrices(kind)``),
 which builds them in chunks (:func:`matrix_chunk`, :func:`combine_matrix_chunks`)
-and caches them.
+and caches them. The one file it reads is a pupil image (``system.pupil.file``).
+
+The pupil (:func:`system_pupil`) is a disk of ``system.obstruction`` unless ``system.pupil`` gives it
+structure (segments, gaps, missing segments, vanes, an illumination gradient) or an image; every grid (the
+model's, the simulator's, GS's grey edge) samples the same pupil.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from pipeline.basis.zernike import ZernikeBasis
 from pipeline.fft import BACKENDS, FFT_SIZE_POLICIES, fft_length, to_host
 from pipeline.optics.focal_camera import psf_camera, psf_on_model_grid
 from pipeline.optics.mask import build_mask, mask_payload
-from pipeline.optics.pupil import bin_image, circular_pupil, erode
+from pipeline.optics.pupil import (PupilSpec, bin_image, circular_pupil, draw_missing_segments, erode, resample_pupil,
+                                   telescope_pupil)
 from pipeline.optics.pwfs import BinnedSensor, ModulatedPyramid
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.crb import cramer_rao, fisher_information, image_jacobian
@@ -74,6 +79,7 @@ def validate_system(system) -> None:
     for key, ok, why in checks:
         if not ok:
             raise ValueError(f"system.{key}: {why}, got {system[key]!r}")
+    _validate_pupil(system)
     build_mask(system.mask)   # an unknown kind or impossible parameter, named system.mask.<key>
     if system.mask.kind == "zernike" and not system.mask.dot_diameter < system.pupil_px:
         # The model's focal field is pupil_px lambda/D across (n_fft / q = pupil_px at every fft_size).
@@ -298,14 +304,13 @@ def _build_sensors(system):
     dtype = DTYPES[system.dtype]
     mask = build_mask(system.mask)
     p, o = int(system.pupil_px), int(system.oversample)
-    pupil = circular_pupil(p, obstruction=system.obstruction)
+    pupil = system_pupil(system, p)
     n_fft = fft_length(p, system.q, system.fft_size)
     cpu = cpu_backend(system)
     model = FourierFilterModel(pupil, mask, n_fft=n_fft, dtype=dtype, fft_backend=cpu)
-    fine = FourierFilterModel(circular_pupil(p * o, obstruction=system.obstruction), mask, n_fft=n_fft * o,
-                              dtype=dtype, fft_backend=cpu)
+    fine = FourierFilterModel(system_pupil(system, p * o), mask, n_fft=n_fft * o, dtype=dtype, fft_backend=cpu)
     basis, basis_fine = _kept("bases", {"n_modes": int(system.n_modes), "pupil_px": p, "oversample": o,
-                                        "obstruction": system.obstruction},
+                                        "obstruction": system.obstruction, **pupil_key(system)},
                               lambda: (ZernikeBasis(int(system.n_modes), p, pupil=pupil),
                                        ZernikeBasis(int(system.n_modes), p * o, pupil=fine.pupil, dtype=np.float32)))
     return Sensors(model=model, simulator=BinnedSensor(fine, o), basis=basis, basis_fine=basis_fine)
@@ -319,7 +324,7 @@ def _build_modulated(system, s: Sensors):
         raise ValueError(f"system.modulated_oversample: {mo} must divide system.oversample = {o}")
     model = s.model
     inner = model if mo == 1 else FourierFilterModel(
-        circular_pupil(p * mo, obstruction=system.obstruction), model.mask, n_fft=model.n_fft * mo, dtype=model.dtype,
+        system_pupil(system, p * mo), model.mask, n_fft=model.n_fft * mo, dtype=model.dtype,
         fft_backend=cpu_backend(system))
     basis = s.basis if mo == 1 else ZernikeBasis(int(system.n_modes), p * mo, pupil=inner.pupil, dtype=np.float32)
     return BinnedSensor(ModulatedPyramid(inner, system.modulation_radius), mo), basis
@@ -368,7 +373,7 @@ def build_system(system, matrices: Callable | None = None, with_linear: bool = T
                  gs=GerchbergSaxton(s.model, pupil_amplitude=gs_pupil_amplitude(system),
                                     backend=system.fft_backend if system.fft_backend == "cupy" else None),
                  linear=linear, pupil=pupil,
-                 interior=erode(pupil, int(system.error_erosion_px)).astype(float),
+                 interior=_interior(system, pupil),
                  oversample=int(system.oversample), unwrap=system.unwrap, l0_over_d=float(system.l0_over_d))
     if has_reconstructor(system.mask.kind, "analytic"):
         sys.analytic = analytic_reconstructor(sys)
@@ -412,18 +417,160 @@ def gs_pupil_amplitude(system) -> np.ndarray | None:
     """
     if system.get("pupil_edge", "binary") == "binary":
         return None
-    return circular_pupil(int(system.pupil_px), obstruction=system.obstruction, oversample=int(system.oversample))
+    p, o = int(system.pupil_px), int(system.oversample)
+    if not pupil_key(system):
+        return circular_pupil(p, obstruction=system.obstruction, oversample=o)
+    return bin_image(system_pupil(system, p * o), o) / o**2
+
+
+def _validate_pupil(system) -> None:
+    """Refuse an impossible ``system.pupil``, naming ``system.pupil.<key>``."""
+    pu = system.get("pupil")
+    if pu is None:
+        return
+    checks = [
+        ("segments_across", pu.segments_across >= 0, "must be >= 0 (0: monolithic)"),
+        ("gap", 0 <= pu.gap < 0.1, "must be in [0, 0.1) (pupil diameters)"),
+        ("missing_segments", pu.missing_segments >= 0, "must be >= 0"),
+        ("missing_segments", not pu.missing_segments or pu.segments_across >= 2,
+         "needs a segmented pupil (system.pupil.segments_across >= 2)"),
+        ("missing_seed", pu.missing_seed >= 0, "must be >= 0"),
+        ("vanes", pu.vanes >= 0, "must be >= 0"),
+        ("vane_width", 0 <= pu.vane_width < 0.2, "must be in [0, 0.2) (pupil diameters)"),
+        ("gradient", 0 <= pu.gradient < 1, "must be in [0, 1)"),
+        ("file", not pu.get("file") or not (system.obstruction or any(pu.get(k) for k in PUPIL_STRUCTURE[:-1])),
+         "an image replaces the other pupil keys: set system.obstruction=0 and no segments, vanes or gradient"),
+    ]
+    for key, ok, why in checks:
+        if not ok:
+            raise ValueError(f"system.pupil.{key}: {why}, got {pu[key]!r}")
+    if pu.missing_segments:
+        try:
+            draw_missing_segments(PupilSpec(segments_across=int(pu.segments_across),
+                                            missing_segments=int(pu.missing_segments)),
+                                  float(system.pupil_px), np.random.default_rng(0))
+        except ValueError as exc:
+            raise ValueError(f"system.{exc}") from None
+    if pu.get("file"):
+        _pupil_image(pu.file)
+
+
+def structured_pupil(system) -> bool:
+    """Whether ``system.pupil`` gives the pupil more than ``system.obstruction``'s disk."""
+    pu = system.get("pupil")
+    return pu is not None and any(pu.get(k) for k in PUPIL_STRUCTURE)
+
+
+#: The ``system.pupil`` keys that give the disk structure (the rest qualify them).
+PUPIL_STRUCTURE = ("segments_across", "vanes", "gradient", "file")
+
+
+def pupil_key(system) -> dict:
+    """What of ``system.pupil`` determines the pupil, for cache keys: ``{}`` for the plain disk (its keys as they
+    always were), else the keys (the image's content digest in place of its path)."""
+    if not structured_pupil(system):
+        return {}
+    key = plain_config(system.pupil)
+    if key.get("file"):
+        key["file"] = hashlib.sha256(_pupil_file_bytes(key["file"])).hexdigest()[:16]
+    return {"pupil": key}
+
+
+def system_pupil(system, n_px: int) -> np.ndarray:
+    """The system's pupil ``n_px`` across: the model's ``pupil_px``, the simulator's ``pupil_px x oversample`` or
+    a grid between whose size divides the simulator's.
+
+    The disk is sampled at pixel centres on every grid (as it always was). A structured pupil (or an image) is
+    drawn :data:`PUPIL_SUPERSAMPLE` times finer than the simulator's grid: the simulator's pixels transmit the
+    mean amplitude over their area (a gap a fifth of a pixel wide dims its pixels, it does not blacken a random
+    few); a coarser grid's pixel is lit where at least half its area is, with the mean amplitude of its lit part.
+
+    Returns
+    -------
+    ndarray, shape (n_px, n_px), float64: the amplitude transmission in [0, 1].
+    """
+    if not structured_pupil(system):
+        return circular_pupil(n_px, obstruction=system.obstruction)
+    finest = int(system.pupil_px) * int(system.oversample)
+    if finest % n_px:
+        raise ValueError(f"n_px: {n_px} does not divide the simulator's pupil grid ({finest} px)")
+    k = PUPIL_SUPERSAMPLE * finest // n_px
+    drawn = _kept("pupil", {"n_px": finest * PUPIL_SUPERSAMPLE, **pupil_key(system), "obstruction":
+                            system.obstruction}, lambda: _drawn_pupil(system, finest * PUPIL_SUPERSAMPLE))
+    amplitude = bin_image(drawn, k) / k**2
+    if n_px == finest:
+        return amplitude
+    lit = bin_image((drawn > 0).astype(np.float64), k) / k**2
+    return np.where(lit >= 0.5, amplitude / np.maximum(lit, 1e-12), 0.0)
+
+
+#: A structured pupil is drawn this many times finer than the simulator's grid, then area-averaged.
+PUPIL_SUPERSAMPLE = 4
+
+
+def _drawn_pupil(system, n_px: int) -> np.ndarray:
+    """A structured pupil (or an image) at pixel centres, ``n_px`` across."""
+    pu = system.pupil
+    if pu.get("file"):
+        return resample_pupil(_pupil_image(pu.file), n_px)
+    spec = PupilSpec(segments_across=int(pu.segments_across), gap_px=float(pu.gap) * n_px,
+                     missing_segments=int(pu.missing_segments), vanes=int(pu.vanes),
+                     vane_width_px=float(pu.vane_width) * n_px, vane_angle_deg=float(pu.vane_angle_deg),
+                     obstruction=float(system.obstruction), gradient=float(pu.gradient),
+                     gradient_angle_deg=float(pu.gradient_angle_deg), rim=0.0)
+    missing = draw_missing_segments(spec, n_px, np.random.default_rng(int(pu.missing_seed)))
+    return telescope_pupil(n_px, n_px, (0.0, 0.0), spec, missing)
+
+
+def _interior(system, pupil: np.ndarray) -> np.ndarray:
+    """The lit pupil pixels ``error_erosion_px`` or more inside its outline: the disk's edge and its obstruction
+    (a structured pupil's gaps and vanes are not eroded: they would leave no interior on a small grid; an
+    image's lit pixels are)."""
+    n = int(system.error_erosion_px)
+    if not structured_pupil(system) or system.pupil.get("file"):
+        return erode(pupil, n).astype(float)
+    return (erode(circular_pupil(pupil.shape[0], obstruction=system.obstruction), n) & (pupil > 0)).astype(float)
+
+
+def _pupil_file_bytes(path) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as exc:
+        raise ValueError(f"system.pupil.file: {path}: {exc.strerror or exc}") from None
+
+
+def _pupil_image(path) -> np.ndarray:
+    """The first 2-D image of the FITS file ``path`` (refused in one line naming it)."""
+    import io
+
+    from astropy.io import fits
+
+    try:
+        with fits.open(io.BytesIO(_pupil_file_bytes(path))) as hdus:
+            images = [h.data for h in hdus if h.data is not None and np.ndim(h.data) == 2]
+    except OSError as exc:
+        raise ValueError(f"system.pupil.file: {path}: not a FITS file ({exc})") from None
+    if not images:
+        raise ValueError(f"system.pupil.file: {path}: holds no 2-D image")
+    try:
+        resample_pupil(images[0], 8)
+    except ValueError as exc:
+        raise ValueError(f"system.pupil.file: {path}: {exc}") from None
+    return np.asarray(images[0], dtype=np.float64)
 
 
 def matrix_payload(system, kind: str) -> dict:
     """What determines interaction matrix ``kind`` (its disk-cache key)."""
     keys = ("pupil_px", "q", "oversample", "n_modes", "obstruction", "dtype", "fft_size")
+    extra = pupil_key(system)   # {} for the plain disk: its matrices keep the key they always had
     if kind.startswith("modulated"):
         keys += ("modulation_radius", "modulated_oversample")
     # A derivative matrix does not depend on push_pull; a push-pull one keeps the key it always had.
     method = {"im_method": "derivative"} if im_method(system) == "derivative" else {"push_pull": system.push_pull}
     # Only the keys the mask reads: a pyramid's matrices keep their key whatever the Zernike dot's fields say.
-    return {"kind": kind, "mask": mask_payload(plain_config(system.mask)), **{k: system[k] for k in keys}, **method}
+    return {"kind": kind, "mask": mask_payload(plain_config(system.mask)), **{k: system[k] for k in keys}, **method,
+            **extra}
 
 
 def im_method(system) -> str:

@@ -60,49 +60,12 @@ from pipeline.hcipy_import import hcipy as import_hcipy
 from pipeline.noise import photon_noise
 from pipeline.optics.focal_camera import psf_camera
 from pipeline.optics.mask import pyramid_of_tilts
-from pipeline.optics.pupil import bin_image
+from pipeline.optics.pupil import PupilSpec, bin_image, draw_missing_segments, telescope_pupil
 from pipeline.optics.pwfs import PyramidModel
 from pipeline.optics.zernike_mft import ZernikeMFT
 
 #: ``sensor`` of a synthetic bench.
 SENSORS = tuple(BENCH_SENSORS)
-
-
-@dataclass
-class PupilSpec:
-    """The bench pupil's structure; lengths in detector pixels, fractions of the diameter D.
-
-    The default is SEAL's IrisAO-like pupil: hexagonal segments with 0.5-px gaps. The other
-    fields grow the pupils of telescopes and testbed masks; they combine freely.
-    """
-
-    segments_across: int = 6             # hexagonal segments across the pupil (0: monolithic)
-    gap_px: float = 0.5                  # segment gap width
-    missing_segments: int = 0            # segments removed (drawn by the seed; never the central one)
-    vanes: int = 0                       # spider vanes, evenly spaced, from the centre out (2: one bar)
-    vane_width_px: float = 1.5           # width of each spider vane, px
-    vane_angle_deg: float = 20.0         # direction of the first vane, from +x towards +y
-    obstruction: float = 0.0             # central obstruction's diameter / D
-    gradient: float = 0.0                # illumination: intensity 1 -+ gradient from one edge to the other
-    gradient_angle_deg: float = 30.0     # direction in which the illumination grows
-    rim: float = 0.0                     # bright rim: intensity x (1 + rim) on the outer rim_px
-    rim_px: float = 2.0                  # width of the bright rim, px
-
-    def check(self):
-        if self.segments_across < 0 or self.missing_segments < 0 or self.vanes < 0:
-            raise ValueError("pupil: segments_across, missing_segments and vanes must be >= 0")
-        if self.missing_segments and self.segments_across < 2:
-            raise ValueError(f"pupil.missing_segments: {self.missing_segments} needs a segmented pupil "
-                             f"(segments_across >= 2, got {self.segments_across})")
-        if not 0 <= self.obstruction < 0.9:
-            raise ValueError(f"pupil.obstruction: must be in [0, 0.9), got {self.obstruction}")
-        if not 0 <= self.gradient < 1:
-            raise ValueError(f"pupil.gradient: must be in [0, 1), got {self.gradient}")
-        for key in ("gap_px", "vane_width_px", "rim_px"):
-            if getattr(self, key) < 0:
-                raise ValueError(f"pupil.{key}: must be >= 0, got {getattr(self, key)}")
-        if self.rim < -1:
-            raise ValueError(f"pupil.rim: must be >= -1, got {self.rim}")
 
 
 @dataclass
@@ -173,69 +136,6 @@ class BenchSpec:
                              f"(at most {int(np.pi * self.pupil_px**2 / 8)})")
 
 
-def _hex_cells(x, y, pitch):
-    """(distance to the nearest segment centre in the hexagonal norm, its lattice indices i, j)
-    for hexagonal segments of flat-to-flat ``pitch``, one centred on the origin."""
-    # Lattice a1 = (pitch, 0), a2 = (pitch / 2, pitch sqrt3 / 2): the cells are hexagons whose flat
-    # sides face the six neighbours, i.e. have normals at 0, 60 and 120 degrees.
-    b = 2 * y / (np.sqrt(3) * pitch)
-    a = x / pitch - b / 2
-    normals = np.deg2rad([0, 60, 120])
-    best = np.full(np.shape(x), np.inf)
-    best_i, best_j = np.zeros(np.shape(x)), np.zeros(np.shape(x))
-    for da in (-1, 0, 1, 2):
-        for db in (-1, 0, 1, 2):
-            i, j = np.floor(a) + da, np.floor(b) + db
-            dx, dy = x - (i + j / 2) * pitch, y - j * np.sqrt(3) / 2 * pitch
-            d = np.max([np.abs(dx * np.cos(t) + dy * np.sin(t)) for t in normals], axis=0)
-            closer = d < best
-            best_i, best_j = np.where(closer, i, best_i), np.where(closer, j, best_j)
-            best = np.minimum(best, d)
-    return best, best_i, best_j
-
-
-def segment_candidates(pupil: PupilSpec, diameter_px: float) -> list:
-    """Lattice indices (i, j) of the segments a recording may miss: centre inside the disk, not central."""
-    pitch = diameter_px / pupil.segments_across
-    n = pupil.segments_across + 1
-    out = []
-    for j in range(-n, n + 1):
-        for i in range(-2 * n, 2 * n + 1):
-            r = np.hypot((i + j / 2) * pitch, j * np.sqrt(3) / 2 * pitch)
-            if 0.9 * pitch < r <= diameter_px / 2 + 1e-9:
-                out.append((i, j))
-    return out
-
-
-def bench_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(), px_scale: float = 1.0) -> np.ndarray:
-    """Pupil amplitude: a disk of ``diameter_px`` centred ``center_px`` (x, y) off the array centre,
-    with ``pupil``'s segments (the lattice cells ``missing`` removed), vanes, obstruction and
-    illumination. ``px_scale``: array pixels per detector pixel (``pupil``'s lengths are detector px)."""
-    c = np.arange(n_px) - (n_px - 1) / 2
-    x, y = np.meshgrid(c - center_px[0], c - center_px[1])
-    r = np.hypot(x, y)
-    t = r <= diameter_px / 2
-    if pupil.segments_across > 0:
-        pitch = diameter_px / pupil.segments_across
-        d, ci, cj = _hex_cells(x, y, pitch)
-        t &= ~(d > pitch / 2 - px_scale * pupil.gap_px / 2)
-        for i, j in missing:
-            t &= ~((ci == i) & (cj == j))
-    if pupil.obstruction > 0:
-        t &= r >= pupil.obstruction * diameter_px / 2
-    for k in range(pupil.vanes):
-        a = np.deg2rad(pupil.vane_angle_deg) + 2 * np.pi * k / pupil.vanes
-        along, across = x * np.cos(a) + y * np.sin(a), -x * np.sin(a) + y * np.cos(a)
-        t &= ~((along > 0) & (np.abs(across) < px_scale * pupil.vane_width_px / 2))
-    intensity = t.astype(float)
-    if pupil.gradient:
-        g = np.deg2rad(pupil.gradient_angle_deg)
-        intensity *= 1 + pupil.gradient * (x * np.cos(g) + y * np.sin(g)) / (diameter_px / 2)
-    if pupil.rim:
-        intensity *= np.where(r > diameter_px / 2 - px_scale * pupil.rim_px, 1 + pupil.rim, 1.0)
-    return np.sqrt(intensity) if (pupil.gradient or pupil.rim) else intensity
-
-
 class _ZernikeBench:
     """A Zernike WFS bench: the pupil imaged once on the detector window ``oversample`` times finer,
     the dot finely sampled by a matrix Fourier transform (ours, :class:`ZernikeMFT`, or HCIpy's
@@ -252,7 +152,7 @@ class _ZernikeBench:
         c_fine = (np.asarray(centre_det, float) + 0.5) * o - 0.5
         self.box0 = np.round(c_fine - (pf - 1) / 2).astype(int)
         self.delta_fine = c_fine - self.box0 - (pf - 1) / 2          # (x, y), fine px
-        self.pupil_box = bench_pupil(pf, o * diameter, tuple(self.delta_fine), spec.pupil, missing, o)
+        self.pupil_box = telescope_pupil(pf, o * diameter, tuple(self.delta_fine), spec.pupil, missing, o)
         self.pupil = np.zeros(self.shape)
         x0, y0 = self.box0
         self.pupil[y0:y0 + pf, x0:x0 + pf] = self.pupil_box
@@ -309,7 +209,7 @@ class _OurBench:
         self.n = int(round(spec.q * p))
         self.p_win = p + 6
         pf, nf = o * self.p_win, o * self.n
-        self.pupil = bench_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
+        self.pupil = telescope_pupil(pf, o * diameter, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
         self.model = PyramidModel(self.pupil, pyramid_of_tilts(np.asarray(tilts_px) * o / pf), n_fft=nf)
         # The undeviated pupil centre on the binned plane, in detector pixels.
         fine_centre = (nf - pf) // 2 + (pf - 1) / 2 + o * np.asarray(delta)
@@ -331,7 +231,7 @@ class _HcipyBench:
         self.p_win = p + 6
         pf = o * self.p_win
         d = diameter
-        self.pupil = bench_pupil(pf, o * d, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
+        self.pupil = telescope_pupil(pf, o * d, (o * delta[0], o * delta[1]), spec.pupil, missing, o)
         self.in_grid = hcipy.make_pupil_grid(pf, pf / (o * d))
         ax, ay = window_axis
         rows, cols = shape
@@ -473,13 +373,7 @@ def _true_geometry(spec, kind, r_geom, r_pupil) -> tuple:
     dot = kind.synthetic_dot(spec, r_geom)
     if dot is not None:   # its offset from the PSF is the ZWFS's tip/tilt error (no separate psf_offset)
         psf_off = np.zeros(2)
-    missing = []
-    if spec.pupil.missing_segments:
-        cand = segment_candidates(spec.pupil, diameter)
-        if spec.pupil.missing_segments > len(cand):
-            raise ValueError(f"pupil.missing_segments: at most {len(cand)} for {spec.pupil.segments_across} "
-                             f"segments across, got {spec.pupil.missing_segments}")
-        missing = [cand[k] for k in r_pupil.choice(len(cand), spec.pupil.missing_segments, replace=False)]
+    missing = draw_missing_segments(spec.pupil, diameter, r_pupil)
     return diameter, delta, tilts, psf_off, shift, dot, missing
 
 

@@ -1,4 +1,5 @@
-"""Pupil geometry: sampled apertures, zero padding and detector binning.
+"""Pupil geometry: sampled apertures (a disk, or a telescope's: segments, gaps, vanes, an obstruction, an
+illumination; or an image resampled), zero padding and detector binning.
 
 Conventions: a pupil of ``n_px`` pixels across is an ``(n_px, n_px)`` array
 whose pixel centres sit at ``x = (i - (n_px - 1) / 2) / n_px`` pupil
@@ -7,6 +8,8 @@ finer has sub-pixels that bin exactly onto these pixels.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -129,3 +132,143 @@ def erode(pupil: np.ndarray, n_px: int) -> np.ndarray:
     if n_px <= 0:
         return inside
     return binary_erosion(inside, iterations=int(n_px), border_value=0)
+
+
+# -- structured pupils: segments, gaps, missing segments, vanes, obstruction, illumination -----------------
+
+@dataclass
+class PupilSpec:
+    """A telescope's or a bench's pupil structure: lengths in pixels of the grid it is drawn for (a bench's
+    detector, a simulated system's model pupil), fractions of the diameter D.
+
+    The default is SEAL's IrisAO-like pupil: hexagonal segments with 0.5-px gaps. The other
+    fields grow the pupils of telescopes and testbed masks; they combine freely.
+    """
+
+    segments_across: int = 6             # hexagonal segments across the pupil (0: monolithic)
+    gap_px: float = 0.5                  # segment gap width
+    missing_segments: int = 0            # segments removed (drawn by the seed; never the central one)
+    vanes: int = 0                       # spider vanes, evenly spaced, from the centre out (2: one bar)
+    vane_width_px: float = 1.5           # width of each spider vane, px
+    vane_angle_deg: float = 20.0         # direction of the first vane, from +x towards +y
+    obstruction: float = 0.0             # central obstruction's diameter / D
+    gradient: float = 0.0                # illumination: intensity 1 -+ gradient from one edge to the other
+    gradient_angle_deg: float = 30.0     # direction in which the illumination grows
+    rim: float = 0.0                     # bright rim: intensity x (1 + rim) on the outer rim_px
+    rim_px: float = 2.0                  # width of the bright rim, px
+
+    def check(self):
+        if self.segments_across < 0 or self.missing_segments < 0 or self.vanes < 0:
+            raise ValueError("pupil: segments_across, missing_segments and vanes must be >= 0")
+        if self.missing_segments and self.segments_across < 2:
+            raise ValueError(f"pupil.missing_segments: {self.missing_segments} needs a segmented pupil "
+                             f"(segments_across >= 2, got {self.segments_across})")
+        if not 0 <= self.obstruction < 0.9:
+            raise ValueError(f"pupil.obstruction: must be in [0, 0.9), got {self.obstruction}")
+        if not 0 <= self.gradient < 1:
+            raise ValueError(f"pupil.gradient: must be in [0, 1), got {self.gradient}")
+        for key in ("gap_px", "vane_width_px", "rim_px"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"pupil.{key}: must be >= 0, got {getattr(self, key)}")
+        if self.rim < -1:
+            raise ValueError(f"pupil.rim: must be >= -1, got {self.rim}")
+
+
+def hex_cells(x, y, pitch):
+    """(distance to the nearest segment centre in the hexagonal norm, its lattice indices i, j)
+    for hexagonal segments of flat-to-flat ``pitch``, one centred on the origin."""
+    # Lattice a1 = (pitch, 0), a2 = (pitch / 2, pitch sqrt3 / 2): the cells are hexagons whose flat
+    # sides face the six neighbours, i.e. have normals at 0, 60 and 120 degrees.
+    b = 2 * y / (np.sqrt(3) * pitch)
+    a = x / pitch - b / 2
+    normals = np.deg2rad([0, 60, 120])
+    best = np.full(np.shape(x), np.inf)
+    best_i, best_j = np.zeros(np.shape(x)), np.zeros(np.shape(x))
+    for da in (-1, 0, 1, 2):
+        for db in (-1, 0, 1, 2):
+            i, j = np.floor(a) + da, np.floor(b) + db
+            dx, dy = x - (i + j / 2) * pitch, y - j * np.sqrt(3) / 2 * pitch
+            d = np.max([np.abs(dx * np.cos(t) + dy * np.sin(t)) for t in normals], axis=0)
+            closer = d < best
+            best_i, best_j = np.where(closer, i, best_i), np.where(closer, j, best_j)
+            best = np.minimum(best, d)
+    return best, best_i, best_j
+
+
+def draw_missing_segments(pupil: PupilSpec, diameter_px: float, rng: np.random.Generator) -> list:
+    """``pupil.missing_segments`` lattice cells (i, j) drawn by ``rng`` among :func:`segment_candidates`; the
+    indices do not depend on the sampling (the lattice's pitch is ``diameter_px / segments_across``)."""
+    if not pupil.missing_segments:
+        return []
+    cand = segment_candidates(pupil, diameter_px)
+    if pupil.missing_segments > len(cand):
+        raise ValueError(f"pupil.missing_segments: at most {len(cand)} for {pupil.segments_across} "
+                         f"segments across, got {pupil.missing_segments}")
+    return [cand[k] for k in rng.choice(len(cand), pupil.missing_segments, replace=False)]
+
+
+def segment_candidates(pupil: PupilSpec, diameter_px: float) -> list:
+    """Lattice indices (i, j) of the segments a recording may miss: centre inside the disk, not central."""
+    pitch = diameter_px / pupil.segments_across
+    n = pupil.segments_across + 1
+    out = []
+    for j in range(-n, n + 1):
+        for i in range(-2 * n, 2 * n + 1):
+            r = np.hypot((i + j / 2) * pitch, j * np.sqrt(3) / 2 * pitch)
+            if 0.9 * pitch < r <= diameter_px / 2 + 1e-9:
+                out.append((i, j))
+    return out
+
+
+def telescope_pupil(n_px, diameter_px, center_px, pupil: PupilSpec, missing=(),
+                    px_scale: float = 1.0) -> np.ndarray:
+    """Pupil amplitude, sampled at pixel centres: a disk of ``diameter_px`` centred ``center_px`` (x, y) off the
+    array centre, with ``pupil``'s segments (the lattice cells ``missing`` removed), vanes, obstruction and
+    illumination. ``px_scale``: array pixels per pixel of ``pupil``'s lengths (a grid ``o`` times finer: ``o``).
+
+    Returns
+    -------
+    ndarray, shape (n_px, n_px), float64: the transmission (0 or 1), or its square root where an illumination
+    gradient or rim makes the intensity vary.
+    """
+    c = np.arange(n_px) - (n_px - 1) / 2
+    x, y = np.meshgrid(c - center_px[0], c - center_px[1])
+    r = np.hypot(x, y)
+    t = r <= diameter_px / 2
+    if pupil.segments_across > 0:
+        pitch = diameter_px / pupil.segments_across
+        d, ci, cj = hex_cells(x, y, pitch)
+        t &= ~(d > pitch / 2 - px_scale * pupil.gap_px / 2)
+        for i, j in missing:
+            t &= ~((ci == i) & (cj == j))
+    if pupil.obstruction > 0:
+        t &= r >= pupil.obstruction * diameter_px / 2
+    for k in range(pupil.vanes):
+        a = np.deg2rad(pupil.vane_angle_deg) + 2 * np.pi * k / pupil.vanes
+        along, across = x * np.cos(a) + y * np.sin(a), -x * np.sin(a) + y * np.cos(a)
+        t &= ~((along > 0) & (np.abs(across) < px_scale * pupil.vane_width_px / 2))
+    intensity = t.astype(float)
+    if pupil.gradient:
+        g = np.deg2rad(pupil.gradient_angle_deg)
+        intensity *= 1 + pupil.gradient * (x * np.cos(g) + y * np.sin(g)) / (diameter_px / 2)
+    if pupil.rim:
+        intensity *= np.where(r > diameter_px / 2 - px_scale * pupil.rim_px, 1 + pupil.rim, 1.0)
+    return np.sqrt(intensity) if (pupil.gradient or pupil.rim) else intensity
+
+
+def resample_pupil(image: np.ndarray, n_px: int) -> np.ndarray:
+    """A pupil image (a FITS file's, any square size, the pupil filling it) as a transmission ``n_px`` across.
+
+    The image is scaled to its maximum, resampled with anti-aliasing (bilinear, area-weighted when it shrinks)
+    and clipped to [0, 1]: the grid's edge pixels get the fraction of light they hold.
+    """
+    from skimage.transform import resize
+
+    n_px = _check_size("n_px", n_px)
+    a = np.asarray(image, dtype=np.float64)
+    if a.ndim != 2 or a.shape[0] != a.shape[1]:
+        raise ValueError(f"pupil image: expected a square 2-D array, got shape {a.shape}")
+    if not np.all(np.isfinite(a)) or a.min() < 0 or a.max() <= 0:
+        raise ValueError("pupil image: values must be finite, >= 0 and not all zero")
+    out = resize(a / a.max(), (n_px, n_px), order=1, mode="constant", anti_aliasing=a.shape[0] > n_px)
+    return np.clip(out, 0.0, 1.0)

@@ -2,13 +2,15 @@
 
 References: the continuous areas pi/4 D^2 (disk), pi/4 D^2 (1 - e^2) (with an
 obstruction e), two crossing strips of width w (spiders); exact sum
-conservation of block sums; pad/crop as inverse maps.
+conservation of block sums; pad/crop as inverse maps; a telescope pupil's vanes, segment gaps and missing
+segments against their strips' and hexagons' areas.
 """
 
 import numpy as np
 import pytest
 
-from pipeline.optics.pupil import bin_image, circular_pupil, crop, erode, pad, pupil_coordinates
+from pipeline.optics.pupil import (PupilSpec, bin_image, circular_pupil, crop, draw_missing_segments, erode, pad,
+                                   pupil_coordinates, resample_pupil, telescope_pupil)
 
 
 def test_coordinates_are_centred_pixel_centres():
@@ -115,3 +117,60 @@ def test_erode():
 def test_circular_pupil_rejects_bad_arguments(kwargs, name):
     with pytest.raises(ValueError, match=rf"^{name}\b"):
         circular_pupil(**kwargs)
+
+
+# -- structured pupils (telescope_pupil): areas against their closed forms ---------------------------------
+
+def _disk_area(d, obstruction=0.0):
+    return np.pi / 4 * d**2 * (1 - obstruction**2)
+
+
+def test_vanes_remove_their_strips_area():
+    """N vanes of width w from the obstruction's edge to the rim remove N w (R - r_obs) of the annulus."""
+    n, obs, w = 2000, 0.2, 8.0
+    open_ = telescope_pupil(n, n, (0, 0), PupilSpec(segments_across=0, obstruction=obs))
+    vaned = telescope_pupil(n, n, (0, 0), PupilSpec(segments_across=0, obstruction=obs, vanes=6, vane_width_px=w))
+    assert open_.sum() == pytest.approx(_disk_area(n, obs), rel=2e-3)
+    assert open_.sum() - vaned.sum() == pytest.approx(6 * w * (n / 2 - obs * n / 2), rel=0.02)
+
+
+def test_segment_gaps_and_a_missing_segment_remove_their_area():
+    """Hexagons of flat-to-flat pitch P with gaps g: a full cell transmits ((P - g) / P)^2 of its area
+    sqrt(3)/2 P^2; a missing segment removes one cell."""
+    n, across, g = 1800, 6, 6.0
+    pitch = n / across
+    spec = PupilSpec(segments_across=across, gap_px=g, missing_segments=2)
+    whole = telescope_pupil(n, n, (0, 0), PupilSpec(segments_across=across, gap_px=0.0))
+    gapped = telescope_pupil(n, n, (0, 0), PupilSpec(segments_across=across, gap_px=g))
+    assert whole.sum() == pytest.approx(_disk_area(n), rel=2e-3)
+    assert gapped.sum() / whole.sum() == pytest.approx(((pitch - g) / pitch) ** 2, rel=0.01)
+    missing = draw_missing_segments(spec, n, np.random.default_rng(1))
+    assert len(missing) == 2 and (0, 0) not in missing
+    holed = telescope_pupil(n, n, (0, 0), spec, missing)
+    cell = np.sqrt(3) / 2 * (pitch - g) ** 2          # a segment inside the disk loses its whole lit hexagon
+    assert gapped.sum() - holed.sum() == pytest.approx(2 * cell, rel=0.02)
+    # the lattice indices do not depend on the sampling: the same cells on a grid 3 x coarser
+    assert draw_missing_segments(spec, n / 3, np.random.default_rng(1)) == missing
+
+
+def test_too_many_missing_segments_are_refused_naming_the_key():
+    with pytest.raises(ValueError, match="pupil.missing_segments: at most"):
+        draw_missing_segments(PupilSpec(segments_across=3, missing_segments=40), 60.0, np.random.default_rng(0))
+
+
+def test_resampled_pupil_image_keeps_its_area():
+    """A 1200-px binary disk image resampled to 100 px: the area fraction of every pixel, so the sum is the
+    disk's area on the new grid (and a coarse image upsampled too)."""
+    big = circular_pupil(1200, obstruction=0.3)
+    small = resample_pupil(big, 100)
+    assert small.min() >= 0 and small.max() <= 1 and 0 < small[50, 0] < 1      # a grey edge pixel
+    assert small.sum() == pytest.approx(_disk_area(100, 0.3), rel=5e-3)
+    up = resample_pupil(circular_pupil(50), 200)
+    assert up.sum() == pytest.approx(_disk_area(200), rel=0.02)
+
+
+@pytest.mark.parametrize("image, needle", [(np.ones((4, 5)), "square"), (np.zeros((8, 8)), "not all zero"),
+                                           (np.full((8, 8), np.nan), "finite")])
+def test_resample_refuses_a_bad_image(image, needle):
+    with pytest.raises(ValueError, match=needle):
+        resample_pupil(image, 16)
