@@ -19,7 +19,7 @@ from pipeline.campaign.study import SharedArrays, Variable
 from pipeline.control.loop_system import LoopSystem, controlled_actuators, interaction_sensor, nominal_geometry
 from pipeline.control.loop_system import registered_geometry, true_geometry
 from pipeline.control.registration import measure_registration, zonal_matrix_chunk
-from pipeline.system import MATRIX_CHUNKS, build_system, combine_matrix_chunks, plain_config
+from pipeline.system import MATRIX_CHUNKS, build_system, combine_matrix_chunks, plain_config, pupil_key
 
 
 def refuse(cfg, checks) -> None:
@@ -45,7 +45,7 @@ def _registration_payload(cfg) -> dict:
     dm.pop("stroke", None)   # the calibration's small pushes never reach the stroke
     return {"kind": "dm-registration", **{k: cfg.system[k] for k in keys}, "mask": plain_config(cfg.system.mask),
             "dm": dm, "amplitude": s.registration.amplitude, "iterations": s.registration.iterations,
-            "erosion_px": s.registration.erosion_px}
+            "erosion_px": s.registration.erosion_px, **pupil_key(cfg.system)}   # {}: the disk's key as it was
 
 
 def _registration_chunk(cfg, i, cache=None):
