@@ -200,12 +200,15 @@ def _start_workers_early(cfg: DictConfig | None) -> None:
 
 #: ``python -m pipeline <command> key=value ...``: stages that read results (or the schemas), not Hydra runs.
 COMMANDS = {"report": ("results_dir", "readme", "docs", "publish", "compare"), "collect": ("results_dir",),
-            "keys": ("out",)}
+            "keys": ("out",),
+            "reconstruct": ("frames", "recording", "system", "dark", "reference", "solver", "budget", "read_noise",
+                            "out", "cache_dir")}
 #: The key a command cannot do without.
-REQUIRED = {"report": "results_dir", "collect": "results_dir"}
+REQUIRED = {"report": ("results_dir",), "collect": ("results_dir",), "reconstruct": ("frames", "out")}
 #: What ``--help`` shows as each command key's value, and what each command does.
 _VALUES = {"results_dir": "PATH", "readme": "README.md", "docs": "PAGE.md", "publish": "DIR", "compare": "PATH2",
-           "out": "PATH"}
+           "out": "PATH", "frames": "CUBE.fits", "recording": "DIR", "system": "NAME|PATH.yaml", "dark": "DARK.fits",
+           "reference": "REF.fits", "solver": "gs", "budget": "200", "read_noise": "0", "cache_dir": "DIR"}
 _WHAT = {
     "report": "report.html (one self-contained file) and report.md from what is stored under PATH (any depth); "
               "readme= also rewrites the README's claims table, docs= the generated tables of a page "
@@ -215,12 +218,16 @@ _WHAT = {
                "swept key",
     "keys": "the key reference (docs/keys.md: every key with its type, default, unit and per-scale values) on "
             "stdout, or written to PATH",
+    "reconstruct": "a FITS cube of detector frames reconstructed by a solver (GS by default) through a bench "
+                   "recording's calibrated model (recording=) or a system's (system=, with an optional dark and "
+                   "flat-wavefront reference frame): each frame's phase and certificate in out=PATH (phases.fits, "
+                   "reconstruction.zarr, reconstruction.png, summary.json); docs/command-line.md",
 }
 
 
 def _usage(name: str) -> str:
     """``report results_dir=PATH [readme=README.md] [publish=DIR]``: a command and its keys, from :data:`COMMANDS`."""
-    args = [f"{k}={_VALUES.get(k, 'VALUE')}" if REQUIRED.get(name) == k else f"[{k}={_VALUES.get(k, 'VALUE')}]"
+    args = [f"{k}={_VALUES.get(k, 'VALUE')}" if k in REQUIRED.get(name, ()) else f"[{k}={_VALUES.get(k, 'VALUE')}]"
             for k in COMMANDS[name]]
     return " ".join([name] + args)
 
@@ -299,8 +306,12 @@ def _command(name: str, argv: list[str]) -> None:
         except OSError as exc:
             _fail(f"out: {exc}")
         return
-    if REQUIRED.get(name) and not args.get(REQUIRED[name]):
-        _fail(f"{REQUIRED[name]}: {name} needs {REQUIRED[name]}={_VALUES.get(REQUIRED[name], 'VALUE')}")
+    for key in REQUIRED.get(name, ()):
+        if not args.get(key):
+            _fail(f"{key}: {name} needs {key}={_VALUES.get(key, 'VALUE')}")
+    if name == "reconstruct":
+        _reconstruct(args)
+        return
     # Imported before logging is configured: a library's INFO line at import (numexpr's thread count, through
     # pandas) is then not printed beside the command's own lines, whatever environment the command inherits.
     if name == "collect":
@@ -322,6 +333,23 @@ def _command(name: str, argv: list[str]) -> None:
                 log.info("published: %s (report.md and its PNG figures)", publish(root, Path(args["publish"])))
     except (ValueError, OSError) as exc:
         _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+
+
+def _reconstruct(args: dict) -> None:
+    """``reconstruct``: a FITS cube of frames through a recording's or a system's model (:mod:`pipeline.frame_cube`)."""
+    import xarray as xr   # before logging is configured: pandas' import logs a line at INFO
+
+    from pipeline.frame_cube import reconstruct, summary
+
+    logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
+    try:
+        out = reconstruct(args)
+    except (ValueError, OSError) as exc:
+        _fail(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+    s = summary(xr.open_zarr(out / "reconstruction.zarr", consolidated=True))
+    log.info("reconstructed %d frames (%s, %d iteration-equivalents): %d flagged by the certificate (median %.3g, "
+             "worst %.3g) -> %s", s["frames"], s["solver"], s["budget"], s["flagged"], s["certificate_median"],
+             s["certificate_worst"], out)
 
 
 def main() -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from functools import partial
 
-from pipeline.bench.procedure import PROCEDURE_VERSION, calibrate_and_fit, kept_model
+from pipeline.bench.procedure import calibrate_and_fit, calibration_key, kept_model
 from pipeline.bench.recording import read_recording_once
 from pipeline.bench.replay import BenchReplay
 from pipeline.campaign.cache import worker_cached
@@ -33,9 +33,8 @@ def n_fft(cfg, rec) -> int:
 
 def _cal_payload(cfg) -> dict:
     s = cfg.system
-    return {"kind": "bench-calibration", "recording": load(cfg).digest, "q": s.q, "fft_size": s.fft_size,
-            "dtype": s.dtype, "fit": bool(cfg.study.fit), "max_nfev": int(cfg.study.fit_max_nfev),
-            "diameter_tolerance": float(cfg.study.diameter_tolerance), "procedure": PROCEDURE_VERSION}
+    return calibration_key(load(cfg).digest, s.q, s.fft_size, s.dtype, bool(cfg.study.fit), int(cfg.study.fit_max_nfev),
+                           float(cfg.study.diameter_tolerance))
 
 
 def _calibration_chunk(cfg, i, cache=None):

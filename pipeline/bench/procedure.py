@@ -75,10 +75,21 @@ def calibrate_and_fit(recording, n_fft: int, dtype=np.complex64, fft_backend="au
                                                             diameter_tolerance, threads)
 
 
+def calibration_key(recording_digest: str, q, fft_size: str, dtype: str, fit: bool = True, max_nfev: int = 150,
+                    diameter_tolerance: float = DIAMETER_TOLERANCE) -> dict:
+    """What determines :func:`calibrate_and_fit`'s arrays (the disk cache's key): the recording's content, the
+    model's sampling (``system.q``, ``system.fft_size``, ``system.dtype``), the fit's settings and this procedure's
+    version. The ``bench_replay`` study and the ``reconstruct`` command key their calibrations alike."""
+    return {"kind": "bench-calibration", "recording": recording_digest, "q": q, "fft_size": fft_size,
+            "dtype": dtype, "fit": bool(fit), "max_nfev": int(max_nfev),
+            "diameter_tolerance": float(diameter_tolerance), "procedure": PROCEDURE_VERSION}
+
+
 def kept_model(arrays: dict, recording, n_fft: int, dtype=np.complex64, fft_backend="auto") -> Calibration:
     """The kept model (a :class:`Calibration`), rebuilt from :func:`calibrate_and_fit`'s arrays."""
     return bench_sensor(recording.sensor).kept_model(arrays, recording, n_fft, dtype, fft_backend)
 
 
-__all__ = ["MODELS", "PROCEDURE_VERSION", "calibrate_and_fit", "calibrate_only", "face_labels", "kept_model",
+__all__ = ["MODELS", "PROCEDURE_VERSION", "calibrate_and_fit", "calibrate_only", "calibration_key", "face_labels",
+           "kept_model",
            "pupil_grid_size"]
