@@ -17,7 +17,8 @@ from omegaconf import OmegaConf
 from pipeline.campaign import store
 
 #: Study keys that change how work is cut, not the statistics.
-_NOT_STATISTICS = {"name", "batch_size", "chunk"}
+#: Study keys that set no statistic: labels, batching, and input files (a recording's path is its run's own).
+_NOT_STATISTICS = {"name", "batch_size", "chunk", "recording"}
 
 
 def _json(value, default=None):
@@ -115,6 +116,12 @@ def paper_study_config(study: str) -> dict | None:
     except Exception:   # noqa: BLE001 -- a study the package no longer knows: nothing to compare with
         return None
     return OmegaConf.to_container(cfg.study, resolve=True)
+
+
+def config(folder: Path) -> dict:
+    """The run's ``config.yaml`` as plain data ({} where there is none)."""
+    path = Path(folder) / "config.yaml"
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=False) if path.is_file() else {}
 
 
 def reductions(folder: Path, study: str) -> list[str]:

@@ -163,8 +163,54 @@ def _prov_items(prov: dict, reductions: list[str]) -> list[tuple[str, str]]:
         ("reduced statistics", "; ".join(reductions) if reductions else "none: the paper's scale"),
     ]
     if prov.get("peak_rss_mib"):
-        items.append(("peak RSS (MiB)", ", ".join(f"{k} {v}" for k, v in prov["peak_rss_mib"].items())))
+        items.append(("peak RSS (MiB)", _rss(prov["peak_rss_mib"])))
     return items
+
+
+def _rss(peak: dict) -> str:
+    """``driver 1812, workers 1420 and 1420`` from the store's {process: MiB or {worker address: MiB}}."""
+    parts = []
+    for k, v in peak.items():
+        if isinstance(v, dict):
+            values = sorted(float(x) for x in v.values())
+            parts.append(f"{k} " + (" and ".join(f"{x:.0f}" for x in values) if len(values) <= 2 else
+                                    f"{values[0]:.0f} to {values[-1]:.0f} ({len(values)} workers)"))
+        else:
+            parts.append(f"{k} {float(v):.0f}")
+    return ", ".join(parts)
+
+
+def display_path(path: Path) -> str:
+    """``path`` as a reader of the report can use it: relative to the working folder when inside it, else its
+    last two parts (never the absolute path of the machine that wrote the report)."""
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(Path.cwd().resolve()).as_posix() or "."
+    except ValueError:
+        return Path(*p.parts[-2:]).as_posix()
+
+
+def _indicative(doc) -> str | None:
+    """Why the verdicts are indicative only: a smoke-scale run, or one on the tiny system (None: neither)."""
+    smoke = tiny = False
+    for name, folder, *_ in doc.sections:
+        cfg = provenance.config(folder) if folder else {}
+        smoke |= (cfg.get("scale") or {}).get("name") == "smoke"
+        tiny |= (cfg.get("system") or {}).get("name") == "tiny"
+    if not (smoke or tiny):
+        return None
+    run = " ".join(w for w, on in (("at smoke scale", smoke), ("on the tiny system", tiny)) if on)
+    return f"Indicative only: these verdicts come from a run {run} (seconds of statistics), not the paper's."
+
+
+def _terms() -> str:
+    """The two words the claims use, defined by the summaries that compute them."""
+    from pipeline.summaries.convergence import PLATEAU_FACTOR
+    from pipeline.summaries.dynamic_range import THRESHOLD
+
+    return (f"A *plateau* is the first recorded iteration whose median error is within {PLATEAU_FACTOR}× of the "
+            f"last recorded one; a *range* is the largest amplitude (rad rms) up to which the mean error over "
+            f"screens stays ≤ {THRESHOLD}.")
 
 
 def _comparison(rows: list, other: Path) -> dict:
@@ -320,13 +366,15 @@ def to_html(doc: _Doc) -> str:
     parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">"
              f"<title>GS-nPWFS reproduction report</title><style>{CSS}</style></head><body>",
              "<h1>Reproduction report: GS reconstruction of non-modulated pyramid WFS signals</h1>",
-             f"<p>Results folder <code>{_e(doc.root.resolve())}</code>; report generated "
+             f"<p>Results folder <code>{_e(display_path(doc.root))}</code>; report generated "
              f"{_e(_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds'))} by gs-npwfs "
              f"<code>{_e(store.git_describe())}</code>. Claims: {_e(tally)}.</p>",
              "<p>Verdicts are computed from each study's <code>summary.json</code> against the stated tolerance: "
              "✔ reproduced, ≈ within the looser tolerance (or only at this reduced scale), ✘ not reproduced, "
              "— not run. Measurements are always from the 4× finer binned simulator, never from the "
-             "reconstruction model.</p>"]
+             f"reconstruction model. {_e(_terms()).replace('*', '')}</p>"]
+    if _indicative(doc):
+        parts.append(f"<p><strong>{_e(_indicative(doc))}</strong></p>")
     if doc.rows:
         parts += ["<h2>Claims</h2>", _claims_table_html(doc.rows, with_study=True)]
     if doc.comparison is not None:
@@ -336,7 +384,7 @@ def to_html(doc: _Doc) -> str:
         if folder is None:
             parts.append("<p>— not run in this results folder.</p>")
         else:
-            parts.append(f"<p><code>{_e(folder)}</code></p>")
+            parts.append(f"<p><code>{_e(display_path(folder))}</code></p>")
         if err:
             parts.append(f"<p class=\"v-no\">{_e(err)}</p>")
         if name in doc.tables:
@@ -396,17 +444,19 @@ def table_md(t: dict) -> list:
 def to_markdown(doc: _Doc, here: Path) -> str:
     n = doc.counts()
     out = ["# Reproduction report: GS reconstruction of non-modulated pyramid WFS signals", "",
-           f"Results folder `{doc.root.resolve()}`; gs-npwfs `{store.git_describe()}`. Claims: "
+           f"Results folder `{display_path(doc.root)}`; gs-npwfs `{store.git_describe()}`. Claims: "
            + ", ".join(f"{n.get(v, 0)} {v} {C.VERDICTS[v]}" for v in C.VERDICTS) + ".", "",
            "Verdicts are computed from each study's `summary.json`: ✔ reproduced, ≈ within the looser tolerance "
-           "(or only at this reduced scale), ✘ not reproduced, — not run.", ""]
+           "(or only at this reduced scale), ✘ not reproduced, — not run. " + _terms(), ""]
+    if _indicative(doc):
+        out += [f"**{_indicative(doc)}**", ""]
     if doc.rows:
         out += ["## Claims", "", claims_table_md(doc.rows), ""]
     if doc.comparison is not None:
         out += table_md(doc.comparison)
     for name, folder, rows, items, figs, err in doc.sections:
-        out += [f"## {_heading(name)}", "", "— not run in this results folder." if folder is None else f"`{folder}`",
-                ""]
+        out += [f"## {_heading(name)}", "",
+                "— not run in this results folder." if folder is None else f"`{display_path(folder)}`", ""]
         if err:
             out += [f"**{err}**", ""]
         if name in doc.tables:
@@ -417,11 +467,11 @@ def to_markdown(doc: _Doc, here: Path) -> str:
         out += [f"- **{k}**: {_md(v)}" for k, v in items] + ([""] if items else [])
         for stem, files in figs:
             png = [f for f in files if f.suffix == ".png"]
-            names = ", ".join(f.name for f in files)
             if png:
-                out += [f"![{stem}]({os.path.relpath(png[0], here)})", f"*{names}*", ""]
+                pdf = " (a PDF of it beside the store)" if any(f.suffix == ".pdf" for f in files) else ""
+                out += [f"![{stem}]({os.path.relpath(png[0], here)})", f"*{stem}*{pdf}", ""]
             else:
-                out += [f"figure files: {names}", ""]
+                out += [f"figure files: {', '.join(f.name for f in files)}", ""]
     out += ["## Sweeps and fidelity experiments", ""]
     for sw in doc.sweep_sections:
         exp = sw["experiment"]
@@ -540,9 +590,12 @@ def publish(root: Path, dest: Path) -> Path:
     for link in links:
         (tmp / link).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(root / link, tmp / link)
-    (tmp / "report.md").write_text(text, encoding="utf-8")
-    if notes.is_file():
+    if notes.is_file():   # the generated report links the hand-written page that explains its verdicts
+        first = text.find("\n\n", text.find("Results folder"))
+        text = (text[:first] + f"\n\nWhy each ✘ and ≈, and what differs between scales: [{PUBLISHED_NOTES}]"
+                f"({PUBLISHED_NOTES})." + text[first:])
         shutil.copyfile(notes, tmp / PUBLISHED_NOTES)
+    (tmp / "report.md").write_text(text, encoding="utf-8")
     if dest.exists():
         shutil.rmtree(dest)
     tmp.rename(dest)

@@ -194,6 +194,12 @@ def test_publish_copies_the_markdown_and_the_figures_it_shows(sweep, tmp_path):
     assert run_cli("report", f"results_dir={tmp_path / 'res'}", f"publish={dest}").returncode == 0
     assert not (dest / "stale.txt").exists()
     assert (dest / "notes.md").read_text() == "written by hand"     # the one hand-written page is kept
+    md = (dest / "report.md").read_text(encoding="utf-8")
+    assert "[notes.md](notes.md)" in md and "[notes.md]" not in (tmp_path / "res" / "report.md").read_text()
+    # what a reader of the published page sees: no absolute path of this machine, no PDF it does not hold,
+    # no Python reprs, no "None"
+    assert str(tmp_path) not in md and ".pdf" not in md.replace("a PDF of it", "")
+    assert "{'" not in md and "None" not in md
     (tmp_path / "res" / links[0]).unlink()
     with pytest.raises(ValueError, match="^publish: figure"):
         render.publish(tmp_path / "res", dest)
@@ -217,3 +223,12 @@ def test_compare_shows_each_verdict_beside_the_other_folders(sweep, tmp_path):
     assert f"{n_claims} of {n_claims} verdicts differ" in md
     with pytest.raises(ValueError, match="^compare: .* is not a folder"):
         render.build(tmp_path / "res", compare=tmp_path / "nowhere")
+
+
+def test_a_smoke_report_says_its_verdicts_are_indicative_and_defines_its_terms(smoke_campaign):
+    md = (smoke_campaign.root / "report.md").read_text(encoding="utf-8")
+    assert "Indicative only: these verdicts come from a run at smoke scale on the tiny system (" in md
+    assert "A *plateau* is the first recorded iteration" in md and "a *range* is the largest amplitude" in md
+    assert str(smoke_campaign.root) not in md and "{'" not in md
+    html = (smoke_campaign.root / "report.html").read_text(encoding="utf-8")
+    assert "Indicative only" in html and str(smoke_campaign.root) not in html
