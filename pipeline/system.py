@@ -64,6 +64,7 @@ def validate_system(system) -> None:
         ("n_modes", system.n_modes >= 1, "must be >= 1"),
         ("obstruction", 0 <= system.obstruction < 1, "must be in [0, 1)"),
         ("l0_over_d", system.l0_over_d > 0, "must be > 0"),
+        ("wavelength", system.wavelength > 0, "must be > 0 (metres)"),
         ("push_pull", system.push_pull > 0, "must be > 0"),
         ("dtype", system.dtype in DTYPES, f"must be one of {sorted(DTYPES)}"),
         ("fft_size", system.fft_size in FFT_SIZE_POLICIES, f"must be one of {FFT_SIZE_POLICIES}"),

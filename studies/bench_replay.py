@@ -65,7 +65,6 @@ class BenchReplayConfig(StudyConfig):
 def prepare(cfg):
     """Resolve ``study.recording`` to an absolute path, synthesising the default recording if none."""
     rec = cfg.study.recording
-    _validate_keys(cfg)                       # a bad key is refused before a recording is synthesised
     if rec is None:
         try:
             rec = synthesized(Path(cfg.results_dir).resolve() / "recording", spec_from(cfg.system, cfg.study.synthetic),
@@ -97,6 +96,13 @@ def _validate_keys(cfg) -> None:
         check_names(s.solvers, None, "study.solvers", allowed=SOLVER_NAMES)
     if not 0 < s.diameter_tolerance < 1:
         raise ValueError(f"study.diameter_tolerance: must be in (0, 1), got {s.diameter_tolerance}")
+    if s.recording is None:   # the recording to synthesise: its keys are study.synthetic's
+        try:
+            spec_from(cfg.system, s.synthetic).check()
+        except ValueError as exc:
+            key, sep, why = str(exc).partition(": ")
+            named = sep and key.replace(".", "").replace("_", "").isalnum()
+            raise ValueError(f"study.synthetic.{key}: {why}" if named else f"study.synthetic: {exc}") from None
 
 
 def validate(cfg) -> None:
@@ -195,6 +201,7 @@ def compute(ctx, cfg, region, seeds) -> dict:
 
 STUDY = Study(name="bench_replay", schema=BenchReplayConfig, coords=None, case_dims=(), batch_dim=None,
               variables=None, setup=setup, compute=compute, summary=summary, figures=figures.make,
-              validate=validate, shared=shared, groups=groups, prepare=prepare, fingerprint=fingerprint,
+              validate=validate, shared=shared, groups=groups, prepare=prepare, validate_keys=_validate_keys,
+              fingerprint=fingerprint,
               **study_hooks(fft_lengths),
               paper=PAPER, claims=CLAIMS, report=solvers_table)

@@ -24,7 +24,7 @@ from pipeline.reconstruct.unwrap import unwrap_phase
 from pipeline.system import validate_system
 from pipeline.claims.broadband import CLAIMS, PAPER
 from pipeline.summaries.broadband import summary
-from studies.common import FFT_HOOKS, system_of
+from studies.common import FFT_HOOKS, check_positive, system_of
 
 BANDS = ("mono", "broad")
 PARTS = ("z19", "convergence")
@@ -52,10 +52,14 @@ class BroadbandConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    if not 0 < s.wavelength_min <= s.wavelength_0 <= s.wavelength_max:
-        raise ValueError("study.wavelength_0: need 0 < wavelength_min <= wavelength_0 <= wavelength_max")
-    if s.n_wavelengths < 1 or s.n_amplitudes < 2 or s.n_screens < 1 or s.chunk < 1:
-        raise ValueError("study.n_wavelengths: n_wavelengths, n_screens, chunk >= 1 and n_amplitudes >= 2")
+    check_positive(s, "d_over_r0", "amplitude_max", "wavelength_0", "wavelength_min", "wavelength_max")
+    if not s.wavelength_min <= s.wavelength_0 <= s.wavelength_max:   # the band holds the reference wavelength
+        key = "wavelength_min" if s.wavelength_min > s.wavelength_0 else "wavelength_max"
+        raise ValueError(f"study.{key}: need wavelength_min <= wavelength_0 <= wavelength_max, got "
+                         f"{s.wavelength_min:g} <= {s.wavelength_0:g} <= {s.wavelength_max:g}")
+    for key, least in (("n_wavelengths", 1), ("n_amplitudes", 2), ("n_screens", 1), ("chunk", 1)):
+        if s[key] < least:
+            raise ValueError(f"study.{key}: must be >= {least}, got {s[key]}")
     if not 2 <= s.noll <= int(cfg.system.n_modes) + 1:
         raise ValueError(f"study.noll: must lie in [2, {int(cfg.system.n_modes) + 1}]")
     if min(s.n_iter) < 1 or min(s.record_at) < 1:

@@ -25,6 +25,13 @@ from pipeline.system import (MATRIX_CHUNKS, build_system, combine_matrix_chunks,
 SOLVER_RECONSTRUCTORS = SOLVER_NAMES
 
 
+def check_positive(s, *keys) -> None:
+    """Refuse, naming ``study.<key>``, any of ``keys`` that is not > 0 (a D/r0, an amplitude)."""
+    for key in keys:
+        if not s[key] > 0:
+            raise ValueError(f"study.{key}: must be > 0, got {s[key]!r}")
+
+
 def validate_screen_study(s) -> None:
     """Refuse impossible ``d_over_r0`` / ``n_screens`` / ``record_at`` of a screen study's config."""
     if not s.d_over_r0 or min(s.d_over_r0) <= 0 or len(set(s.d_over_r0)) != len(s.d_over_r0):
@@ -184,4 +191,4 @@ def noise_rms_of(cfg, kind: str) -> float:
 __all__ = ["FFT_HOOKS", "interaction_matrices", "matrix_spec", "system_of", "validate_screen_study",
            "linear_matrix_kind", "reconstructors", "uses_modulated", "validate_reconstructors", "with_mask",
            "SOLVER_RECONSTRUCTORS", "validate_masks", "mask_system", "mask_cfg", "MaskSystems",
-           "mask_matrices", "per_mask", "check_amplitudes", "amplitudes_of", "noise_rms_of"]
+           "mask_matrices", "check_positive", "per_mask", "check_amplitudes", "amplitudes_of", "noise_rms_of"]

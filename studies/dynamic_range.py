@@ -22,7 +22,7 @@ from pipeline.reconstruct.registry import reconstruct
 from pipeline.system import validate_system
 from pipeline.claims.dynamic_range import CLAIMS, PAPER
 from pipeline.summaries.dynamic_range import summary
-from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+from studies.common import (FFT_HOOKS, check_positive, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
@@ -46,8 +46,8 @@ class DynamicRangeConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
-    if s.rms_max <= 0 or s.rms_step <= 0:
-        raise ValueError("study.rms_step: rms_max and rms_step must be > 0")
+    check_positive(s, "d_over_r0")
+    check_positive(s, "rms_max", "rms_step")
     if s.get("levels") is not None and (not s.levels or min(s.levels) <= 0
                                          or list(s.levels) != sorted(set(s.levels))):
         raise ValueError("study.levels: needs distinct increasing input rms values > 0")

@@ -43,7 +43,7 @@ class FgsConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     validate_screen_study(cfg.study)
-    if cfg.study.camera_sampling <= 0:
+    if not cfg.study.camera_sampling > 0:
         raise ValueError("study.camera_sampling: must be > 0")
 
 

@@ -52,7 +52,7 @@ def validate(cfg) -> None:
         raise ValueError(f"study.modes: Noll indices must lie in [2, {n_modes + 1}] (system.n_modes = {n_modes})")
     if s.iteration_mode not in s.modes:
         raise ValueError(f"study.iteration_mode: {s.iteration_mode} is not in study.modes")
-    if s.amplitude_max <= 0 or s.n_amplitudes < 2:
+    if not s.amplitude_max > 0 or s.n_amplitudes < 2:
         raise ValueError("study.amplitude_max: must be > 0, with study.n_amplitudes >= 2")
     if s.gs_iterations < 1 or not s.n_iter or min(s.n_iter) < 1:
         raise ValueError("study.gs_iterations: GS iterations must be >= 1 (also study.n_iter)")

@@ -25,7 +25,7 @@ from pipeline.claims.photon_noise import CLAIMS, PAPER
 from pipeline.summaries.photon_noise import summary
 
 CASES = ("flat", "turbulent")
-from studies.common import (FFT_HOOKS, interaction_matrices, reconstructors, system_of, uses_modulated,
+from studies.common import (FFT_HOOKS, check_positive, interaction_matrices, reconstructors, system_of, uses_modulated,
                             validate_reconstructors)
 
 #: Every reconstructor, in the coordinate's order; a run has those its mask has (``study.reconstructors``).
@@ -49,11 +49,12 @@ class PhotonNoiseConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
+    check_positive(s, "d_over_r0")
     if not s.photons or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
         raise ValueError("study.photons: needs distinct increasing photon counts > 0")
     if s.n_realizations < 2:
         raise ValueError(f"study.n_realizations: needs >= 2 draws for a variance, got {s.n_realizations}")
-    if s.turbulent_rms <= 0 or s.gs_iterations < 1:
+    if not s.turbulent_rms > 0 or s.gs_iterations < 1:
         raise ValueError("study.turbulent_rms: must be > 0 (and study.gs_iterations >= 1)")
     validate_reconstructors(cfg, RECONSTRUCTORS)
 

@@ -27,7 +27,7 @@ from pipeline.system import has_reconstructor, validate_system
 from pipeline.claims.sensors import PAPER
 from pipeline.figures.sensors import Z19, report_table
 from pipeline.summaries.sensors import summary
-from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, mask_matrices, validate_masks
+from studies.common import FFT_HOOKS, SOLVER_RECONSTRUCTORS, MaskSystems, check_positive, mask_matrices, validate_masks
 
 RECONSTRUCTORS = ("linear", "analytic", "gs", "gs_unwrap")
 
@@ -54,6 +54,7 @@ class SensorsConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
+    check_positive(s, "d_over_r0")
     validate_masks(cfg)
     # each on the masks that have it: refused only where none of study.masks has it
     check_names(s.reconstructors, None, "study.reconstructors", allowed=RECONSTRUCTORS + SOLVER_RECONSTRUCTORS)

@@ -32,8 +32,8 @@ from pipeline.claims.solvers import PAPER
 from pipeline.figures.solvers import report_table
 from pipeline.reconstruct.solvers.certificate import CERTIFICATE_DESCRIPTION, STAGNATED_DESCRIPTION
 from pipeline.summaries.solvers import summary
-from studies.common import (FFT_HOOKS, MaskSystems, amplitudes_of, check_amplitudes, mask_matrices, noise_rms_of,
-                            per_mask, validate_masks)
+from studies.common import (FFT_HOOKS, MaskSystems, amplitudes_of, check_amplitudes, check_positive, mask_matrices,
+                            noise_rms_of, per_mask, validate_masks)
 
 
 @dataclass
@@ -64,6 +64,7 @@ class SolversConfig(StudyConfig):
 def validate(cfg) -> None:
     validate_system(cfg.system)
     s = cfg.study
+    check_positive(s, "d_over_r0")
     validate_masks(cfg)
     if not s.solvers or len(set(s.solvers)) != len(s.solvers):
         raise ValueError("study.solvers: needs distinct solvers")

@@ -62,7 +62,7 @@ def validate(cfg) -> None:
         raise ValueError("study.batches: needs batch sizes >= 1")
     if s.pupil_px < 8:
         raise ValueError(f"study.pupil_px: must be >= 8, got {s.pupil_px}")
-    if s.throughput_seconds <= 0:
+    if not s.throughput_seconds > 0:
         raise ValueError("study.throughput_seconds: must be > 0")
 
 

@@ -129,6 +129,11 @@ class BenchSpec:
         for key in ("n_screens", "pupil_px", "oversample"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key}: must be >= 1, got {getattr(self, key)}")
+        if self.focal_screens < 0:
+            raise ValueError(f"focal_screens: must be >= 0, got {self.focal_screens}")
+        if not self.focal_camera_set >= 0:
+            raise ValueError(f"focal_camera_set: must be a D/r0 >= 0 (0: no PSF-camera set), got "
+                             f"{self.focal_camera_set}")
         if not self.photons > 0:
             raise ValueError(f"photons: must be > 0, got {self.photons}")
         if self.n_modes > np.pi * self.pupil_px**2 / 8:

@@ -98,6 +98,21 @@ def _plain(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg, resolve=True)
 
 
+def preflight(cfg: DictConfig, study) -> None:
+    """Every check of ``cfg`` that needs no input and writes nothing: the seed, the batch size, the executor and
+    the study's own (``validate``, or ``validate_keys`` where a ``prepare`` makes the inputs first).
+
+    Raises ``ValueError`` (or the executor's error) naming the key; :func:`run` makes these checks first.
+    """
+    check_seed(cfg.seed)
+    if int(cfg.study.batch_size) < 1:
+        raise ValueError(f"study.batch_size: must be >= 1, got {cfg.study.batch_size}")
+    executor.check(cfg.executor)
+    check = study.validate_keys if study.prepare is not None else study.validate
+    if check is not None:
+        check(cfg)
+
+
 def check_seed(seed) -> None:
     """Refuse a ``seed`` NumPy's ``SeedSequence`` cannot take (before anything is built or written)."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -305,7 +320,6 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
     """
     if cfg.study.name != study.name:
         raise ValueError(f"study: the config is study {cfg.study.name!r}'s, the study {study.name!r}")
-    check_seed(cfg.seed)
     out = Path(cfg.results_dir)
     path = out / "data.zarr"
     if cfg.figures_only:
@@ -317,14 +331,12 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
         return out
 
     executor.reset_own_peak_rss()   # the store records this run's peak, not that of earlier studies in this process
+    preflight(cfg, study)
     if study.prepare is not None:
         cfg = study.prepare(cfg)
-    if study.validate is not None:
-        study.validate(cfg)
+        if study.validate is not None:
+            study.validate(cfg)
     batch_size = int(cfg.study.batch_size)
-    if batch_size < 1:
-        raise ValueError(f"study.batch_size: must be >= 1, got {cfg.study.batch_size}")
-    executor.check(cfg.executor)
     layout = study.layout(cfg)
     _check_draws(study, layout)
     payload = computation_payload(cfg, study)

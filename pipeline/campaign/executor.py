@@ -86,7 +86,7 @@ def check(ex) -> None:
         slurm.check(ex)
     else:
         raise ValueError(f"executor.name: unknown executor {ex.name!r} (local | distributed | slurm)")
-    if float(ex.connect_timeout) <= 0:
+    if not float(ex.connect_timeout) > 0:   # NaN too
         raise ValueError(f"executor.connect_timeout: must be > 0 s, got {ex.connect_timeout}")
 
 

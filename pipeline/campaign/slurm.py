@@ -75,7 +75,7 @@ def check_config(ex) -> None:
         raise ValueError(f"executor.memory: {ex.memory!r} is not a size like '4GiB' (per job)") from None
     if not _WALLTIME.match(str(ex.walltime)):
         raise ValueError(f"executor.walltime: {ex.walltime!r} is not a Slurm time (HH:MM:SS or D-HH:MM:SS)")
-    if float(ex.death_timeout) <= 0:
+    if not float(ex.death_timeout) > 0:   # NaN too
         raise ValueError(f"executor.death_timeout: must be > 0 s, got {ex.death_timeout}")
     bad = [d for d in ex.job_extra_directives if not str(d).startswith("-")]
     if bad:

@@ -164,6 +164,9 @@ class Study:
     prepare : callable(cfg) -> cfg, optional
         Run in the driver before anything else (not with ``figures_only``):
         resolve the study's inputs (e.g. an input file, or one made for the run).
+    validate_keys : callable(cfg) -> None, optional
+        With ``prepare``: the checks that need no input, run before it (``validate`` then runs after it,
+        on the inputs); a study without ``prepare`` has all its checks in ``validate``.
     plan : callable(cfg, stored_attrs) -> dict, optional
         Run in the driver once the executor is connected, before any batch:
         settle what may differ between machines but must not differ within a
@@ -211,6 +214,7 @@ class Study:
     shared: Callable | None = None
     groups: Callable | None = None
     prepare: Callable | None = None
+    validate_keys: Callable | None = None
     fingerprint: Callable | None = None
     plan: Callable | None = None
     unhashed: tuple = ()

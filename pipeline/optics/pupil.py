@@ -158,8 +158,9 @@ class PupilSpec:
     rim_px: float = 2.0                  # width of the bright rim, px
 
     def check(self):
-        if self.segments_across < 0 or self.missing_segments < 0 or self.vanes < 0:
-            raise ValueError("pupil: segments_across, missing_segments and vanes must be >= 0")
+        for key in ("segments_across", "missing_segments", "vanes"):
+            if getattr(self, key) < 0:
+                raise ValueError(f"pupil.{key}: must be >= 0, got {getattr(self, key)}")
         if self.missing_segments and self.segments_across < 2:
             raise ValueError(f"pupil.missing_segments: {self.missing_segments} needs a segmented pupil "
                              f"(segments_across >= 2, got {self.segments_across})")
@@ -168,9 +169,9 @@ class PupilSpec:
         if not 0 <= self.gradient < 1:
             raise ValueError(f"pupil.gradient: must be in [0, 1), got {self.gradient}")
         for key in ("gap_px", "vane_width_px", "rim_px"):
-            if getattr(self, key) < 0:
+            if not getattr(self, key) >= 0:   # NaN too
                 raise ValueError(f"pupil.{key}: must be >= 0, got {getattr(self, key)}")
-        if self.rim < -1:
+        if not self.rim >= -1:
             raise ValueError(f"pupil.rim: must be >= -1, got {self.rim}")
 
 
