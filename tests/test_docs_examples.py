@@ -37,3 +37,16 @@ def test_first_example_runs(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     assert "D_over_r0" in res.stdout, res.stdout[-2000:]     # the printed variable, indexed by D/r0
     assert list(tmp_path.glob("*/convergence/data.zarr")), "the store was written where the example said"
+
+
+def test_the_hcipy_example_runs(tmp_path):
+    """docs/python-api.md's HCIpy bridge, as written: HCIpy's frame reconstructed and certified, not flagged."""
+    text = PAGE.read_text(encoding="utf-8")
+    code = first_python_block(text[text.index("## Your HCIpy pyramid"):])
+    assert "from_hcipy(" in code and len([ln for ln in code.splitlines() if ln.strip()]) <= 14
+    script = tmp_path / "hcipy_example.py"
+    script.write_text(code, encoding="utf-8")
+    res = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    score, flagged = res.stdout.split("] [")
+    assert 0.5 < float(score.strip("[] \n")) < 1.5 and flagged.strip("[] \n") == "False", res.stdout

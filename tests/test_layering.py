@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Modules of the numerical core (a package name covers its submodules).
 CORE = ("pipeline.optics", "pipeline.reconstruct", "pipeline.basis", "pipeline.bench", "pipeline.control",
         "pipeline.atmosphere", "pipeline.noise", "pipeline.fft", "pipeline.kernels", "pipeline.system",
-        "pipeline.timers", "pipeline.hcipy_import", "pipeline.rounding")
+        "pipeline.timers", "pipeline.hcipy_import", "pipeline.rounding", "pipeline.interop")
 CAMPAIGN = ("pipeline.campaign",)
 READERS = ("pipeline.figures", "pipeline.report", "pipeline.claims")
 #: A study's summary.json from its stored Dataset: it may use the core's pure functions on stored numbers.
