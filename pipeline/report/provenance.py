@@ -133,14 +133,18 @@ def reductions(folder: Path, study: str) -> list[str]:
     paper = paper_study_config(study)
     if paper is None:
         return ["no paper scale for this study"]
+    return _differences(ours, paper, "")
+
+
+def _differences(ours: dict, paper: dict, prefix: str) -> list[str]:
+    """``key: ours (paper theirs)`` for every leaf that differs, nested keys dotted (never a dict's repr)."""
     out = []
     for key in sorted(set(ours) | set(paper)):
         if key in _NOT_STATISTICS or ours.get(key) == paper.get(key):
             continue
         a, b = ours.get(key), paper.get(key)
         if isinstance(a, dict) or isinstance(b, dict):
-            sub = [k for k in sorted(set(a or {}) | set(b or {})) if (a or {}).get(k) != (b or {}).get(k)]
-            out += [f"{key}.{k}: {_describe((a or {}).get(k))} (paper {_describe((b or {}).get(k))})" for k in sub]
+            out += _differences(a if isinstance(a, dict) else {}, b if isinstance(b, dict) else {}, f"{prefix}{key}.")
         else:
-            out.append(f"{key}: {_describe(a)} (paper {_describe(b)})")
+            out.append(f"{prefix}{key}: {_describe(a)} (paper {_describe(b)})")
     return out
