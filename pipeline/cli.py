@@ -336,10 +336,10 @@ def _command(name: str, argv: list[str]) -> None:
 
 
 def _reconstruct(args: dict) -> None:
-    """``reconstruct``: a FITS cube of frames through a recording's or a system's model (:mod:`pipeline.frame_cube`)."""
+    """``reconstruct``: a FITS cube of frames through a recording's or a system's model (:mod:`pipeline.commands.reconstruct`)."""
     import xarray as xr   # before logging is configured: pandas' import logs a line at INFO
 
-    from pipeline.frame_cube import reconstruct, summary
+    from pipeline.commands.reconstruct import reconstruct, summary
 
     logging.basicConfig(level=logging.INFO, format="[%(asctime)s][%(name)s][%(levelname)s] - %(message)s")
     try:

@@ -30,7 +30,8 @@ THIRD_PARTY_OFF_CORE = ("hydra", "omegaconf", "dask", "distributed", "xarray", "
 
 #: (layer, imports it must not make, why)
 RULES = [
-    (CORE, CAMPAIGN + ("studies", "pipeline.report", "pipeline.figures", "pipeline.cli", "pipeline.config")
+    (CORE, CAMPAIGN + ("studies", "pipeline.report", "pipeline.figures", "pipeline.cli", "pipeline.config",
+                       "pipeline.commands")
      + THIRD_PARTY_OFF_CORE,
      "the core is arrays in, arrays out"),
     (CAMPAIGN, ("studies",) + CORE, "the engine is generic: it knows no study and no physics"),

@@ -94,10 +94,10 @@ def system_config(name: str):
     from pipeline.config import SystemConfig
     from pipeline.system import validate_system
 
-    path = Path(name) if name.endswith((".yaml", ".yml")) else Path(__file__).parents[1] / "conf" / "system" / \
+    path = Path(name) if name.endswith((".yaml", ".yml")) else Path(__file__).parents[2] / "conf" / "system" / \
         f"{name}.yaml"
     if not path.is_file():
-        shipped = sorted(p.stem for p in (Path(__file__).parents[1] / "conf" / "system").glob("*.yaml"))
+        shipped = sorted(p.stem for p in (Path(__file__).parents[2] / "conf" / "system").glob("*.yaml"))
         raise ValueError(f"system: {name}: no such system (shipped: {', '.join(shipped)}; or a PATH.yaml)")
     try:
         own = OmegaConf.load(path)

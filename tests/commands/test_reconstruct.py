@@ -15,7 +15,7 @@ from astropy.io import fits
 from omegaconf import OmegaConf
 
 from pipeline.campaign import store
-from pipeline.frame_cube import reconstruct, system_config
+from pipeline.commands.reconstruct import reconstruct, system_config
 from pipeline.reconstruct.metrics import relative_error
 from pipeline.system import build_system
 from tests.campaign.conftest import run_cli
