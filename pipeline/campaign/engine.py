@@ -30,6 +30,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from pipeline.campaign import executor, store
+from pipeline.campaign.stamps import config_differences
 from pipeline.campaign.cache import DiskCache, worker_context
 from pipeline.campaign.lock import ResultsLock
 from pipeline.campaign.study import GROUP, Seeds
@@ -119,16 +120,10 @@ def check_seed(seed) -> None:
         raise ValueError(f"seed: must be an integer >= 0 (the root of every random draw), got {seed!r}")
 
 
-def differing_keys(stored: dict, current: dict, prefix: str = "") -> list[str]:
-    """The dotted keys whose values differ between two plain configs (a key only one of them has included)."""
-    out = []
-    for key in sorted(set(stored) | set(current), key=str):
-        a, b, name = stored.get(key, "<absent>"), current.get(key, "<absent>"), f"{prefix}{key}"
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += differing_keys(a, b, name + ".")
-        elif a != b:
-            out.append(f"{name}: {a!r} there, {b!r} here")
-    return out
+def differing_keys(stored: dict, current: dict) -> list[str]:
+    """``key: value there, value here`` for each dotted key whose value differs between two plain configs (a key
+    only one of them has included)."""
+    return [f"{k}: {a!r} there, {b!r} here" for k, a, b in config_differences(stored, current, missing="<absent>")]
 
 
 def computation_payload(cfg: DictConfig, study=None) -> dict:
@@ -359,7 +354,7 @@ def run(cfg: DictConfig, study, client=None, cluster=None) -> Path:
             try:
                 planned = _plan(study, cfg, path) if todo else {}
                 if not path.exists():
-                    _create(study, cfg, out, path, layout, digest, batch_size, planned)
+                    _create(study, cfg, out, path, layout, digest, batch_size, planned, payload)
                 fresh = []                                          # from here on the folder is the store's
                 with _RunLog(out):
                     if todo:
@@ -408,7 +403,8 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
     except Exception as exc:  # noqa: BLE001 -- an unreadable store is refused, not overwritten
         raise _unreadable(path, exc) from None
     if attrs.get("config_hash") != digest:
-        raise CampaignError(f"results_dir: {path} holds a different configuration ({_what_differs(attrs, payload)}); "
+        why = _what_differs(attrs, payload, digest)
+        raise CampaignError(f"results_dir: {path} holds a different configuration ({why}); "
                             "use another results_dir or delete it")
     _checked_store(path, layout, batch_size, repair)
     store.unconsolidate(path)   # sound and ours: it is about to change (a refused store is left as it was)
@@ -422,26 +418,25 @@ def _resumable(path: Path, digest: str, layout: dict, todo: list, batch_size: in
     return todo
 
 
-def _what_differs(attrs: dict, payload: dict) -> str:
+def _what_differs(attrs: dict, payload: dict, digest: str) -> str:
     """The keys that make a store another configuration's, as far as its recorded payload tells."""
     try:
-        stored = json.loads(attrs["computation"])
+        keys = differing_keys(json.loads(attrs["computation"]), json.loads(json.dumps(payload, default=str)))
     except (KeyError, TypeError, ValueError):   # a store written before the payload was recorded
-        return f"hash {attrs.get('config_hash')} != {store.config_hash(payload)}"
-    keys = differing_keys(stored, json.loads(json.dumps(payload, default=str)))
+        keys = []
     if not keys:
-        return f"hash {attrs.get('config_hash')} != {store.config_hash(payload)}"
+        return f"hash {attrs.get('config_hash')} != {digest}"
     more = f"; and {len(keys) - 3} more" if len(keys) > 3 else ""
     return "; ".join(keys[:3]) + more
 
 
 def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_size: int,
-            planned: dict) -> None:
+            planned: dict, payload: dict) -> None:
     """Write the empty store under a temporary name, then rename it: a store exists whole or not at all."""
     attrs = store.provenance(OmegaConf.to_yaml(cfg, resolve=True))
     # the payload itself too: a rerun of another configuration is told which keys differ
     attrs.update(study=study.name, config_hash=digest, scale=cfg.scale.name, **dict(study.attrs),
-                 computation=json.dumps(computation_payload(cfg, study), sort_keys=True, default=str))
+                 computation=json.dumps(payload, sort_keys=True, default=str))
     attrs.update(planned)
     tmp = out / "data.zarr.tmp"
     shutil.rmtree(tmp, ignore_errors=True)

@@ -15,6 +15,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.campaign import store
+from pipeline.campaign.stamps import config_differences
 
 #: Study keys that change how work is cut, not the statistics.
 #: Study keys that set no statistic: labels, batching, and input files (a recording's path is its run's own).
@@ -133,18 +134,6 @@ def reductions(folder: Path, study: str) -> list[str]:
     paper = paper_study_config(study)
     if paper is None:
         return ["no paper scale for this study"]
-    return _differences(ours, paper, "")
-
-
-def _differences(ours: dict, paper: dict, prefix: str) -> list[str]:
-    """``key: ours (paper theirs)`` for every leaf that differs, nested keys dotted (never a dict's repr)."""
-    out = []
-    for key in sorted(set(ours) | set(paper)):
-        if key in _NOT_STATISTICS or ours.get(key) == paper.get(key):
-            continue
-        a, b = ours.get(key), paper.get(key)
-        if isinstance(a, dict) or isinstance(b, dict):
-            out += _differences(a if isinstance(a, dict) else {}, b if isinstance(b, dict) else {}, f"{prefix}{key}.")
-        else:
-            out.append(f"{prefix}{key}: {_describe(a)} (paper {_describe(b)})")
-    return out
+    # nested keys dotted, never a dict's repr
+    return [f"{k}: {_describe(a)} (paper {_describe(b)})"
+            for k, a, b in config_differences(ours, paper, skip=_NOT_STATISTICS)]
