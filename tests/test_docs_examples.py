@@ -1,4 +1,4 @@
-"""The first example of docs/python-api.md runs as written, so that the page cannot rot.
+"""docs/python-api.md's examples run as written, so that the page cannot rot.
 
 The example (a smoke-scale study run from Python, then its store opened with xarray) is taken from the page
 itself, written to a file in a temporary folder and run there in a fresh interpreter, as a reader would run it.
@@ -39,14 +39,22 @@ def test_first_example_runs(tmp_path):
     assert list(tmp_path.glob("*/convergence/data.zarr")), "the store was written where the example said"
 
 
-def test_the_hcipy_example_runs(tmp_path):
-    """docs/python-api.md's HCIpy bridge, as written: HCIpy's frame reconstructed and certified, not flagged."""
+@pytest.mark.parametrize("heading, call, module", [
+    ("## Your HCIpy pyramid", "from_hcipy(", "hcipy"),
+    ("## Your HCIpy Zernike WFS", "from_hcipy(", "hcipy"),
+    ("## Your OOPAO pyramid", "from_oopao(", "OOPAO"),
+])
+def test_the_simulator_examples_run(tmp_path, heading, call, module):
+    """docs/python-api.md's bridges, as written, in at most 10 lines besides the imports: the simulator's frame
+    reconstructed and certified, not flagged."""
+    pytest.importorskip(module)
     text = PAGE.read_text(encoding="utf-8")
-    code = first_python_block(text[text.index("## Your HCIpy pyramid"):])
-    assert "from_hcipy(" in code and len([ln for ln in code.splitlines() if ln.strip()]) <= 14
-    script = tmp_path / "hcipy_example.py"
+    code = first_python_block(text[text.index(heading):])
+    body = [ln for ln in code.splitlines() if ln.strip() and not ln.startswith(("import ", "from ", " "))]
+    assert call in code and len(body) <= 10, body
+    script = tmp_path / "example.py"
     script.write_text(code, encoding="utf-8")
     res = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
-    score, flagged = res.stdout.split("] [")
-    assert 0.5 < float(score.strip("[] \n")) < 1.5 and flagged.strip("[] \n") == "False", res.stdout
+    score, flagged = res.stdout.strip().splitlines()[-1].split("] [")
+    assert 0.5 < float(score.strip("[] \n")) < 1.5 and flagged.strip("[] \n") == "False", res.stdout[-2000:]

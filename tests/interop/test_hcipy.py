@@ -113,3 +113,46 @@ def test_what_cannot_be_mapped_is_refused_in_one_line(make, needle):
 def test_frames_of_another_shape_are_refused(fine_hcipy):
     with pytest.raises(ValueError, match="frames: expected frames of 160 x 160 px"):
         fine_hcipy[2].measurement(np.ones((2, 100, 100)))
+
+
+def _zwfs(n=64, wavelength=1.0, reference=1.0):
+    grid = hcipy.make_pupil_grid(n, 1.0)
+    aperture = hcipy.evaluate_supersampled(hcipy.make_circular_aperture(1.0), grid, 4)
+    optics = hcipy.ZernikeWavefrontSensorOptics(grid, phase_step=np.pi / 2, phase_dot_diameter=1.06, num_pix=128,
+                                                pupil_diameter=1.0, reference_wavelength=reference)
+    return optics, aperture
+
+
+def test_the_zernike_wfs_geometry_is_read_from_the_object():
+    optics, aperture = _zwfs(reference=1.0)
+    b = from_hcipy(optics, aperture, n_modes=30, wavelength=1.25)
+    assert b.model.mask.theta == pytest.approx(np.pi / 2) and b.model.mask.diameter == pytest.approx(1.06 / 1.25)
+    assert b.model.n_pupil == 64 and b.frame_shape == (64, 64) and b.model.q == pytest.approx(8.0)
+
+
+@pytest.mark.parametrize("rms, bound", [(0.05, 0.03), (0.3, 0.02)])
+def test_hcipys_zernike_wfs_frames_reconstruct(rms, bound):
+    """HCIpy's own ZWFS frames (its dot 128 samples across by MFT): the model at q = 8 with the area-weighted
+    rim, interior eps measured 0.014-0.017 at 0.05 rad rms, 0.007-0.009 at 0.3 rad (GS, 200 equivalents)."""
+    optics, aperture = _zwfs()
+    b = from_hcipy(optics, aperture, n_modes=30, wavelength=1.0)
+    assert b.floor < 0.02
+    amp = np.asarray(aperture).reshape(64, 64)
+    frames, screens = [], []
+    for s in range(2):
+        ph = von_karman_screen(64, 8.0, 3.0, np.random.SeedSequence([7, s]), pupil=amp > 0)
+        ph *= rms / np.std(ph[amp > 0])
+        wf = hcipy.Wavefront(hcipy.Field((amp * np.exp(1j * ph)).ravel(), optics.input_grid), 1.0)
+        frames.append(np.asarray(optics.forward(wf).power))
+        screens.append(ph)
+    sol = b.solve(np.array(frames), "gs", 200)
+    eps = relative_error(sol.phase[0], b.to_model_grid(np.array(screens), amp), erode(b.model.pupil, 3).astype(float))
+    assert np.all(eps < bound), eps
+    assert np.all(sol.certificate.score[0] < 1.5)
+
+
+def test_a_zernike_wfs_needs_its_wavelength():
+    optics, aperture = _zwfs()
+    with pytest.raises(ValueError, match="keeps no wavelength: pass wavelength=") as exc:
+        from_hcipy(optics, aperture)
+    assert "\n" not in str(exc.value)
