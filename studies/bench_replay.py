@@ -143,7 +143,8 @@ def groups(cfg) -> dict:
     cal_axis = np.arange(n_cal) - (n_cal - 1) / 2
     detector = {"row": np.arange(rows), "col": np.arange(cols)}
     coords = {**kind.calibration_coords(rec), "axis": np.asarray(["x", "y"]), "y": cal_axis, "x": cal_axis, **detector}
-    out = {CALIBRATION_GROUP: Group(coords=coords, case_dims=(), batch_dim=None,
+    pixels = {a: {"units": "px", "description": f"calibration grid position ({a}) from its centre"} for a in "xy"}
+    out = {CALIBRATION_GROUP: Group(coords=coords, case_dims=(), batch_dim=None, coord_attrs=pixels,
                                     variables=_variables({**stored.CALIBRATION, **kind.calibration_variables()}))}
     its = np.asarray(_iterations(cfg))
     for ms in rec.sets:

@@ -41,7 +41,7 @@ class BroadbandConfig(StudyConfig):
     amplitude_max: float = 2.0         # largest linearity amplitude, rad rms at wavelength_0
     n_amplitudes: int = 21             # linearity amplitudes, from -amplitude_max to +amplitude_max
     n_iter: List[int] = field(default_factory=lambda: [1, 25, 200])   # GS iterations of the linearity part
-    d_over_r0: float = 4.0             # D/r0 of the convergence part's screens
+    d_over_r0: float = 4.0             # D/r0 of the convergence part's screens, r0 at wavelength_0
     n_screens: int = 4                 # screens of the convergence part
     # GS iterations at which the convergence part's errors are recorded
     record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 50, 100, 200, 500, 1000])

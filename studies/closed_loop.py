@@ -63,7 +63,7 @@ WARM_STARTS = ("predicted", "detector")
 @dataclass
 class ClosedLoopConfig(StudyConfig):
     name: str = "closed_loop"
-    d_over_r0: float = 32.0           # D/r0 of the static screen
+    d_over_r0: float = 32.0           # D/r0 of the static screen, r0 at system.wavelength
     n_screens: int = 2                # screens, each closed on by every controller
     n_steps: int = 50                 # loop steps, frames
     report_step: int = 12             # the step the summary reports (the paper's 12 steps)
@@ -78,11 +78,13 @@ class ClosedLoopConfig(StudyConfig):
     target_rms: float = 0.5           # rad: GS iterations spent to reach this residual are summarised
     push_pull: float = 0.05           # actuator push-pull of the linear interaction matrix, rad
     linear_im_on: str = "simulator"   # simulator (as on a bench) | model (registered DM, reconstruction model)
-    im_photons: Optional[float] = None   # photons per interaction-matrix frame; None: a noise-free matrix
+    # photons per frame of the interaction matrix (the detector's total); None: noise-free
+    im_photons: Optional[float] = None
     im_frames: int = 1                # frames averaged per push and per pull (and for the reference)
     camera_sampling: float = 2.3      # focal camera, times Nyquist (SEAL: 2.3)
     camera_px: int = 128              # focal camera, pixels across
-    photons: Optional[float] = None   # photons per loop frame (Poisson); None: noise-free, as the paper's high SNR
+    # photons per frame of the loop (the detector's total; Poisson); None: noise-free, as the paper's high SNR
+    photons: Optional[float] = None
     dm: DMConfig = field(default_factory=DMConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)

@@ -71,7 +71,8 @@ class GSLoopConfig:
 @dataclass
 class ClosedLoopDynamicConfig(StudyConfig):
     name: str = "closed_loop_dynamic"
-    d_over_r0: List[float] = field(default_factory=lambda: [16.0, 32.0])   # D/r0 of the moving layer
+    # D/r0 of the moving layer, r0 at system.wavelength
+    d_over_r0: List[float] = field(default_factory=lambda: [16.0, 32.0])
     n_steps: int = 200                # loop steps, frames
     settle_steps: int = 50            # frames left out of the long exposure (bootstrap and settling)
     gain: float = 0.5                 # integrator gain
@@ -82,11 +83,12 @@ class ClosedLoopDynamicConfig(StudyConfig):
     telescope: TelescopeConfig = field(default_factory=TelescopeConfig)
     push_pull: float = 0.05           # actuator push-pull of the linear interaction matrix, rad
     linear_im_on: str = "simulator"   # simulator (as on a bench) | model (registered DM, reconstruction model)
-    im_photons: Optional[float] = None   # photons per interaction-matrix frame; None: a noise-free matrix
+    # photons per frame of the interaction matrix (the detector's total); None: noise-free
+    im_photons: Optional[float] = None
     im_frames: int = 1                # frames averaged per push and per pull (and for the reference)
     camera_sampling: float = 2.3      # focal camera, times Nyquist (SEAL: 2.3)
     camera_px: int = 128              # focal camera, pixels across
-    photons: Optional[float] = None   # photons per loop frame (Poisson); None: noise-free
+    photons: Optional[float] = None   # photons per frame of the loop (the detector's total; Poisson); None: noise-free
     dm: DMConfig = field(default_factory=DMConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     controller: ControllerConfig = field(default_factory=_frame_controller)

@@ -30,7 +30,8 @@ from studies.common import FFT_HOOKS, interaction_matrices, system_of, validate_
 @dataclass
 class ConvergenceConfig(StudyConfig):
     name: str = "convergence"
-    d_over_r0: List[float] = field(default_factory=lambda: [1.0, 4.0, 8.0, 32.0])   # D/r0 of the screens
+    # D/r0 of the screens, r0 at system.wavelength
+    d_over_r0: List[float] = field(default_factory=lambda: [1.0, 4.0, 8.0, 32.0])
     n_screens: int = 2                # von Karman screens per D/r0
     # GS iterations at which phases and errors are recorded (one GS run)
     record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 50, 100, 200, 500, 1000])

@@ -36,7 +36,7 @@ class DynamicRangeConfig(StudyConfig):
     rms_step: float = 0.1           # spacing of the input levels from rms_step to rms_max, rad rms
     levels: Optional[List[float]] = None   # explicit input rms levels (rad), instead of rms_step ... rms_max
     n_screens: int = 100            # screens per input level
-    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    d_over_r0: float = 8.0          # the screens' D/r0, r0 at system.wavelength: sets only their shape (rescaled)
     project_screens: bool = True    # project them on the modal basis (the linear reconstructors' space)
     # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs_unwrap_25/200)
     reconstructors: Optional[List[str]] = None

@@ -31,7 +31,7 @@ METHODS = ("gs", "fgs")
 @dataclass
 class FgsConfig(StudyConfig):
     name: str = "fgs"
-    d_over_r0: List[float] = field(default_factory=lambda: [32.0])   # D/r0 of the screens
+    d_over_r0: List[float] = field(default_factory=lambda: [32.0])   # D/r0 of the screens, r0 at system.wavelength
     n_screens: int = 2                # von Karman screens per D/r0
     # GS and f-GS iterations at which errors are recorded (one run each)
     record_at: List[int] = field(default_factory=lambda: [1, 2, 5, 10, 25, 100, 200, 1000])

@@ -35,11 +35,11 @@ RECONSTRUCTORS = ("linear", "modulated", "analytic", "gs", "gs_unwrap")
 @dataclass
 class PhotonNoiseConfig(StudyConfig):
     name: str = "photon_noise"
-    # total photon counts of a frame (Poisson noise), increasing
+    # photons per frame (the detector's total; Poisson noise), increasing
     photons: List[float] = field(default_factory=lambda: [1e2, 1e3, 8e3, 1e5, 1e6, 1e7, 1e8, 1e9])
     n_realizations: int = 200         # noise draws per photon count (>= 2: a variance)
     turbulent_rms: float = 0.75       # the turbulent case's screen, rad rms
-    d_over_r0: float = 8.0            # shape of the turbulent screen (it is rescaled)
+    d_over_r0: float = 8.0            # the screen's D/r0, r0 at system.wavelength: sets only its shape (rescaled)
     gs_iterations: int = 25           # GS iterations of the gs and gs_unwrap reconstructions
     # null: every reconstructor of RECONSTRUCTORS the mask has (pyramid: linear, modulated, gs, gs_unwrap)
     reconstructors: Optional[List[str]] = None

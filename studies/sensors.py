@@ -43,10 +43,11 @@ class SensorsConfig(StudyConfig):
         s * a for s in (-1, 1) for a in (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75,
                                          2.0, 2.5, 3.0)))
     n_screens: int = 10             # screens per amplitude
-    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    d_over_r0: float = 8.0          # the screens' D/r0, r0 at system.wavelength: sets only their shape (rescaled)
     project_screens: bool = True    # project them on the modal basis (the linear reconstructor's space)
     gs_iterations: int = 25         # the paper's headline GS (its 3x range is at 25 iterations)
-    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6])   # photons per frame of the noise part
+    # photons per frame (the detector's total) of the noise part
+    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6])
     noise_draws: int = 20           # photon-noise realisations per flux
     batch_size: int = 4
 

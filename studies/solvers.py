@@ -49,9 +49,10 @@ class SolversConfig(StudyConfig):
     mask_amplitudes: Dict[str, List[float]] = field(
         default_factory=lambda: {"zernike": [0.05, 0.1, 0.2, 0.3, 0.4, 0.5]})
     n_screens: int = 20             # screens per amplitude
-    d_over_r0: float = 8.0          # sets only the screens' shape: they are rescaled
+    d_over_r0: float = 8.0          # the screens' D/r0, r0 at system.wavelength: sets only their shape (rescaled)
     project_screens: bool = True    # project them on the modal basis (the linear reconstructor's space)
-    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])   # photons per frame, noise part
+    # photons per frame (the detector's total), noise part
+    photons: List[float] = field(default_factory=lambda: [1.0e4, 1.0e6, 1.0e8])
     noise_draws: int = 20           # photon-noise realisations per flux
     noise_rms: float = 0.75         # rad rms of the noise part's screen (the paper's turbulent case)
     # per mask kind, its own noise_rms, rad rms (the ZWFS's: within its range)

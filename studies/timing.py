@@ -141,4 +141,5 @@ STUDY = Study(name="timing", schema=TimingConfig, coords=coords, case_dims=("run
               variables=variables, setup=setup, compute=compute, summary=summary, figures=figures.make,
               validate=validate,
               attrs={"cpu": cpu_model(), "cores": os.cpu_count(), "gs_kernels": gs_kernels.kernels().name},
+              coord_attrs={"mode": {"description": "how the two cores are used (throughput)"}},
               paper=PAPER, claims=CLAIMS, **study_hooks(fft_lengths))

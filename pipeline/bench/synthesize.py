@@ -89,7 +89,7 @@ class BenchSpec:
     face_error: float = 0.015            # face slopes off by up to this fraction, each component
     psf_offset: float = 0.1              # lambda/D, PSF off the apex
     pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, vanes, obstruction, ...
-    photons: float = 1e9                 # photo-electrons per frame
+    photons: float = 1e9                 # photo-electrons per frame (the detector's total)
     read_noise: float = 2.0              # electrons rms
     bias: float = 100.0                  # dark level, ADU (1 ADU per electron)
     n_modes: int = 500                   # screens are projected on Noll 2 .. n_modes + 1
@@ -325,13 +325,13 @@ class SyntheticConfig:
     detector_px: Optional[int] = None
     n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
     focal_screens: int = 2             # screens of the set with PSF-camera frames
-    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # one turbulence set each
+    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # D/r0 of each turbulence set, r0 at system.wavelength
     screen_rms: List[float] = field(default_factory=list)   # also sets of D/r0 = 8 screens at these rms, rad
     focal_camera_set: float = 32.0     # D/r0 of the set that also has PSF-camera frames (0: none)
     # Z19 coefficients of the linearity set, rad rms
     z_amplitudes: List[float] = field(default_factory=lambda: np.round(np.linspace(-2, 2, 21), 6).tolist())
     pupil: PupilSpec = field(default_factory=PupilSpec)   # segments, missing segments, vanes, obstruction, ...
-    photons: float = 1e9               # photo-electrons per frame
+    photons: float = 1e9               # photo-electrons per frame (the detector's total)
 
 
 def spec_from(system, synthetic) -> BenchSpec:

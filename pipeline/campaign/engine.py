@@ -442,7 +442,7 @@ def _create(study, cfg, out: Path, path: Path, layout: dict, digest: str, batch_
     shutil.rmtree(tmp, ignore_errors=True)
     if study.groups is None:
         g = layout[""]
-        store.create(tmp, g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, attrs)
+        store.create(tmp, g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, attrs, g.coord_attrs)
     else:
         store.create_tree(tmp, layout, batch_size, attrs)
     tmp.rename(path)

@@ -28,6 +28,7 @@ import numpy as np
 import xarray as xr
 import zarr
 
+from pipeline.campaign.coordinates import coordinate_attrs
 from pipeline.campaign.stamps import config_hash, now  # noqa: F401 (the store's API, used by the engine)
 
 CONSOLIDATED = False
@@ -54,9 +55,10 @@ def _chunks(dims, shape, case_dims, batch_dim, batch_size):
 
 
 def create(path: Path, coords: dict, variables: dict, case_dims, batch_dim: str, batch_size: int,
-           attrs: dict) -> None:
-    """Write an empty store: coordinates, every variable (unwritten), ``done`` = 0."""
-    ds, encoding = _template(coords, variables, case_dims, batch_dim, batch_size, attrs)
+           attrs: dict, coord_attrs: dict | None = None) -> None:
+    """Write an empty store: coordinates (with their units: :mod:`pipeline.campaign.coordinates`), every variable
+    (unwritten), ``done`` = 0."""
+    ds, encoding = _template(coords, variables, case_dims, batch_dim, batch_size, attrs, coord_attrs)
     # zarr format 2: its string dtypes (coordinate labels) are part of the stable spec.
     ds.to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED, encoding=encoding, zarr_format=2)
 
@@ -68,13 +70,13 @@ def create_tree(path: Path, groups: dict, batch_size: int, attrs: dict) -> None:
     """
     nodes, encoding = {"/": xr.Dataset(attrs=attrs)}, {}
     for name, g in groups.items():
-        ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, {})
+        ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, {}, g.coord_attrs)
         nodes[name], encoding[f"/{name}"] = ds, enc
     xr.DataTree.from_dict(nodes).to_zarr(path, mode="w", compute=False, consolidated=CONSOLIDATED,
                                          encoding=encoding, zarr_format=2)
 
 
-def _template(coords, variables, case_dims, batch_dim, batch_size, attrs):
+def _template(coords, variables, case_dims, batch_dim, batch_size, attrs, coord_attrs=None):
     data_vars = {}
     for name, var in list(variables.items()) + [(DONE, None)]:
         dims = tuple(case_dims) if var is None else tuple(var.dims)
@@ -86,7 +88,8 @@ def _template(coords, variables, case_dims, batch_dim, batch_size, attrs):
         if var is None:
             vattrs = {"description": "1 where the case has been computed and written"}
         data_vars[name] = (dims, arr, vattrs)
-    ds = xr.Dataset(data_vars, coords={k: np.asarray(v) for k, v in coords.items()}, attrs=attrs)
+    coordinates = {k: (k, np.asarray(v), coordinate_attrs(k, v, coord_attrs)) for k, v in coords.items()}
+    ds = xr.Dataset(data_vars, coords=coordinates, attrs=attrs)
     return ds, {n: {"chunks": ds[n].data.chunksize} for n in data_vars}
 
 

@@ -49,12 +49,16 @@ class Group:
     batch_dim : str or None
         The case dimension batches are cut along.
     variables : dict[str, Variable]
+    coord_attrs : dict[str, dict]
+        Coordinates whose meaning here is not :data:`pipeline.campaign.coordinates.COORDINATES`' (e.g. ``x`` in
+        pixels): ``{name: {"units": ..., "description": ...}}``.
     """
 
     coords: dict
     case_dims: tuple
     batch_dim: str | None
     variables: dict
+    coord_attrs: Mapping = field(default_factory=dict)
 
 
 #: Key of a batch's region naming its group, for studies with :attr:`Study.groups`.
@@ -193,6 +197,8 @@ class Study:
     unhashed : tuple of str
         Dotted config keys (e.g. ``system.fft_plan``) that change no number
         beyond rounding: left out of the store's config hash.
+    coord_attrs : dict[str, dict]
+        As :attr:`Group.coord_attrs`, for a plain Dataset store.
     fingerprint : callable(cfg) -> dict, optional
         ``{study key: digest}`` for the keys that name input files (e.g. a
         recording): the store's config hash takes the digest of their
@@ -223,10 +229,11 @@ class Study:
     claims: tuple = ()
     report: Callable | None = None
     attrs: Mapping = field(default_factory=dict)
+    coord_attrs: Mapping = field(default_factory=dict)
 
     def layout(self, cfg) -> dict:
         """``{group name: Group}``; the root group ``""`` alone for a plain Dataset store."""
         if self.groups is not None:
             return dict(self.groups(cfg))
         return {"": Group(coords=self.coords(cfg), case_dims=tuple(self.case_dims), batch_dim=self.batch_dim,
-                          variables=self.variables(cfg))}
+                          variables=self.variables(cfg), coord_attrs=dict(self.coord_attrs))}

@@ -45,8 +45,9 @@ SCALE_ORDER = ("smoke", "quick", "paper")
 
 #: Unit phrases a field's comment may name, longest first: at the comment's start, after ``, `` or in ``(...)``.
 UNITS = ("pixels per lambda/D", "fraction of the diameter", "telescope diameters", "pupil diameters",
-         "iteration-equivalents", "times Nyquist", "rad / rad", "rad rms", "lambda/D", "pitches", "degrees",
-         "metres", "seconds", "pixels", "frames", "m/s", "rad", "Hz", "px", "m", "s")
+         "iteration-equivalents", "photo-electrons per frame", "photons per frame", "times Nyquist", "rad / rad",
+         "rad rms", "lambda/D", "pitches", "degrees", "metres", "seconds", "pixels", "frames", "m/s", "rad", "Hz", "px",
+         "m", "s")
 
 _UNIT_RE = re.compile(r"(?:^|, |\()(" + "|".join(re.escape(u) for u in UNITS) + r")(?![\w/])")
 
