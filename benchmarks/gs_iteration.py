@@ -1,4 +1,4 @@
-"""One GS iteration on every installed FFT library, fused (numba) and NumPy kernels, against the FFT floor.
+"""One GS iteration on every installed FFT library, fused (numba) and NumPy kernels, per mask, against the FFT floor.
 
     python benchmarks/gs_iteration.py [--pupil 106] [--repeats 9] [--iterations 20]
 
@@ -7,7 +7,9 @@ ms of one iteration (one frame, one thread, complex64) with each kernel
 implementation, the fused-over-NumPy ratio, the ratio to the FFT floor (four
 2-D FFTs of the fastest library at that length: ``floor_ratio`` of the
 timing study) and the speed-up over the paper's NumPy GS (complex128,
-angle/exp). Every configuration runs interleaved with the others in one
+angle/exp). Then, per mask (the 4-sided pyramid by its two 1-D filters, the
+same by 2-D transforms, the 3-sided pyramid, which is not separable), the fused
+iteration's ms and its ratio to four 2-D FFTs of the same library. Every configuration runs interleaved with the others in one
 process (:func:`pipeline.timers.time_calls`), so the ratios hold on a noisy
 machine; the absolute times are this machine's.
 """
@@ -24,6 +26,9 @@ from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.timers import FFT_LIBRARIES, naive_gs, time_calls, time_fft_table, timing_model
 
 MASK = {"kind": "pyramid", "separation": 1.2}
+#: name -> (mask, separable): the propagation each mask takes by default, and the pyramid's 2-D path beside it.
+MASKS = {"pyramid": (MASK, True), "pyramid 2-D": (MASK, False),
+         "pyramid3": ({"kind": "pyramid3", "separation": 1.2}, True)}
 
 
 def main() -> None:
@@ -43,6 +48,12 @@ def main() -> None:
             for name in kernels.available():
                 gs = GerchbergSaxton(model, kernels=name)
                 runs[(policy, backend, name)] = lambda g=gs, im=image: g.reconstruct(im, n_iter=k)
+            for label, (mask, separable) in MASKS.items():
+                if label == "pyramid":
+                    continue                           # the kernels' runs above: the default path
+                other = timing_model(p, 4.0, mask, policy, 1, backend=backend)
+                gs = GerchbergSaxton(other, separable=separable)
+                runs[(policy, backend, label)] = lambda g=gs, im=other.image(phase): g.reconstruct(im, n_iter=k)
     exact = timing_model(p, 4.0, MASK, "exact", 1, np.complex128)
     image0 = exact.image(phase)
     runs["naive"] = lambda: naive_gs(image0, exact.pupil, exact.mask_field, k)
@@ -65,6 +76,14 @@ def main() -> None:
             ratio = f"{t['numba'] / t['numpy']:11.2f}" if "numba" in t else f"{'-':>11}"
             print(f"{backend:>8} " + " ".join(f"{v:10.3f}" for v in t.values())
                   + f" {ratio} {fused / (4 * best):11.2f} {ms['naive'] / fused:9.1f}")
+        print(f"{'library':>8} " + " ".join(f"{label + ' ms':>15} {'/ 4 FFTs':>8}" for label in MASKS))
+        for backend in available_backends():
+            own = 4 * per_lib[FFT_LIBRARIES[FFT_LIBRARIES.index(backend)]]
+            cells = []
+            for label in MASKS:
+                t = ms[(policy, backend, kernels.available()[0] if label == "pyramid" else label)]
+                cells.append(f"{t:15.3f} {t / own:8.2f}")
+            print(f"{backend:>8} " + " ".join(cells))
 
 
 if __name__ == "__main__":

@@ -166,7 +166,7 @@ def fft_length(n_pupil: int, q: float, policy: str = "exact") -> int:
     return n
 
 
-def _same_view(a, b) -> bool:
+def same_view(a, b) -> bool:
     """Whether two arrays (NumPy or CuPy) are the same view of the same memory."""
     def address(x):
         return x.__array_interface__["data"][0] if hasattr(x, "__array_interface__") else x.data.ptr
@@ -233,6 +233,20 @@ class FFT2:
         """Inverse transform, the exact inverse of :meth:`forward`."""
         return self._run(x, out, (-2, -1), False)
 
+    def filter_along(self, x, axis: int, spectrum, kernel, out):
+        """``F^-1 diag(spectrum) F`` along ``axis`` (a 1-D Fourier filter) of ``x``, into ``out`` (``x``: in place).
+
+        ``spectrum`` broadcasts against ``x`` along ``axis`` (shape ``(n,)`` for -1, ``(n, 1)`` for -2);
+        ``kernel`` (n,) is its circular-convolution kernel, ``numpy.fft.ifft(spectrum)``, which ducc0 applies
+        in one pass per line (its ``convolve_axis``: transform, product and inverse while the line is in
+        cache, 25 % faster than the three passes at 424); the other libraries run the three.
+        """
+        if self.backend == "ducc0":
+            return _ducc_fft.convolve_axis(x, out, axis % x.ndim, kernel, nthreads=self.threads)
+        y = self._run(x, out, (axis,), True)
+        y *= spectrum
+        return self._run(y, y, (axis,), False)
+
     def forward_padded(self, box, n: int, out, rows):
         """Forward transform of ``box`` (..., p, p) zero-padded, centred, to (..., n, n).
 
@@ -243,7 +257,7 @@ class FFT2:
         p = box.shape[-1]
         o = (n - p) // 2
         centre = rows[..., o:o + p]
-        if not _same_view(box, centre):          # GS hands the box in place: nothing to copy then
+        if not same_view(box, centre):          # GS hands the box in place: nothing to copy then
             centre[...] = box
         rows[..., :o] = 0
         rows[..., o + p:] = 0

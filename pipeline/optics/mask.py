@@ -135,6 +135,30 @@ class FocalMask:
         return np.exp(-2j * np.pi * delta).astype(dtype)
 
 
+def separable_factors(field: np.ndarray, rtol: float | None = None):
+    """``(m_y, m_x)`` with ``field == m_y[:, None] * m_x[None, :]`` to ``rtol`` of its largest modulus, or None.
+
+    A mask whose field is one outer product (the nominal 4-sided pyramid, with or without an apex offset: its
+    phase is a function of ``fx`` plus one of ``fy``, ridge pixels included) filters a field by two 1-D
+    filters, one along each axis. The factors are the row and column through the largest element (exactly
+    the field's where it is rank 1); ``rtol`` defaults to 64 roundings of the field's precision, and at least
+    1e-12 (each element is one exponential of a phase of up to some hundred radians, the factors' product two).
+    """
+    f = np.asarray(field)
+    if f.ndim != 2 or not np.iscomplexobj(f):
+        return None
+    if rtol is None:
+        rtol = max(64 * np.finfo(f.real.dtype).eps, 1e-12)
+    i, j = np.unravel_index(int(np.argmax(np.abs(f))), f.shape)
+    top = f[i, j]
+    if top == 0:
+        return None
+    m_y, m_x = f[:, j].copy(), (f[i, :] / top).astype(f.dtype)
+    if np.max(np.abs(f - m_y[:, None] * m_x[None, :])) > rtol * abs(top):
+        return None
+    return m_y, m_x
+
+
 def focal_coordinates(n: int, q: float) -> tuple[np.ndarray, np.ndarray]:
     """Focal coordinates (lambda/D) of an ``(n, n)`` FFT grid in FFT order.
 

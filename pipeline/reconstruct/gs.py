@@ -67,14 +67,20 @@ class GerchbergSaxton:
     kernels : {"auto", "numba", "numpy"}
         The elementwise steps' implementation (:func:`pipeline.kernels.kernels`);
         on the GPU always CuPy's ufuncs.
+    separable : bool
+        Propagate a mask that is one outer product (the nominal pyramid) by two 1-D filters
+        (:class:`~pipeline.reconstruct.projectors.Propagation`; the same numbers to rounding); False: the 2-D
+        transforms always. The solvers over this GS follow it.
     """
 
     def __init__(self, model: Sensor, pupil_amplitude: np.ndarray | None = None,
-                 backend: str | None = None, threads: int | None = None, kernels: str = "auto"):
+                 backend: str | None = None, threads: int | None = None, kernels: str = "auto",
+                 separable: bool = True):
         if not isinstance(model, Sensor):
             raise ValueError(f"model: expected a sensor model (pipeline.optics.sensor.Sensor), "
                              f"got {type(model).__name__}")
         self.model = model
+        self.separable = bool(separable)
         a = model.pupil if pupil_amplitude is None else np.asarray(pupil_amplitude, dtype=float)
         if a.shape != (model.n_pupil, model.n_pupil) or not np.all(np.isfinite(a)) or a.min() < 0:
             raise ValueError(f"pupil_amplitude: expected finite values >= 0 of shape {(model.n_pupil,) * 2}")
@@ -179,7 +185,7 @@ class GerchbergSaxton:
         amp_d = xp.asarray(amp_d)
         focal_c = (None if focal is None
                    else AmplitudeConstraint(focal[0], k, support=focal[1], shape=(b, n, n), xp=xp))
-        prop = Propagation(m, fft, frames=b, focal=focal_c)
+        prop = Propagation(m, fft, frames=b, focal=focal_c, separable=self.separable)
         pupil_c = AmplitudeConstraint(self.pupil_amplitude, k, shape=(b, p, p), xp=xp)       # step 3
         detector_c = AmplitudeConstraint(amp_d, k, support=detector, xp=xp)                 # step 4
         phasor, field = (self._flat_phasor, self._flat_field) if start is None else self._start(start, images.shape)

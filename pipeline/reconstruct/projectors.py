@@ -10,7 +10,8 @@ pruned transforms, buffers and elementwise kernels.
 - :class:`Propagation`: ``D`` (pupil box -> detector: FFT, mask, IFFT) and
   its inverse (back: ``D^H`` for a phase mask, which makes ``D`` unitary), or
   its adjoint for a gradient, with an optional focal-plane constraint applied
-  at the mask's plane on the way (f-GS).
+  at the mask's plane on the way (f-GS). A mask whose field is one outer
+  product (the nominal pyramid) is applied as two 1-D filters, one per axis.
 - :class:`AmplitudeConstraint`: ``x <- a x / |x|``, the modulus of a plane
   imposed, its phase kept, everywhere or on a support (elsewhere ``x`` is
   left as it is). The pupil amplitude (GS's step 3), the measured detector
@@ -23,6 +24,9 @@ the model's precision.
 from __future__ import annotations
 
 import numpy as np
+
+from pipeline.fft import same_view
+from pipeline.optics.mask import separable_factors
 
 
 class AmplitudeConstraint:
@@ -79,9 +83,17 @@ class Propagation:
     focal : AmplitudeConstraint, optional
         Applied to the focal field (centred at index 0, FFT order) on the way in both directions, before
         the mask forward and after its conjugate backward: f-GS's measured PSF amplitude.
+    separable : bool
+        Where the mask's field (and its inverse's) is one outer product ``m_y m_x^T``
+        (:func:`~pipeline.optics.mask.separable_factors`) and no focal constraint needs the focal plane,
+        filter by ``U_x = F^-1 diag(m_x) F`` along x and ``U_y`` along y: ``U X = U_y X U_x^T``. The pupil
+        box's ``P`` rows are filtered along x, then the ``N`` columns along y (and back the other way):
+        ``4 (N + P)`` 1-D transforms an iteration instead of ``6 N + 2 P``, the same numbers to the
+        precision's rounding. False: the 2-D path always.
     """
 
-    def __init__(self, model, fft, frames: int | None = None, focal: AmplitudeConstraint | None = None):
+    def __init__(self, model, fft, frames: int | None = None, focal: AmplitudeConstraint | None = None,
+                 separable: bool = True):
         self.n, self.p = model.n_fft, model.n_pupil
         self.fft = fft
         self.focal = focal
@@ -94,9 +106,20 @@ class Propagation:
         self.mask_adjoint = self.mask_inverse if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
+        self.separable = None
+        if focal is None and separable:
+            factors = [separable_factors(np.asarray(m)) for m in (model.mask_field, model.mask_inverse, conj)]
+            if all(f is not None for f in factors):
+                # per operator (the mask, its inverse, its adjoint): each axis' spectrum, broadcastable along
+                # its axis, and its convolution kernel (pipeline.fft.FFT2.filter_along)
+                self.separable = [tuple((xp.asarray(f.reshape(shape)), xp.asarray(_kernel(f, model.dtype)))
+                                        for f, shape in ((fy, (-1, 1)), (fx, (-1,))))
+                                  for fy, fx in factors]
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
+        if self.separable is not None:
+            return self._forward_separable(box)
         x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
         if self.focal is not None:
             self.focal.project(x)
@@ -106,11 +129,41 @@ class Propagation:
     def backward(self, det, adjoint: bool = False):
         """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
         needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
+        if self.separable is not None:
+            return self._backward_separable(det, self.separable[2 if adjoint else 1])
         x = self.fft.forward(det, out=det)
         x *= self.mask_adjoint if adjoint else self.mask_inverse
         if self.focal is not None:
             self.focal.project(x)
         return self.fft.inverse_cropped(x, self.p, out=self.rows)
+
+    def _forward_separable(self, box):
+        n, p, fft = self.n, self.p, self.fft
+        o = (n - p) // 2
+        (m_y, k_y), (m_x, k_x) = self.separable[0]
+        rows, det = self.rows, self.det
+        centre = rows[..., o:o + p]
+        if not same_view(box, centre):           # GS hands the box in place: nothing to copy then
+            centre[...] = box
+        rows[..., :o] = 0
+        rows[..., o + p:] = 0
+        fft.filter_along(rows, -1, m_x, k_x, out=det[..., o:o + p, :])   # U_x on the pupil's rows
+        det[..., :o, :] = 0
+        det[..., o + p:, :] = 0
+        return fft.filter_along(det, -2, m_y, k_y, out=det)             # U_y on every column
+
+    def _backward_separable(self, det, factors):
+        n, p, fft = self.n, self.p, self.fft
+        o = (n - p) // 2
+        (m_y, k_y), (m_x, k_x) = factors
+        fft.filter_along(det, -2, m_y, k_y, out=det)       # every column, of which the pupil's rows are kept
+        rows = fft.filter_along(det[..., o:o + p, :], -1, m_x, k_x, out=self.rows)
+        return rows[..., o:o + p]
+
+
+def _kernel(spectrum: np.ndarray, dtype) -> np.ndarray:
+    """The circular-convolution kernel of a 1-D filter's spectrum (FFT order), in the fields' precision."""
+    return np.fft.ifft(np.asarray(spectrum, np.complex128)).astype(dtype)
 
 
 __all__ = ["AmplitudeConstraint", "Propagation"]

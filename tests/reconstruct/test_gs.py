@@ -104,6 +104,23 @@ def test_precisions_agree():
     assert diff / np.sqrt(np.sum(r128**2 * w) / w.sum()) < 1e-3
 
 
+def test_the_separable_propagation_is_the_2d_one_to_float32_rounding():
+    """The pyramid's two 1-D filters against its 2-D transforms, complex64, each FFT library, 50 iterations of
+    a 0.5 rad rms frame of the binned simulator: the phases differ by less than 1e-5 of their rms (measured
+    about 1e-6)."""
+    from pipeline.fft import available_backends
+    _, sim = seal_like_models(P, oversample=2, dtype=np.complex128)
+    fine = scale_to_rms(von_karman_screen(2 * P, 8, seed=4), sim.pupil, 0.5)
+    img = sim.image(fine)
+    for backend in available_backends():
+        model = PyramidModel(circular_pupil(P), FocalMask.pyramid(1.2), 4, fft_backend=backend)
+        sep, flat = GerchbergSaxton(model), GerchbergSaxton(model, separable=False)
+        a, b = sep.reconstruct(img, n_iter=50), flat.reconstruct(img, n_iter=50)
+        w = model.pupil
+        d = np.angle(np.exp(1j * (a - b)))
+        assert np.sqrt(np.sum(d ** 2 * w) / w.sum()) < 1e-5 * np.sqrt(np.sum(b ** 2 * w) / w.sum()), backend
+
+
 # -- physics, no inverse crime ----------------------------------------------------
 
 @pytest.mark.xfail(strict=True, reason=(

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from pipeline.fft import available_backends
 from pipeline.kernels import NumpyKernels
-from pipeline.optics.mask import FocalMask
+from pipeline.optics.mask import FacetedPyramid, FocalMask, ZernikeDot, separable_factors
 from pipeline.optics.pupil import circular_pupil, pad
 from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton, detector_amplitudes
@@ -69,3 +70,47 @@ def test_gs_is_the_alternation_of_its_projectors():
         det = detector_c.project(prop.forward(pupil_c.project(prop.backward(det.copy()))).copy())
     box = prop.backward(det.copy())
     np.testing.assert_allclose(gs._phase(box), gs.reconstruct(image, n_iter=3), atol=1e-9)
+
+
+def _faces_shifted():
+    tilts = np.asarray(FocalMask.pyramid(1.2).tilts, float)
+    tilts[0] += (0.03, -0.02)                      # one face off: a bench pyramid's faceted shape
+    return FocalMask(tilts)
+
+
+@pytest.mark.parametrize("mask, offset, separable", [
+    (FocalMask.pyramid(1.2), (0.0, 0.0), True),
+    (FocalMask.pyramid(1.2), (0.13, -0.31), True),     # an apex offset: still a function of fx plus one of fy
+    (_faces_shifted(), (0.0, 0.0), False),
+    (FacetedPyramid.three_sided(1.2), (0.0, 0.0), False),
+    (ZernikeDot(), (0.0, 0.0), False),
+])
+def test_the_separable_path_is_taken_exactly_where_the_mask_is_rank_one(mask, offset, separable):
+    m = FourierFilterModel(circular_pupil(16), mask, 4, dtype=np.complex128, fft_backend="scipy", apex_offset=offset)
+    sv = np.linalg.svd(m.mask_field, compute_uv=False)
+    assert (sv[1] / sv[0] < 1e-12) == separable, sv[:2] / sv[0]
+    assert (Propagation(m, m.fft).separable is not None) == separable
+    assert (separable_factors(m.mask_field) is not None) == separable
+
+
+@pytest.mark.parametrize("backend", available_backends())
+@pytest.mark.parametrize("frames", [None, 3])
+def test_the_separable_path_is_the_2d_one(frames, backend):
+    """U X = U_y X U_x^T: forward, inverse and adjoint through two 1-D filters (ducc0's one-pass convolution,
+    the others' transform, product and inverse) equal the 2-D propagation to 1e-12 of the field's scale
+    (complex128), with the box handed in place as GS hands it."""
+    m = FourierFilterModel(circular_pupil(16), FocalMask.pyramid(1.2), 4, dtype=np.complex128,
+                           fft_backend=backend, apex_offset=(0.2, -0.1))
+    sep, flat = Propagation(m, m.fft, frames=frames), Propagation(m, m.fft, frames=frames, separable=False)
+    assert sep.separable is not None and flat.separable is None
+    rng = np.random.default_rng(5)
+    lead = () if frames is None else (frames,)
+    box, det = _field(rng, lead + (16, 16)), _field(rng, lead + (m.n_fft, m.n_fft))
+    a, b = sep.forward(box.copy()).copy(), flat.forward(box.copy()).copy()
+    np.testing.assert_allclose(a, b, atol=1e-12 * np.abs(b).max())
+    for adjoint in (False, True):
+        a, b = sep.backward(det.copy(), adjoint).copy(), flat.backward(det.copy(), adjoint).copy()
+        np.testing.assert_allclose(a, b, atol=1e-12 * np.abs(b).max())
+    view = sep.backward(det.copy())                   # a view of the rows buffer: forward takes it in place
+    view[...] = box
+    np.testing.assert_allclose(sep.forward(view).copy(), flat.forward(box.copy()), atol=1e-12 * np.abs(b).max())

@@ -185,19 +185,22 @@ def test_gs_solver_is_the_papers_gs_then_unwrapping(crime):
 
 # -- exact accounting: the FFTs run, counted by the plan ---------------------------------------------
 
-def _counted(name):
+def _counted(name, weight=1.0):
     def method(self, *a, **k):
-        self.count += 1
+        self.count += weight
         return getattr(FFT2, name)(self, *a, **k)
     return method
 
 
 class CountingFFT2(FFT2):
-    """The FFT plan, counting the transforms of the model's length it runs (a pruned one counts as one)."""
+    """The FFT plan, counting the transforms of the model's length it runs (a pruned one counts as one; a 1-D
+    filter along one axis, forward and back, as one: the separable propagation runs two per pair of FFTs it
+    stands for)."""
 
     count = 0
     forward, inverse, forward_padded, inverse_cropped = (_counted(n) for n in (
         "forward", "inverse", "forward_padded", "inverse_cropped"))
+    filter_along = _counted("filter_along")
 
 
 @pytest.fixture(scope="module")

@@ -181,8 +181,8 @@ def certify_gs(gs, phases: np.ndarray, measurement) -> Certificate:
     p = gs.model.n_pupil
     phases = np.asarray(phases)
     flat = phases.reshape((phases.shape[0], -1, p, p))
-    return certify(Propagation(gs.model, gs.fft), a, flat, measurement.flat(), gs.energy).reshape(
-        (phases.shape[0],) + lead)
+    prop = Propagation(gs.model, gs.fft, separable=gs.separable)
+    return certify(prop, a, flat, measurement.flat(), gs.energy).reshape((phases.shape[0],) + lead)
 
 
 __all__ = ["Certificate", "DARK_FRACTION", "MIN_FLOOR", "SCORE_LIMIT", "certify", "certify_gs", "frame_certificate",

@@ -199,7 +199,8 @@ class Certified(Solver):
     def _objective(self, one: Measurement) -> PupilPhaseObjective:
         """The frame's Poisson likelihood (read noise as a shifted Poisson) over the pupil pixels' phase."""
         gs = self.gs
-        objective = PupilPhaseObjective(Propagation(self.model, gs.fft), np.asarray(gs.pupil_amplitude))
+        prop = Propagation(self.model, gs.fft, separable=gs.separable)
+        objective = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude))
         gain = float(one.gain(gs.energy))
         objective.cost = PoissonCost(one.on_model(gs.energy) * gain, gain, one.read_noise, one.support)
         return objective

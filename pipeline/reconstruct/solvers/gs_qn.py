@@ -42,7 +42,7 @@ class GSQuasiNewton(Solver):
         hs = sorted(groups)
         frames = meas.for_gs(self.gs.energy)
         wrapped = self.gs_phases(frames, hs, meas.support, starts)          # (len(hs), B, P, P)
-        prop = Propagation(self.model, self.gs.fft)
+        prop = Propagation(self.model, self.gs.fft, separable=self.gs.separable)
         objective = PupilPhaseObjective(prop, np.asarray(self.gs.pupil_amplitude))
         inside = objective.inside
         amp = detector_amplitude(frames, self.gs.energy, self.model.real_dtype, meas.support)

@@ -113,7 +113,7 @@ class PoissonML(Solver):
         at = sorted(set(hs) | {1})
         wrapped = self.gs_phases(meas.for_gs(gs.energy), at, meas.support, starts)
         starts_c = self.basis.project(self.unwrap(wrapped)).astype(np.float64)      # (len(at), B, K)
-        prop = Propagation(m, gs.fft)
+        prop = Propagation(m, gs.fft, separable=gs.separable)
         pixel = PupilPhaseObjective(prop, np.asarray(gs.pupil_amplitude))
         z = np.ascontiguousarray(self.basis.modes[:, pixel.inside].astype(m.real_dtype))
         on_model = meas.on_model(gs.energy)

@@ -134,7 +134,7 @@ class RaarRun:
         n, p = m.n_fft, m.n_pupil
         self.gs, self.k, self.xp = gs, gs.kernels, gs.xp   # on GS's array module: NumPy, or CuPy on the GPU
         self.beta = float(raar.options["beta"])
-        self.prop = Propagation(m, gs.fft)
+        self.prop = Propagation(m, gs.fft, separable=gs.separable)
         self.pupil_c = AmplitudeConstraint(gs.pupil_amplitude, self.k, shape=(p, p), xp=self.xp)   # GS's step 3
         xp = self.xp
         self.support = one.support
