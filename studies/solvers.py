@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -44,6 +44,9 @@ class SolversConfig(StudyConfig):
     # the solvers compared, of pipeline.reconstruct.solvers' SOLVERS
     solvers: List[str] = field(default_factory=lambda: ["gs", "gs_qn", "raar", "ml", "certified"])
     budgets: List[int] = field(default_factory=lambda: [5, 10, 25, 100, 400, 2000])   # costs, iteration-equivalents
+    # the solvers run to the largest budget, the reference the others are matched against; the others stop at
+    # the budget below it (NaN at the largest: not run); null: every solver to every budget
+    reference_solvers: Optional[List[str]] = field(default_factory=lambda: ["gs"])
     amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # screens, rad rms
     # per mask kind, its own amplitudes (rad rms) in place of study.amplitudes: the ZWFS's range is ~10x smaller
     mask_amplitudes: Dict[str, List[float]] = field(
@@ -71,6 +74,10 @@ def validate(cfg) -> None:
         raise ValueError("study.solvers: needs distinct solvers")
     for name in s.solvers:
         check_solver(name, "study.solvers")
+    ref = s.get("reference_solvers")
+    if ref is not None and (not ref or len(set(ref)) != len(ref) or not set(ref) <= set(s.solvers)):
+        raise ValueError(f"study.reference_solvers: needs distinct solvers of study.solvers ({list(s.solvers)}), "
+                         f"got {list(ref)}")
     for name in s.options:
         check_solver(name, "study.options")
         if not isinstance(s.options[name], (dict,)) and not OmegaConf.is_dict(s.options[name]):
@@ -127,7 +134,8 @@ def coords(cfg) -> dict:
 def variables(cfg) -> dict:
     d = ("mask", "solver", "budget", "amplitude", "screen")
     return {
-        "error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil"),
+        "error": Variable(d, units="1", description="eps = rms(phi_rec - phi_in)/rms(phi_in), full pupil (every "
+                          "variable of these dims NaN at a budget the solver does not run: study.reference_solvers)"),
         "error_interior": Variable(d, units="1", description="eps on the pupil eroded by error_erosion_px"),
         "image_residual": Variable(d, units="1", description="||I(phi_rec) - I|| / ||I||, both on the model's "
                                    "intensity scale: the model image of the reconstruction against the measured "
@@ -138,7 +146,7 @@ def variables(cfg) -> dict:
         "certificate": Variable(d, units="1", description=CERTIFICATE_DESCRIPTION.format("the solver's phase")),
         "stagnated": Variable(d, dtype="bool", description=STAGNATED_DESCRIPTION),
         "seconds": Variable(("mask", "solver", "amplitude", "screen"), units="s",
-                            description="wall time per frame of the one run that gave every budget "
+                            description="wall time per frame of the one run that gave every budget it ran "
                                         "(not reproducible: the machine's)", reproducible=False),
         "noise_variance": Variable(("mask", "solver", "photons"), units="rad2",
                                    description="variance over photon-noise draws of each modal coefficient of the "
@@ -168,6 +176,14 @@ def _solve(sys, cfg, name, measurement, budgets):
     return sys.solver(name, solver_options(cfg, name)).solve(measurement, budgets)
 
 
+def budgets_of(cfg, name: str) -> list[int]:
+    """The budgets solver ``name`` runs: all of them for a reference solver (``study.reference_solvers``, or
+    every solver where that is null), all but the largest for the others."""
+    budgets = check_budgets(list(cfg.study.budgets))
+    ref = cfg.study.get("reference_solvers")
+    return budgets if ref is None or name in ref or len(budgets) == 1 else budgets[:-1]
+
+
 def compute(ctx, cfg, region, seeds) -> dict:
     s = cfg.study
     kind = str(s.masks[region["mask"].start])
@@ -183,20 +199,22 @@ def compute(ctx, cfg, region, seeds) -> dict:
     images = sys.simulator.image(fine).astype(np.float64)
     del fine
     n_s, n_b, n_scr = len(s.solvers), len(budgets), truth.shape[0]
-    out = {v: np.empty((n_s, n_b, n_scr)) for v in ("error", "error_interior", "image_residual", "cost",
-                                                     "certificate")}
-    out["stagnated"] = np.empty((n_s, n_b, n_scr), bool)
+    out = {v: np.full((n_s, n_b, n_scr), np.nan) for v in ("error", "error_interior", "image_residual", "cost",
+                                                             "certificate")}
+    out["stagnated"] = np.zeros((n_s, n_b, n_scr), bool)
     seconds = np.empty((n_s, n_scr))
     for i, name in enumerate(s.solvers):
+        run = budgets_of(cfg, name)                    # a prefix of budgets
         t0 = time.perf_counter()
-        sol = _solve(sys, cfg, name, sys.noiseless(images), budgets)
+        sol = _solve(sys, cfg, name, sys.noiseless(images), run)
         seconds[i] = (time.perf_counter() - t0) / n_scr
-        out["error"][i] = relative_error(sol.phase, truth[None], sys.pupil)
-        out["error_interior"][i] = relative_error(sol.phase, truth[None], sys.interior)
-        out["image_residual"][i] = sol.certificate.residual
-        out["cost"][i] = sol.cost
-        out["certificate"][i] = sol.certificate.score
-        out["stagnated"][i] = sol.certificate.stagnated
+        j = slice(0, len(run))
+        out["error"][i, j] = relative_error(sol.phase, truth[None], sys.pupil)
+        out["error_interior"][i, j] = relative_error(sol.phase, truth[None], sys.interior)
+        out["image_residual"][i, j] = sol.certificate.residual
+        out["cost"][i, j] = sol.cost
+        out["certificate"][i, j] = sol.certificate.score
+        out["stagnated"][i, j] = sol.certificate.stagnated
     res = {k: v[None, :, :, None, :] for k, v in out.items()}
     res["seconds"] = seconds[None, :, None, :]
     if region["screen"].start == 0 and a == own[0]:

@@ -62,8 +62,9 @@ def make(ds, folder: Path) -> list[Path]:
     for ax, m in zip(axes[0], masks):
         for k, s in enumerate(solvers):
             mean = ds["error_interior"].sel(mask=m, solver=s, amplitude=own[m]).mean("screen")  # (budget, amp.)
-            rng = [threshold_range(own[m], mean.sel(budget=b).values, THRESHOLD) for b in budgets]
-            ax.plot(budgets, rng, label=LABELS.get(s, s), **_style(k))
+            ran = [b for b in budgets if np.isfinite(mean.sel(budget=b).values).any()]   # the budgets it ran
+            rng = [threshold_range(own[m], mean.sel(budget=b).values, THRESHOLD) for b in ran]
+            ax.plot(ran, rng, label=LABELS.get(s, s), **_style(k))
         ax.set_xscale("log")
         ax.set_title(MASK_LABELS.get(m, m), fontsize=9)
         ax.set_xlabel("budget (iteration-equivalents)")
@@ -95,16 +96,15 @@ def make(ds, folder: Path) -> list[Path]:
 
 
 def report_table(summary: dict) -> list:
-    """The report's tables: per mask and solver, median interior eps at each budget, range, stagnation, noise
-    over the Cramér–Rao bound; then :func:`which_solver`."""
-    first_mask = next(iter(summary["median_error_interior"].values()), {})
-    first = next(iter(first_mask.values()), {})
-    budgets = list(first)
+    """The report's tables: per mask and solver, median interior eps at each budget it ran, range, stagnation,
+    noise over the Cramér–Rao bound; then :func:`which_solver`."""
+    budgets = sorted({int(b) for by in summary["median_error_interior"].values() for per_b in by.values()
+                      for b in per_b})
     fluxes = sorted({f for m in summary["noise_ratio_to_linear"].values() for r in m.values() for f in r}, key=float)
     to_crb = summary.get("noise_over_crb", {})
     header = (["mask", "solver"] + [f"median ε (interior) at {b}" for b in budgets]
-              + [f"10 % range at {budgets[-1]}" if budgets else "10 % range", "stagnation", "budget to match GS",
-                 f"flagged / missed / false at {budgets[-1]}" if budgets else "flagged / missed / false"]
+              + ["10 % range at its largest budget", "stagnation", "budget to match GS",
+                 "flagged / missed / false at its largest budget"]
               + [f"noise / CRB at {f} photons" for f in fluxes])
 
     def crb_cells(kind, name):
@@ -114,20 +114,22 @@ def report_table(summary: dict) -> list:
     rows = []
     for kind, by in summary["median_error_interior"].items():
         for name, per_b in by.items():
-            med = [np.median(list(per_b[b].values())) for b in budgets]
+            med = ["—" if str(b) not in per_b else f"{np.median(list(per_b[str(b)].values())):.3g}" for b in budgets]
+            last = max(per_b, key=int)
             match = summary["budget_to_match_gs"][kind][name]
-            rows.append([kind, name] + [f"{m:.3g}" for m in med]
-                        + [f"{summary['range_interior'][kind][name][budgets[-1]]:g}",
+            rows.append([kind, name] + med
+                        + [f"{summary['range_interior'][kind][name][last]:g}",
                            f"{summary['stagnation_fraction'][kind][name]:.2%}", "—" if match is None else str(match),
-                           _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(budgets[-1]))]
+                           _verdict_cell(summary.get("certificate", {}).get(kind, {}).get(name, {}).get(last))]
                         + crb_cells(kind, name))
         rows.append([kind, "linear"] + ["—"] * (len(budgets) + 4) + crb_cells(kind, "linear"))
     note = ("No claim is judged: the paper has no solver beyond its GS. The certificate's column counts, at the "
-            f"largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not flag, and "
-            f"the solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
-            "model's length = one GS iteration), so a row compares solvers at equal cost. The ε shown is the median "
-            "over amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
-            "median over every case reaches GS's at the largest budget; noise / CRB is the modal noise variance "
+            f"solver's largest budget, the frames it flags, the failed frames (interior ε > {FAILED}) it does not "
+            f"flag, and the solved ones (ε < {SOLVED}) it flags. Budgets are iteration-equivalents (4 FFTs of the "
+            "model's length = one GS iteration), so a row compares solvers at equal cost; only the reference "
+            "solvers (study.reference_solvers, GS) run the largest (—: not run). The ε shown is the median over "
+            "amplitudes of each amplitude's median over screens; 'budget to match GS' is the first budget whose "
+            "median over every case reaches GS's at its largest budget; noise / CRB is the modal noise variance "
             "over the Cramér–Rao bound at the same flux (screen of study.noise_rms or the mask's "
             "study.mask_noise_rms, study.noise_budget equivalents; the linear reconstructor's row beside): 1 is the least an unbiased estimator reaches, "
             "below 1 a bias (few iterations, a prior) buys. See docs/solvers.md.")
@@ -149,15 +151,16 @@ def which_solver(summary: dict) -> dict:
     docs/solvers.md's block ``which-solver``, rewritten by ``report ... docs=docs/solvers.md``).
 
     Regimes: small phase / large phase (the mask's smallest / largest amplitude, median interior eps at the
-    largest budget), tight budget (median over amplitudes of the median interior eps at TIGHT_BUDGET), low
+    largest budget every solver ran), tight budget (median over amplitudes of the median interior eps at TIGHT_BUDGET), low
     flux (noise over the Cramér–Rao bound at the lowest flux, among the solvers and the linear reconstructor
-    whose bias there is within BIAS_SLACK of the least), every frame (the worst frame's interior eps at the
-    largest budget, among the solvers whose certificate missed no failed frame).
+    whose bias there is within BIAS_SLACK of the least), every frame (the worst frame's interior eps at that
+    budget, among the solvers whose certificate missed no failed frame).
     """
     med = summary["median_error_interior"]
     rows = []
     for kind, by in med.items():
-        budgets = list(next(iter(by.values())))
+        # at equal cost: the largest budget every solver ran (the reference solvers alone run the study's largest)
+        budgets = sorted(set.intersection(*(set(v) for v in by.values())), key=int)
         last = budgets[-1]
         tight = str(TIGHT_BUDGET) if str(TIGHT_BUDGET) in budgets else budgets[0]
         amps = list(by[next(iter(by))][last])

@@ -25,23 +25,26 @@ def summary(ds) -> dict:
         amps = figures.own_amplitudes(ds, kind)                       # the mask's own (study.mask_amplitudes)
         d = ds.sel(mask=kind, amplitude=amps)
         e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
-        best = e.sel(budget=budgets[-1]).min("solver")                 # per (amplitude, screen)
-        gs_ref = (float(e.sel(solver="gs", budget=budgets[-1]).median()) if "gs" in d["solver"].values else None)
+        solvers = d["solver"].values.tolist()
+        ran = {name: run_budgets(d, name, budgets) for name in solvers}
+        last_of = {name: e.sel(solver=name, budget=ran[name][-1]) for name in solvers}
+        best = np.minimum.reduce([v.values for v in last_of.values()])     # per (amplitude, screen)
+        gs_ref = float(last_of["gs"].median()) if "gs" in solvers else None
         for v in out:
             out[v][kind] = {}
-        for name in d["solver"].values.tolist():
-            es = e.sel(solver=name)
+        for name in solvers:
+            es, own = e.sel(solver=name), ran[name]
             out["median_error_interior"][kind][name] = {
                 str(b): {f"{a:g}": round(float(es.sel(budget=b, amplitude=a).median()), 4) for a in amps}
-                for b in budgets}
+                for b in own}
             out["range_interior"][kind][name] = {
-                str(b): threshold_range(amps, es.sel(budget=b).mean("screen").values, THRESHOLD) for b in budgets}
-            last = es.sel(budget=budgets[-1])
+                str(b): threshold_range(amps, es.sel(budget=b).mean("screen").values, THRESHOLD) for b in own}
+            last = last_of[name].values
             stuck = (last > 2 * best) & (last > STAGNATION)
             out["stagnation_fraction"][kind][name] = round(float(stuck.mean()), 4)
             match = None
             if gs_ref is not None:
-                for b in budgets:
+                for b in own:
                     if float(es.sel(budget=b).median()) <= gs_ref:
                         match = b
                         break
@@ -55,24 +58,26 @@ def summary(ds) -> dict:
             out["bias"][kind][name] = {f"{p:g}": float(f"{v:.4g}") for p, v in
                                       zip(photons, d["bias"].sel(solver=name).values)}
             out["mean_cost"][kind][name] = {str(b): round(float(d["cost"].sel(solver=name, budget=b).mean()), 2)
-                                            for b in budgets}
+                                            for b in own}
             out["seconds_per_frame"][kind][name] = round(float(d["seconds"].sel(solver=name).median()), 4)
             out["certificate"][kind][name] = {str(b): verdicts(es.sel(budget=b).values,
                                                                d["stagnated"].sel(solver=name, budget=b).values)
-                                              for b in budgets}
+                                              for b in own}
         out["noise_variance"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in
                                                  zip(photons, d["noise_variance_linear"].values)}
         out["bias"][kind]["linear"] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["bias_linear"].values)}
         out["noise_over_crb"][kind]["linear"] = _per_flux(photons, d["noise_over_crb_linear"].values, 3)
         out["crb"][kind] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["crb"].values)}
     out["definitions"] = {
-        "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration",
+        "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration; each solver's entries "
+                  "hold the budgets it ran (the reference solvers every one, the others all but the largest)",
         "median_error_interior": "median eps over screens on the eroded pupil, per budget and amplitude (rad rms)",
         "range_interior": f"largest amplitude (rad rms) up to which the mean interior eps over screens stays <= "
                           f"{THRESHOLD}, per budget",
-        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the largest budget "
-                               f"exceeds twice the best solver's on that case and {STAGNATION}",
-        "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at the "
+        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the solver's largest "
+                               f"budget exceeds twice the best solver's (each at its largest) on that case and "
+                               f"{STAGNATION}",
+        "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at its "
                               "largest budget (null: never)",
         "noise_variance": "rad^2 at each flux (photons per frame), summed over the modes; linear: the linear "
                           "reconstructor's",
@@ -82,7 +87,7 @@ def summary(ds) -> dict:
         "noise_over_crb": "noise_variance over crb at the same flux (below 1 only for a biased estimator: a prior, "
                           "an iteration count); linear: the linear reconstructor's",
         "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
-        "seconds_per_frame": "median wall time of one frame's run to every budget (this machine)",
+        "seconds_per_frame": "median wall time of one frame's run to every budget it ran (this machine)",
         "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen): "
                        f"flagged (frames the certificate flags), failed (interior eps > {FAILED}), missed (failed "
                        f"and not flagged), solved (eps < {SOLVED}), false_flags (solved and flagged), worst (the "
@@ -90,6 +95,12 @@ def summary(ds) -> dict:
     }
     out["paper"] = PAPER
     return out
+
+
+def run_budgets(d, name: str, budgets: list) -> list:
+    """The budgets solver ``name`` ran in a mask's Dataset ``d``: those where it spent something."""
+    cost = d["cost"].sel(solver=name)
+    return [b for b in budgets if bool(np.isfinite(cost.sel(budget=b).values).any())]
 
 
 def _per_flux(photons, values, digits: int) -> dict:

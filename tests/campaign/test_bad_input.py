@@ -102,6 +102,8 @@ CONFIG_CASES = [
     ("solvers-negative-regulariser", ["study=solvers", "+study.options.ml.regularisation=-1"],
      "study.options.ml.regularisation: "),
     ("solvers-unknown-option", ["study=solvers", "+study.options.raar.step=2"], "study.options.raar.step: unknown"),
+    ("solvers-reference-not-compared", ["study=solvers", "study.solvers=[gs,raar]", "study.reference_solvers=[ml]"],
+     "study.reference_solvers: needs distinct solvers of study.solvers"),
 ]
 
 

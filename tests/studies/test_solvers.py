@@ -23,11 +23,15 @@ def test_dataset_contract(solvers_run):
     # the other's.
     assert list(ds["amplitude"].values) == [0.2, 0.5]
     own = {"pyramid": 0.5, "zernike": 0.2}
+    # GS, the reference (study.reference_solvers), runs every budget; the others all but the largest (NaN there).
     for var in ("error", "error_interior", "image_residual", "cost", "certificate", "stagnated"):
         assert ds[var].dims == d, var
         for mask, a in own.items():
-            assert np.all(np.isfinite(ds[var].sel(mask=mask, amplitude=a).values)), var
+            case = ds[var].sel(mask=mask, amplitude=a)
+            assert np.all(np.isfinite(case.sel(solver="gs").values)), var
+            assert np.all(np.isfinite(case.drop_sel(solver="gs").sel(budget=2).values)), var
             if var != "stagnated":
+                assert np.all(np.isnan(case.drop_sel(solver="gs").sel(budget=6).values)), var
                 assert np.all(np.isnan(ds[var].sel(mask=mask).drop_sel(amplitude=a).values)), var
     assert ds["stagnated"].dtype == bool
     # the verdict is the score against its limit, frame by frame
@@ -47,8 +51,8 @@ def test_dataset_contract(solvers_run):
     measured = ds["cost"].notnull()
     assert bool(((ds["cost"] <= ds["budget"]) | ~measured).all())
     assert bool(((ds["cost"].sel(solver="gs") == ds["budget"]) | ~measured.sel(solver="gs")).all())
-    # More budget, a better fit to the measured image, for every solver (the median over cases).
-    r = ds["image_residual"].median(("amplitude", "screen"))
+    # More budget, a better fit to the measured image (the median over cases).
+    r = ds["image_residual"].sel(solver="gs").median(("amplitude", "screen"))
     assert np.all(r.sel(budget=6) < r.sel(budget=2))
 
 
@@ -57,15 +61,18 @@ def test_summary_and_report_table(solvers_run):
     for key in ("median_error_interior", "range_interior", "stagnation_fraction", "budget_to_match_gs",
                 "noise_variance", "noise_ratio_to_linear", "noise_over_crb", "crb", "bias"):
         assert set(s[key]) == {"pyramid", "zernike"}, key
-    assert set(s["range_interior"]["pyramid"]["raar"]) == {"2", "6"}
+    assert set(s["range_interior"]["pyramid"]["raar"]) == {"2"} and set(s["range_interior"]["pyramid"]["gs"]) == {
+        "2", "6"}                                                   # the budgets each ran
     assert s["budget_to_match_gs"]["pyramid"]["gs"] == 6           # GS reaches itself at its largest budget
     assert set(s["noise_variance"]["pyramid"]) == {"gs", "gs_qn", "raar", "ml", "certified", "linear"}
     assert 0 <= s["stagnation_fraction"]["zernike"]["ml"] <= 1
-    v = s["certificate"]["pyramid"]["raar"]["6"]
+    v = s["certificate"]["pyramid"]["raar"]["2"]
     assert v["frames"] >= v["failed"] + v["solved"]
     assert 0 <= v["missed"] <= v["failed"] and 0 <= v["false_flags"] <= v["solved"] and v["flagged"] <= v["frames"]
     table, which = report_table(s)
     assert len(table["rows"]) == 2 * 6 and "No claim is judged" in table["note"]       # 5 solvers, linear
+    raar = next(r for r in table["rows"] if r[:2] == ["pyramid", "raar"])
+    assert table["header"][2:4] == ["median ε (interior) at 2", "median ε (interior) at 6"] and raar[3] == "—"
     assert which["title"] == "Which solver when"
     assert set(s["noise_over_crb"]["pyramid"]) == {"gs", "gs_qn", "raar", "ml", "certified", "linear"}
 
@@ -89,7 +96,8 @@ def test_figures_only_rebuilds_the_figures(redraw):
 
 def test_which_solver_when_is_each_regimes_best(solvers_run):
     """The generated table: per mask five regimes, the recommended solver the least of the regime's measure in
-    the summary (recomputed here from the summary's own blocks), the runner-up the next."""
+    the summary (recomputed here from the summary's own blocks) at the largest budget every solver ran (2: GS
+    alone runs 6), the runner-up the next."""
     from pipeline.figures.solvers import which_solver
 
     s = json.loads((solvers_run / "summary.json").read_text())
@@ -97,14 +105,14 @@ def test_which_solver_when_is_each_regimes_best(solvers_run):
     assert t["block"] == "which-solver" and len(t["rows"]) == 2 * 5
     rows = {(r[0], r[1].split(" (")[0]): r for r in t["rows"]}
     med = s["median_error_interior"]["pyramid"]
-    small = {n: v["6"]["0.5"] for n, v in med.items()}
+    small = {n: v["2"]["0.5"] for n, v in med.items()}
     best = min(small, key=small.get)
     assert rows[("pyramid", "small phase")][3] == best and rows[("pyramid", "small phase")][4] == f"{small[best]:.3g}"
     crb, bias = s["noise_over_crb"]["zernike"], s["bias"]["zernike"]
     least = min(b["10000"] for b in bias.values())
     low = {n: r["10000"] for n, r in crb.items() if bias[n]["10000"] <= 2 * least}
     assert rows[("zernike", "low flux")][3] == min(low, key=low.get)
-    every = {n: c["6"]["worst"] for n, c in s["certificate"]["pyramid"].items() if c["6"]["missed"] == 0}
+    every = {n: c["2"]["worst"] for n, c in s["certificate"]["pyramid"].items() if c["2"]["missed"] == 0}
     assert rows[("pyramid", "every frame")][3] == (min(every, key=every.get) if every else "—")
 
 
