@@ -30,6 +30,8 @@ TINY = {
     "engine_overhead": (["--screens", "2", "--repeats", "1"], rf"^read the store whole: .* ratio {NUMBER}"),
     "zwfs_dot_sampling": (["--pupil", "32", "--n-iter", "5", "--n-modes", "20"],
                           rf"^fitted q=8\s+{NUMBER}"),
+    "scaling": (["--pupils", "8", "16", "--modes", "10", "--measure-modes", "4", "--repeats", "1"],
+                rf"^\s+16\s+10\s+{NUMBER}\s+{NUMBER}"),
     "worker_start": (["--studies", "fgs", "--repeats", "1", "--workers", "1"],
                      r"^fgs: spawn .* forkserver .*stores identical: True"),
 }
