@@ -21,6 +21,7 @@ import numpy as np
 from pipeline.fft import FFT2, resolve_backend
 from pipeline.kernels import kernels
 from pipeline.optics.pupil import pad
+from pipeline.optics.separable import SeparableFilter
 
 
 @runtime_checkable
@@ -199,6 +200,7 @@ class FourierFilterModel:
         self.mask_inverse = mask_inverse(self.mask_field)
         self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
         self._flat_focal = self._flat = None
+        self._separable_of = self._separable = None
 
     # -- planes ---------------------------------------------------------------
     def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
@@ -209,14 +211,17 @@ class FourierFilterModel:
 
     def focal_field(self, phase: np.ndarray) -> np.ndarray:
         """Field at the mask's centre (the pyramid's apex; FFT order, orthonormal), before the mask."""
-        phase = check_square(phase, self.n_pupil)
-        # A exp(i phase) as cos and sin in the field's precision: 7x faster than a complex128 exp.
+        return self.focal_of(self._pupil_box(check_square(phase, self.n_pupil)))
+
+    def _pupil_box(self, phase: np.ndarray) -> np.ndarray:
+        """``A exp(i phase)`` on the pupil box, in the fields' precision."""
+        # as cos and sin in the field's precision: 7x faster than a complex128 exp
         rd = self.real_dtype
         box = np.empty(phase.shape, self.dtype)
         np.cos(phase, out=box.real, dtype=rd)
         np.sin(phase, out=box.imag, dtype=rd)
         box *= self.pupil.astype(rd)
-        return self.focal_of(box)
+        return box
 
     def focal_of(self, box: np.ndarray) -> np.ndarray:
         """Focal field (FFT order, orthonormal) of a pupil-plane field ``box`` (..., n_pupil, n_pupil), zero padded.
@@ -245,10 +250,28 @@ class FourierFilterModel:
 
     # -- measurements ---------------------------------------------------------
     def detector_field(self, phase: np.ndarray) -> np.ndarray:
-        """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft)."""
-        f = self.focal_field(phase)
-        f *= self.mask_field
-        return self.fft.inverse(f, out=f)
+        """Detector field for a pupil phase (radians), shape (..., n_fft, n_fft).
+
+        A mask that is one outer product (the nominal pyramid) is applied as its two 1-D filters
+        (:class:`~pipeline.optics.separable.SeparableFilter`: the same field to the precision's rounding).
+        """
+        filt = self.separable_filter()
+        if filt is None:
+            f = self.focal_field(phase)
+            f *= self.mask_field
+            return self.fft.inverse(f, out=f)
+        box = self._pupil_box(check_square(phase, self.n_pupil))
+        n, lead = self.n_fft, box.shape[:-2]
+        return filt.forward(self.fft, box, n, rows=np.empty(lead + (self.n_pupil, n), self.dtype),
+                            out=np.empty(lead + (n, n), self.dtype))
+
+    def separable_filter(self):
+        """The mask's :class:`~pipeline.optics.separable.SeparableFilter` where its field is one outer product,
+        else None (worked out once per mask field)."""
+        if self._separable_of is not self.mask_field:
+            self._separable = SeparableFilter.of(self.mask_field, self.dtype)
+            self._separable_of = self.mask_field
+        return self._separable
 
     def image(self, phase: np.ndarray) -> np.ndarray:
         """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""

@@ -25,8 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.fft import same_view
-from pipeline.optics.mask import separable_factors
+from pipeline.optics.separable import SeparableFilter
 
 
 class AmplitudeConstraint:
@@ -108,18 +107,15 @@ class Propagation:
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
         self.separable = None
         if focal is None and separable:
-            factors = [separable_factors(np.asarray(m)) for m in (model.mask_field, model.mask_inverse, conj)]
-            if all(f is not None for f in factors):
-                # per operator (the mask, its inverse, its adjoint): each axis' spectrum, broadcastable along
-                # its axis, and its convolution kernel (pipeline.fft.FFT2.filter_along)
-                self.separable = [tuple((xp.asarray(f.reshape(shape)), xp.asarray(_kernel(f, model.dtype)))
-                                        for f, shape in ((fy, (-1, 1)), (fx, (-1,))))
-                                  for fy, fx in factors]
+            filters = [SeparableFilter.of(np.asarray(m), model.dtype, xp)
+                       for m in (model.mask_field, model.mask_inverse, conj)]
+            if all(f is not None for f in filters):
+                self.separable = filters               # the mask, its inverse, its adjoint
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
         if self.separable is not None:
-            return self._forward_separable(box)
+            return self.separable[0].forward(self.fft, box, self.n, self.rows, self.det)
         x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
         if self.focal is not None:
             self.focal.project(x)
@@ -130,40 +126,12 @@ class Propagation:
         """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
         needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
         if self.separable is not None:
-            return self._backward_separable(det, self.separable[2 if adjoint else 1])
+            return self.separable[2 if adjoint else 1].backward(self.fft, det, self.p, self.rows)
         x = self.fft.forward(det, out=det)
         x *= self.mask_adjoint if adjoint else self.mask_inverse
         if self.focal is not None:
             self.focal.project(x)
         return self.fft.inverse_cropped(x, self.p, out=self.rows)
-
-    def _forward_separable(self, box):
-        n, p, fft = self.n, self.p, self.fft
-        o = (n - p) // 2
-        (m_y, k_y), (m_x, k_x) = self.separable[0]
-        rows, det = self.rows, self.det
-        centre = rows[..., o:o + p]
-        if not same_view(box, centre):           # GS hands the box in place: nothing to copy then
-            centre[...] = box
-        rows[..., :o] = 0
-        rows[..., o + p:] = 0
-        fft.filter_along(rows, -1, m_x, k_x, out=det[..., o:o + p, :])   # U_x on the pupil's rows
-        det[..., :o, :] = 0
-        det[..., o + p:, :] = 0
-        return fft.filter_along(det, -2, m_y, k_y, out=det)             # U_y on every column
-
-    def _backward_separable(self, det, factors):
-        n, p, fft = self.n, self.p, self.fft
-        o = (n - p) // 2
-        (m_y, k_y), (m_x, k_x) = factors
-        fft.filter_along(det, -2, m_y, k_y, out=det)       # every column, of which the pupil's rows are kept
-        rows = fft.filter_along(det[..., o:o + p, :], -1, m_x, k_x, out=self.rows)
-        return rows[..., o:o + p]
-
-
-def _kernel(spectrum: np.ndarray, dtype) -> np.ndarray:
-    """The circular-convolution kernel of a 1-D filter's spectrum (FFT order), in the fields' precision."""
-    return np.fft.ifft(np.asarray(spectrum, np.complex128)).astype(dtype)
 
 
 __all__ = ["AmplitudeConstraint", "Propagation"]

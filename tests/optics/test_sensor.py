@@ -81,3 +81,19 @@ def test_gs_reconstructs_through_a_new_mask_with_no_change_elsewhere(turned, mak
     eps = relative_error(phase, truth, sys.interior)
     # The pyramid's own GS on this system leaves eps ~ 0.1-0.2 (the binned edge floor); a wrong mask, ~1.
     assert np.all(eps < 0.35), eps
+
+
+@pytest.mark.parametrize("mask, separable", [(FocalMask.pyramid(1.2), True), (TurnedPyramid(1.2), False)])
+def test_the_models_image_by_two_1d_filters_is_its_2d_image(mask, separable):
+    """A mask that is one outer product (the nominal pyramid, here with an apex offset) is imaged by two 1-D
+    filters; the image equals the 2-D transforms' (focal field, mask, inverse) to 1e-12 of its largest pixel
+    (complex128), and sums to the pupil's energy. The turned pyramid is not separable: the 2-D path."""
+    m = FourierFilterModel(circular_pupil(16), mask, 4, dtype=np.complex128, fft_backend="scipy",
+                           apex_offset=(0.1, -0.2))
+    assert (m.separable_filter() is not None) == separable
+    phase = np.random.default_rng(3).normal(size=(2, 16, 16)) * 0.5
+    f = m.focal_field(phase) * m.mask_field
+    flat = np.abs(m.fft.inverse(f)) ** 2
+    got = m.image(phase)
+    np.testing.assert_allclose(got, flat, atol=1e-12 * flat.max())
+    np.testing.assert_allclose(got.sum(axis=(-2, -1)), m.pupil_energy, rtol=1e-12)
