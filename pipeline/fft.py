@@ -63,9 +63,11 @@ def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, re
     zero-padded pupil (:meth:`FFT2.forward_padded`), a full inverse, a full
     forward, and a pruned inverse cropped to the pupil
     (:meth:`FFT2.inverse_cropped`) — a GS iteration's four, and the
-    measurement's first two. Timing the pruned transforms matters: a library's
-    one-axis transforms can be much slower than its 2-D ones (mkl_fft's were
-    10x through ``fftn``).
+    measurement's first two, through a 2-D mask — then the same iteration
+    through a separable mask (the nominal pyramid's: :meth:`FFT2.filter_along`
+    over the pupil's rows and every column, out and back). Timing the pruned
+    transforms matters: a library's one-axis transforms can be much slower
+    than its 2-D ones (mkl_fft's were 10x through ``fftn``).
 
     Parameters
     ----------
@@ -92,6 +94,8 @@ def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, re
     for n in sorted({int(v) for v in lengths}):
         p = max(1, min(n, int(round(pupil_fraction * n))))
         box = (rng.normal(size=(batch, p, p)) + 1j * rng.normal(size=(batch, p, p))).astype(dtype)
+        spectrum = np.exp(2j * np.pi * rng.random(n)).astype(dtype)
+        kernel = np.fft.ifft(spectrum.astype(np.complex128)).astype(dtype)
         out[n] = {}
         for name in backends:
             fft = FFT2(name)
@@ -101,6 +105,11 @@ def time_backends(lengths, backends=None, dtype=np.complex64, batch: int = 1, re
                 fft.forward_padded(box, n, out=work, rows=rows)
                 fft.forward(fft.inverse(work, out=work), out=work)
                 fft.inverse_cropped(work, p, out=rows)
+                # the separable pyramid's: the pupil rows' and every column's 1-D filter, out and back
+                fft.filter_along(rows, -1, spectrum, kernel, out=rows)
+                fft.filter_along(work, -2, spectrum[:, None], kernel, out=work)
+                fft.filter_along(work, -2, spectrum[:, None], kernel, out=work)
+                fft.filter_along(rows, -1, spectrum, kernel, out=rows)
 
             iteration()                                       # warm-up: plans, twiddles, pages
             times = []

@@ -90,9 +90,9 @@ def resolve(cfg, lengths: dict) -> dict | None:
 def _timings(cache_dir, lengths: list, dtype: str) -> dict:
     """``{str(n): {backend: ms}}`` for ``lengths``, from the cache where measured before on this machine."""
     m = machine()
-    # What is timed is in the key: timings of full forward + inverse pairs (before the pruned GS
-    # transforms were timed) are not reused.
-    key = {**m, "dtype": dtype, "timed": "gs-iteration-transforms"}
+    # What is timed is in the key: timings of another set of transforms (full forward + inverse pairs, the
+    # 2-D GS transforms before the separable filters joined them) are not reused.
+    key = {**m, "dtype": dtype, "timed": "gs-iteration-transforms+separable-filters"}
     path = Path(cache_dir) / f"fft-timings-{config_hash(key)}.json" if cache_dir else None
     known = {}
     if path is not None and path.exists():

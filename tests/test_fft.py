@@ -200,3 +200,23 @@ def test_the_default_library_can_be_forced_for_a_whole_test_run(monkeypatch):
     monkeypatch.setenv(fft.DEFAULT_ENV, "fftw")
     with pytest.raises(ValueError, match=fft.DEFAULT_ENV):
         fft.FFT2("auto")
+
+
+@pytest.mark.parametrize("backend", available_backends())
+@pytest.mark.parametrize("axis", [-1, -2])
+def test_filter_along_is_the_transform_the_product_and_the_inverse(backend, axis):
+    """A 1-D Fourier filter along either axis (ducc0's one-pass convolution, the others' three passes):
+    ``ifft(m . fft(x))`` along that axis to 1e-12 of the result's scale, in place or into another array."""
+    rng = np.random.default_rng(9)
+    x = rng.normal(size=(2, 12, 20)) + 1j * rng.normal(size=(2, 12, 20))
+    n = x.shape[axis]
+    m = np.exp(2j * np.pi * rng.random(n))
+    shaped = m if axis == -1 else m[:, None]
+    want = np.fft.ifft(shaped * np.fft.fft(x, axis=axis), axis=axis)
+    fft = FFT2(backend)
+    out = np.empty_like(x)
+    got = fft.filter_along(x.copy(), axis, shaped, np.fft.ifft(m), out=out)
+    np.testing.assert_allclose(got, want, atol=1e-12 * np.abs(want).max())
+    y = x.copy()
+    np.testing.assert_allclose(fft.filter_along(y, axis, shaped, np.fft.ifft(m), out=y), want,
+                               atol=1e-12 * np.abs(want).max())
