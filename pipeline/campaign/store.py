@@ -234,7 +234,7 @@ def _repair(path: Path, damage: list[Damage], layout: dict, batch_size: int) -> 
         folder = path / d.group / d.variable
         if d.chunk is None:
             kept = dict(_group(path, d.group, "r").attrs)   # xarray's append rewrites the group's attrs
-            ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, kept)
+            ds, enc = _template(g.coords, g.variables, g.case_dims, g.batch_dim, batch_size, kept, g.coord_attrs)
             ds[[d.variable]].to_zarr(str(path), group=d.group or None, mode="a", compute=False,
                                      consolidated=CONSOLIDATED, encoding={d.variable: enc[d.variable]},
                                      zarr_format=2)

@@ -7,12 +7,15 @@ from pipeline.campaign.study import Group, Variable
 
 COORDS = {"level": np.arange(2), "screen": np.arange(4), "x": np.arange(3)}
 VARIABLES = {"err": Variable(("level", "screen")), "map": Variable(("level", "x")), "total": Variable(("x",))}
-LAYOUT = {"": Group(coords=COORDS, case_dims=("level", "screen"), batch_dim="screen", variables=VARIABLES)}
+#: A coordinate no study has: its meaning given with the group (pipeline.campaign.coordinates).
+LEVEL = {"level": {"units": "1", "description": "a toy level"}}
+LAYOUT = {"": Group(coords=COORDS, case_dims=("level", "screen"), batch_dim="screen", variables=VARIABLES,
+                    coord_attrs=LEVEL)}
 
 
 def _filled(tmp_path):
     path = tmp_path / "s.zarr"
-    store.create(path, COORDS, VARIABLES, ("level", "screen"), "screen", 2, {"study": "t"})
+    store.create(path, COORDS, VARIABLES, ("level", "screen"), "screen", 2, {"study": "t"}, LEVEL)
     dims = {k: v.dims for k, v in VARIABLES.items()}
     for lv in range(2):
         for s0 in (0, 2):
