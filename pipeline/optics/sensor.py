@@ -267,11 +267,22 @@ class FourierFilterModel:
 
     def separable_filter(self):
         """The mask's :class:`~pipeline.optics.separable.SeparableFilter` where its field is one outer product,
-        else None (worked out once per mask field)."""
+        else None."""
+        filters = self.separable_filters()
+        return None if filters is None else filters[0]
+
+    def separable_filters(self, xp=np):
+        """``(mask, inverse, adjoint)`` as :class:`~pipeline.optics.separable.SeparableFilter` on array module
+        ``xp`` where each is one outer product, else None: worked out once per mask field and module (a loop's
+        frame builds its propagation every frame)."""
         if self._separable_of is not self.mask_field:
-            self._separable = SeparableFilter.of(self.mask_field, self.dtype)
-            self._separable_of = self.mask_field
-        return self._separable
+            self._separable, self._separable_of = {}, self.mask_field
+        key = getattr(xp, "__name__", str(xp))
+        if key not in self._separable:
+            fields = (self.mask_field, self.mask_inverse, np.conj(self.mask_field))
+            filters = [SeparableFilter.of(f, self.dtype, xp) for f in fields]
+            self._separable[key] = tuple(filters) if all(f is not None for f in filters) else None
+        return self._separable[key]
 
     def image(self, phase: np.ndarray) -> np.ndarray:
         """Detector intensity, shape (..., n_fft, n_fft); sums to ``sum(pupil**2)``."""

@@ -105,12 +105,14 @@ class Propagation:
         self.mask_adjoint = self.mask_inverse if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
-        self.separable = None
+        self.separable = None                          # or the mask's, its inverse's and its adjoint's filters
         if focal is None and separable:
-            filters = [SeparableFilter.of(np.asarray(m), model.dtype, xp)
-                       for m in (model.mask_field, model.mask_inverse, conj)]
-            if all(f is not None for f in filters):
-                self.separable = filters               # the mask, its inverse, its adjoint
+            if hasattr(model, "separable_filters"):    # worked out once per model
+                self.separable = model.separable_filters(xp)
+            else:
+                filters = [SeparableFilter.of(np.asarray(m), model.dtype, xp)
+                           for m in (model.mask_field, model.mask_inverse, conj)]
+                self.separable = tuple(filters) if all(f is not None for f in filters) else None
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
