@@ -67,8 +67,8 @@ def test_the_geometry_is_read_from_the_object(oopao_default):
 
 
 def test_oopaos_own_frames_reconstruct_with_every_solver_we_try(oopao_default):
-    """0.5-0.8 rad rms screens of OOPAO's atmosphere: interior eps (2-px erosion) measured 0.023-0.037 for GS
-    and RAAR at 200 iteration-equivalents, certificates 0.99-1.01."""
+    """0.5-1.0 rad rms screens of OOPAO's atmosphere: interior eps (2-px erosion) measured 0.024-0.050 for GS
+    and RAAR at 200 iteration-equivalents, certificates 0.98-1.03."""
     sim, b = oopao_default
     frames, phases = _frames(*sim)
     truth = b.to_model_grid(phases, np.asarray(sim[0].pupil, float))
@@ -89,7 +89,7 @@ def oopao_uncentred():
 
 def test_the_half_pixel_of_psf_centering_is_what_makes_it_work(oopao_default, oopao_uncentred):
     """OOPAO's default frames reconstructed by the model of its psfCentering=False twin (no half-pixel offset)
-    are not found: eps 0.20-0.52 (0.02-0.04 with it)."""
+    are not found: eps 0.20-0.52 (0.03-0.05 with it)."""
     sim, _ = oopao_default
     frames, phases = _frames(*sim, n=2)
     wrong = oopao_uncentred[1]
