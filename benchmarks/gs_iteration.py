@@ -9,9 +9,10 @@ implementation, the fused-over-NumPy ratio, the ratio to the FFT floor (four
 timing study) and the speed-up over the paper's NumPy GS (complex128,
 angle/exp). Then, per mask (the 4-sided pyramid by its two 1-D filters, the
 same by 2-D transforms, the 3-sided pyramid, which is not separable), the fused
-iteration's ms and its ratio to four 2-D FFTs of the same library. Every configuration runs interleaved with the others in one
-process (:func:`pipeline.timers.time_calls`), so the ratios hold on a noisy
-machine; the absolute times are this machine's.
+iteration's ms and its ratio to four 2-D FFTs of the same library. Every
+configuration runs interleaved with the others in one process
+(:func:`pipeline.timers.time_calls`), so the ratios hold on a noisy machine;
+the absolute times are this machine's.
 """
 
 from __future__ import annotations

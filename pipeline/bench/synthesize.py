@@ -325,7 +325,8 @@ class SyntheticConfig:
     detector_px: Optional[int] = None
     n_screens: int = 3                 # screens per D/r0 set (the PSF-camera set: focal_screens)
     focal_screens: int = 2             # screens of the set with PSF-camera frames
-    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])   # D/r0 of each turbulence set, r0 at system.wavelength
+    # D/r0 of each turbulence set, r0 at system.wavelength
+    d_over_r0: List[float] = field(default_factory=lambda: [4.0, 8.0, 32.0])
     screen_rms: List[float] = field(default_factory=list)   # also sets of D/r0 = 8 screens at these rms, rad
     focal_camera_set: float = 32.0     # D/r0 of the set that also has PSF-camera frames (0: none)
     # Z19 coefficients of the linearity set, rad rms

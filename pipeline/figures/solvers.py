@@ -151,8 +151,8 @@ def which_solver(summary: dict) -> dict:
     docs/solvers.md's block ``which-solver``, rewritten by ``report ... docs=docs/solvers.md``).
 
     Regimes: small phase / large phase (the mask's smallest / largest amplitude, median interior eps at the
-    largest budget every solver ran), tight budget (median over amplitudes of the median interior eps at TIGHT_BUDGET), low
-    flux (noise over the Cramér–Rao bound at the lowest flux, among the solvers and the linear reconstructor
+    largest budget every solver ran), tight budget (median over amplitudes of the median interior eps at
+    TIGHT_BUDGET), low flux (noise over the Cramér–Rao bound at the lowest flux, among the solvers and the linear reconstructor
     whose bias there is within BIAS_SLACK of the least), every frame (the worst frame's interior eps at that
     budget, among the solvers whose certificate missed no failed frame).
     """
