@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.optics.separable import SeparableFilter
 
 
 class AmplitudeConstraint:
@@ -105,14 +104,9 @@ class Propagation:
         self.mask_adjoint = self.mask_inverse if np.array_equal(conj, model.mask_inverse) else xp.asarray(conj)
         self.rows = xp.zeros(lead + (self.p, self.n), model.dtype)
         self.det = xp.empty(lead + (self.n, self.n), model.dtype)
-        self.separable = None                          # or the mask's, its inverse's and its adjoint's filters
-        if focal is None and separable:
-            if hasattr(model, "separable_filters"):    # worked out once per model
-                self.separable = model.separable_filters(xp)
-            else:
-                filters = [SeparableFilter.of(np.asarray(m), model.dtype, xp)
-                           for m in (model.mask_field, model.mask_inverse, conj)]
-                self.separable = tuple(filters) if all(f is not None for f in filters) else None
+        # the mask's, its inverse's and its adjoint's 1-D filters, worked out once per model; None: the 2-D path
+        own = getattr(model, "separable_filters", None)
+        self.separable = own(xp) if focal is None and separable and own is not None else None
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
