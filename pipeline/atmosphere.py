@@ -49,15 +49,23 @@ def von_karman_screen(n_px: int, d_over_r0: float, l0_over_d: float = 25 / 8, se
         raise ValueError(f"l0_over_d: must be > 0, got {l0_over_d}")
     if int(n_px) != n_px or n_px < 2:
         raise ValueError(f"n_px: must be an integer >= 2, got {n_px}")
-    hcipy = import_hcipy()
-
-    grid = hcipy.make_pupil_grid(int(n_px), 1.0)
-    cn2 = hcipy.Cn_squared_from_fried_parameter(1.0 / d_over_r0, _WAVELENGTH)
     if isinstance(seed, np.random.SeedSequence):
         seed = int(seed.generate_state(1, dtype=np.uint32)[0])
-    layer = hcipy.FiniteAtmosphericLayer(grid, cn2, L0=l0_over_d, oversampling=int(oversampling), seed=int(seed))
-    phase = np.asarray(layer.phase_for(_WAVELENGTH)).reshape(int(n_px), int(n_px))
+    # HCIpy's FiniteAtmosphericLayer(grid, cn2, L0, oversampling, seed).phase_for(wavelength), its noise factory
+    # (which depends on no seed: a third of a screen's time on a 424-px grid) built once
+    noise = _noise_factory(int(n_px), float(d_over_r0), float(l0_over_d), int(oversampling)).make_random(
+        np.random.default_rng(int(seed)))
+    phase = np.asarray(noise.shifted(np.zeros(2))() / _WAVELENGTH).reshape(int(n_px), int(n_px))
     return remove_piston(phase, _disk(int(n_px)) if pupil is None else pupil)
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_factory(n_px: int, d_over_r0: float, l0_over_d: float, oversampling: int):
+    """The spectral-noise factory of HCIpy's ``FiniteAtmosphericLayer`` for these parameters (as it builds it)."""
+    hcipy = import_hcipy()
+    cn2 = hcipy.Cn_squared_from_fried_parameter(1.0 / d_over_r0, _WAVELENGTH)
+    psd = hcipy.power_spectral_density_von_karman(hcipy.fried_parameter_from_Cn_squared(cn2, 1), l0_over_d)
+    return hcipy.SpectralNoiseFactoryMultiscale(psd, hcipy.make_pupil_grid(n_px, 1.0), oversampling)
 
 
 #: A frozen-flow layer's length, pupil diameters (:class:`FrozenFlowScreen`'s ``oversampling``): it repeats after it.

@@ -47,6 +47,9 @@ class SolversConfig(StudyConfig):
     # the solvers run to the largest budget, the reference the others are matched against; the others stop at
     # the budget below it (NaN at the largest: not run); null: every solver to every budget
     reference_solvers: Optional[List[str]] = field(default_factory=lambda: ["gs"])
+    # screens per amplitude (the first ones) on which the reference solvers run the largest budget (NaN there on
+    # the others, where they stop at the budget below it, as the other solvers); null: every screen
+    reference_screens: Optional[int] = None
     amplitudes: List[float] = field(default_factory=lambda: [0.25, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])   # screens, rad rms
     # per mask kind, its own amplitudes (rad rms) in place of study.amplitudes: the ZWFS's range is ~10x smaller
     mask_amplitudes: Dict[str, List[float]] = field(
@@ -93,6 +96,10 @@ def validate(cfg) -> None:
         check_amplitudes(a, f"study.mask_amplitudes.{kind}")
     if s.n_screens < 1:
         raise ValueError(f"study.n_screens: must be >= 1, got {s.n_screens}")
+    r = s.get("reference_screens")
+    if r is not None and (int(r) != r or not 1 <= r <= s.n_screens):
+        raise ValueError(f"study.reference_screens: must be an integer from 1 to study.n_screens ({s.n_screens}) "
+                         f"or null, got {r}")
     if len(s.photons) < 1 or min(s.photons) <= 0 or list(s.photons) != sorted(set(s.photons)):
         raise ValueError("study.photons: needs distinct increasing fluxes > 0 (photons per frame)")
     if s.noise_draws < 2:
@@ -176,12 +183,21 @@ def _solve(sys, cfg, name, measurement, budgets):
     return sys.solver(name, solver_options(cfg, name)).solve(measurement, budgets)
 
 
-def budgets_of(cfg, name: str) -> list[int]:
-    """The budgets solver ``name`` runs: all of them for a reference solver (``study.reference_solvers``, or
-    every solver where that is null), all but the largest for the others."""
+def budgets_of(cfg, name: str, screen: int = 0) -> list[int]:
+    """The budgets solver ``name`` runs on screen ``screen`` (of each amplitude): all of them for a reference
+    solver (``study.reference_solvers``, or every solver where that is null) on the first
+    ``study.reference_screens``, all but the largest otherwise."""
     budgets = check_budgets(list(cfg.study.budgets))
-    ref = cfg.study.get("reference_solvers")
-    return budgets if ref is None or name in ref or len(budgets) == 1 else budgets[:-1]
+    ref, n_ref = cfg.study.get("reference_solvers"), cfg.study.get("reference_screens")
+    full = (ref is None or name in ref) and (n_ref is None or screen < n_ref)
+    return budgets if full or len(budgets) == 1 else budgets[:-1]
+
+
+def runs_of(cfg, name: str, screens) -> list[tuple[list[int], np.ndarray]]:
+    """Solver ``name``'s runs on a batch's ``screens`` (indices): (budgets, positions in the batch) per run,
+    the frames that run the same budgets solved together."""
+    per = [tuple(budgets_of(cfg, name, int(k))) for k in screens]
+    return [(list(b), np.flatnonzero([p == b for p in per])) for b in dict.fromkeys(per)]
 
 
 def compute(ctx, cfg, region, seeds) -> dict:
@@ -203,18 +219,19 @@ def compute(ctx, cfg, region, seeds) -> dict:
                                                              "certificate")}
     out["stagnated"] = np.zeros((n_s, n_b, n_scr), bool)
     seconds = np.empty((n_s, n_scr))
+    screens = np.arange(region["screen"].start, region["screen"].start + n_scr)
     for i, name in enumerate(s.solvers):
-        run = budgets_of(cfg, name)                    # a prefix of budgets
-        t0 = time.perf_counter()
-        sol = _solve(sys, cfg, name, sys.noiseless(images), run)
-        seconds[i] = (time.perf_counter() - t0) / n_scr
-        j = slice(0, len(run))
-        out["error"][i, j] = relative_error(sol.phase, truth[None], sys.pupil)
-        out["error_interior"][i, j] = relative_error(sol.phase, truth[None], sys.interior)
-        out["image_residual"][i, j] = sol.certificate.residual
-        out["cost"][i, j] = sol.cost
-        out["certificate"][i, j] = sol.certificate.score
-        out["stagnated"][i, j] = sol.certificate.stagnated
+        for run, f in runs_of(cfg, name, screens):      # run: a prefix of budgets; f: its frames in the batch
+            t0 = time.perf_counter()
+            sol = _solve(sys, cfg, name, sys.noiseless(images[f]), run)
+            seconds[i, f] = (time.perf_counter() - t0) / len(f)
+            j = slice(0, len(run))
+            out["error"][i][j, f] = relative_error(sol.phase, truth[f][None], sys.pupil)
+            out["error_interior"][i][j, f] = relative_error(sol.phase, truth[f][None], sys.interior)
+            out["image_residual"][i][j, f] = sol.certificate.residual
+            out["cost"][i][j, f] = sol.cost
+            out["certificate"][i][j, f] = sol.certificate.score
+            out["stagnated"][i][j, f] = sol.certificate.stagnated
     res = {k: v[None, :, :, None, :] for k, v in out.items()}
     res["seconds"] = seconds[None, :, None, :]
     if region["screen"].start == 0 and a == own[0]:

@@ -201,3 +201,22 @@ def test_zernike_variances_match_hcipy_screens():
     kolmogorov = zernike_variances(basis.noll, 4.0)
     assert np.all(theory < kolmogorov)
     assert theory[0] / kolmogorov[0] < theory[-1] / kolmogorov[-1]
+
+
+@pytest.mark.parametrize("n, d_over_r0, l0, seed", [(64, 8.0, 25 / 8, 3), (48, 32.0, 3.0, 12345),
+                                                    (40, 1.0, 10.0, np.random.SeedSequence([7, 2]))])
+def test_screen_is_hcipys_finite_layer_bit_for_bit(n, d_over_r0, l0, seed):
+    """The screen is HCIpy's FiniteAtmosphericLayer's at the same seed (its noise factory is built once and
+    reused: the reuse moves no number), twice in a row and in any order."""
+    from pipeline.hcipy_import import hcipy as import_hcipy
+    hcipy = import_hcipy()
+    s = int(seed.generate_state(1, dtype=np.uint32)[0]) if isinstance(seed, np.random.SeedSequence) else seed
+    cn2 = hcipy.Cn_squared_from_fried_parameter(1.0 / d_over_r0, 500e-9)
+    layer = hcipy.FiniteAtmosphericLayer(hcipy.make_pupil_grid(n, 1.0), cn2, L0=l0, oversampling=4, seed=s)
+    disk = circular_pupil(n) > 0
+    ref = remove_piston(np.asarray(layer.phase_for(500e-9)).reshape(n, n), disk)
+    other = von_karman_screen(n, d_over_r0, l0, s + 1, pupil=disk)
+    np.testing.assert_array_equal(von_karman_screen(n, d_over_r0, l0, seed, pupil=disk), ref)
+    np.testing.assert_array_equal(von_karman_screen(n, d_over_r0, l0, s + 1, pupil=disk), other)
+    np.testing.assert_array_equal(von_karman_screen(n, d_over_r0, l0, seed, pupil=disk), ref)
+    assert not np.array_equal(other, ref)

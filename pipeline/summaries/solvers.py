@@ -27,9 +27,10 @@ def summary(ds) -> dict:
         e = d["error_interior"]                                        # (solver, budget, amplitude, screen)
         solvers = d["solver"].values.tolist()
         ran = {name: run_budgets(d, name, budgets) for name in solvers}
-        last_of = {name: e.sel(solver=name, budget=ran[name][-1]) for name in solvers}
-        best = np.minimum.reduce([v.values for v in last_of.values()])     # per (amplitude, screen)
-        gs_ref = float(last_of["gs"].median()) if "gs" in solvers else None
+        last_of = {name: at_largest(e.sel(solver=name), ran[name]) for name in solvers}
+        best = np.minimum.reduce(list(last_of.values()))                   # per (amplitude, screen)
+        # GS's median at its largest budget, over the frames that ran it (study.reference_screens)
+        gs_ref = float(e.sel(solver="gs", budget=ran["gs"][-1]).median()) if "gs" in solvers else None
         for v in out:
             out[v][kind] = {}
         for name in solvers:
@@ -39,7 +40,7 @@ def summary(ds) -> dict:
                 for b in own}
             out["range_interior"][kind][name] = {
                 str(b): threshold_range(amps, es.sel(budget=b).mean("screen").values, THRESHOLD) for b in own}
-            last = last_of[name].values
+            last = last_of[name]
             stuck = (last > 2 * best) & (last > STAGNATION)
             out["stagnation_fraction"][kind][name] = round(float(stuck.mean()), 4)
             match = None
@@ -70,12 +71,13 @@ def summary(ds) -> dict:
         out["crb"][kind] = {f"{p:g}": float(f"{v:.4g}") for p, v in zip(photons, d["crb"].values)}
     out["definitions"] = {
         "budget": "iteration-equivalents: 4 FFTs of the model's length, one GS iteration; each solver's entries "
-                  "hold the budgets it ran (the reference solvers every one, the others all but the largest)",
+                  "hold the budgets it ran (the reference solvers every one, the largest on the first "
+                  "study.reference_screens screens of each amplitude; the others all but the largest)",
         "median_error_interior": "median eps over screens on the eroded pupil, per budget and amplitude (rad rms)",
         "range_interior": f"largest amplitude (rad rms) up to which the mean interior eps over screens stays <= "
                           f"{THRESHOLD}, per budget",
-        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the solver's largest "
-                               f"budget exceeds twice the best solver's (each at its largest) on that case and "
+        "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the largest budget the "
+                               f"solver ran on the case exceeds twice the best solver's (each at its own) and "
                                f"{STAGNATION}",
         "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at its "
                               "largest budget (null: never)",
@@ -88,7 +90,8 @@ def summary(ds) -> dict:
                           "an iteration count); linear: the linear reconstructor's",
         "bias": "rad rms over the modes of the mean over draws minus the truth, per flux",
         "seconds_per_frame": "median wall time of one frame's run to every budget it ran (this machine)",
-        "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen): "
+        "certificate": f"per budget, how the certificate's verdicts follow the truth over every (amplitude, screen) "
+                       f"that ran it: "
                        f"flagged (frames the certificate flags), failed (interior eps > {FAILED}), missed (failed "
                        f"and not flagged), solved (eps < {SOLVED}), false_flags (solved and flagged), worst (the "
                        f"largest interior eps)",
@@ -103,6 +106,17 @@ def run_budgets(d, name: str, budgets: list) -> list:
     return [b for b in budgets if bool(np.isfinite(cost.sel(budget=b).values).any())]
 
 
+def at_largest(e, ran: list) -> np.ndarray:
+    """A solver's eps (budget, amplitude, screen) on each (amplitude, screen) frame at the largest budget it ran
+    on that frame (``ran``: the budgets it ran on any): a reference solver runs the study's largest on the first
+    ``study.reference_screens`` only."""
+    out = e.sel(budget=ran[-1]).values.copy()
+    for b in reversed(ran[:-1]):
+        miss = np.isnan(out)
+        out[miss] = e.sel(budget=b).values[miss]
+    return out
+
+
 def _per_flux(photons, values, digits: int) -> dict:
     return {f"{p:g}": (round(float(v), digits) if np.isfinite(v) else None) for p, v in zip(photons, values)}
 
@@ -110,6 +124,8 @@ def _per_flux(photons, values, digits: int) -> dict:
 def verdicts(error_interior: np.ndarray, stagnated: np.ndarray) -> dict:
     """How a set of frames' certificates follow their interior eps (counts; see the summary's definitions)."""
     e, flagged = np.asarray(error_interior, float).ravel(), np.asarray(stagnated, bool).ravel()
+    ran = np.isfinite(e)                       # the frames that ran the budget (study.reference_screens)
+    e, flagged = e[ran], flagged[ran]
     failed, solved = e > FAILED, e < SOLVED
     return {"frames": int(e.size), "flagged": int(flagged.sum()), "failed": int(failed.sum()),
             "missed": int((failed & ~flagged).sum()), "solved": int(solved.sum()),

@@ -104,6 +104,8 @@ CONFIG_CASES = [
     ("solvers-unknown-option", ["study=solvers", "+study.options.raar.step=2"], "study.options.raar.step: unknown"),
     ("solvers-reference-not-compared", ["study=solvers", "study.solvers=[gs,raar]", "study.reference_solvers=[ml]"],
      "study.reference_solvers: needs distinct solvers of study.solvers"),
+    ("solvers-reference-screens-beyond", ["study=solvers", "study.reference_screens=4"],
+     "study.reference_screens: must be an integer from 1 to study.n_screens (2)"),
 ]
 
 

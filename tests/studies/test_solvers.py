@@ -23,15 +23,17 @@ def test_dataset_contract(solvers_run):
     # the other's.
     assert list(ds["amplitude"].values) == [0.2, 0.5]
     own = {"pyramid": 0.5, "zernike": 0.2}
-    # GS, the reference (study.reference_solvers), runs every budget; the others all but the largest (NaN there).
+    # GS, the reference (study.reference_solvers), runs every budget on the first study.reference_screens (the
+    # smoke config's 1 of 2) and all but the largest on the others; the others all but the largest (NaN there).
     for var in ("error", "error_interior", "image_residual", "cost", "certificate", "stagnated"):
         assert ds[var].dims == d, var
         for mask, a in own.items():
             case = ds[var].sel(mask=mask, amplitude=a)
-            assert np.all(np.isfinite(case.sel(solver="gs").values)), var
-            assert np.all(np.isfinite(case.drop_sel(solver="gs").sel(budget=2).values)), var
+            assert np.all(np.isfinite(case.sel(budget=2).values)), var
+            assert np.all(np.isfinite(case.sel(solver="gs", budget=6, screen=0).values)), var
             if var != "stagnated":
                 assert np.all(np.isnan(case.drop_sel(solver="gs").sel(budget=6).values)), var
+                assert np.all(np.isnan(case.sel(solver="gs", budget=6, screen=1).values)), var
                 assert np.all(np.isnan(ds[var].sel(mask=mask).drop_sel(amplitude=a).values)), var
     assert ds["stagnated"].dtype == bool
     # the verdict is the score against its limit, frame by frame
@@ -66,6 +68,8 @@ def test_summary_and_report_table(solvers_run):
     assert s["budget_to_match_gs"]["pyramid"]["gs"] == 6           # GS reaches itself at its largest budget
     assert set(s["noise_variance"]["pyramid"]) == {"gs", "gs_qn", "raar", "ml", "certified", "linear"}
     assert 0 <= s["stagnation_fraction"]["zernike"]["ml"] <= 1
+    # the verdicts count the frames that ran the budget: GS's largest on study.reference_screens = 1 of 2
+    assert [s["certificate"]["pyramid"]["gs"][b]["frames"] for b in ("2", "6")] == [2, 1]
     v = s["certificate"]["pyramid"]["raar"]["2"]
     assert v["frames"] >= v["failed"] + v["solved"]
     assert 0 <= v["missed"] <= v["failed"] and 0 <= v["false_flags"] <= v["solved"] and v["flagged"] <= v["frames"]
