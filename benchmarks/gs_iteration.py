@@ -8,8 +8,12 @@ implementation, the fused-over-NumPy ratio, the ratio to the FFT floor (four
 2-D FFTs of the fastest library at that length: ``floor_ratio`` of the
 timing study) and the speed-up over the paper's NumPy GS (complex128,
 angle/exp). Then, per mask (the 4-sided pyramid by its two 1-D filters, the
-same by 2-D transforms, the 3-sided pyramid, which is not separable), the fused
-iteration's ms and its ratio to four 2-D FFTs of the same library. Every
+same by 2-D transforms, the 3-sided pyramid, which is not separable, the
+Zernike dot with the area rim by matrix Fourier transforms of its disk
+(:mod:`pipeline.optics.dot_filter`: the detector the whole FFT length, the dot
+1.06 lambda/D sampled 16 times per lambda/D) and the same dot on the FFT's
+grid), the fused iteration's ms and its ratio to four 2-D FFTs of the same
+library. Every
 configuration runs interleaved with the others in one process
 (:func:`pipeline.timers.time_calls`), so the ratios hold on a noisy machine;
 the absolute times are this machine's.
@@ -23,13 +27,25 @@ import numpy as np
 
 from pipeline.fft import available_backends, fft_length
 from pipeline import kernels
+from pipeline.optics.mask import ZernikeDot
+from pipeline.optics.pupil import circular_pupil
+from pipeline.optics.sensor import FourierFilterModel
 from pipeline.reconstruct.gs import GerchbergSaxton
 from pipeline.timers import FFT_LIBRARIES, naive_gs, time_calls, time_fft_table, timing_model
 
 MASK = {"kind": "pyramid", "separation": 1.2}
-#: name -> (mask, separable): the propagation each mask takes by default, and the pyramid's 2-D path beside it.
-MASKS = {"pyramid": (MASK, True), "pyramid 2-D": (MASK, False),
-         "pyramid3": ({"kind": "pyramid3", "separation": 1.2}, True)}
+#: name -> (mask, separable, structured): the propagation each mask takes by default, and beside it the pyramid's
+#: 2-D path and the area-rim dot on the FFT's grid (structured=False).
+MASKS = {"pyramid": (MASK, True, True), "pyramid 2-D": (MASK, False, True),
+         "pyramid3": ({"kind": "pyramid3", "separation": 1.2}, True, True),
+         "zernike MFT": ("area dot", True, True), "zernike FFT": ("area dot", True, False)}
+
+
+def _model(p: int, mask, policy: str, backend: str, structured: bool) -> FourierFilterModel:
+    if mask != "area dot":
+        return timing_model(p, 4.0, mask, policy, 1, backend=backend)
+    return FourierFilterModel(circular_pupil(p), ZernikeDot(np.pi / 2, 1.06, "area"), n_fft=fft_length(p, 4.0, policy),
+                              fft_backend=backend, structured=structured)
 
 
 def main() -> None:
@@ -49,10 +65,10 @@ def main() -> None:
             for name in kernels.available():
                 gs = GerchbergSaxton(model, kernels=name)
                 runs[(policy, backend, name)] = lambda g=gs, im=image: g.reconstruct(im, n_iter=k)
-            for label, (mask, separable) in MASKS.items():
+            for label, (mask, separable, structured) in MASKS.items():
                 if label == "pyramid":
                     continue                           # the kernels' runs above: the default path
-                other = timing_model(p, 4.0, mask, policy, 1, backend=backend)
+                other = _model(p, mask, policy, backend, structured)
                 gs = GerchbergSaxton(other, separable=separable)
                 runs[(policy, backend, label)] = lambda g=gs, im=other.image(phase): g.reconstruct(im, n_iter=k)
     exact = timing_model(p, 4.0, MASK, "exact", 1, np.complex128)

@@ -10,8 +10,10 @@ pupil:
 
 * ``nominal dot, binary q=4``: the manifest's dot (diameter and delay, on the PSF), binary;
 * ``fitted, binary q=4``: the fitted dot, binary (what the pixelation alone costs);
-* ``fitted q=4``: the fitted dot, area-sampled (the replay's model);
-* ``fitted q=8``: the same at twice the focal sampling;
+* ``fitted, FFT q=4`` and ``q=8``: the fitted dot, area-sampled on the FFT's focal grid
+  (``structured=False``);
+* ``fitted q=4`` and ``q=8``: the fitted dot by matrix Fourier transforms of its finely sampled disk
+  (:mod:`pipeline.optics.dot_filter`: the replay's model);
 
 and by the linear reconstructor of the fitted q = 4 model. Printed: the reference residual of each model and
 the median interior error per set. A measurement, not a timing: it runs once.
@@ -45,9 +47,8 @@ def _models(rec, pupil_px):
         if q == 4:
             out["nominal dot, binary q=4"] = replace(cal, geometry=replace(cal.geometry, rim="binary"))
             out["fitted, binary q=4"] = replace(fitted, geometry=replace(fitted.geometry, rim="binary"))
-            out["fitted q=4"] = fitted
-        else:
-            out["fitted q=8"] = fitted
+        out[f"fitted, FFT q={q}"] = fit_dot(replace(cal, structured=False)).calibration
+        out[f"fitted q={q}"] = fitted
     return out
 
 

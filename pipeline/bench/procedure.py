@@ -17,7 +17,7 @@ from pipeline.bench.calibration import DIAMETER_TOLERANCE, MODELS, Calibration
 from pipeline.bench.sensors import bench_sensor
 
 #: Changes whenever the procedure's numbers do (part of a cached calibration's key).
-PROCEDURE_VERSION = 2
+PROCEDURE_VERSION = 3
 
 
 def face_labels(recording) -> list:

@@ -94,6 +94,8 @@ class ZernikeCalibration(Calibration):
     unchanged."""
 
     variance: np.ndarray | None = None
+    #: FourierFilterModel's ``structured``: the area-rim dot by matrix Fourier transforms (False: the FFT grid's)
+    structured: bool = True
 
     def pupil_amplitude(self, geometry=None) -> np.ndarray:
         return self.structure
@@ -115,7 +117,8 @@ class ZernikeCalibration(Calibration):
         g = self.geometry if geometry is None else geometry
         k = self.n_pupil / self.diameter
         return FourierFilterModel(self.structure, self.dot(g), n_fft=self.n_fft, dtype=self.dtype,
-                                  fft_backend=self.fft_backend, apex_offset=tuple(np.asarray(g.offset) * k))
+                                  fft_backend=self.fft_backend, apex_offset=tuple(np.asarray(g.offset) * k),
+                                  structured=self.structured)
 
     def push_phases(self, *args, **kwargs):
         raise TypeError("a Zernike WFS has no pushed pupil frames")

@@ -169,6 +169,29 @@ def focal_coordinates(n: int, q: float) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(f, f)
 
 
+def disk_share(dx: np.ndarray, dy: np.ndarray, radius: float, per_unit: float,
+               subsamples: int | None = None) -> np.ndarray:
+    """Share of each square cell (side ``1 / per_unit``, centred ``(dx, dy)`` from the disk's centre) inside a
+    disk.
+
+    Cells the rim can reach get ``subsamples`` squared sub-samples (default :data:`DOT_SUBSAMPLES`), each
+    covered by the share a straight edge through it would cover: the share moves continuously (piecewise
+    linearly) with the radius and the centre, as a least-squares fit needs; the other cells are 0 or 1. All
+    lengths in one unit (lambda/D).
+    """
+    dx, dy = np.broadcast_arrays(np.asarray(dx, float), np.asarray(dy, float))
+    r = np.hypot(dx, dy)
+    out = (r <= radius).astype(float)
+    edge = np.abs(r - radius) <= 0.75 / per_unit    # half a cell's diagonal, and a margin
+    k = DOT_SUBSAMPLES if subsamples is None else int(subsamples)
+    sub = ((np.arange(k) + 0.5) / k - 0.5) / per_unit
+    sx, sy = np.meshgrid(sub, sub)
+    ex, ey = dx[edge], dy[edge]
+    dist = np.hypot(ex[:, None] + sx.ravel(), ey[:, None] + sy.ravel())
+    out[edge] = np.clip((radius - dist) * (k * per_unit) + 0.5, 0, 1).mean(axis=1)
+    return out
+
+
 def _fraction_positive(m: np.ndarray, alpha: float, beta: float) -> np.ndarray:
     """``P(m + A + B > 0)`` for ``A ~ U[-alpha, alpha]``, ``B ~ U[-beta, beta]``: the share of a pixel on the
     positive side of a line, ``m`` the line's function at the pixel centre and ``alpha, beta`` its spread
@@ -319,18 +342,7 @@ class ZernikeDot:
         covered by the share a straight edge through it would cover.
         """
         fx, fy = focal_coordinates(n, q)
-        r = np.hypot(fx - offset[0], fy - offset[1])
-        out = (r <= self.diameter / 2).astype(float)
-        edge = np.abs(r - self.diameter / 2) <= 0.75 / q        # half a pixel's diagonal, and a margin
-        k = DOT_SUBSAMPLES
-        sub = ((np.arange(k) + 0.5) / k - 0.5) / q
-        sx, sy = np.meshgrid(sub, sub)
-        ex, ey = fx[edge] - offset[0], fy[edge] - offset[1]
-        # Each sub-sample covered as a straight edge would cover it: the share moves continuously
-        # (piecewise linearly) with the dot's diameter and centre, as a least-squares fit needs.
-        dist = np.hypot(ex[:, None] + sx.ravel(), ey[:, None] + sy.ravel())
-        out[edge] = np.clip((self.diameter / 2 - dist) * (k * q) + 0.5, 0, 1).mean(axis=1)
-        return out
+        return disk_share(fx - offset[0], fy - offset[1], self.diameter / 2, q)
 
     def field(self, n: int, q: float, offset: tuple[float, float] = (0.0, 0.0),
               dtype=np.complex64) -> np.ndarray:

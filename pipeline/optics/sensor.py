@@ -20,7 +20,9 @@ import numpy as np
 
 from pipeline.fft import FFT2, resolve_backend
 from pipeline.kernels import kernels
-from pipeline.optics.pupil import pad
+from pipeline.optics.dot_filter import DotLowPass
+from pipeline.optics.mask import ZernikeDot
+from pipeline.optics.pupil import crop, pad
 from pipeline.optics.separable import SeparableFilter
 
 
@@ -162,11 +164,16 @@ class FourierFilterModel:
         Position (x, y) of the mask's apex relative to the optical axis, in
         lambda/D of this model's grid (``q`` pixels per lambda/D): a PSF that
         lands ``c`` off the apex is an apex at ``-c``. Bench calibration fits it.
+    structured : bool
+        A Zernike dot with the area rim (:class:`~pipeline.optics.mask.ZernikeDot`, ``rim="area"``) is
+        propagated as its low-pass by matrix Fourier transforms of the dot alone, finely sampled
+        (:class:`~pipeline.optics.dot_filter.DotLowPass`: the dot's true disk, not the focal grid's pixels,
+        on an aperiodic detector; :meth:`dot_filters`); False: through :attr:`mask_field` by FFTs.
     """
 
     def __init__(self, pupil: np.ndarray, mask: FocalMask, q: float = 4.0, n_fft: int | None = None,
                  dtype=np.complex64, fft_backend="auto", threads: int = 1,
-                 apex_offset: tuple[float, float] = (0.0, 0.0)):
+                 apex_offset: tuple[float, float] = (0.0, 0.0), structured: bool = True):
         pupil = np.asarray(pupil, dtype=float)
         if pupil.ndim != 2 or pupil.shape[0] != pupil.shape[1] or pupil.shape[0] < 2:
             raise ValueError(f"pupil: expected a square 2-D array, got shape {pupil.shape}")
@@ -201,6 +208,10 @@ class FourierFilterModel:
         self.fft = FFT2(resolve_backend(fft_backend, self.n_fft), threads)
         self._flat_focal = self._flat = None
         self._separable_of = self._separable = None
+        self.structured = bool(structured)
+        self._dot = (DotLowPass(self.n_fft, p, self.q, mask.theta, mask.diameter, apex_offset, self.dtype)
+                     if self.structured and isinstance(mask, ZernikeDot) and mask.rim == "area" else None)
+        self._dot_filters = {}
 
     # -- planes ---------------------------------------------------------------
     def pupil_field(self, phase: np.ndarray, amplitude: np.ndarray | None = None) -> np.ndarray:
@@ -234,19 +245,41 @@ class FourierFilterModel:
                                        rows=np.empty(lead + (self.n_pupil, n), self.dtype))
 
     def propagate(self, pupil_field: np.ndarray) -> np.ndarray:
-        """Detector field from a padded pupil field (pupil -> mask -> detector)."""
+        """Detector field from a padded pupil field (pupil -> mask -> detector; the dot's low-pass reads the
+        pupil box alone, where a padded pupil field is non-zero)."""
+        if self._dot is not None:
+            return self.detector_of(crop(np.asarray(pupil_field, self.dtype), self.n_pupil))
         f = self.fft.forward(pupil_field)
         f *= self.mask_field
         return self.fft.inverse(f, out=f)
 
     def backpropagate(self, detector_field: np.ndarray) -> np.ndarray:
-        """Padded pupil field from a detector field, through ``conj(m)``: the adjoint ``D^H``.
+        """Padded pupil field from a detector field, through ``conj(m)``: the adjoint ``D^H`` (of the dot's
+        low-pass: zero outside the pupil box).
 
         (GS goes back through :attr:`mask_inverse`, the same array for a phase mask.)
         """
+        if self._dot is not None:
+            det = np.array(detector_field, self.dtype)
+            rows = np.empty(det.shape[:-2] + (self.n_pupil, self.n_fft), self.dtype)
+            return pad(self.dot_filters()[2].backward(self.fft, det, self.n_pupil, rows), self.n_fft)
         f = self.fft.forward(detector_field)
         f *= np.conj(self.mask_field)
         return self.fft.inverse(f, out=f)
+
+    def detector_of(self, box: np.ndarray, separable: bool = False) -> np.ndarray:
+        """Detector field(s) (..., n_fft, n_fft) of pupil-box field(s) ``box`` (..., n_pupil, n_pupil), zero
+        padded: through the dot's low-pass (:meth:`dot_filters`), the mask's two 1-D filters with
+        ``separable`` (:meth:`separable_filters`), or the 2-D FFTs of :attr:`mask_field`. ``box`` may be
+        overwritten."""
+        filters = self.dot_filters() or (self.separable_filters() if separable else None)
+        n, lead = self.n_fft, box.shape[:-2]
+        if filters is None:
+            f = self.focal_of(box)
+            f *= self.mask_field
+            return self.fft.inverse(f, out=f)
+        return filters[0].forward(self.fft, box, n, rows=np.empty(lead + (self.n_pupil, n), self.dtype),
+                                  out=np.empty(lead + (n, n), self.dtype))
 
     # -- measurements ---------------------------------------------------------
     def detector_field(self, phase: np.ndarray) -> np.ndarray:
@@ -255,21 +288,24 @@ class FourierFilterModel:
         A mask that is one outer product (the nominal pyramid) is applied as its two 1-D filters
         (:class:`~pipeline.optics.separable.SeparableFilter`: the same field to the precision's rounding).
         """
-        filt = self.separable_filter()
-        if filt is None:
-            f = self.focal_field(phase)
-            f *= self.mask_field
-            return self.fft.inverse(f, out=f)
-        box = self._pupil_box(check_square(phase, self.n_pupil))
-        n, lead = self.n_fft, box.shape[:-2]
-        return filt.forward(self.fft, box, n, rows=np.empty(lead + (self.n_pupil, n), self.dtype),
-                            out=np.empty(lead + (n, n), self.dtype))
+        return self.detector_of(self._pupil_box(check_square(phase, self.n_pupil)), separable=True)
 
     def separable_filter(self):
         """The mask's :class:`~pipeline.optics.separable.SeparableFilter` where its field is one outer product,
         else None."""
         filters = self.separable_filters()
         return None if filters is None else filters[0]
+
+    def dot_filters(self, xp=np):
+        """``(U, U^-1, U^H)`` of the dot's low-pass as :class:`~pipeline.optics.dot_filter.DotFilter` on
+        array module ``xp`` where the model propagates its dot so (``structured``, a Zernike dot with the area
+        rim), else None: the model itself, which every propagation of it takes."""
+        if self._dot is None:
+            return None
+        key = getattr(xp, "__name__", str(xp))
+        if key not in self._dot_filters:
+            self._dot_filters[key] = self._dot.filters(xp)
+        return self._dot_filters[key]
 
     def separable_filters(self, xp=np):
         """``(mask, inverse, adjoint)`` as :class:`~pipeline.optics.separable.SeparableFilter` on array module
@@ -298,9 +334,7 @@ class FourierFilterModel:
         instead of two and without the push-pull's cancellation in float32.
         """
         e0 = self.flat_detector_field()
-        f = self.focal_derivative(direction)
-        f *= self.mask_field
-        de = self.fft.inverse(f, out=f)
+        de = self.detector_of(self._derivative_box(direction))
         out = np.zeros(de.shape, self.real_dtype)
         kernels().add_cross(out, e0, de)
         return out
@@ -324,15 +358,11 @@ class FourierFilterModel:
         np.cos(phase, out=psi.real, dtype=rd)
         np.sin(phase, out=psi.imag, dtype=rd)
         psi *= self.pupil.astype(rd)
-        f = self.focal_of(psi.copy())
-        f *= self.mask_field
-        e = self.fft.inverse(f, out=f)
+        e = self.detector_of(psi.copy())
         box = np.empty(directions.shape, self.dtype)       # i psi d
         np.multiply(-psi.imag, directions, out=box.real, dtype=rd, casting="same_kind")
         np.multiply(psi.real, directions, out=box.imag, dtype=rd, casting="same_kind")
-        f = self.focal_of(box)
-        f *= self.mask_field
-        de = self.fft.inverse(f, out=f)
+        de = self.detector_of(box)
         out = np.zeros(de.shape, rd)
         kernels().add_cross(out, e, de)
         return out
@@ -358,10 +388,14 @@ class FourierFilterModel:
 
     def focal_derivative(self, direction: np.ndarray) -> np.ndarray:
         """``d focal_field(eps * direction) / d eps`` at a flat wavefront: the focal field of ``i A direction``."""
+        return self.focal_of(self._derivative_box(direction))
+
+    def _derivative_box(self, direction: np.ndarray) -> np.ndarray:
+        """``i A direction`` on the pupil box."""
         direction = check_square(direction, self.n_pupil)
         box = np.zeros(direction.shape, self.dtype)
         np.multiply(direction, self.pupil, out=box.imag, dtype=self.real_dtype, casting="same_kind")
-        return self.focal_of(box)
+        return box
 
     def flat_focal_field(self) -> np.ndarray:
         """:meth:`focal_field` of a flat wavefront (kept, read-only: every derivative starts from it)."""
@@ -374,8 +408,11 @@ class FourierFilterModel:
     def flat_detector_field(self) -> np.ndarray:
         """:meth:`detector_field` of a flat wavefront (kept, read-only)."""
         if self._flat is None:
-            f = self.flat_focal_field() * self.mask_field
-            f = self.fft.inverse(f, out=f)
+            if self._dot is not None:
+                f = self.detector_of(self._pupil_box(np.zeros((self.n_pupil, self.n_pupil))))
+            else:
+                f = self.flat_focal_field() * self.mask_field
+                f = self.fft.inverse(f, out=f)
             f.flags.writeable = False
             self._flat = f
         return self._flat

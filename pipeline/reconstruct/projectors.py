@@ -11,7 +11,9 @@ pruned transforms, buffers and elementwise kernels.
   its inverse (back: ``D^H`` for a phase mask, which makes ``D`` unitary), or
   its adjoint for a gradient, with an optional focal-plane constraint applied
   at the mask's plane on the way (f-GS). A mask whose field is one outer
-  product (the nominal pyramid) is applied as two 1-D filters, one per axis.
+  product (the nominal pyramid) is applied as two 1-D filters, one per axis;
+  a model that propagates its Zernike dot by matrix Fourier transforms
+  (:meth:`~pipeline.optics.sensor.FourierFilterModel.dot_filters`) through those.
 - :class:`AmplitudeConstraint`: ``x <- a x / |x|``, the modulus of a plane
   imposed, its phase kept, everywhere or on a support (elsewhere ``x`` is
   left as it is). The pupil amplitude (GS's step 3), the measured detector
@@ -88,6 +90,10 @@ class Propagation:
         box's ``P`` rows are filtered along x, then the ``N`` columns along y (and back the other way):
         ``4 (N + P)`` 1-D transforms an iteration instead of ``6 N + 2 P``, the same numbers to the
         precision's rounding. False: the 2-D path always.
+
+    A model whose dot is its low-pass by matrix Fourier transforms (``model.dot_filters``: the model itself,
+    not a faster path to the same numbers) is always propagated through it, whatever ``separable``; it has no
+    focal plane to constrain (``focal`` is refused).
     """
 
     def __init__(self, model, fft, frames: int | None = None, focal: AmplitudeConstraint | None = None,
@@ -107,11 +113,17 @@ class Propagation:
         # the mask's, its inverse's and its adjoint's 1-D filters, worked out once per model; None: the 2-D path
         own = getattr(model, "separable_filters", None)
         self.separable = own(xp) if focal is None and separable and own is not None else None
+        dot = getattr(model, "dot_filters", None)
+        self.dot = dot(xp) if dot is not None else None
+        if self.dot is not None and focal is not None:
+            raise ValueError("focal: a model that propagates its dot by matrix Fourier transforms has no focal "
+                             "plane to constrain (build it with structured=False)")
+        self.filters = self.dot if self.dot is not None else self.separable
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
-        if self.separable is not None:
-            return self.separable[0].forward(self.fft, box, self.n, self.rows, self.det)
+        if self.filters is not None:
+            return self.filters[0].forward(self.fft, box, self.n, self.rows, self.det)
         x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
         if self.focal is not None:
             self.focal.project(x)
@@ -121,8 +133,8 @@ class Propagation:
     def backward(self, det, adjoint: bool = False):
         """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
         needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
-        if self.separable is not None:
-            return self.separable[2 if adjoint else 1].backward(self.fft, det, self.p, self.rows)
+        if self.filters is not None:
+            return self.filters[2 if adjoint else 1].backward(self.fft, det, self.p, self.rows)
         x = self.fft.forward(det, out=det)
         x *= self.mask_adjoint if adjoint else self.mask_inverse
         if self.focal is not None:

@@ -130,13 +130,14 @@ def test_the_zernike_wfs_geometry_is_read_from_the_object():
     assert b.model.n_pupil == 64 and b.frame_shape == (64, 64) and b.model.q == pytest.approx(8.0)
 
 
-@pytest.mark.parametrize("rms, bound", [(0.05, 0.03), (0.3, 0.02)])
+@pytest.mark.parametrize("rms, bound", [(0.05, 0.01), (0.3, 0.005)])
 def test_hcipys_zernike_wfs_frames_reconstruct(rms, bound):
-    """HCIpy's own ZWFS frames (its dot 128 samples across by MFT): the model at q = 8 with the area-weighted
-    rim, interior eps measured 0.014-0.017 at 0.05 rad rms, 0.007-0.009 at 0.3 rad (GS, 200 equivalents)."""
+    """HCIpy's own ZWFS frames (its dot 128 samples across by MFT): the model at q = 8, its dot by matrix
+    Fourier transforms, interior eps measured 0.0028-0.0030 at 0.05 rad rms, 0.0015 at 0.3 rad (GS, 200
+    equivalents; the FFT grid's area-sampled dot left 0.014-0.017 and 0.007-0.009), floor 0.0009."""
     optics, aperture = _zwfs()
     b = from_hcipy(optics, aperture, n_modes=30, wavelength=1.0)
-    assert b.floor < 0.02
+    assert b.floor < 0.003
     amp = np.asarray(aperture).reshape(64, 64)
     frames, screens = [], []
     for s in range(2):
