@@ -391,7 +391,8 @@ def _pyramid3(spec) -> FacetedPyramid:
 
 
 def _zernike(spec) -> ZernikeDot:
-    return ZernikeDot(float(spec["theta"]), float(spec["dot_diameter"]))
+    # the area rim: the model propagates the dot's disk by matrix Fourier transforms (pipeline.optics.dot_filter)
+    return ZernikeDot(float(spec["theta"]), float(spec["dot_diameter"]), rim="area")
 
 
 #: ``system.mask.kind`` -> a builder of the mask from the ``system.mask`` config (a mapping).
@@ -404,7 +405,10 @@ MASK_KEYS = {"pyramid": ("separation",), "pyramid3": ("separation",), "zernike":
 def mask_payload(spec) -> dict:
     """The part of ``spec`` (``system.mask``) that determines the mask: its kind and the keys it reads."""
     kind = spec.get("kind")
-    return {"kind": kind, **{k: spec[k] for k in MASK_KEYS.get(kind, ()) if k in spec}}
+    out = {"kind": kind, **{k: spec[k] for k in MASK_KEYS.get(kind, ()) if k in spec}}
+    if kind == "zernike":       # the dot's propagation (matrices built with the pixelated dot keep their old key)
+        out["dot"] = "area rim by matrix Fourier transforms"
+    return out
 
 
 def build_mask(spec):

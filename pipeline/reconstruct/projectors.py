@@ -92,8 +92,9 @@ class Propagation:
         precision's rounding. False: the 2-D path always.
 
     A model whose dot is its low-pass by matrix Fourier transforms (``model.dot_filters``: the model itself,
-    not a faster path to the same numbers) is always propagated through it, whatever ``separable``; it has no
-    focal plane to constrain (``focal`` is refused).
+    not a faster path to the same numbers) is always propagated through it, whatever ``separable``; a focal
+    constraint then acts on the pupil field's spectrum before the dot's low-pass (and after it back): two
+    FFTs more each way.
     """
 
     def __init__(self, model, fft, frames: int | None = None, focal: AmplitudeConstraint | None = None,
@@ -115,13 +116,18 @@ class Propagation:
         self.separable = own(xp) if focal is None and separable and own is not None else None
         dot = getattr(model, "dot_filters", None)
         self.dot = dot(xp) if dot is not None else None
-        if self.dot is not None and focal is not None:
-            raise ValueError("focal: a model that propagates its dot by matrix Fourier transforms has no focal "
-                             "plane to constrain (build it with structured=False)")
         self.filters = self.dot if self.dot is not None else self.separable
+        if self.dot is not None and focal is not None:
+            self.box = xp.empty(lead + (self.p, self.p), model.dtype)
 
     def forward(self, box):
         """Detector field of the pupil-box field ``box``, in :attr:`det` (2 FFTs)."""
+        if self.dot is not None and self.focal is not None:
+            x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
+            self.focal.project(x)
+            box = self.fft.inverse_cropped(x, self.p, out=self.rows)
+            self.box[...] = box
+            return self.dot[0].forward(self.fft, self.box, self.n, self.rows, self.det)
         if self.filters is not None:
             return self.filters[0].forward(self.fft, box, self.n, self.rows, self.det)
         x = self.fft.forward_padded(box, self.n, out=self.det, rows=self.rows)
@@ -134,7 +140,12 @@ class Propagation:
         """The pupil box of ``D^-1 det`` (``D^H det`` for a phase mask, or with ``adjoint``: what a gradient
         needs; 2 FFTs; ``det`` is overwritten): a view of a work buffer."""
         if self.filters is not None:
-            return self.filters[2 if adjoint else 1].backward(self.fft, det, self.p, self.rows)
+            box = self.filters[2 if adjoint else 1].backward(self.fft, det, self.p, self.rows)
+            if self.dot is None or self.focal is None:
+                return box
+            x = self.fft.forward_padded(box, self.n, out=det, rows=self.rows)
+            self.focal.project(x)
+            return self.fft.inverse_cropped(x, self.p, out=self.rows)
         x = self.fft.forward(det, out=det)
         x *= self.mask_adjoint if adjoint else self.mask_inverse
         if self.focal is not None:

@@ -72,7 +72,8 @@ class ZernikeAnalytic:
             if clear.ndim != 2 or clear.min() < 0 or clear.sum() <= 0:
                 raise ValueError("clear_pupil: expected one image of values >= 0 holding light")
             self.pupil = np.sqrt(clear * (model.pupil_energy / clear.sum()))
-        flat = crop(model.propagate(model.pupil_field(np.zeros((p, p)), amplitude=self.pupil)), p)
+        whole = model.propagate(model.pupil_field(np.zeros((p, p)), amplitude=self.pupil))
+        flat = crop(whole, p)
         #: ``beta = (exp(i theta) - 1) b``: the dot's share of the flat detector field, in the pupil image.
         self.beta = flat - self.pupil
         # Second-order coefficients of  alpha phi^2 + gamma phi + kappa(I) = 0.
@@ -83,7 +84,9 @@ class ZernikeAnalytic:
             self._kappa0 = self._kappa0 + check_square(variance, p, "variance")
         # Relative to the pupil's scale: an absolute alpha > 0 let a barely lit edge pixel read a huge phase.
         self.inside = (self.pupil > 0) & (self._alpha > ALPHA_FLOOR * float(np.max(self._alpha, initial=0.0)))
-        self.energy = float(np.sum(self.pupil**2))
+        # what the detector holds of a flat wavefront: the pupil's energy through a unitary mask; less through
+        # the dot's low-pass on its aperiodic window, whose halo reaches beyond it
+        self.energy = float(np.sum(whole.real.astype(np.float64) ** 2 + whole.imag.astype(np.float64) ** 2))
         self.n_det = n
 
     def reconstruct(self, images: np.ndarray, normalise: bool = True, return_clipped: bool = False):
@@ -94,8 +97,8 @@ class ZernikeAnalytic:
         images : ndarray, shape (..., n_fft, n_fft)
             Detector intensities on the model's grid.
         normalise : bool
-            Scale each frame so that it holds the pupil's energy (any linear unit in; the detector
-            receives all the light). False: the images are in the model's units already (a bench's
+            Scale each frame so that it holds what the model's detector receives of a flat wavefront (any
+            linear unit in; the pupil's energy through a unitary mask). False: the images are in the model's units already (a bench's
             frames through its calibrated gain, whose detector sees only part of the halo).
         return_clipped : bool
             Also return, per frame, the count of pupil pixels whose measured intensity lies beyond

@@ -116,8 +116,15 @@ def test_the_model_takes_its_dot_everywhere_it_propagates():
         prop = Propagation(m, m.fft, separable=sep)
         box = pupil * np.exp(1j * phase)
         np.testing.assert_allclose(prop.forward(box.copy()), m.detector_field(phase), atol=1e-12)
-    with pytest.raises(ValueError, match="focal"):
-        Propagation(m, m.fft, focal=object())
+    # f-GS's focal constraint acts on the pupil field's spectrum before the dot: at the true PSF's amplitude it
+    # leaves the true field as it is, both ways
+    from pipeline.kernels import kernels
+    from pipeline.reconstruct.projectors import AmplitudeConstraint
+    focal = AmplitudeConstraint(np.abs(m.focal_field(phase)).astype(np.float64), kernels())
+    prop = Propagation(m, m.fft, focal=focal)
+    det = m.detector_field(phase)
+    np.testing.assert_allclose(prop.forward(box.copy()), det, atol=1e-12)
+    np.testing.assert_allclose(prop.backward(det.copy()), box, atol=1e-12)
 
 
 def test_gs_on_the_continuous_disk_small_phase():
