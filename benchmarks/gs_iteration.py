@@ -22,8 +22,13 @@ the absolute times are this machine's.
 from __future__ import annotations
 
 import argparse
+import os
 
-import numpy as np
+# One thread for the matrix products as for the FFTs (the dot's low-pass is BLAS), as a campaign's workers run.
+for _k in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
+
+import numpy as np  # noqa: E402
 
 from pipeline.fft import available_backends, fft_length
 from pipeline import kernels

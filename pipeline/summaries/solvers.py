@@ -29,8 +29,11 @@ def summary(ds) -> dict:
         ran = {name: run_budgets(d, name, budgets) for name in solvers}
         last_of = {name: at_largest(e.sel(solver=name), ran[name]) for name in solvers}
         best = np.minimum.reduce(list(last_of.values()))                   # per (amplitude, screen)
-        # GS's median at its largest budget, over the frames that ran it (study.reference_screens)
-        gs_ref = float(e.sel(solver="gs", budget=ran["gs"][-1]).median()) if "gs" in solvers else None
+        # GS's median at its largest budget over the frames that ran it (study.reference_screens), which every
+        # solver's medians are matched on
+        ref = e.sel(solver="gs", budget=ran["gs"][-1]).values if "gs" in solvers else None
+        on_ref = None if ref is None else np.isfinite(ref)
+        gs_ref = None if ref is None else float(np.median(ref[on_ref]))
         for v in out:
             out[v][kind] = {}
         for name in solvers:
@@ -46,7 +49,8 @@ def summary(ds) -> dict:
             match = None
             if gs_ref is not None:
                 for b in own:
-                    if float(es.sel(budget=b).median()) <= gs_ref:
+                    v = es.sel(budget=b).values[on_ref]
+                    if float(np.median(v)) <= gs_ref:
                         match = b
                         break
             out["budget_to_match_gs"][kind][name] = match
@@ -79,8 +83,8 @@ def summary(ds) -> dict:
         "stagnation_fraction": f"share of (amplitude, screen) cases whose interior eps at the largest budget the "
                                f"solver ran on the case exceeds twice the best solver's (each at its own) and "
                                f"{STAGNATION}",
-        "budget_to_match_gs": "smallest budget whose median interior eps over every case reaches GS's at its "
-                              "largest budget (null: never)",
+        "budget_to_match_gs": "smallest budget whose median interior eps reaches GS's at its largest budget, both "
+                              "over the cases that ran GS's largest (study.reference_screens; null: never)",
         "noise_variance": "rad^2 at each flux (photons per frame), summed over the modes; linear: the linear "
                           "reconstructor's",
         "noise_ratio_to_linear": "noise_variance over the linear reconstructor's at the same flux",
