@@ -92,11 +92,9 @@ class DotLowPass:
         box = (xp.asarray(self.ay[:, b].astype(d)), xp.asarray(self.ax[:, b].astype(d)))
         full = (xp.asarray(self.ay.astype(d)), xp.asarray(self.ax.astype(d)))
         idx = (xp.asarray(self.iy), xp.asarray(self.ix))
-        shape = (self.k, self.k)
-        forward = DotFilter(box, full, idx, shape, xp.asarray((self.c * self.weights).astype(d)), self.o, xp)
-        inverse = DotFilter(full, box, idx, shape, xp.asarray(-self.woodbury().astype(d)), self.o, xp)
-        adjoint = DotFilter(full, box, idx, shape, xp.asarray((np.conj(self.c) * self.weights).astype(d)), self.o,
-                            xp)
+        forward = DotFilter(box, full, idx, xp.asarray((self.c * self.weights).astype(d)), self.o, xp)
+        inverse = DotFilter(full, box, idx, xp.asarray(-self.woodbury().astype(d)), self.o, xp)
+        adjoint = DotFilter(full, box, idx, xp.asarray((np.conj(self.c) * self.weights).astype(d)), self.o, xp)
         return forward, inverse, adjoint
 
 
@@ -108,8 +106,8 @@ class DotFilter:
     have the signatures of :class:`~pipeline.optics.separable.SeparableFilter`'s (the ``fft`` is unused).
     """
 
-    def __init__(self, a_in, a_out, idx, shape, k, o: int, xp):
-        self.a_in, self.idx, self.shape, self.k, self.o, self.xp = a_in, idx, shape, k, o, xp
+    def __init__(self, a_in, a_out, idx, k, o: int, xp):
+        self.a_in, self.idx, self.k, self.o, self.xp = a_in, idx, k, o, xp
         by, bx = a_out
         self.out_y, self.out_x = xp.ascontiguousarray(by.conj().T), xp.ascontiguousarray(bx.conj())   # A_out^H
 
