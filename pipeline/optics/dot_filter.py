@@ -111,8 +111,9 @@ class DotFilter:
         by, bx = a_out
         self.out_y, self.out_x = xp.ascontiguousarray(by.conj().T), xp.ascontiguousarray(bx.conj())   # A_out^H
 
-    def _low(self, x):
-        """``A_out^H K A_in x`` for fields ``x`` (..., M, M) on ``a_in``'s grid: (..., M', M') on ``a_out``'s."""
+    def _low(self, x, out=None):
+        """``A_out^H K A_in x`` for fields ``x`` (..., M, M) on ``a_in``'s grid: (..., M', M') on ``a_out``'s
+        (into ``out`` where given)."""
         xp = self.xp
         ay, ax = self.a_in
         s = ay @ x @ ax.T                                        # (..., K, K): the spectrum on the dot's samples
@@ -120,13 +121,13 @@ class DotFilter:
         v = v * self.k if self.k.ndim == 1 else v @ self.k.T
         t = xp.zeros(s.shape, s.dtype)
         t[..., self.idx[0], self.idx[1]] = v
-        return self.out_y @ t @ self.out_x
+        return self.xp.matmul(self.out_y @ t, self.out_x, out=out)
 
     def forward(self, fft, box, n: int, rows, out):
         """The detector field (..., n, n) of the pupil box ``box`` (..., p, p), into ``out``; ``rows`` unused
         but for ``box`` which may be its centre (as GS hands it)."""
         o, p = self.o, box.shape[-1]
-        out[...] = self._low(box)
+        self._low(box, out=out)                                  # straight into the detector buffer
         out[..., o:o + p, o:o + p] += box
         return out
 
